@@ -1,0 +1,37 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>afm_ros</name>
+  <version>0.1.0</version>
+  <description>
+    AFM nanomanipulation workcell: a lumped 3-DOF cantilever pushing a nanoparticle
+    (DMT interaction, JKR contact depths, LuGre friction), the optimal sliding-mode
+    height controller of the source paper and alternatives, a stage-velocity trajectory
+    publisher, an MCAP recorder and player.
+  </description>
+  <maintainer email="maintainers@afm-ros.invalid">afm_ros maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- mcap is not packaged by rosdep keys on every platform; pip: mcap -->
+  <exec_depend>python3-mcap-pip</exec_depend>
+
+  <test_depend>ament_copyright</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
