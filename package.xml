@@ -23,8 +23,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- mcap is not packaged by rosdep keys on every platform; pip: mcap -->
-  <exec_depend>python3-mcap-pip</exec_depend>
+  <!-- Also needed, installed from PyPI by scripts/setup.sh (no rosdep key on every
+       platform): mcap (bag writing/reading). -->
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -1,0 +1,97 @@
+"""The workcell's topic contract: one definition every node, the recorder and the README use.
+
+Pure data (no ROS imports), so the contract can be read, tested and rendered without rclpy.
+Types are rosidl names (``pkg/msg/Type``). All values are SI (REP-103); every message is
+stamped with simulation time. Named vectors use ``sensor_msgs/JointState`` (name + position
+arrays), the ROS idiom for generalized coordinates; the channel names and their units are
+listed in :data:`CHANNELS`.
+
+Lockstep handshake (see docs/ARCHITECTURE.md): at tick k the plant publishes the state
+stamped t_k on ``/tip_state`` and ``/particle_state``; the trajectory node answers with
+``/stage_velocity`` and ``/height_setpoint`` stamped t_k; the controller answers with
+``/piezo_force`` stamped t_k. The plant integrates [t_k, t_k+1] only when it holds both
+answers for t_k. ``/clock`` is informative only (its subscriptions are best effort).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: QoS profiles by name: (reliability, durability, depth).
+#: ``lockstep``: reliable, and transient-local depth 1 so that a node that joins late (a
+#: controller swapped in with ``ros2 run``) still receives the state the plant is waiting on.
+QOS = {
+    'lockstep': ('reliable', 'transient_local', 1),
+    'stream': ('reliable', 'volatile', 1000),
+    'clock': ('best_effort', 'volatile', 1),
+}
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the contract."""
+
+    name: str
+    type: str
+    units: str
+    publisher: str
+    subscribers: tuple[str, ...]
+    qos: str
+    description: str
+
+
+TOPICS: tuple[Topic, ...] = (
+    Topic('/clock', 'rosgraph_msgs/msg/Clock', 's (sim time)', 'plant_node', ('any',),
+          'clock', 'Simulation time, published at every tick. Not a handshake.'),
+    Topic('/tip_state', 'sensor_msgs/msg/JointState', 'rad, m; rad/s, m/s',
+          'plant_node', ('controller', 'trajectory_node', 'recorder_node'), 'lockstep',
+          'Cantilever state at t_k: torsion theta, base deflection z (up), stage position '
+          'y_c; velocities alike. Stamp t_k is the tick the answers must carry.'),
+    Topic('/particle_state', 'sensor_msgs/msg/JointState', 'm; m/s',
+          'plant_node', ('controller', 'recorder_node'), 'lockstep',
+          'Particle displacement y_p and LuGre bristle deflection b_p, and their rates.'),
+    Topic('/particle_pose', 'geometry_msgs/msg/PoseStamped', 'm', 'plant_node',
+          ('recorder_node',), 'stream',
+          'Particle centre in the frame "substrate": origin below the initial apex, '
+          'y along the push, z up.'),
+    Topic('/interaction', 'sensor_msgs/msg/JointState', 'see CHANNELS', 'plant_node',
+          ('recorder_node',), 'stream',
+          'Interaction outputs at t_k (separation, forces, JKR depths, apex position) and '
+          'their extremes over the period that ended at t_k.'),
+    Topic('/stage_velocity', 'geometry_msgs/msg/TwistStamped', 'm/s', 'trajectory_node',
+          ('plant_node', 'recorder_node'), 'lockstep',
+          'Stage (cantilever base) velocity, linear.y, held over [t_k, t_k+1).'),
+    Topic('/height_setpoint', 'geometry_msgs/msg/PointStamped', 'm', 'trajectory_node',
+          ('controller', 'recorder_node'), 'lockstep',
+          'Set height of the tip apex centre above the substrate, point.z, for tick t_k.'),
+    Topic('/piezo_force', 'geometry_msgs/msg/WrenchStamped', 'N', 'controller',
+          ('plant_node', 'recorder_node'), 'lockstep',
+          'Control force u on the cantilever base, force.z (up), held over [t_k, t_k+1); '
+          'stamped with the t_k of the state it answers.'),
+    Topic('/controller/diagnostics', 'sensor_msgs/msg/JointState', 'see CHANNELS',
+          'controller', ('recorder_node',), 'stream',
+          'Controller internals at t_k (sliding variable, equivalent control, gains...).'),
+)
+
+#: Channel names of the JointState-typed topics, in order, with units.
+CHANNELS: dict[str, tuple[tuple[str, str], ...]] = {
+    '/tip_state': (('torsion', 'rad'), ('deflection', 'm'), ('stage', 'm')),
+    '/particle_state': (('particle', 'm'), ('bristle', 'm')),
+    '/interaction': (
+        ('separation', 'm'), ('normal_force', 'N'), ('friction_force', 'N'),
+        ('jkr_depth_tp', 'm'), ('jkr_depth_ps', 'm'), ('apex_height', 'm'),
+        ('apex_y', 'm'), ('substrate_load', 'N'),
+        ('separation_min', 'm'), ('separation_max', 'm'),
+        ('particle_velocity_max', 'm/s'), ('normal_force_max', 'N'),
+    ),
+}
+
+FRAME_ID = 'substrate'
+
+
+def topic(name: str) -> Topic:
+    """Return the contract entry for ``name``; ValueError lists the known topics."""
+    for entry in TOPICS:
+        if entry.name == name:
+            return entry
+    known = ', '.join(t.name for t in TOPICS)
+    raise ValueError(f'unknown topic {name!r}; the contract has: {known}')

@@ -1,0 +1,41 @@
+"""Packaging for afm_ros (ament_python).
+
+Executables go to ``<prefix>/lib/afm_ros`` (see setup.cfg) so that ``ros2 run afm_ros
+<name>`` finds them; the shipped parameter files go to ``share/afm_ros/config``.
+"""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'afm_ros'
+
+EXECUTABLES = {
+    'plant_node': 'afm_ros.nodes.plant_node:main',
+    'trajectory_node': 'afm_ros.nodes.trajectory_node:main',
+    'controller_node': 'afm_ros.nodes.controller_node:main',
+    'recorder_node': 'afm_ros.nodes.recorder_node:main',
+    'player_node': 'afm_ros.nodes.player_node:main',
+    'workcell': 'afm_ros.launcher:main',
+    'afm_bag': 'afm_ros.bag.cli:main',
+}
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='afm_ros maintainers',
+    maintainer_email='maintainers@afm-ros.invalid',
+    description='AFM nanomanipulation workcell simulator for ROS 2',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
+    },
+)
