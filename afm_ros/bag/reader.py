@@ -1,0 +1,362 @@
+"""Read rosbag2 MCAP bags: a bag folder (with ``metadata.yaml``) or a bare ``.mcap`` file.
+
+Messages come back as CDR bytes with their topic, type and times (integer nanoseconds), in
+``log_time`` order. Every failure is a :class:`~afm_ros.bag.BagError` naming the path and
+the problem: missing path, a folder that is not a bag, a truncated (unfinished) or corrupt
+file, an unknown topic. Files are only ever opened for reading.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+import struct
+from typing import Any, BinaryIO
+import zlib
+
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.summary import Summary
+import yaml
+
+from afm_ros.bag import BagError
+from afm_ros.bag.writer import CONFIG_KEY, CONFIG_RECORD, ROSBAG2_RECORD
+
+MAGIC = b'\x89MCAP0\r\n'
+_FOOTER_RECORD = 1 + 8 + 8 + 8 + 4
+_FOOTER_OPCODE = 0x02
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One recorded message: CDR bytes and integer-nanosecond times."""
+
+    topic: str
+    type: str
+    data: bytes
+    log_time_ns: int
+    publish_time_ns: int
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic of a bag."""
+
+    name: str
+    type: str
+    message_count: int
+    type_hash: str
+    offered_qos_profiles: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class BagInfo:
+    """What ``afm_bag info`` shows; built by a full, checksum-validating pass."""
+
+    path: Path
+    files: tuple[Path, ...]
+    size_bytes: int
+    ros_distro: str
+    compression: str
+    topics: dict[str, TopicInfo]
+    message_count: int
+    start_ns: int
+    end_ns: int
+    config_yaml: str | None
+
+    @property
+    def duration_ns(self) -> int:
+        """Return end minus start of the log times (0 for an empty bag)."""
+        return self.end_ns - self.start_ns
+
+
+def _metadata_yaml(folder: Path) -> dict[str, Any] | None:
+    meta = folder / 'metadata.yaml'
+    if not meta.is_file():
+        return None
+    try:
+        info = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+        if not isinstance(info, dict):
+            raise TypeError('not a mapping')
+    except (yaml.YAMLError, UnicodeDecodeError, KeyError, TypeError) as exc:
+        raise BagError(f'{meta} is not a rosbag2 metadata file ({exc})') from None
+    storage = info.get('storage_identifier')
+    if storage != 'mcap':
+        raise BagError(f'{folder} uses storage {storage!r}; only mcap bags are supported')
+    return info
+
+
+def mcap_files(path: str | Path) -> list[Path]:
+    """Return the MCAP files of a bag folder (in order) or ``[path]`` for a ``.mcap`` file."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'no such file or folder: {path}')
+    if path.is_file() and path.name == 'metadata.yaml':
+        path = path.parent
+    if path.is_file():
+        return [path]
+    info = _metadata_yaml(path)
+    if info is None:
+        found = sorted(path.glob('*.mcap'))
+        if not found:
+            raise BagError(f'{path} is not a bag: no metadata.yaml and no .mcap file')
+        if len(found) > 1:
+            raise BagError(f'{path} has no metadata.yaml and several .mcap files; '
+                           'pass one file')
+        return found
+    files = [path / str(name) for name in info.get('relative_file_paths') or []]
+    if not files:
+        raise BagError(f'{path / "metadata.yaml"} lists no files')
+    for file in files:
+        if not file.is_file():
+            raise BagError(f'{path / "metadata.yaml"} lists {file.name}, which is missing')
+    return files
+
+
+def _check_complete(stream: BinaryIO, path: Path) -> int:
+    """Check magic, footer and summary CRC; return the file size."""
+    stream.seek(0, 2)
+    size = stream.tell()
+    stream.seek(0)
+    if stream.read(len(MAGIC)) != MAGIC:
+        raise BagError(f'{path} is not an MCAP file (bad magic bytes)')
+    tail_len = _FOOTER_RECORD + len(MAGIC)
+    if size < len(MAGIC) + tail_len:
+        raise BagError(f'{path} is truncated or unfinished (no footer); '
+                       '`afm_bag recover` can rescue its completed chunks')
+    stream.seek(size - tail_len)
+    tail = stream.read(tail_len)
+    if tail[-len(MAGIC):] != MAGIC or tail[0] != _FOOTER_OPCODE:
+        raise BagError(f'{path} is truncated or unfinished (no footer); '
+                       '`afm_bag recover` can rescue its completed chunks')
+    summary_start, _, summary_crc = struct.unpack('<QQI', tail[9:29])
+    if summary_crc and summary_start:
+        if summary_start > size - tail_len:
+            raise BagError(f'{path} is corrupt: footer points past the end of the file')
+        stream.seek(summary_start)
+        covered = stream.read(size - tail_len - summary_start) + tail[:25]
+        if zlib.crc32(covered) != summary_crc:
+            raise BagError(f'{path} is corrupt: summary checksum mismatch')
+    return size
+
+
+class _McapFile:
+    """One complete MCAP file opened for reading, with its summary."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        try:
+            self.stream: BinaryIO = open(path, 'rb')
+        except OSError as exc:
+            raise BagError(f'cannot open {path}: {exc.strerror}') from None
+        try:
+            self.size = _check_complete(self.stream, path)
+            self.stream.seek(0)
+            self.reader = SeekingReader(self.stream, validate_crcs=True,
+                                        record_size_limit=self.size)
+            profile = self.reader.get_header().profile
+            summary = self.reader.get_summary()
+        except BagError:
+            self.stream.close()
+            raise
+        except Exception as exc:  # a damaged file fails in many layers of the library
+            self.stream.close()
+            raise BagError(f'{path} is corrupt: {exc}') from None
+        if profile != 'ros2':
+            self.stream.close()
+            raise BagError(f'{path} is not a ROS 2 bag (MCAP profile {profile!r})')
+        if summary is None:
+            self.stream.close()
+            raise BagError(f'{path} has no summary section; `afm_bag recover` rewrites it')
+        self.summary: Summary = summary
+
+    def close(self) -> None:
+        self.stream.close()
+
+    def topics(self) -> dict[str, str]:
+        return {ch.topic: _type_name(self.summary.schemas.get(ch.schema_id))
+                for ch in self.summary.channels.values()}
+
+
+def _type_name(schema: Schema | None) -> str:
+    return '' if schema is None else schema.name
+
+
+def topics(path: str | Path) -> dict[str, str]:
+    """Return ``{topic: type}`` of a bag."""
+    result: dict[str, str] = {}
+    for file in mcap_files(path):
+        mcap = _McapFile(file)
+        result.update(mcap.topics())
+        mcap.close()
+    return result
+
+
+def _check_topics(wanted: Iterable[str] | None, known: dict[str, str], path: Path) -> None:
+    if wanted is None:
+        return
+    unknown = [t for t in wanted if t not in known]
+    if unknown:
+        raise BagError(f'unknown topic {", ".join(unknown)} in {path}; the bag has: '
+                       f'{", ".join(sorted(known)) or "no topics"}')
+
+
+def read_messages(path: str | Path,
+                  topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+    """Yield the messages of a bag in ``log_time`` order, optionally only some ``topics``.
+
+    Unknown topics raise before the first message; a corrupt chunk raises when reached.
+    """
+    files = mcap_files(path)
+    wanted = None if topics is None else list(topics)
+    opened = [_McapFile(f) for f in files]
+    try:
+        known: dict[str, str] = {}
+        for mcap in opened:
+            known.update(mcap.topics())
+        _check_topics(wanted, known, Path(path))
+    except BagError:
+        for mcap in opened:
+            mcap.close()
+        raise
+    return _iterate(opened, wanted)
+
+
+def _iterate(opened: list[_McapFile], wanted: list[str] | None) -> Iterator[BagMessage]:
+    try:
+        for mcap in opened:
+            try:
+                for schema, channel, message in mcap.reader.iter_messages(
+                        topics=wanted, log_time_order=True):
+                    yield BagMessage(channel.topic, _type_name(schema), message.data,
+                                     message.log_time, message.publish_time)
+            except Exception as exc:  # damaged chunks fail in many layers of the library
+                raise BagError(f'{mcap.path} is corrupt: {exc}') from None
+    finally:
+        for mcap in opened:
+            mcap.close()
+
+
+def _config_from_records(records: Iterable[Metadata]) -> str | None:
+    for record in records:
+        if record.name == CONFIG_RECORD and CONFIG_KEY in record.metadata:
+            return record.metadata[CONFIG_KEY]
+    return None
+
+
+def read_config_text(path: str | Path) -> str | None:
+    """Return the run configuration stored in the bag, as YAML text, or None."""
+    for file in mcap_files(path):
+        mcap = _McapFile(file)
+        try:
+            text = _config_from_records(mcap.reader.iter_metadata())
+        except Exception as exc:  # see _McapFile
+            raise BagError(f'{file} is corrupt: {exc}') from None
+        finally:
+            mcap.close()
+        if text is not None:
+            return text
+    folder = Path(path)
+    info = _metadata_yaml(folder) if folder.is_dir() else None
+    custom = (info or {}).get('custom_data') or {}
+    return custom.get(CONFIG_RECORD)
+
+
+def read_config(path: str | Path) -> dict[str, Any]:
+    """Return the stored run configuration as a dict; BagError if there is none."""
+    text = read_config_text(path)
+    if text is None:
+        raise BagError(f'{path} stores no run configuration ({CONFIG_RECORD})')
+    try:
+        config = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise BagError(f'stored configuration of {path} is not valid YAML: {exc}') from None
+    if not isinstance(config, dict):
+        raise BagError(f'stored configuration of {path} is not a mapping')
+    return config
+
+
+def bag_info(path: str | Path) -> BagInfo:
+    """Scan a whole bag, checking every checksum, and summarize it.
+
+    Counts come from the messages themselves; for a bag folder they must agree with
+    ``metadata.yaml``.
+    """
+    files = mcap_files(path)
+    by_topic: dict[str, tuple[Channel, Schema | None]] = {}
+    counts: dict[str, int] = {}
+    start, end, size = None, None, 0
+    config, distro, kinds = None, '', set()
+    for file in files:
+        mcap = _McapFile(file)  # completeness and summary checks first
+        size += mcap.size
+        kinds |= {c.compression or 'none' for c in mcap.summary.chunk_indexes}
+        mcap.close()
+        channels: dict[int, Channel] = {}
+        schemas: dict[int, Schema] = {}
+        try:
+            with open(file, 'rb') as stream:
+                reader = StreamReader(stream, validate_crcs=True, record_size_limit=mcap.size)
+                for record in reader.records:
+                    if isinstance(record, Header) and record.profile != 'ros2':
+                        raise BagError(f'{file} is not a ROS 2 bag')
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        channels[record.id] = record
+                        by_topic[record.topic] = (record, schemas.get(record.schema_id))
+                        counts.setdefault(record.topic, 0)
+                    elif isinstance(record, Message):
+                        counts[channels[record.channel_id].topic] += 1
+                        start = record.log_time if start is None else min(start,
+                                                                          record.log_time)
+                        end = record.log_time if end is None else max(end, record.log_time)
+                    elif isinstance(record, Metadata):
+                        config = config or _config_from_records([record])
+                        if record.name == ROSBAG2_RECORD:
+                            distro = _distro(record) or distro
+                    elif isinstance(record, Footer):
+                        break
+        except BagError:
+            raise
+        except Exception as exc:  # see _McapFile
+            raise BagError(f'{file} is corrupt: {exc}') from None
+    topics_info = {
+        name: TopicInfo(name, _type_name(sch), counts[name],
+                        ch.metadata.get('topic_type_hash', ''),
+                        _qos_list(ch.metadata.get('offered_qos_profiles', '')))
+        for name, (ch, sch) in by_topic.items()}
+    folder = Path(path)
+    meta = _metadata_yaml(folder) if folder.is_dir() else None
+    if meta is not None:
+        distro = str(meta.get('ros_distro') or distro)
+        _check_counts(meta, counts, folder)
+        config = config or (meta.get('custom_data') or {}).get(CONFIG_RECORD)
+    return BagInfo(Path(path), tuple(files), size, distro, ','.join(sorted(kinds)) or 'none',
+                   topics_info, sum(counts.values()), start or 0, end or 0, config)
+
+
+def _qos_list(text: str) -> list[dict[str, Any]]:
+    try:
+        profiles = yaml.safe_load(text) if text else []
+    except yaml.YAMLError:
+        return []
+    return profiles if isinstance(profiles, list) else []
+
+
+def _distro(record: Metadata) -> str:
+    try:
+        data = yaml.safe_load(record.metadata.get('serialized_metadata', '')) or {}
+        return str(data.get('ros_distro', ''))
+    except (yaml.YAMLError, AttributeError):
+        return ''
+
+
+def _check_counts(meta: dict[str, Any], counts: dict[str, int], folder: Path) -> None:
+    for entry in meta.get('topics_with_message_count') or []:
+        name = entry['topic_metadata']['name']
+        if counts.get(name, 0) != entry['message_count']:
+            raise BagError(f'{folder} is inconsistent: metadata.yaml says '
+                           f'{entry["message_count"]} messages on {name}, the MCAP holds '
+                           f'{counts.get(name, 0)}')

@@ -1,0 +1,109 @@
+"""The controller plug-in interface (pure Python, no ROS).
+
+A controller maps an :class:`Observation` at tick t_k to the vertical control force u_k
+[N], held over [t_k, t_k+1) by the plant. Subclasses implement :meth:`Controller._compute`;
+the public :meth:`Controller.update` owns what every controller needs: a finite input,
+monotonic ticks, a finite output, saturation at ``saturation`` [N], timing and counters.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+import math
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from afm_ros.model import dynamics
+from afm_ros.model.derived import derive, DerivedConstants
+from afm_ros.model.params import PlantParams
+
+
+class ControllerError(RuntimeError):
+    """A controller received a bad observation or produced a non-finite command."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a controller knows at tick t_k (everything stamped t_k on the contract).
+
+    ``state`` is the plant state x (7,) in the order of
+    :data:`afm_ros.model.dynamics.STATE_NAMES` (from /tip_state and /particle_state);
+    ``stage_position`` [m] and ``stage_velocity`` [m/s] from /tip_state's ``stage``
+    joint; ``set_height`` [m] from /height_setpoint.
+    """
+
+    t: float
+    state: np.ndarray
+    stage_position: float
+    stage_velocity: float
+    set_height: float
+
+
+class Controller(ABC):
+    """Base class of every controller; see the module docstring for the contract.
+
+    Parameters
+    ----------
+    gains : the controller's own validated parameter group (its ``Params`` class).
+    model : the plant parameters the controller believes (may differ from the plant's).
+    period : control period [s].
+    saturation : |u| limit [N].
+
+    """
+
+    #: Registry name; set by subclasses.
+    name: ClassVar[str] = ''
+    #: The frozen dataclass of the controller's parameters (``controller.<name>.*``).
+    Params: ClassVar[type]
+
+    def __init__(self, gains: Any, model: PlantParams, period: float,
+                 saturation: float) -> None:
+        self.gains = gains
+        self.model = model
+        self.derived: DerivedConstants = derive(model)
+        self.packed = dynamics.pack(model, self.derived)
+        self.period = period
+        self.saturation = saturation
+        self.last_t: float | None = None
+        self.n_updates = 0
+        self.n_saturated = 0
+        self.compute_time = 0.0
+        self._diagnostics: dict[str, float] = {}
+
+    def apex_height(self, obs: Observation) -> float:
+        """Apex centre height z_a [m] of the observed state, by the controller's model."""
+        return float(dynamics.interaction(obs.state, obs.stage_position,
+                                          self.packed)[dynamics.O_ZA])
+
+    def update(self, obs: Observation) -> float:
+        """Return the saturated command for tick ``obs.t``; check input and output."""
+        values = np.append(obs.state, [obs.t, obs.stage_position, obs.stage_velocity,
+                                       obs.set_height])
+        if obs.state.shape != (dynamics.N_STATES,) or not np.all(np.isfinite(values)):
+            raise ControllerError(f'{self.name}: non-finite or malformed observation at '
+                                  f't={obs.t!r}: state={obs.state!r}')
+        if self.last_t is not None and obs.t <= self.last_t:
+            raise ControllerError(f'{self.name}: tick t={obs.t!r} s does not advance past '
+                                  f'{self.last_t!r} s')
+        start = time.perf_counter()
+        u = float(self._compute(obs))
+        self.compute_time += time.perf_counter() - start
+        if not math.isfinite(u):
+            raise ControllerError(f'{self.name}: non-finite command {u!r} at t={obs.t!r} s')
+        if abs(u) > self.saturation:
+            self.n_saturated += 1
+            u = math.copysign(self.saturation, u)
+        self.last_t = obs.t
+        self.n_updates += 1
+        self._diagnostics['u'] = u
+        return u
+
+    def diagnostics(self) -> dict[str, float]:
+        """Named internal values of the last update (published on /controller/diagnostics)."""
+        return dict(self._diagnostics, saturated_count=float(self.n_saturated))
+
+    @abstractmethod
+    def _compute(self, obs: Observation) -> float:
+        """Return the unsaturated command u_k [N] for observation ``obs``."""

@@ -1,0 +1,46 @@
+"""PID hold of the apex height: the simple baseline controller."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+from afm_ros.control.base import Controller, Observation
+from afm_ros.control.registry import register
+from afm_ros.model import dynamics
+from afm_ros.params import param
+
+
+@dataclass(frozen=True, kw_only=True)
+class PidParams:
+    """Gains of u = -(kp e + ki int(e) + kd e_dot), e = z_a - h_ref."""
+
+    kp: float = param('N/m', 'nonnegative', 'proportional gain')
+    ki: float = param('N/(m s)', 'nonnegative', 'integral gain')
+    kd: float = param('N s/m', 'nonnegative', 'derivative gain')
+    feedforward: bool = param(
+        '', 'any', 'add k_z (h_ref - h_set): a moved set height needs no integral action')
+
+
+@register
+class PidController(Controller):
+    """Discrete PID on the apex height error; e_dot from the observed rates (no noise)."""
+
+    name = 'pid'
+    Params = PidParams
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.integral = 0.0
+
+    def _compute(self, obs: Observation) -> float:
+        g = self.gains
+        x = obs.state
+        e = self.apex_height(obs) - obs.set_height
+        e_dot = x[dynamics.Z_DOT] + self.derived.tip_lever * math.sin(
+            x[dynamics.THETA]) * x[dynamics.THETA_DOT]
+        self.integral += e * self.period
+        u = -(g.kp * e + g.ki * self.integral + g.kd * e_dot)
+        if g.feedforward:
+            u += self.derived.k_z * (obs.set_height - self.model.geometry.set_height)
+        self._diagnostics.update(error=e, integral=self.integral)
+        return u

@@ -1,0 +1,1 @@
+"""Pure plant model: parameters, derived constants, equations of motion, integrator."""

@@ -1,0 +1,189 @@
+"""Equations of motion of the tip/particle/substrate system (paper Sec. 2, corrected).
+
+State vector (SI), MODEL_NOTES item 5::
+
+    x = [theta, y_p, z, theta_dot, y_p_dot, b_p, z_dot]
+         rad    m    m  rad/s      m/s      m    m/s
+
+theta: torsion angle; y_p: particle displacement along the push (y); z: vertical
+deflection of the cantilever base c, up, from the rest position that puts the apex
+centre at h_set; b_p: LuGre bristle deflection. The base moves laterally as prescribed
+by the stage: y_c(t) = y_c0 + V (t - t0) over a control period (item 1). The control
+force u acts vertically on the base (Eq. 8, item 1).
+
+Geometry (items 2, 4): apex centre y_a = y_c - H' sin(theta),
+z_a = h_set + z + H'(1 - cos(theta)); particle centre (D_set + y_p, R_p); n is the unit
+vector from apex centre to particle centre; h = |d| - (R_t + R_p). The DMT force F acts
+as +F n on the particle and -F n on the tip.
+
+Dynamics (Lagrange, tip centre of mass at H'/2, inertia I = I_t + I_c about c)::
+
+    I th'' + m_t (H'/2) sin(th) z''  = Q_th - k_th th - c_th th'
+    m_t (H'/2) sin(th) th'' + M z''  = -F n_z + u - k_z z - c_z z' - m_t (H'/2) cos(th) th'^2
+    m_p y_p''                        = F n_y - F_LuGre          (Eq. 15, item 6)
+    b_p'                             = y_p' - |y_p'| b_p / g    (Eq. 19)
+
+with Q_th = F H' (n_y cos(th) - n_z sin(th)) the generalized force of -F n on theta (Eq. 9)
+and M = m_t + m_c.
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+import numpy as np
+
+from afm_ros.model.contact import dmt_force, jkr_depth
+from afm_ros.model.derived import DerivedConstants
+from afm_ros.model.friction import bristle_rate, lugre_force
+from afm_ros.model.params import PlantParams
+
+N_STATES = 7
+STATE_NAMES = ('theta', 'y_p', 'z', 'theta_dot', 'y_p_dot', 'b_p', 'z_dot')
+STATE_UNITS = ('rad', 'm', 'm', 'rad/s', 'm/s', 'm', 'm/s')
+THETA, YP, Z, THETA_DOT, YP_DOT, BP, Z_DOT = range(N_STATES)
+
+# Indices into the packed parameter vector (numba needs flat float arrays).
+(P_KZ, P_KTH, P_HL, P_MZ, P_ITH, P_CZ, P_CTH, P_MT, P_MP, P_HSET, P_DSET, P_RT, P_RP,
+ P_HTP, P_ETP, P_RTP, P_A0, P_S0, P_S1, P_VD, P_FV, P_FC, P_FS, P_VS, P_EPS, P_RPS,
+ P_WTP, P_WPS, P_ADH, P_FRICTION_SIGN, P_SETPOINT_HEIGHT, P_JKR_FEEDBACK) = range(32)
+N_PARAMS = 32
+
+#: Output channels of :func:`interaction` (order of the returned vector).
+OUTPUT_NAMES = ('separation', 'normal_force', 'friction_force', 'jkr_depth_tp',
+                'jkr_depth_ps', 'apex_height', 'apex_y', 'substrate_load',
+                'push_force_y', 'push_force_z')
+(O_H, O_F, O_FR, O_DTP, O_DPS, O_ZA, O_YA, O_FPS, O_FY, O_FZ) = range(len(OUTPUT_NAMES))
+
+
+def pack(p: PlantParams, d: DerivedConstants) -> np.ndarray:
+    """Pack parameters and derived constants into the flat vector the kernels take."""
+    v = np.zeros(N_PARAMS)
+    fr, it = p.friction, p.interaction
+    v[P_KZ], v[P_KTH], v[P_HL] = d.k_z, d.k_theta, d.tip_lever
+    v[P_MZ], v[P_ITH], v[P_CZ], v[P_CTH] = d.mass_z, d.inertia_theta, d.c_z, d.c_theta
+    v[P_MT], v[P_MP] = p.cantilever.tip_mass, d.m_p
+    v[P_HSET], v[P_DSET] = p.geometry.set_height, d.d_set
+    v[P_RT], v[P_RP] = p.tip.radius, p.particle.radius
+    v[P_HTP], v[P_ETP], v[P_RTP], v[P_A0] = it.hamaker_tp, d.e_tp, d.r_tp, \
+        it.interatomic_distance
+    v[P_S0], v[P_S1], v[P_VD], v[P_FV] = fr.bristle_stiffness, fr.bristle_damping, \
+        fr.damping_velocity, fr.viscous_damping
+    v[P_FC], v[P_FS], v[P_VS] = fr.coulomb_force, fr.static_force, fr.stribeck_velocity
+    v[P_EPS], v[P_RPS], v[P_WTP], v[P_WPS], v[P_ADH] = d.e_ps, d.r_ps, d.w_tp, d.w_ps, \
+        d.adhesion_ps
+    v[P_FRICTION_SIGN] = 1.0 if p.options.friction_sign == 'paper' else 0.0
+    v[P_SETPOINT_HEIGHT] = 1.0 if p.options.contact_height == 'setpoint' else 0.0
+    v[P_JKR_FEEDBACK] = 1.0 if p.options.jkr_feedback else 0.0
+    return v
+
+
+@njit(cache=True)
+def _contact(x: np.ndarray, yc: float, p: np.ndarray):
+    """Return (h, F, n_y, n_z, z_a, y_a, delta_ps) for state x at stage position yc."""
+    s = math.sin(x[THETA])
+    c = math.cos(x[THETA])
+    hl = p[P_HL]
+    y_a = yc - hl * s
+    z_a = p[P_HSET] + x[Z] + hl * (1.0 - c)
+    if p[P_SETPOINT_HEIGHT] != 0.0:
+        z_a = p[P_HSET]  # the paper's Eqs. 11-12 (item 2): height does not enter contact
+    dy = p[P_DSET] + x[YP] - y_a
+    delta_ps = 0.0
+    f = 0.0
+    dist = 1.0
+    h = 0.0
+    # Without feedback one pass; with it (item 10), a fixed-point solve for the particle
+    # sinking delta_ps into the substrate, which lowers the particle centre.
+    for _ in range(40 if p[P_JKR_FEEDBACK] != 0.0 else 1):
+        dz = p[P_RP] - delta_ps - z_a
+        dist = math.sqrt(dy * dy + dz * dz)
+        h = dist - (p[P_RT] + p[P_RP])
+        f = dmt_force(h, p[P_HTP], p[P_RTP], p[P_ETP], p[P_A0])
+        if p[P_JKR_FEEDBACK] == 0.0:
+            break
+        new = jkr_depth(p[P_ADH] - f * dz / dist, p[P_RPS], p[P_EPS], p[P_WPS])
+        if abs(new - delta_ps) < 1e-18:
+            delta_ps = new
+            break
+        delta_ps = new
+    dz = p[P_RP] - delta_ps - z_a
+    return h, f, dy / dist, dz / dist, z_a, y_a, delta_ps
+
+
+@njit(cache=True)
+def rhs(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float,
+        t0: float) -> np.ndarray:
+    """Time derivative of the state (see module docstring).
+
+    ``u`` [N] and the stage velocity ``vel`` [m/s] are held over the period that starts at
+    ``t0`` [s] with the stage at ``yc0`` [m].
+    """
+    yc = yc0 + vel * (t - t0)
+    h, f, ny, nz, z_a, y_a, dps = _contact(x, yc, p)
+    th, thd, zd, v, b = x[THETA], x[THETA_DOT], x[Z_DOT], x[YP_DOT], x[BP]
+    s = math.sin(th)
+    c = math.cos(th)
+    hl = p[P_HL]
+    q_th = f * hl * (ny * c - nz * s) - p[P_KTH] * th - p[P_CTH] * thd
+    coup = p[P_MT] * 0.5 * hl
+    q_z = -f * nz + u - p[P_KZ] * x[Z] - p[P_CZ] * zd - coup * c * thd * thd
+    m12 = coup * s
+    det = p[P_ITH] * p[P_MZ] - m12 * m12
+    thdd = (p[P_MZ] * q_th - m12 * q_z) / det
+    zdd = (p[P_ITH] * q_z - m12 * q_th) / det
+    fr = lugre_force(v, b, p[P_S0], p[P_S1], p[P_VD], p[P_FV], p[P_FC], p[P_FS], p[P_VS])
+    if p[P_FRICTION_SIGN] != 0.0:
+        fr = fr * np.sign(v)  # the paper's literal Eq. 15 (item 6)
+    out = np.empty(N_STATES)
+    out[THETA] = thd
+    out[YP] = v
+    out[Z] = zd
+    out[THETA_DOT] = thdd
+    out[YP_DOT] = (f * ny - fr) / p[P_MP]
+    out[BP] = bristle_rate(v, b, p[P_S0], p[P_FC], p[P_FS], p[P_VS])
+    out[Z_DOT] = zdd
+    return out
+
+
+@njit(cache=True)
+def interaction(x: np.ndarray, yc: float, p: np.ndarray) -> np.ndarray:
+    """Interaction outputs at state x, stage position yc; channels :data:`OUTPUT_NAMES`.
+
+    JKR depths are outputs (item 10): tip/particle under load F while in contact
+    (h < a0), else 0; particle/substrate under the load A_adh - F n_z (item 11).
+    """
+    h, f, ny, nz, z_a, y_a, dps = _contact(x, yc, p)
+    out = np.empty(len(OUTPUT_NAMES))
+    out[O_H] = h
+    out[O_F] = f
+    fr = lugre_force(x[YP_DOT], x[BP], p[P_S0], p[P_S1], p[P_VD], p[P_FV], p[P_FC],
+                     p[P_FS], p[P_VS])
+    out[O_FR] = fr
+    out[O_DTP] = jkr_depth(f, p[P_RTP], p[P_ETP], p[P_WTP]) if h < p[P_A0] else 0.0
+    load = p[P_ADH] - f * nz
+    out[O_DPS] = jkr_depth(load, p[P_RPS], p[P_EPS], p[P_WPS])
+    out[O_ZA] = z_a
+    out[O_YA] = y_a
+    out[O_FPS] = load
+    out[O_FY] = f * ny
+    out[O_FZ] = f * nz
+    return out
+
+
+@njit(cache=True)
+def jacobian(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float,
+             t0: float, scale: np.ndarray) -> np.ndarray:
+    """Forward-difference Jacobian d rhs / d x, steps relative to the state ``scale``."""
+    f0 = rhs(t, x, p, u, vel, yc0, t0)
+    jac = np.empty((N_STATES, N_STATES))
+    xp = x.copy()
+    for j in range(N_STATES):
+        step = 1.5e-8 * max(abs(x[j]), scale[j])
+        xp[j] = x[j] + step
+        step = xp[j] - x[j]
+        fj = rhs(t, xp, p, u, vel, yc0, t0)
+        for i in range(N_STATES):
+            jac[i, j] = (fj[i] - f0[i]) / step
+        xp[j] = x[j]
+    return jac

@@ -1,0 +1,132 @@
+"""The plant: owns the state and advances it one control period at a time (pure Python).
+
+:class:`Plant` is what the plant node wraps and what embedded runs and tests drive.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from afm_ros.model import dynamics, radau
+from afm_ros.model.derived import derive, DerivedConstants
+from afm_ros.model.params import PlantParams
+
+#: Typical magnitudes of the states (Jacobian steps; absolute tolerances scale with them).
+STATE_SCALE = np.array([1e-5, 1e-9, 1e-9, 10.0, 1e-4, 1e-14, 1e-4])
+
+
+class IntegrationError(RuntimeError):
+    """The integrator could not advance; the message names the time and the state."""
+
+
+@dataclass(frozen=True)
+class PeriodResult:
+    """What one control period produced.
+
+    ``state`` is x at the period's end (order of :data:`dynamics.STATE_NAMES`);
+    ``outputs`` the interaction outputs there (:data:`dynamics.OUTPUT_NAMES`);
+    ``log_t``/``log_x`` every accepted integrator step of the period (sub-period detail:
+    slips last nanoseconds); ``extremes`` min/max of separation, max particle speed and
+    max normal force over those steps.
+    """
+
+    t: float
+    state: np.ndarray
+    stage_position: float
+    outputs: np.ndarray
+    log_t: np.ndarray
+    log_x: np.ndarray
+    n_steps: int
+    n_rejected: int
+    n_rhs: int
+    extremes: dict
+
+
+class Plant:
+    """Stiff integration of the corrected paper model under zero-order-hold inputs.
+
+    Parameters
+    ----------
+    params : the validated plant parameters (:class:`PlantParams`).
+    t0 : start time [s]. The initial state is the rest state x = 0 with the stage at 0:
+        the apex at (0, h_set), the particle at rest at distance D_set (item 3).
+
+    """
+
+    def __init__(self, params: PlantParams, t0: float = 0.0) -> None:
+        self.params = params
+        self.derived: DerivedConstants = derive(params)
+        self.packed = dynamics.pack(params, self.derived)
+        it = params.integrator
+        self.rtol = it.rtol
+        # Absolute tolerances: lengths get the configured tolerance; the other states the
+        # same fraction of their typical magnitude.
+        self.atol = STATE_SCALE * (it.length_tolerance / STATE_SCALE[dynamics.YP])
+        self.max_steps = it.max_steps
+        self._log = np.empty((self.max_steps + 1, radau.LOG_COLUMNS))
+        self.t = t0
+        self.state = np.zeros(dynamics.N_STATES)
+        self.stage_position = 0.0
+        self._h = 1e-9
+
+    def outputs(self) -> np.ndarray:
+        """Interaction outputs at the current state (:data:`dynamics.OUTPUT_NAMES`)."""
+        return dynamics.interaction(self.state, self.stage_position, self.packed)
+
+    def advance(self, duration: float, force: float, stage_velocity: float) -> PeriodResult:
+        """Integrate over [t, t + duration] with ``force`` [N] and ``stage_velocity`` [m/s].
+
+        Raises
+        ------
+        IntegrationError
+            If a step fails; the message gives the time and state reached.
+        ValueError
+            For a non-finite input or a non-positive duration.
+
+        """
+        for name, value in (('force', force), ('stage_velocity', stage_velocity),
+                            ('duration', duration)):
+            if not np.isfinite(value):
+                raise ValueError(f'plant input {name} is not finite: {value!r}')
+        if duration <= 0.0:
+            raise ValueError(f'duration must be > 0, got {duration!r} s')
+        t1 = self.t + duration
+        status, t, x, h, n_acc, n_rej, n_rhs = radau.integrate_period(
+            self.t, t1, self.state, self._h, self.packed, float(force),
+            float(stage_velocity), self.stage_position, self.rtol, self.atol, STATE_SCALE,
+            self.max_steps, self._log)
+        if status != radau.OK:
+            reason = {radau.TOO_MANY_STEPS: f'more than {self.max_steps} steps',
+                      radau.STEP_TOO_SMALL: f'step size collapsed to {h:.3e} s',
+                      radau.NOT_FINITE: 'non-finite state'}[status]
+            state = ', '.join(f'{n}={v:.6e}' for n, v in zip(dynamics.STATE_NAMES, x))
+            raise IntegrationError(
+                f'integration failed at t={t:.9e} s in [{self.t:.9e}, {t1:.9e}] s '
+                f'({reason}); state: {state}')
+        log = self._log[:n_acc + 1]
+        yc0 = self.stage_position
+        self.t = t1
+        self.state = x
+        self.stage_position = yc0 + stage_velocity * duration
+        self._h = h
+        log_t = log[:, 0].copy()
+        log_x = log[:, 1:].copy()
+        return PeriodResult(
+            t=t1, state=x.copy(), stage_position=self.stage_position,
+            outputs=self.outputs(), log_t=log_t, log_x=log_x, n_steps=n_acc,
+            n_rejected=n_rej, n_rhs=n_rhs,
+            extremes=self._extremes(log_t, log_x, yc0, stage_velocity))
+
+    def _extremes(self, log_t: np.ndarray, log_x: np.ndarray, yc0: float,
+                  vel: float) -> dict:
+        t0 = log_t[0]
+        seps = np.empty(len(log_t))
+        forces = np.empty(len(log_t))
+        for i in range(len(log_t)):
+            out = dynamics.interaction(log_x[i], yc0 + vel * (log_t[i] - t0), self.packed)
+            seps[i] = out[dynamics.O_H]
+            forces[i] = out[dynamics.O_F]
+        return {'separation_min': float(seps.min()), 'separation_max': float(seps.max()),
+                'particle_velocity_max': float(np.abs(log_x[:, dynamics.YP_DOT]).max()),
+                'normal_force_max': float(forces.max())}

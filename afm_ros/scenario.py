@@ -1,0 +1,69 @@
+"""The scenario: stage-velocity and set-height profile in segments, and the control period.
+
+Pure Python. Segment i lasts ``segment_durations[i]`` [s] with the stage at
+``segment_velocities[i]`` [m/s] and the apex set height ``segment_set_heights[i]`` [m]
+(the paper: one constant-velocity push at h_set, approach included).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from afm_ros.params import param, ParameterError
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """Validated ``scenario`` group."""
+
+    control_period: float = param('s', 'positive', 'control period (zero-order hold)')
+    segment_names: tuple[str, ...] = param('', 'any', 'label of each segment')
+    segment_durations: tuple[float, ...] = param('s', 'positive', 'duration of each segment')
+    segment_velocities: tuple[float, ...] = param('m/s', 'any', 'stage velocity, y')
+    segment_set_heights: tuple[float, ...] = param('m', 'positive', 'apex set height')
+
+    def validate(self, prefix: str) -> None:
+        """Check segment lists have one length and segments are whole periods."""
+        n = len(self.segment_durations)
+        for name in ('segment_names', 'segment_velocities', 'segment_set_heights'):
+            if len(getattr(self, name)) != n:
+                raise ParameterError(
+                    f'{prefix}.{name}: has {len(getattr(self, name))} entries, '
+                    f'segment_durations has {n}')
+        for i, dur in enumerate(self.segment_durations):
+            ticks = dur / self.control_period
+            if abs(ticks - round(ticks)) > 1e-6 * max(1.0, ticks):
+                raise ParameterError(
+                    f'{prefix}.segment_durations[{i}]: {dur!r} s is not a whole number of '
+                    f'control periods ({self.control_period!r} s)')
+
+    @property
+    def ticks_per_segment(self) -> list[int]:
+        """Number of control periods in each segment."""
+        return [int(round(d / self.control_period)) for d in self.segment_durations]
+
+    @property
+    def n_ticks(self) -> int:
+        """Number of control periods in the scenario."""
+        return sum(self.ticks_per_segment)
+
+    @property
+    def duration(self) -> float:
+        """Scenario length [s]."""
+        return self.n_ticks * self.control_period
+
+    def tick_time_ns(self, k: int) -> int:
+        """Time of tick k in integer nanoseconds (the ROS/bag edge)."""
+        return int(round(k * self.control_period * 1e9))
+
+    def command(self, k: int) -> tuple[float, float, str]:
+        """(stage velocity [m/s], set height [m], segment name) held over period k."""
+        if k < 0:
+            raise ValueError(f'tick {k} is before the scenario start')
+        for i, ticks in enumerate(self.ticks_per_segment):
+            if k < ticks:
+                return (self.segment_velocities[i], self.segment_set_heights[i],
+                        self.segment_names[i])
+            k -= ticks
+        # After the last segment the stage stops and the height is held.
+        return 0.0, self.segment_set_heights[-1], 'stop'
+
