@@ -1,4 +1,5 @@
-"""rosbag2-compatible MCAP bags: schemas, writer, reader, recovery, CLI (no ROS imports).
+"""
+rosbag2-compatible MCAP bags: schemas, writer, reader, recovery, CLI (no ROS imports).
 
 Bytes in, bytes out: messages are CDR-serialized by the caller (``rclpy.serialization`` or
 a raw subscription), so this package runs in a plain Python process.

@@ -1,4 +1,5 @@
-"""``afm_bag``: inspect and recover bags.
+"""
+``afm_bag``: inspect and recover bags.
 
 ``afm_bag info PATH`` prints files, size, duration, topics with types and counts, and the
 stored run configuration, after a full checksum-validating pass. ``afm_bag recover IN OUT``
@@ -24,24 +25,34 @@ def _size(num: int) -> str:
     return f'{num} B'
 
 
-def format_info(info: BagInfo, show_config: bool = True) -> str:
-    """Return the ``info`` report of a bag as text."""
+def _seconds(ns: int) -> str:
+    sign = '-' if ns < 0 else ''
+    sec, nsec = divmod(abs(ns), 1_000_000_000)
+    return f'{sign}{sec}.{nsec:09d} s'
+
+
+def format_info(info: BagInfo, show_config: bool = True,
+                topics: list[str] | None = None) -> str:
+    """Return the ``info`` report of a bag as text (all topics, or only ``topics``)."""
+    shown = sorted(info.topics) if topics is None else topics
     lines = [
         f'Files:             {", ".join(str(f) for f in info.files)}',
         f'Bag size:          {_size(info.size_bytes)}',
         'Storage id:        mcap',
         f'ROS distro:        {info.ros_distro or "unknown"}',
         f'Compression:       {info.compression}',
-        f'Duration:          {info.duration_ns / 1e9:.9f} s',
-        f'Start:             {info.start_ns / 1e9:.9f} s ({info.start_ns} ns)',
-        f'End:               {info.end_ns / 1e9:.9f} s ({info.end_ns} ns)',
+        f'Duration:          {_seconds(info.duration_ns)}',
+        f'Start:             {_seconds(info.start_ns)} ({info.start_ns} ns)',
+        f'End:               {_seconds(info.end_ns)} ({info.end_ns} ns)',
         f'Messages:          {info.message_count}',
         'Topic information:',
     ]
-    width = max((len(t) for t in info.topics), default=0)
-    for name in sorted(info.topics):
+    width = max((len(t) for t in shown), default=0)
+    type_width = max((len(info.topics[t].type) for t in shown), default=0)
+    for name in shown:
         topic = info.topics[name]
-        lines.append(f'  {name:<{width}}  {topic.type}  count: {topic.message_count}')
+        lines.append(f'  {name:<{width}}  {topic.type:<{type_width}}  '
+                     f'count: {topic.message_count}')
     if show_config:
         if info.config_yaml is None:
             lines.append('Configuration:     none stored')
@@ -52,7 +63,12 @@ def format_info(info: BagInfo, show_config: bool = True) -> str:
 
 
 def _info(args: argparse.Namespace) -> int:
-    print(format_info(bag_info(args.path), show_config=not args.no_config))
+    info = bag_info(args.path)
+    unknown = [t for t in args.topics or [] if t not in info.topics]
+    if unknown:
+        raise BagError(f'unknown topic {", ".join(unknown)} in {args.path}; the bag has: '
+                       f'{", ".join(sorted(info.topics)) or "no topics"}')
+    print(format_info(info, show_config=not args.no_config, topics=args.topics))
     return 0
 
 
@@ -75,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest='command', required=True)
     info = sub.add_parser('info', help='topics, types, counts, duration, stored config')
     info.add_argument('path', help='bag folder or .mcap file')
+    info.add_argument('--topics', nargs='+', help='show only these topics')
     info.add_argument('--no-config', action='store_true', help='omit the configuration')
     info.set_defaults(func=_info)
     rec = sub.add_parser('recover', help='write a finalized copy of an unfinished bag')

@@ -1,4 +1,5 @@
-"""Read rosbag2 MCAP bags: a bag folder (with ``metadata.yaml``) or a bare ``.mcap`` file.
+"""
+Read rosbag2 MCAP bags: a bag folder (with ``metadata.yaml``) or a bare ``.mcap`` file.
 
 Messages come back as CDR bytes with their topic, type and times (integer nanoseconds), in
 ``log_time`` order. Every failure is a :class:`~afm_ros.bag.BagError` naming the path and
@@ -80,11 +81,20 @@ def _metadata_yaml(folder: Path) -> dict[str, Any] | None:
         if not isinstance(info, dict):
             raise TypeError('not a mapping')
     except (yaml.YAMLError, UnicodeDecodeError, KeyError, TypeError) as exc:
-        raise BagError(f'{meta} is not a rosbag2 metadata file ({exc})') from None
+        raise BagError(f'{meta} is not a rosbag2 metadata file ({_problem(exc)})') from None
     storage = info.get('storage_identifier')
     if storage != 'mcap':
         raise BagError(f'{folder} uses storage {storage!r}; only mcap bags are supported')
     return info
+
+
+def _problem(exc: Exception) -> str:
+    """Return a one-line description of a parse error."""
+    if isinstance(exc, yaml.MarkedYAMLError) and exc.problem_mark is not None:
+        return f'{exc.problem} at line {exc.problem_mark.line + 1}'
+    if isinstance(exc, KeyError):
+        return f'no key {exc}'
+    return ' '.join(str(exc).split())
 
 
 def mcap_files(path: str | Path) -> list[Path]:
@@ -193,6 +203,18 @@ def topics(path: str | Path) -> dict[str, str]:
     return result
 
 
+def time_range(path: str | Path) -> tuple[int, int]:
+    """Return ``(first, last)`` message ``log_time`` of a bag in ns (``(0, 0)`` if empty)."""
+    firsts, lasts = [], []
+    for file in mcap_files(path):
+        mcap = _McapFile(file)
+        for index in mcap.summary.chunk_indexes:
+            firsts.append(index.message_start_time)
+            lasts.append(index.message_end_time)
+        mcap.close()
+    return (min(firsts), max(lasts)) if firsts else (0, 0)
+
+
 def _check_topics(wanted: Iterable[str] | None, known: dict[str, str], path: Path) -> None:
     if wanted is None:
         return
@@ -204,7 +226,8 @@ def _check_topics(wanted: Iterable[str] | None, known: dict[str, str], path: Pat
 
 def read_messages(path: str | Path,
                   topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-    """Yield the messages of a bag in ``log_time`` order, optionally only some ``topics``.
+    """
+    Yield the messages of a bag in ``log_time`` order, optionally only some ``topics``.
 
     Unknown topics raise before the first message; a corrupt chunk raises when reached.
     """
@@ -278,7 +301,8 @@ def read_config(path: str | Path) -> dict[str, Any]:
 
 
 def bag_info(path: str | Path) -> BagInfo:
-    """Scan a whole bag, checking every checksum, and summarize it.
+    """
+    Scan a whole bag, checking every checksum, and summarize it.
 
     Counts come from the messages themselves; for a bag folder they must agree with
     ``metadata.yaml``.

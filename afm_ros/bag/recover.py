@@ -1,4 +1,5 @@
-"""Make a finalized bag from an unfinished one (a recorder killed, a file cut short).
+"""
+Make a finalized bag from an unfinished one (a recorder killed, a file cut short).
 
 An unfinished MCAP has no summary and no footer, and its last chunk may be cut. This module
 walks the records from the start, using each record's length prefix to frame it, keeps
@@ -126,7 +127,8 @@ def _check_magic(files: list[Path]) -> None:
 
 def recover(source: str | Path, output: str | Path,
             compression: str = 'none') -> RecoveryReport:
-    """Write a complete bag folder ``output`` from what is readable in ``source``.
+    """
+    Write a complete bag folder ``output`` from what is readable in ``source``.
 
     ``source`` is a bag folder (finished or not) or a bare ``.mcap``; ``output`` must not
     exist. Schemas are copied from the input, so the types need not be installed.

@@ -1,4 +1,5 @@
-"""Message definitions for MCAP schemas, as rosbag2 writes them (no ROS imports).
+"""
+Message definitions for MCAP schemas, as rosbag2 writes them (no ROS imports).
 
 rosbag2's MCAP storage stores, per message type, one ``ros2msg`` schema whose text is the
 root ``.msg`` file verbatim followed by every nested definition once, depth first, the
@@ -29,7 +30,8 @@ _TYPE_NAME = re.compile(r'^([A-Za-z][A-Za-z0-9_]*)/(?:msg/)?([A-Za-z][A-Za-z0-9_
 
 
 def prefixes() -> list[Path]:
-    """Return the install prefixes searched for ``share/<pkg>/msg``.
+    """
+    Return the install prefixes searched for ``share/<pkg>/msg``.
 
     ``AMENT_PREFIX_PATH`` first (as ament_index does), then this interpreter's prefix, where
     the ROS wheels from PyPI install their ``share`` tree.
@@ -70,7 +72,8 @@ def msg_text(msgtype: str) -> str:
 
 
 def dependencies(text: str, package: str) -> list[str]:
-    """Return the nested types used by the fields of a ``.msg`` text, as sorted ``pkg/Type``.
+    """
+    Return the nested types used by the fields of a ``.msg`` text, as sorted ``pkg/Type``.
 
     A type without a package refers to the package of the message itself (``.msg``
     convention); constants have primitive types and so never add a dependency.
@@ -93,7 +96,8 @@ def dependencies(text: str, package: str) -> list[str]:
 
 
 def full_text(msgtype: str) -> str:
-    """Return the complete ``ros2msg`` schema text of ``msgtype`` (root and all nested).
+    """
+    Return the complete ``ros2msg`` schema text of ``msgtype`` (root and all nested).
 
     The layout follows rosbag2's message definition cache: the root text, then for each
     dependency not yet emitted a newline, the separator line, ``MSG: pkg/Type`` and its

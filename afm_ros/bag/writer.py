@@ -1,4 +1,5 @@
-"""Write a rosbag2-compatible MCAP bag folder (what ``ros2 bag record -s mcap`` writes).
+"""
+Write a rosbag2-compatible MCAP bag folder (what ``ros2 bag record -s mcap`` writes).
 
 Layout: ``<name>/<name>_0.mcap`` and, written on :meth:`BagWriter.close`, ``<name>/
 metadata.yaml`` (``rosbag2_bagfile_information`` version 9). Inside the MCAP: profile
@@ -95,7 +96,8 @@ class _Topic:
 
 
 class BagWriter:
-    """Write one bag folder; use as a context manager or call :meth:`close`.
+    """
+    Write one bag folder; use as a context manager or call :meth:`close`.
 
     :param path: the bag folder to create (must not exist, or be an empty folder); the
         MCAP file is ``<path>/<name>_0.mcap`` with ``name`` the folder's name.
@@ -162,7 +164,8 @@ class BagWriter:
     def add_topic(self, name: str, msgtype: str,
                   offered_qos: Sequence[Mapping[str, Any]] = (), *,
                   definition: str | None = None, type_hash: str | None = None) -> None:
-        """Register a topic; its schema is written once per type.
+        """
+        Register a topic; its schema is written once per type.
 
         :param offered_qos: the publishers' QoS profiles in :func:`qos_dict` form.
         :param definition: full ``ros2msg`` text; default: built from the installed ``.msg``.
@@ -216,7 +219,8 @@ class BagWriter:
         self._pending_messages = 0
 
     def flush_if_due(self) -> bool:
-        """Flush when the open chunk is older than ``max_chunk_age``; return whether it did.
+        """
+        Flush when the open chunk is older than ``max_chunk_age``; return whether it did.
 
         Call it periodically (the recorder does, from a timer) so that a slow topic does not
         keep messages in memory.
