@@ -1,0 +1,30 @@
+"""
+Suite-wide setup: import ``afm_ros`` from this checkout, find the ROS packages.
+
+ROS tests use the helpers in ``rosutil`` (``ros_test_env``, ``running``, ``executable``),
+also available here as the ``ros_env`` fixture.
+"""
+
+import os
+from pathlib import Path
+import sys
+
+import pytest
+
+TEST_DIR = Path(__file__).resolve().parent
+for _path in (TEST_DIR.parent, TEST_DIR):
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
+
+import rosutil  # noqa: E402  (needs the sys.path entries above)
+
+# ament_index_python (and so rclpy's message lookups) reads AMENT_PREFIX_PATH; the wheels'
+# packages are registered in the venv prefix and this package in install/afm_ros. A plain
+# `pytest` in a shell that never sourced scripts/env.sh still finds both.
+os.environ['AMENT_PREFIX_PATH'] = rosutil.ament_prefix_path(os.environ.get('AMENT_PREFIX_PATH'))
+
+
+@pytest.fixture
+def ros_env():
+    """Return :func:`rosutil.ros_test_env`: call it with the test's own ROS domain id."""
+    return rosutil.ros_test_env

@@ -1,0 +1,163 @@
+"""
+Helpers for tests that start real ROS 2 processes.
+
+Every ROS test runs its processes with :func:`ros_test_env` (its own ``ROS_DOMAIN_ID``,
+discovery limited to localhost, this checkout on the paths) and starts them with
+:func:`running`, which stops the whole process group on exit, also when the test fails:
+
+    env = ros_test_env(42)
+    with running([str(executable('plant_node'))], env, stdout=log) as proc:
+        ...
+
+Pure standard library: importable without rclpy.
+"""
+
+from collections.abc import Callable, Iterator, Mapping, Sequence
+import contextlib
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Any
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+INSTALL_PREFIX = REPO_ROOT / 'install' / 'afm_ros'
+EXECUTABLE_DIR = INSTALL_PREFIX / 'lib' / 'afm_ros'
+# The ROS 2 wheels install share/ament_index/... into the environment's prefix.
+VENV_PREFIX = Path(sys.prefix)
+# DDS domain ids that map to valid ports on Linux (REP 2003 / ROS 2 domain id docs).
+MAX_DOMAIN_ID = 232
+
+
+def _prepend(value: str | None, *entries: Path) -> str:
+    """Return ``value`` (a path list) with ``entries`` first, each once."""
+    first = [str(entry) for entry in entries]
+    rest = [item for item in (value or '').split(os.pathsep) if item and item not in first]
+    return os.pathsep.join(first + rest)
+
+
+def ament_prefix_path(current: str | None = None) -> str:
+    """Return an AMENT_PREFIX_PATH with this package's install prefix and the venv first."""
+    return _prepend(current, INSTALL_PREFIX, VENV_PREFIX)
+
+
+def python_path(current: str | None = None) -> str:
+    """
+    Return a PYTHONPATH that imports ``afm_ros`` from this checkout.
+
+    The repo root comes first; colcon's symlink-install build directory (which holds the
+    package's egg-info, needed by the installed entry scripts) and install site-packages
+    follow when they exist, as ``source install/setup.bash`` would add them.
+    """
+    py = f'python{sys.version_info[0]}.{sys.version_info[1]}'
+    colcon = [REPO_ROOT / 'build' / 'afm_ros', INSTALL_PREFIX / 'lib' / py / 'site-packages']
+    return _prepend(current, REPO_ROOT, *[path for path in colcon if path.is_dir()])
+
+
+def ros_test_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """
+    Return an environment for the ROS processes of one test.
+
+    A copy of ``base`` (default ``os.environ``) with ``ROS_DOMAIN_ID`` set to
+    ``domain_id``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (so parallel test runs and
+    other processes on the machine never see each other's topics), ``AMENT_PREFIX_PATH``
+    and ``PYTHONPATH`` pointing at this checkout and the venv, the Fast DDS RMW, and
+    unbuffered Python output (so logs of a killed process are complete).
+    """
+    if isinstance(domain_id, bool) or not isinstance(domain_id, int):
+        raise TypeError(f'domain_id must be an int, got {domain_id!r}')
+    if not 0 <= domain_id <= MAX_DOMAIN_ID:
+        raise ValueError(f'domain_id must be in [0, {MAX_DOMAIN_ID}], got {domain_id}')
+    env = dict(os.environ if base is None else base)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    # The deprecated switch would override the range above (and warns) if a shell left it.
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    env.pop('ROS_STATIC_PEERS', None)
+    env['AMENT_PREFIX_PATH'] = ament_prefix_path(env.get('AMENT_PREFIX_PATH'))
+    env['PYTHONPATH'] = python_path(env.get('PYTHONPATH'))
+    env['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
+    env['PYTHONUNBUFFERED'] = '1'
+    env['RCUTILS_COLORIZED_OUTPUT'] = '0'
+    return env
+
+
+def executable(name: str) -> Path:
+    """Return the colcon-installed executable ``name``; AssertionError if it is missing."""
+    path = EXECUTABLE_DIR / name
+    assert os.access(path, os.X_OK), (
+        f'{path} is missing or not executable; run `bash scripts/setup.sh` (colcon build)')
+    return path
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # the id now belongs to another user's group: not ours
+        return False
+    return True
+
+
+def _signal_group(pgid: int, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, sig)
+
+
+def stop_process_group(proc: subprocess.Popen, timeout: float = 10.0) -> int | None:
+    """
+    Stop ``proc`` and every process in its group; return its exit code.
+
+    SIGINT first (rclpy turns it into KeyboardInterrupt and shuts down cleanly; SIGTERM
+    does not), then SIGKILL for whatever is still alive after ``timeout`` seconds. The
+    group is signalled even if the leader already exited, so that children it left
+    behind are stopped too. ``proc`` must have been started with ``start_new_session``.
+    """
+    pgid = proc.pid
+    deadline = time.monotonic() + timeout
+    _signal_group(pgid, signal.SIGINT)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+    while _group_alive(pgid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if proc.poll() is None or _group_alive(pgid):
+        _signal_group(pgid, signal.SIGKILL)
+    # After SIGKILL the leader dies at once; the wait only reaps it.
+    proc.wait(timeout=30.0)
+    return proc.returncode
+
+
+@contextlib.contextmanager
+def running(cmd: Sequence[str | os.PathLike], env: Mapping[str, str], *,
+            stop_timeout: float = 10.0, **popen_kwargs: Any) -> Iterator[subprocess.Popen]:
+    """
+    Run ``cmd`` for the duration of a ``with`` block, in its own process group.
+
+    On leaving the block, normally or by an exception, the group gets SIGINT, then SIGKILL
+    after ``stop_timeout`` seconds (:func:`stop_process_group`); ``proc.returncode`` then
+    tells how it ended. Extra keyword arguments go to :class:`subprocess.Popen`. Send the
+    output of a chatty process to a file, not to ``subprocess.PIPE``, which nobody drains
+    while the block runs.
+    """
+    if 'start_new_session' in popen_kwargs or 'process_group' in popen_kwargs:
+        raise TypeError('running() always starts the process in a new session')
+    popen_kwargs.setdefault('stdin', subprocess.DEVNULL)
+    proc = subprocess.Popen([os.fspath(part) for part in cmd], env=dict(env),
+                            start_new_session=True, **popen_kwargs)
+    try:
+        yield proc
+    finally:
+        stop_process_group(proc, stop_timeout)
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float, interval: float = 0.05,
+               what: str = 'condition') -> None:
+    """Poll ``predicate`` until it is true; AssertionError naming ``what`` after ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
+        time.sleep(interval)

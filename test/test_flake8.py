@@ -1,0 +1,32 @@
+"""
+ament_flake8, as ``colcon test`` runs it on a ROS 2 install (skipped without ament_lint).
+
+One addition to ament's own configuration: ``application-import-names = afm_ros``, so that
+flake8-import-order's 'google' style expects this package's imports in a group after the
+third-party ones (the layout ruff's isort settings in pyproject.toml enforce).
+"""
+
+import configparser
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+TARGETS = ('afm_ros', 'test', 'benchmarks', 'setup.py')
+
+
+@pytest.mark.flake8
+@pytest.mark.linter
+def test_flake8(tmp_path):
+    ament_flake8 = pytest.importorskip('ament_flake8.main', reason='needs ament_flake8 (ROS 2)')
+    ament_ini = Path(ament_flake8.__file__).parent / 'configuration' / 'ament_flake8.ini'
+    config = configparser.ConfigParser()
+    config.read(ament_ini, encoding='utf-8')
+    config['flake8']['application-import-names'] = 'afm_ros'
+    ini = tmp_path / 'flake8.ini'
+    with ini.open('w', encoding='utf-8') as stream:
+        config.write(stream)
+    targets = [str(REPO_ROOT / name) for name in TARGETS if (REPO_ROOT / name).exists()]
+    rc, errors = ament_flake8.main_with_errors(argv=['--config', str(ini), *targets])
+    assert rc == 0, (
+        f'Found {len(errors)} code style errors / warnings:\n' + '\n'.join(errors))

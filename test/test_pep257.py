@@ -1,0 +1,17 @@
+"""ament_pep257, as ``colcon test`` runs it on a ROS 2 install (skipped without ament_lint)."""
+
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+TARGETS = ('afm_ros', 'test', 'benchmarks', 'setup.py')
+
+
+@pytest.mark.linter
+@pytest.mark.pep257
+def test_pep257():
+    ament_pep257 = pytest.importorskip('ament_pep257.main', reason='needs ament_pep257 (ROS 2)')
+    targets = [str(REPO_ROOT / name) for name in TARGETS if (REPO_ROOT / name).exists()]
+    rc = ament_pep257.main(argv=targets)
+    assert rc == 0, 'Found code style errors / warnings'
