@@ -31,6 +31,8 @@ class WorkcellParams:
 
     watchdog_timeout: float = param('s', 'positive', 'wall-clock wait for an expected message')
     startup_timeout: float = param('s', 'positive', 'wall-clock wait for peers to connect')
+    record: bool = param('', 'any', 'wait for a recorder on every topic before the first '
+                         'message (the launcher sets it when it records)')
     substep_stride: int = param('1', 'positive', 'publish every n-th integrator step on '
                                 '/particle_pose (sub-period detail); 1: every step')
 

@@ -64,7 +64,7 @@ def run_embedded(config: WorkcellConfig, controller: Controller | None = None,
     start = time.perf_counter()
     last_velocity = 0.0
     for k in range(n_ticks + 1):
-        t_k = k * sc.control_period
+        t_k = sc.tick_time_ns(k) * 1e-9  # exactly what the nodes see in a stamp
         velocity, height, _ = sc.command(k)
         rec.t.append(t_k)
         rec.state.append(plant.state.copy())

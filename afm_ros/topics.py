@@ -79,8 +79,8 @@ CHANNELS: dict[str, tuple[tuple[str, str], ...]] = {
     '/interaction': (
         ('separation', 'm'), ('normal_force', 'N'), ('friction_force', 'N'),
         ('jkr_depth_tp', 'm'), ('jkr_depth_ps', 'm'), ('apex_height', 'm'),
-        ('apex_y', 'm'), ('substrate_load', 'N'),
-        ('separation_min', 'm'), ('separation_max', 'm'),
+        ('apex_y', 'm'), ('substrate_load', 'N'), ('push_force_y', 'N'),
+        ('push_force_z', 'N'), ('separation_min', 'm'), ('separation_max', 'm'),
         ('particle_velocity_max', 'm/s'), ('normal_force_max', 'N'),
     ),
 }

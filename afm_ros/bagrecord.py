@@ -1,0 +1,83 @@
+"""Decode a recorded workcell bag back into a :class:`~afm_ros.embedded.RunRecord`.
+
+ROS layer (it deserializes CDR with rclpy and the message packages); used by the
+launcher's summary, the re-simulation check and the report.
+"""
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rclpy.serialization import deserialize_message
+
+from afm_ros.bag.reader import read_config, read_messages
+from afm_ros.embedded import RunRecord
+from afm_ros.model import dynamics
+from afm_ros.nodes.common import stamp_ns
+
+_TOPICS = ('/tip_state', '/particle_state', '/interaction', '/piezo_force',
+           '/stage_velocity', '/height_setpoint', '/particle_pose',
+           '/controller/diagnostics')
+
+
+def message_class(type_name: str) -> type:
+    """The Python class of rosidl type ``pkg/msg/Type``."""
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def decode(path: str | Path, topics: tuple[str, ...] | None = None):
+    """Yield (topic, message, log_time_ns) for the bag's messages, deserialized."""
+    types: dict[str, Any] = {}
+    for msg in read_messages(path, topics):
+        cls = types.get(msg.type)
+        if cls is None:
+            cls = types[msg.type] = message_class(msg.type)
+        yield msg.topic, deserialize_message(msg.data, cls), msg.log_time_ns
+
+
+def record_from_bag(path: str | Path) -> tuple[RunRecord, dict[str, Any]]:
+    """Rebuild the per-tick history (and return the stored configuration) of a bag."""
+    from afm_ros.bag.reader import topics as bag_topics
+    present = tuple(t for t in _TOPICS if t in bag_topics(path))
+    by_tick: dict[str, dict[int, Any]] = {t: {} for t in present}
+    poses: list[tuple[int, float]] = []
+    for topic, msg, _ in decode(path, present):
+        t_ns = stamp_ns(msg.header.stamp)
+        if topic == '/particle_pose':
+            poses.append((t_ns, msg.pose.position.y))
+        else:
+            by_tick[topic][t_ns] = msg
+    ticks = sorted(by_tick['/tip_state'])
+    rec = RunRecord()
+    for t_ns in ticks:
+        tip = by_tick['/tip_state'][t_ns]
+        part = by_tick['/particle_state'][t_ns]
+        x = np.empty(dynamics.N_STATES)
+        x[dynamics.THETA], x[dynamics.Z] = tip.position[0], tip.position[1]
+        x[dynamics.THETA_DOT], x[dynamics.Z_DOT] = tip.velocity[0], tip.velocity[1]
+        x[dynamics.YP], x[dynamics.BP] = part.position[0], part.position[1]
+        x[dynamics.YP_DOT] = part.velocity[0]
+        rec.t.append(t_ns * 1e-9)
+        rec.state.append(x)
+        rec.stage_position.append(tip.position[2])
+        inter = by_tick.get('/interaction', {}).get(t_ns)
+        rec.outputs.append(np.array(inter.position[:len(dynamics.OUTPUT_NAMES)])
+                           if inter is not None else np.full(len(dynamics.OUTPUT_NAMES),
+                                                             np.nan))
+        sp = by_tick.get('/height_setpoint', {}).get(t_ns)
+        rec.set_height.append(sp.point.z if sp is not None else np.nan)
+        force = by_tick.get('/piezo_force', {}).get(t_ns)
+        rec.force.append(force.wrench.force.z if force is not None else np.nan)
+        vel = by_tick.get('/stage_velocity', {}).get(t_ns)
+        rec.stage_velocity.append(vel.twist.linear.y if vel is not None else np.nan)
+        diag = by_tick.get('/controller/diagnostics', {}).get(t_ns)
+        if diag is not None:
+            rec.diagnostics.append(dict(zip(diag.name, diag.position)))
+    if poses:
+        poses.sort()
+        rec.substep_t = [np.array([p[0] * 1e-9 for p in poses])]
+        rec.substep_x = [np.array([p[1] for p in poses])]
+    return rec, read_config(path)

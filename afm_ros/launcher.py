@@ -1,0 +1,271 @@
+"""workcell: start the nodes as separate processes, run one scenario, stop, summarize.
+
+A Python launcher (ROS launch files need ``launch``, which users may lack): validates the
+configuration before anything starts, isolates the run (``--domain-id``, discovery on
+localhost), starts the recorder first and the nodes each in its own process group, shows
+progress in simulated time, stops every node with SIGINT (escalating to SIGKILL), exits
+non-zero naming the node that failed, and prints a summary read back from the bag.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+from pathlib import Path
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import yaml
+
+import afm_ros
+from afm_ros.config import default_config_path, from_parameters, read_parameters_file
+from afm_ros.control.registry import available
+from afm_ros.params import ParameterError
+
+NODES = ('trajectory_node', 'controller_node', 'plant_node')
+STOP_TIMEOUT = 10.0
+
+
+def executable(name: str) -> list[str]:
+    """Command of node ``name``: the installed ``lib/afm_ros/<name>``, else ``-m``."""
+    here = Path(sys.argv[0]).resolve().parent
+    for folder in (here, Path(sys.prefix) / 'lib' / 'afm_ros'):
+        candidate = folder / name
+        if candidate.is_file() and os.access(candidate, os.X_OK) and folder.name == 'afm_ros':
+            return [str(candidate)]
+    module = {'recorder_node': 'recorder_node', 'player_node': 'player_node'}.get(name, name)
+    return [sys.executable, '-m', f'afm_ros.nodes.{module}']
+
+
+def run_environment(domain_id: int | None) -> dict[str, str]:
+    """Environment of the nodes: own domain, localhost discovery, ament index set."""
+    env = dict(os.environ)
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    prefixes = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        prefixes.append(sys.prefix)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(prefixes)
+    source_root = str(Path(afm_ros.__file__).resolve().parent.parent)
+    env['PYTHONPATH'] = os.pathsep.join(
+        [source_root] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+class Process:
+    """One node process in its own process group, its output teed to a log file."""
+
+    def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_dir: Path,
+                 lines: queue.Queue | None = None) -> None:
+        self.name = name
+        self.log_path = log_dir / f'{name}.log'
+        self._log = open(self.log_path, 'w')
+        self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     start_new_session=True, text=True, bufsize=1)
+        self._thread = threading.Thread(target=self._pump, args=(lines,), daemon=True)
+        self._thread.start()
+
+    def _pump(self, lines: queue.Queue | None) -> None:
+        for line in self.proc.stdout:
+            self._log.write(line)
+            self._log.flush()
+            if lines is not None:
+                lines.put((self.name, line.rstrip('\n')))
+
+    def poll(self) -> int | None:
+        return self.proc.poll()
+
+    def stop(self, timeout: float = STOP_TIMEOUT) -> int:
+        """SIGINT the group, then SIGKILL after ``timeout``; return the exit code."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGINT)
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+            except ProcessLookupError:
+                pass
+        self._thread.join(timeout=2.0)
+        self._log.close()
+        return self.proc.returncode
+
+    def tail(self, n: int = 5) -> str:
+        try:
+            return '\n'.join(self.log_path.read_text().splitlines()[-n:])
+        except OSError:
+            return ''
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog='workcell', description='Run one afm_ros scenario through the workcell.')
+    parser.add_argument('--params', type=Path, default=None,
+                        help='ROS parameters file (default: the shipped config/default.yaml)')
+    parser.add_argument('--controller', default=None,
+                        help=f'controller by name (default: controller.name); one of '
+                        f'{", ".join(available())}')
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help='ROS_DOMAIN_ID of the run (default: the environment\'s)')
+    parser.add_argument('--bag-dir', type=Path, default=Path('bags'),
+                        help='folder receiving the run\'s bag (default: bags/)')
+    parser.add_argument('--name', default=None, help='run name (default: run_<time>)')
+    parser.add_argument('--no-record', action='store_true', help='do not record a bag')
+    parser.add_argument('--compression', choices=('none', 'zstd'), default='none')
+    parser.add_argument('--quiet', action='store_true', help='no progress lines')
+    return parser.parse_args(argv)
+
+
+def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path]:
+    """Validate the configuration with the launcher's overrides; return it and its path."""
+    path = opts.params or default_config_path()
+    raw = read_parameters_file(path)
+    if opts.controller is not None:
+        if opts.controller not in available():
+            raise ParameterError(f'unknown controller {opts.controller!r}; available: '
+                                 f'{", ".join(available())}')
+        raw.setdefault('controller', {})['name'] = opts.controller
+    raw.setdefault('workcell', {})['record'] = not opts.no_record
+    from_parameters(raw)
+    return raw, path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run afm_ros workcell``; returns the exit code."""
+    opts = parse_args(argv)
+    try:
+        raw, source = prepare(opts)
+    except (ParameterError, FileNotFoundError) as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    name = opts.name or datetime.datetime.now().strftime('run_%Y%m%d_%H%M%S')
+    bag = opts.bag_dir / name
+    if bag.exists():
+        print(f'error: {bag} exists; choose another --name', file=sys.stderr)
+        return 2
+    opts.bag_dir.mkdir(parents=True, exist_ok=True)
+    log_dir = opts.bag_dir / f'{name}.logs'
+    log_dir.mkdir(exist_ok=True)
+    params_file = log_dir / 'params.yaml'
+    params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}, sort_keys=False))
+    env = run_environment(opts.domain_id)
+    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    lines: queue.Queue = queue.Queue()
+    procs: dict[str, Process] = {}
+    start = started = time.monotonic()
+    code = 0
+    failed: list[str] = []
+    interrupted = False
+    try:
+        if not opts.no_record:
+            run_config = {'afm_ros_version': afm_ros.__version__,
+                          'controller': raw['controller']['name'],
+                          'source_parameters_file': str(source),
+                          'command': ['workcell'] + (argv if argv is not None else sys.argv[1:]),
+                          'parameters': {'/**': {'ros__parameters': raw}}}
+            config_file = log_dir / 'run_config.yaml'
+            config_file.write_text(yaml.safe_dump(run_config, sort_keys=False))
+            procs['recorder_node'] = Process(
+                'recorder_node', executable('recorder_node') + [
+                    '--output', str(bag), '--config', str(config_file),
+                    '--compression', opts.compression] + ros_args, env, log_dir, lines)
+            _wait_line(procs['recorder_node'], lines, 'recorder ready', 60.0)
+        started = time.monotonic()
+        for node in NODES:
+            procs[node] = Process(node, executable(node) + ros_args, env, log_dir, lines)
+        code, failed = _monitor(procs, lines, opts.quiet)
+    except KeyboardInterrupt:
+        interrupted = True
+        code = 130
+    except RuntimeError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        code = 1
+    finally:
+        for node in list(NODES) + ['recorder_node']:
+            if node in procs:
+                rc = procs[node].stop()
+                if rc not in (0, None, -signal.SIGINT) and node not in failed and \
+                        not interrupted:
+                    failed.append(node)
+                    code = code or 1
+    wall = time.monotonic() - start
+    for node in failed:
+        proc = procs[node]
+        print(f'error: {node} failed (exit code {proc.proc.returncode}); last lines of '
+              f'{proc.log_path}:\n{proc.tail()}', file=sys.stderr)
+    _summary(bag if not opts.no_record else None, log_dir, wall,
+             time.monotonic() - started if procs else 0.0)
+    return code
+
+
+def _wait_line(proc: Process, lines: queue.Queue, text: str, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f'{proc.name} exited with code {proc.poll()} before it was '
+                               f'ready; see {proc.log_path}')
+        try:
+            name, line = lines.get(timeout=0.1)
+        except queue.Empty:
+            continue
+        if name == proc.name and text in line:
+            return
+    raise RuntimeError(f'{proc.name} not ready within {timeout} s; see {proc.log_path}')
+
+
+def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool
+             ) -> tuple[int, list[str]]:
+    """Wait for the plant to finish; a node that exits first fails the run."""
+    shown = -1
+    while True:
+        try:
+            name, line = lines.get(timeout=0.1)
+            if name == 'plant_node' and line.startswith('progress ') and not quiet:
+                _, now, end = line.split()
+                pct = int(100 * int(now) / max(int(end), 1))
+                if pct // 10 > shown:
+                    shown = pct // 10
+                    print(f'  t = {int(now) * 1e-3:8.1f} us of {int(end) * 1e-3:.1f} us '
+                          f'({pct:3d} %)', flush=True)
+        except queue.Empty:
+            pass
+        plant_rc = procs['plant_node'].poll()
+        if plant_rc is not None:
+            return (0, []) if plant_rc == 0 else (1, ['plant_node'])
+        for node, proc in procs.items():
+            rc = proc.poll()
+            if rc is not None and node != 'plant_node':
+                return 1, [node]
+
+
+def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float) -> None:
+    print(f'wall time: {wall:.2f} s (nodes running {run_wall:.2f} s)')
+    print(f'logs: {log_dir}')
+    if bag is None or not bag.exists():
+        return
+    print(f'bag: {bag}')
+    try:
+        from afm_ros.bagrecord import record_from_bag
+        from afm_ros.config import from_parameters as parse
+        from afm_ros.metrics import summary_metrics
+        record, stored = record_from_bag(bag)
+        config = parse(stored['parameters']['/**']['ros__parameters'])
+        metrics = summary_metrics(record, config)
+    except Exception as exc:  # the run is over; a summary failure must not hide the bag
+        print(f'summary unavailable: {exc}')
+        return
+    for key, value in metrics.items():
+        print(f'  {key:24s} {value:.6g}' if isinstance(value, float)
+              else f'  {key:24s} {value}')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,180 @@
+"""What every workcell node shares: config from ROS parameters, stamps, message conversion.
+
+The only place where plant/controller values meet message fields (the edge). Channel
+names and orders come from :mod:`afm_ros.topics`.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Callable, Sequence
+
+from builtin_interfaces.msg import Time
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from afm_ros.config import from_parameters, WorkcellConfig, WorkcellParams
+from afm_ros.model import dynamics
+from afm_ros.model.friction import bristle_rate
+from afm_ros.params import ParameterError, unflatten
+from afm_ros.topics import CHANNELS, FRAME_ID
+
+#: Exit codes of the nodes (the launcher names them in its summary).
+EXIT_OK, EXIT_CONFIG, EXIT_WATCHDOG, EXIT_BAD_INPUT, EXIT_FAILURE = 0, 2, 3, 4, 5
+
+
+#: Parameters rclpy declares on every node; not part of the afm_ros schema.
+RCLPY_BUILTIN_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
+
+
+class NodeExit(Exception):
+    """Raised inside a node to stop with an exit code and a message."""
+
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def make_node(name: str) -> Node:
+    """Create a node that receives every parameter of the parameters file."""
+    return Node(name, allow_undeclared_parameters=True,
+                automatically_declare_parameters_from_overrides=True)
+
+
+def node_config(node: Node) -> WorkcellConfig:
+    """Validate the node's parameters as one workcell configuration.
+
+    rclpy would silently ignore a misspelled key; here every key must belong to the
+    schema (afm_ros.config), so a typo stops the node with a message naming it.
+    """
+    flat = {name: p.value for name, p in node.get_parameters_by_prefix('').items()
+            if name not in RCLPY_BUILTIN_PARAMETERS and not name.startswith('qos_overrides.')}
+    if not flat:
+        raise NodeExit(EXIT_CONFIG, 'no parameters given: start the node with '
+                       '--ros-args --params-file <afm_ros config>.yaml')
+    nested = unflatten({k: list(v) if isinstance(v, (list, tuple)) or
+                        type(v).__name__ == 'array' else v for k, v in flat.items()})
+    try:
+        return from_parameters(nested)
+    except ParameterError as exc:
+        raise NodeExit(EXIT_CONFIG, f'invalid parameters: {exc}') from None
+
+
+def stamp(t_ns: int) -> Time:
+    """builtin_interfaces/Time from integer nanoseconds."""
+    return Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
+
+
+def stamp_ns(msg_stamp: Time) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time."""
+    return int(msg_stamp.sec) * 1_000_000_000 + int(msg_stamp.nanosec)
+
+
+def seconds_to_ns(t: float) -> int:
+    """Round simulation seconds to integer nanoseconds (the ROS/bag edge)."""
+    return int(round(t * 1e9))
+
+
+def joint_state(topic: str, t_ns: int, position: Sequence[float],
+                velocity: Sequence[float] = ()) -> JointState:
+    """A JointState carrying the channels of ``topic`` (names from the contract)."""
+    msg = JointState()
+    msg.header.stamp = stamp(t_ns)
+    msg.header.frame_id = FRAME_ID
+    msg.name = [name for name, _ in CHANNELS[topic]]
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    return msg
+
+
+def tip_state_msg(t_ns: int, x: np.ndarray, stage_position: float,
+                  stage_velocity: float) -> JointState:
+    """/tip_state: torsion, deflection, stage; positions and velocities."""
+    return joint_state('/tip_state', t_ns,
+                       (x[dynamics.THETA], x[dynamics.Z], stage_position),
+                       (x[dynamics.THETA_DOT], x[dynamics.Z_DOT], stage_velocity))
+
+
+def particle_state_msg(t_ns: int, x: np.ndarray, packed: np.ndarray) -> JointState:
+    """/particle_state: particle displacement and bristle deflection, and rates."""
+    rate = bristle_rate(x[dynamics.YP_DOT], x[dynamics.BP], packed[dynamics.P_S0],
+                        packed[dynamics.P_FC], packed[dynamics.P_FS], packed[dynamics.P_VS])
+    return joint_state('/particle_state', t_ns, (x[dynamics.YP], x[dynamics.BP]),
+                       (x[dynamics.YP_DOT], rate))
+
+
+def check_joint_state(topic: str, msg: JointState) -> None:
+    """Raise NodeExit naming the topic when a JointState is malformed or not finite."""
+    names = [name for name, _ in CHANNELS[topic]]
+    if list(msg.name) != names or len(msg.position) != len(names) or \
+            len(msg.velocity) != len(names):
+        raise NodeExit(EXIT_BAD_INPUT, f'{topic}: expected joints {names} with position '
+                       f'and velocity, got names={list(msg.name)}')
+    values = list(msg.position) + list(msg.velocity)
+    if not all(math.isfinite(v) for v in values):
+        raise NodeExit(EXIT_BAD_INPUT, f'{topic} at t={stamp_ns(msg.header.stamp)} ns '
+                       f'carries a non-finite value: {values}')
+
+
+def state_from_msgs(tip: JointState, particle: JointState) -> tuple[np.ndarray, float, float]:
+    """(x, stage position, stage velocity) from /tip_state and /particle_state."""
+    check_joint_state('/tip_state', tip)
+    check_joint_state('/particle_state', particle)
+    x = np.empty(dynamics.N_STATES)
+    x[dynamics.THETA], x[dynamics.Z] = tip.position[0], tip.position[1]
+    x[dynamics.THETA_DOT], x[dynamics.Z_DOT] = tip.velocity[0], tip.velocity[1]
+    x[dynamics.YP], x[dynamics.BP] = particle.position[0], particle.position[1]
+    x[dynamics.YP_DOT] = particle.velocity[0]
+    return x, float(tip.position[2]), float(tip.velocity[2])
+
+
+def wait_for_subscribers(node: Node, pubs: dict, peers: dict[str, int],
+                         workcell: WorkcellParams) -> None:
+    """Block until each publisher has its peers (+1 recorder when recording).
+
+    DDS delivers reliably only to matched readers: publishing before discovery completes
+    would lose messages for a recorder. ``peers`` gives the non-recorder subscribers
+    expected per topic; with ``workcell.record`` every topic also needs the recorder.
+    """
+    extra = 1 if workcell.record else 0
+    need = {name: peers.get(name, 0) + extra for name in pubs if name != '/clock'}
+    deadline = time.monotonic() + workcell.startup_timeout
+    while True:
+        short = {n: (pubs[n].get_subscription_count(), c) for n, c in need.items()
+                 if pubs[n].get_subscription_count() < c}
+        if not short:
+            return
+        if time.monotonic() > deadline:
+            detail = ', '.join(f'{n} has {have} of {want}' for n, (have, want) in
+                               short.items())
+            raise NodeExit(EXIT_WATCHDOG, f'startup: subscribers missing after '
+                           f'{workcell.startup_timeout} s: {detail}')
+        rclpy.spin_once(node, timeout_sec=0.02)
+
+
+def run_node(name: str, body: Callable[[Node], int], args: list[str] | None = None) -> int:
+    """Init rclpy, build the node, run ``body``; map NodeExit/Ctrl-C to exit codes."""
+    rclpy.init(args=args)
+    node = None
+    code = EXIT_OK
+    try:
+        node = make_node(name)
+        code = body(node)
+    except NodeExit as exc:
+        code = exc.code
+        if node is not None:
+            node.get_logger().error(str(exc))
+        else:
+            print(f'error: {exc}', file=sys.stderr)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = EXIT_OK  # SIGINT from the launcher or Ctrl-C: a clean stop
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code

@@ -1,0 +1,167 @@
+"""plant_node: owns the plant state and integrates it one control period at a time.
+
+Lockstep (afm_ros/topics.py): publish the state stamped t_k, wait for /piezo_force and
+/stage_velocity stamped t_k, integrate [t_k, t_k+1], repeat. A watchdog ends the run with
+a clear error when an answer does not arrive within ``workcell.watchdog_timeout``.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from afm_ros.model import dynamics
+from afm_ros.model.plant import IntegrationError, Plant
+from afm_ros.nodes.common import (EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, EXIT_WATCHDOG,
+                                  joint_state, node_config, NodeExit, particle_state_msg,
+                                  run_node, seconds_to_ns, stamp, stamp_ns, tip_state_msg,
+                                  wait_for_subscribers)
+from afm_ros.nodes.qos import profile_for_topic
+from afm_ros.topics import FRAME_ID
+
+
+class PlantNode:
+    """The plant's ROS edge: publishers, answer buffers, the lockstep loop."""
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.config = node_config(node)
+        self.plant = Plant(self.config.plant)
+        self.period = self.config.scenario.control_period
+        self.pubs = {name: node.create_publisher(tp, name, profile_for_topic(name))
+                     for name, tp in (('/clock', Clock), ('/tip_state', JointState),
+                                      ('/particle_state', JointState),
+                                      ('/particle_pose', PoseStamped),
+                                      ('/interaction', JointState))}
+        self.forces: dict[int, float] = {}
+        self.velocities: dict[int, float] = {}
+        node.create_subscription(WrenchStamped, '/piezo_force', self._on_force,
+                                 profile_for_topic('/piezo_force'))
+        node.create_subscription(TwistStamped, '/stage_velocity', self._on_velocity,
+                                 profile_for_topic('/stage_velocity'))
+        self.error: NodeExit | None = None
+        self.published = {name: 0 for name in self.pubs}
+
+    def _send(self, name: str, msg) -> None:
+        self.pubs[name].publish(msg)
+        self.published[name] += 1
+
+    def _on_force(self, msg: WrenchStamped) -> None:
+        self._store('/piezo_force', self.forces, stamp_ns(msg.header.stamp), msg.wrench.force.z)
+
+    def _on_velocity(self, msg: TwistStamped) -> None:
+        self._store('/stage_velocity', self.velocities, stamp_ns(msg.header.stamp),
+                    msg.twist.linear.y)
+
+    def _store(self, topic: str, buf: dict, t_ns: int, value: float) -> None:
+        if not np.isfinite(value):
+            self.error = NodeExit(EXIT_BAD_INPUT, f'{topic} at t={t_ns} ns carries a '
+                                  f'non-finite value {value!r}; stopping the run')
+        buf[t_ns] = float(value)
+
+    def _publish_state(self, t_ns: int, last_velocity: float, extremes: dict | None,
+                       log_t: np.ndarray | None = None, log_x: np.ndarray | None = None
+                       ) -> None:
+        p = self.plant
+        out = p.outputs()
+        x = p.state
+        self._send('/clock', Clock(clock=stamp(t_ns)))
+        if log_t is not None:
+            # Sub-period detail: slips last nanoseconds, a period is a microsecond.
+            stride = self.config.workcell.substep_stride
+            for i in range(1, len(log_t), stride):
+                self._publish_pose(seconds_to_ns(log_t[i]), log_x[i, dynamics.YP])
+        else:
+            self._publish_pose(t_ns, x[dynamics.YP])
+        ext = extremes or {'separation_min': out[dynamics.O_H],
+                           'separation_max': out[dynamics.O_H],
+                           'particle_velocity_max': abs(x[dynamics.YP_DOT]),
+                           'normal_force_max': out[dynamics.O_F]}
+        # Channel order = dynamics.OUTPUT_NAMES, then the period's extremes (topics.py).
+        values = list(out) + [ext['separation_min'], ext['separation_max'],
+                              ext['particle_velocity_max'], ext['normal_force_max']]
+        self._send('/interaction', joint_state('/interaction', t_ns, values))
+        self._send('/particle_state', particle_state_msg(t_ns, x, p.packed))
+        # /tip_state last: it is the tick the peers answer, everything else is out first.
+        self._send('/tip_state', tip_state_msg(t_ns, x, p.stage_position,
+                                                      last_velocity))
+
+    def _publish_pose(self, t_ns: int, y_p: float) -> None:
+        msg = PoseStamped()
+        msg.header.stamp = stamp(t_ns)
+        msg.header.frame_id = FRAME_ID
+        msg.pose.position.y = self.plant.derived.d_set + float(y_p)
+        msg.pose.position.z = self.config.plant.particle.radius
+        msg.pose.orientation.w = 1.0
+        self._send('/particle_pose', msg)
+
+    def _wait_for_answers(self, t_ns: int) -> tuple[float, float]:
+        timeout = self.config.workcell.watchdog_timeout
+        deadline = time.monotonic() + timeout
+        while t_ns not in self.forces or t_ns not in self.velocities:
+            if self.error is not None:
+                raise self.error
+            if time.monotonic() > deadline:
+                missing = [n for n, b in (('/piezo_force', self.forces),
+                                          ('/stage_velocity', self.velocities))
+                           if t_ns not in b]
+                raise NodeExit(EXIT_WATCHDOG, f'watchdog: no {" and no ".join(missing)} '
+                               f'stamped t={t_ns} ns within {timeout} s (wall clock); is '
+                               f'the publisher running?')
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        if self.error is not None:
+            raise self.error
+        return self.forces.pop(t_ns), self.velocities.pop(t_ns)
+
+    def _flush(self) -> None:
+        """Wait until every reader acknowledged what was published, at the end of the run.
+
+        Not per tick: an acknowledgement can take a DDS heartbeat period (seconds). The
+        launcher compares the bag's counts with :attr:`published` instead.
+        """
+        timeout = rclpy.duration.Duration(seconds=self.config.workcell.watchdog_timeout)
+        for name, pub in self.pubs.items():
+            if name != '/clock' and not pub.wait_for_all_acked(timeout):
+                raise NodeExit(EXIT_WATCHDOG, f'watchdog: {name} not acknowledged by its '
+                               f'subscribers within {self.config.workcell.watchdog_timeout} s')
+
+    def run(self) -> int:
+        sc = self.config.scenario
+        log = self.node.get_logger()
+        wait_for_subscribers(self.node, self.pubs, {
+            '/tip_state': 2, '/particle_state': 1}, self.config.workcell)
+        log.info(f'plant ready: {sc.n_ticks} periods of {self.period:g} s')
+        last_velocity = 0.0
+        self._publish_state(0, last_velocity, None)
+        for k in range(sc.n_ticks):
+            t_ns = sc.tick_time_ns(k)
+            force, velocity = self._wait_for_answers(t_ns)
+            try:
+                result = self.plant.advance(self.period, force, velocity)
+            except IntegrationError as exc:
+                raise NodeExit(EXIT_FAILURE, str(exc)) from None
+            last_velocity = velocity
+            self._publish_state(sc.tick_time_ns(k + 1), last_velocity, result.extremes,
+                                result.log_t, result.log_x)
+            print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',
+                  flush=True)
+        self._flush()
+        counts = ' '.join(f'{name}={n}' for name, n in sorted(self.published.items()))
+        print(f'published {counts}', flush=True)
+        log.info('scenario complete')
+        return EXIT_OK
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run afm_ros plant_node``."""
+    sys.exit(run_node('plant_node', lambda node: PlantNode(node).run(), args))
+
+
+if __name__ == '__main__':
+    main()
