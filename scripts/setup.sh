@@ -106,7 +106,7 @@ else
   log="$VENV/pip-install.log"
   pip_pin="$(grep -E '^pip==' constraints.txt || true)"
   say "pip: installing the pinned requirements into .venv (log: ${log#"$REPO"/});"
-  say "     the first run downloads about 300 MB from PyPI and takes a few minutes"
+  say "     the first run downloads about 200 MB from PyPI and takes a few minutes"
   pip_args=(--disable-pip-version-check --no-input --progress-bar off)
   if ! {
     if [ -n "$pip_pin" ]; then "$VPY" -m pip install "${pip_args[@]}" "$pip_pin"; fi &&
@@ -163,6 +163,12 @@ if [ "$FORCE" = 0 ] && [ -f "$BUILD_STAMP" ] && [ "$(cat "$BUILD_STAMP")" = "$bu
   say "colcon: packaging unchanged since the last build (stamp $build_hash), skipped"
 else
   rm -f "$BUILD_STAMP"
+  # A symlinked install keeps links to source files that were since removed (a deleted
+  # config/*.yaml); setup.py's glob then finds the dangling link in build/ and the build
+  # fails. Such links are stale by definition: drop them.
+  for dir in "$REPO/build/afm_ros" "$REPO/install/afm_ros"; do
+    if [ -d "$dir" ]; then find "$dir" -xtype l -delete; fi
+  done
   say "colcon: build --symlink-install (build/, install/, log/ in $REPO)"
   (
     export PATH="$VENV/bin:$PATH"
