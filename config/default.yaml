@@ -73,24 +73,24 @@
         feedforward: true
       smc:                          # optimal sliding mode (paper Sec. 3; docs/CONTROL.md)
         design: reduced             # or: full (the paper's; reported and replaced)
-        q1: [0.01, 1.0, 0.01]       # Q1 on the scaled x1 = [theta, e_z, theta_dot]
-        r1: 100.0                   # R1 on the scaled x2 = z_dot
-        switching_gain: 1.0e-9      # N, M
+        q1: [1.0e-4, 1.0, 1.0e-4]   # Q1 on the scaled x1 = [theta, e_z, theta_dot]
+        r1: 25.0                    # R1 on the scaled x2 = z_dot
+        switching_gain: 2.0e-9      # N, M
         boundary_layer: 1.0e-5      # m/s, phi
         relinearization_period: 10.0e-6  # s
         equivalent_control: model   # or: linearized
       lqr:
-        q: [0.01, 1.0, 0.01, 0.01]  # on the scaled [theta, e_z, theta_dot, z_dot]
-        r: 1.0e+4                   # on the scaled force
+        q: [1.0e-4, 1.0, 1.0e-4, 1.0e-4]  # on the scaled [theta, e_z, theta_dot, z_dot]
+        r: 10.0                     # on the scaled force
         relinearization_period: 10.0e-6  # s
       classical_smc:
         slope: 1.0e+5               # 1/s, lambda
-        switching_gain: 1.0e-9      # N, M
+        switching_gain: 2.0e-9      # N, M
         boundary_layer: 1.0e-5      # m/s, phi
       super_twisting:
         slope: 1.0e+5               # 1/s, lambda
         k1: 1.0e-7                  # N/(m/s)^0.5
-        k2: 1.0e-4                  # N/s
+        k2: 3.0e-5                  # N/s
     workcell:
       watchdog_timeout: 10.0        # s (wall clock)
       startup_timeout: 60.0         # s (wall clock)

@@ -19,6 +19,10 @@ from afm_ros.params import from_mapping, ParameterError
 #: Modules whose import registers the built-in controllers.
 BUILTIN_MODULES = (
     'afm_ros.control.pid',
+    'afm_ros.control.smc',
+    'afm_ros.control.lqr',
+    'afm_ros.control.classical_smc',
+    'afm_ros.control.super_twisting',
 )
 
 _REGISTRY: dict[str, type[Controller]] = {}

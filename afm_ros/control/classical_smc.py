@@ -1,0 +1,72 @@
+"""
+Classical sliding mode on a fixed, hand-set surface of the apex height error.
+
+s = e_z_dot + lambda e_z, with e_z = z_a - h_ref, z_a = h_set + z + H'(1 - cos theta)
+(MODEL_NOTES item 2), so e_z_dot = z_dot + H' sin(theta) theta_dot. The equivalent
+control makes s_dot = grad(s) . f(x, u) vanish for the controller's model at the observed
+state (u enters affinely, so this is exact for the model); the switching term is
+-M sat(s/phi) sign(grad(s) . B), which makes s s_dot < 0 outside the boundary layer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from afm_ros.control.base import Controller, Observation
+from afm_ros.control.linearize import drift_and_input
+from afm_ros.control.registry import register
+from afm_ros.model import dynamics
+from afm_ros.params import param
+
+
+@dataclass(frozen=True, kw_only=True)
+class ClassicalSmcParams:
+    """Surface slope, switching gain and boundary layer."""
+
+    slope: float = param('1/s', 'positive', 'lambda of s = e_z_dot + lambda e_z')
+    switching_gain: float = param('N', 'nonnegative', 'M of u = u_eq - M sat(s/phi)')
+    boundary_layer: float = param('m/s', 'positive', 'phi (s is in m/s)')
+
+
+def height_surface(controller: Controller, obs: Observation, slope: float
+                   ) -> tuple[float, np.ndarray]:
+    """Return (s, grad s) of s = e_z_dot + slope e_z at the observed state (SI)."""
+    x = obs.state
+    hl = controller.derived.tip_lever
+    th, thd = x[dynamics.THETA], x[dynamics.THETA_DOT]
+    e = controller.apex_height(obs) - obs.set_height
+    e_dot = x[dynamics.Z_DOT] + hl * math.sin(th) * thd
+    grad = np.zeros(dynamics.N_STATES)
+    grad[dynamics.THETA] = hl * math.cos(th) * thd + slope * hl * math.sin(th)
+    grad[dynamics.Z] = slope
+    grad[dynamics.THETA_DOT] = hl * math.sin(th)
+    grad[dynamics.Z_DOT] = 1.0
+    return e_dot + slope * e, grad
+
+
+def equivalent_control(controller: Controller, obs: Observation, grad: np.ndarray
+                       ) -> tuple[float, float]:
+    """Return (u_eq, b_s): s_dot(u_eq) = 0 for the model, b_s = ds_dot/du."""
+    f_zero, b_vec = drift_and_input(controller.packed, obs.state, obs.stage_position)
+    b_s = float(grad @ b_vec)
+    return -float(grad @ f_zero) / b_s, b_s
+
+
+@register
+class ClassicalSmcController(Controller):
+    """Sliding mode on s = e_z_dot + lambda e_z with a boundary layer."""
+
+    name = 'classical_smc'
+    Params = ClassicalSmcParams
+
+    def _compute(self, obs: Observation) -> float:
+        g = self.gains
+        s, grad = height_surface(self, obs, g.slope)
+        u_eq, b_s = equivalent_control(self, obs, grad)
+        sat = max(-1.0, min(1.0, s / g.boundary_layer))
+        switching = -g.switching_gain * sat * math.copysign(1.0, b_s)
+        self._diagnostics.update(s=s, u_eq=u_eq, switching=switching)
+        return u_eq + switching

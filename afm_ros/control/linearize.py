@@ -1,0 +1,255 @@
+"""
+Successive linearization and the sliding-surface design model (paper Sec. 3.2).
+
+The controller's own model (its :class:`PlantParams`, packed for
+:func:`afm_ros.model.dynamics.rhs`) is linearized about the current operating point
+(Eq. 21): x_dot ~ f0 + A (x - x0) + B (u - u0). The input enters the model affinely, so
+B(x) = f(x, 1) - f(x, 0) is exact.
+
+A :class:`DesignModel` brings a linearization into the regular form of Eq. 22 with the
+actuated rate x2 = z_dot last (MODEL_NOTES item 5) and the height coordinate replaced by
+the apex height error e_z = z_a - h_ref:
+
+- ``reduced`` (default, MODEL_NOTES items 16-17): singular perturbation, zeroth order:
+  the fast particle/bristle states (y_p, y_p_dot, b_p, modes at 1e9-1e11 rad/s) are
+  replaced by their quasi-steady state. For a sticking particle that is "no deviation"
+  (the bristles, sigma_0 = 1e5 N/m, are four decades stiffer than the tip contact), so
+  x1 = [theta, e_z, theta_dot'], x2 = z_dot.
+- ``full``: the paper's design on the whole state, x1 = [theta, y_p, e_z, theta_dot',
+  y_p_dot', b_p'] (the primes: minus beta_i z_dot, the regular-form shear).
+
+The Riccati equation is solved on scaled coordinates x~ = x / sigma and scaled time
+tau = omega t (:func:`scales`): unscaled, the entries of A span 16 decades.
+:func:`lq_gain` solves it and checks the answer (stabilizability, residual, P > 0,
+closed-loop stability) instead of trusting it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+import scipy.linalg
+
+from afm_ros.model import dynamics
+from afm_ros.model.derived import DerivedConstants
+from afm_ros.model.params import PlantParams
+from afm_ros.model.plant import STATE_SCALE
+
+#: Design coordinates of each design model, x2 = z_dot last (Eq. 22).
+COORDINATES = {
+    'reduced': ('theta', 'e_z', 'theta_dot', 'z_dot'),
+    'full': ('theta', 'y_p', 'e_z', 'theta_dot', 'y_p_dot', 'b_p', 'z_dot'),
+}
+#: Plant states (indices of :data:`dynamics.STATE_NAMES`) behind each design coordinate.
+KEPT = {
+    'reduced': (dynamics.THETA, dynamics.Z, dynamics.THETA_DOT, dynamics.Z_DOT),
+    'full': tuple(range(dynamics.N_STATES)),
+}
+#: A mode whose PBH margin sigma_min([A11 - lambda I, A12]) / ||[A11, A12]|| is below this
+#: counts as uncontrollable (relative to double precision on the scaled model).
+PBH_TOLERANCE = 1e-8
+#: A Riccati solution whose relative residual exceeds this is rejected.
+RESIDUAL_TOLERANCE = 1e-8
+
+_DIFF_STEP = 1e-4  # central-difference step, fraction of the typical state magnitude
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """x_dot ~ f0 + A (x - x0) + B (u - u0) at stage position ``stage_position`` (Eq. 21)."""
+
+    t: float
+    x0: np.ndarray          #: operating point (7,), order of dynamics.STATE_NAMES
+    u0: float               #: input there [N]
+    stage_position: float   #: y_c [m]
+    f0: np.ndarray          #: f(x0, u0) (7,)
+    a: np.ndarray           #: df/dx (7, 7)
+    b: np.ndarray           #: df/du (7,)
+
+
+def drift_and_input(packed: np.ndarray, x: np.ndarray, stage_position: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Return (f(x, 0), B(x)) of the model: drift and input vector (exact, u is affine)."""
+    f_zero = dynamics.rhs(0.0, x, packed, 0.0, 0.0, stage_position, 0.0)
+    f_one = dynamics.rhs(0.0, x, packed, 1.0, 0.0, stage_position, 0.0)
+    return f_zero, f_one - f_zero
+
+
+def linearize(packed: np.ndarray, t: float, x0: np.ndarray, u0: float,
+              stage_position: float) -> Linearization:
+    """Linearize the model about (x0, u0) by central differences (steps: STATE_SCALE)."""
+    x0 = np.asarray(x0, dtype=float)
+    f_zero, b = drift_and_input(packed, x0, stage_position)
+    a = np.empty((dynamics.N_STATES, dynamics.N_STATES))
+    for j in range(dynamics.N_STATES):
+        step = _DIFF_STEP * STATE_SCALE[j]
+        xp, xm = x0.copy(), x0.copy()
+        xp[j] += step
+        xm[j] -= step
+        a[:, j] = (dynamics.rhs(0.0, xp, packed, u0, 0.0, stage_position, 0.0)
+                   - dynamics.rhs(0.0, xm, packed, u0, 0.0, stage_position, 0.0)) / (2 * step)
+    return Linearization(t=t, x0=x0.copy(), u0=u0, stage_position=stage_position,
+                         f0=f_zero + b * u0, a=a, b=b)
+
+
+def scales(model: PlantParams, derived: DerivedConstants) -> tuple[np.ndarray, float]:
+    """
+    Return (sigma, omega): typical magnitude of each plant state and the time scale.
+
+    Lengths scale with a0 (contact is lost beyond a0), the torsion angle with a0/H' (an
+    apex displacement of a0), the bristle with F_s/sigma_0 (its deflection at
+    breakaway), rates with omega times that; omega = sqrt(k_theta/I), the torsion mode
+    (the fastest mode of the reduced model) [rad/s].
+    """
+    a0 = model.interaction.interatomic_distance
+    omega = math.sqrt(derived.k_theta / derived.inertia_theta)
+    angle = a0 / derived.tip_lever
+    bristle = model.friction.static_force / model.friction.bristle_stiffness
+    sigma = np.array([angle, a0, a0, omega * angle, omega * a0, bristle, omega * a0])
+    return sigma, omega
+
+
+@dataclass(frozen=True)
+class DesignModel:
+    """
+    Regular form (Eq. 22) of a linearization: xi = T (x[kept] - ref), xi_dot = A xi + B u.
+
+    ``a``, ``b`` are in physical units; :meth:`scaled` gives them on xi~ = xi / sigma,
+    tau = omega t. ``b`` is zero but for its last entry B2 (up to rounding: ``b1_residue``).
+    """
+
+    kind: str
+    names: tuple[str, ...]
+    kept: tuple[int, ...]
+    transform: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    sigma: np.ndarray
+    omega: float
+    b1_residue: float
+
+    def scaled(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return (A~, B~) of the scaled model; the input stays in N (B~ per N)."""
+        return (self.a * self.sigma[None, :] / self.sigma[:, None] / self.omega,
+                self.b / self.sigma / self.omega)
+
+    def partition(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return (A11~, A12~) of the scaled model: the internal dynamics of Eq. 24."""
+        a, _ = self.scaled()
+        return a[:-1, :-1], a[:-1, -1:]
+
+    def to_physical(self, k_scaled: np.ndarray) -> np.ndarray:
+        """Map scaled surface slopes (s~ = x2~ + K~ x1~) to s = x2 + K x1 in SI."""
+        return self.sigma[-1] * np.asarray(k_scaled) / self.sigma[:-1]
+
+
+def design_model(lin: Linearization, model: PlantParams, derived: DerivedConstants,
+                 kind: str = 'reduced') -> DesignModel:
+    """Return the ``reduced`` or ``full`` regular-form design model of ``lin``."""
+    if kind not in COORDINATES:
+        raise ValueError(f'unknown design model {kind!r}; choices: {", ".join(COORDINATES)}')
+    kept = KEPT[kind]
+    names = COORDINATES[kind]
+    n = len(kept)
+    # e_z = h_set + z + H'(1 - cos theta) - h_ref, linearized at theta0.
+    t0 = np.eye(n)
+    t0[names.index('e_z'), kept.index(dynamics.THETA)] = \
+        derived.tip_lever * math.sin(lin.x0[dynamics.THETA])
+    a_kept = lin.a[np.ix_(kept, kept)]
+    b_kept = lin.b[list(kept)]
+    b_t0 = t0 @ b_kept
+    # Regular form: shear every x1 coordinate by -beta_i x2 so that B1 = 0.
+    t1 = np.eye(n)
+    t1[:-1, -1] = -b_t0[:-1] / b_t0[-1]
+    transform = t1 @ t0
+    a = transform @ a_kept @ np.linalg.inv(transform)
+    b = transform @ b_kept
+    sigma_all, omega = scales(model, derived)
+    sigma = sigma_all[list(kept)]
+    residue = float(np.max(np.abs(b[:-1] / sigma[:-1])) / abs(b[-1] / sigma[-1]))
+    b[:-1] = 0.0
+    return DesignModel(kind=kind, names=names, kept=kept, transform=transform, a=a, b=b,
+                       sigma=sigma, omega=omega, b1_residue=residue)
+
+
+def reference(lin: Linearization, kind: str, derived: DerivedConstants, model_set_height: float,
+              set_height: float) -> np.ndarray:
+    """
+    Return ref (len(kept)) for xi = T (x[kept] - ref) (MODEL_NOTES item 16).
+
+    Positions are deviations from the operating point, the height from the set height
+    (so the e_z coordinate is the apex height error to first order), rates from rest.
+    """
+    x0 = lin.x0
+    ref = x0.copy()
+    for i in (dynamics.THETA_DOT, dynamics.YP_DOT, dynamics.Z_DOT):
+        ref[i] = 0.0
+    ref[dynamics.Z] = (set_height - model_set_height
+                       - derived.tip_lever * (1.0 - math.cos(x0[dynamics.THETA])))
+    return ref[list(KEPT[kind])]
+
+
+def _combination(weights: np.ndarray, names: tuple[str, ...]) -> str:
+    """Name the states that carry a mode vector (entries above 30 % of the largest)."""
+    w = np.abs(weights)
+    return ', '.join(n for n, v in zip(names, w) if v >= 0.3 * w.max())
+
+
+def eigen_range(a: np.ndarray) -> tuple[float, float]:
+    """Return the smallest nonzero and the largest eigenvalue magnitude of ``a``."""
+    mags = np.abs(np.linalg.eigvals(a))
+    nonzero = mags[mags > 0.0]
+    return (float(nonzero.min()) if nonzero.size else 0.0), float(mags.max())
+
+
+def lq_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
+            names: tuple[str, ...]) -> tuple[np.ndarray | None, np.ndarray | None, list[str]]:
+    """
+    Solve the CARE P A + A'P - P B R^-1 B'P + Q = 0 (Eq. 27) and check the answer.
+
+    Returns (K = R^-1 B'P, P, problems); K and P are None when ``problems`` is not empty.
+    ``names`` label the states (for the messages). Problems found: modes with
+    Re(lambda) >= 0 that B cannot reach (PBH test; then no stabilizing solution exists),
+    a solver failure, a relative residual above :data:`RESIDUAL_TOLERANCE`, P not
+    positive definite, an unstable closed loop A - B K.
+    """
+    problems = []
+    n = a.shape[0]
+    norm = max(np.linalg.norm(np.hstack([a, b]), 2), 1.0)
+    for lam in np.linalg.eigvals(a):
+        if lam.real < -1e-9 * norm or lam.imag < 0:
+            continue   # stable modes need no control; report a complex pair once
+        left, sv, _ = np.linalg.svd(np.hstack([a - lam * np.eye(n), b]))
+        if sv[-1] / norm < PBH_TOLERANCE:
+            # The left singular vector w: w' x is a combination the input cannot move.
+            problems.append(
+                f'the mode at lambda = {lam.real:.3g}{lam.imag:+.3g}j (scaled) is not '
+                f'stabilizable: the input cannot move its combination of '
+                f'{_combination(left[:, -1], names)} (PBH margin {sv[-1] / norm:.1e} < '
+                f'{PBH_TOLERANCE:.0e})')
+    if problems:
+        return None, None, problems
+    try:
+        p = scipy.linalg.solve_continuous_are(a, b, q, r)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        return None, None, [f'Riccati solver failed: {exc}']
+    if not np.all(np.isfinite(p)):
+        return None, None, ['Riccati solution is not finite']
+    k = np.linalg.solve(r, b.T @ p)
+    residual = p @ a + a.T @ p - p @ b @ k + q
+    scale = max(np.linalg.norm(p @ a, 2), np.linalg.norm(q, 2), 1e-300)
+    if np.linalg.norm(residual, 2) / scale > RESIDUAL_TOLERANCE:
+        problems.append(f'Riccati residual {np.linalg.norm(residual, 2) / scale:.1e} '
+                        f'(relative) exceeds {RESIDUAL_TOLERANCE:.0e}: ill-conditioned')
+    p_sym = 0.5 * (p + p.T)
+    if np.linalg.eigvalsh(p_sym).min() <= 0.0:
+        problems.append('Riccati solution P is not positive definite')
+    closed = np.linalg.eigvals(a - b @ k)
+    if closed.real.max() >= 0.0:
+        problems.append(f'closed loop A11 - A12 K is not stable (max Re lambda = '
+                        f'{closed.real.max():.3g})')
+    if problems:
+        return None, None, problems
+    return k, p_sym, []

@@ -1,0 +1,232 @@
+"""
+The paper's optimal sliding-mode controller (Sec. 3.2, Eqs. 21-30), made well-posed.
+
+Every ``relinearization_period`` the controller's model is linearized about the observed
+state (Eq. 21) and brought to the regular form of Eq. 22 (:mod:`.linearize`); the slopes of
+the sliding surface s = x2 + K_LQ x1 (Eq. 23) come from the LQ problem of Eqs. 24-27,
+K_LQ = R1^-1 A12' P, solved on scaled coordinates. Between redesigns, each tick::
+
+    s    = g . (x[kept] - ref)                   g = [K_LQ, 1] T  (ref: MODEL_NOTES 16)
+    u_eq = -(g . f(x, 0)) / (g . B(x))           s_dot = 0, Eq. 28
+    u    = u_eq - M sat(s / phi) sign(g . B)     Eq. 29 with the sign of item 16
+
+f(x, 0) is the controller's model at the observed state (``equivalent_control: model``)
+or its linearization (``linearized``). The reaching condition s s_dot < 0 (Eq. 30) is
+checked from consecutive values of s on one surface; after s first enters the boundary
+layer |s| <= phi, a tick outside the layer where |s| does not decrease is a violation.
+The ``full`` design (the paper's) is tried as asked and, when it is ill-posed, reported
+(logged once, ``design_report``, ``design_fallbacks``) and replaced by the reduced design.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import logging
+import math
+
+import numpy as np
+
+from afm_ros.control import linearize as lz
+from afm_ros.control.base import Controller, Observation
+from afm_ros.control.registry import register
+from afm_ros.params import param, ParameterError
+
+LOG = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SmcParams:
+    """Gains of the optimal sliding-mode controller (docs/CONTROL.md)."""
+
+    design: str = param('', 'any', 'reduced: x1 = [theta, e_z, theta_dot] (default); full: '
+                        "the paper's whole-state design, reported and replaced when "
+                        'ill-posed', choices=('reduced', 'full'))
+    q1: tuple[float, ...] = param('1', 'nonnegative', 'Q1 diagonal on the scaled x1 (3 '
+                                  'entries, reduced; 6, full), Eq. 25')
+    r1: float = param('1', 'positive', 'R1 on the scaled x2 = z_dot, Eq. 25')
+    switching_gain: float = param('N', 'nonnegative', 'M of Eq. 29')
+    boundary_layer: float = param('m/s', 'positive', 'phi of Eq. 29 (s is in m/s)')
+    relinearization_period: float = param('s', 'positive', 'time between redesigns')
+    equivalent_control: str = param('', 'any', 'f(x, 0) of Eq. 28 from the model or from '
+                                    'the linearization', choices=('model', 'linearized'))
+
+    def validate(self, prefix: str) -> None:
+        """Check Q1 has one weight per x1 coordinate and weights e_z."""
+        coords = lz.COORDINATES[self.design][:-1]
+        if len(self.q1) != len(coords):
+            raise ParameterError(
+                f'{prefix}.q1: has {len(self.q1)} entries; design {self.design!r} needs '
+                f'{len(coords)}, one per x1 = [{", ".join(coords)}]')
+        if self.q1[coords.index('e_z')] <= 0.0:
+            raise ParameterError(f'{prefix}.q1: the e_z weight must be > 0 (the height error '
+                                 f'is what the surface regulates), got {self.q1!r}')
+
+
+@dataclass
+class Surface:
+    """One design: s = g . (x[kept] - ref); K (SI and scaled) in design coordinates."""
+
+    lin: lz.Linearization
+    design: lz.DesignModel
+    k: np.ndarray
+    k_scaled: np.ndarray
+    p: np.ndarray
+    gradient: np.ndarray       #: g (7,) over the plant state, zero off ``kept``
+    full_ok: bool
+
+    def value(self, x: np.ndarray, ref: np.ndarray) -> float:
+        """Return s for plant state x."""
+        return float(self.gradient[list(self.design.kept)] @ (x[list(self.design.kept)] - ref))
+
+
+@register
+class OptimalSmcController(Controller):
+    """Optimal sliding mode with successive linearization; see the module docstring."""
+
+    name = 'smc'
+    Params = SmcParams
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.surface: Surface | None = None
+        self.history: list[tuple[float, np.ndarray]] = []   #: (t, K_LQ) of every redesign
+        self.design_report = ''
+        self.relinearizations = 0
+        self.design_fallbacks = 0
+        self.violations = 0
+        self.reached = False
+        self._last_u = 0.0
+        self._prev_state: np.ndarray | None = None
+        self._logged: set[str] = set()
+
+    # -- design ---------------------------------------------------------------------
+    def _solve(self, lin: lz.Linearization, kind: str, q1: np.ndarray):
+        dm = lz.design_model(lin, self.model, self.derived, kind)
+        a11, a12 = dm.partition()
+        problems = []
+        smallest, largest = (dm.omega * m for m in lz.eigen_range(a11))
+        nyquist = math.pi / self.period
+        if largest > nyquist:
+            # A surface that weights modes the sampled controller cannot act on.
+            problems.append(
+                f'ill-conditioned: A11 has modes up to {largest:.2g} rad/s (|lambda| spans '
+                f'{math.log10(largest / smallest):.0f} decades), above the Nyquist rate '
+                f'pi/T = {nyquist:.2g} rad/s of the control period')
+        k, p, more = lz.lq_gain(a11, a12, np.diag(q1), np.array([[self.gains.r1]]),
+                                dm.names[:-1])
+        problems += more
+        if problems:
+            return dm, None, None, problems
+        return dm, k, p, problems
+
+    def redesign(self, obs: Observation) -> Surface:
+        """Linearize at ``obs`` and design the surface; keep the last one if that fails."""
+        g = self.gains
+        lin = lz.linearize(self.packed, obs.t, obs.state, self._last_u, obs.stage_position)
+        self.relinearizations += 1
+        q1 = np.asarray(g.q1, dtype=float)
+        full_ok = False
+        if g.design == 'full':
+            dm, k, p, problems = self._solve(lin, 'full', q1)
+            full_ok = k is not None
+            if not full_ok:
+                self.design_fallbacks += 1
+                self._report(obs.t, 'full-state design (paper) is ill-posed: '
+                             + '; '.join(problems) + '. Falling back to the reduced design '
+                             '(x1 = [theta, e_z, theta_dot]) with the Q1 weights of those '
+                             'coordinates, K = 0 for y_p, y_p_dot, b_p')
+                q1 = q1[[lz.COORDINATES['full'].index(c) for c in ('theta', 'e_z',
+                                                                       'theta_dot')]]
+        if not full_ok:
+            dm, k, p, problems = self._solve(lin, 'reduced', q1)
+            if k is None:
+                self.design_fallbacks += 1
+                if self.surface is not None:
+                    self._report(obs.t, 'reduced design failed: ' + '; '.join(problems)
+                                 + '. Keeping the previous surface')
+                    return self.surface
+                # Height-only surface: de_z/dt = z_dot, K~ = sqrt(q/r) solves Eq. 27.
+                self._report(obs.t, 'reduced design failed: ' + '; '.join(problems)
+                             + '. Using the height-only surface s = z_dot + K e_z')
+                k = np.zeros((1, 3))
+                k[0, 1] = math.sqrt(q1[1] / g.r1)
+                p = np.diag([0.0, math.sqrt(q1[1] * g.r1), 0.0])
+        k_scaled = np.asarray(k).ravel()
+        k_si = dm.to_physical(k_scaled)
+        gradient = np.zeros(len(obs.state))
+        gradient[list(dm.kept)] = np.append(k_si, 1.0) @ dm.transform
+        surface = Surface(lin=lin, design=dm, k=k_si, k_scaled=k_scaled, p=p,
+                          gradient=gradient, full_ok=full_ok)
+        self.surface = surface
+        self.history.append((obs.t, self.k_full(surface)))
+        return surface
+
+    def k_full(self, surface: Surface) -> np.ndarray:
+        """K_LQ in the coordinates of the configured design (zeros where it fell back)."""
+        coords = lz.COORDINATES[self.gains.design][:-1]
+        out = np.zeros(len(coords))
+        for name, value in zip(surface.design.names[:-1], surface.k):
+            out[coords.index(name)] = value
+        return out
+
+    def _report(self, t: float, message: str) -> None:
+        self.design_report = f't = {t:.6g} s: {message}'
+        key = message.split(':')[0]
+        if key not in self._logged:   # once per kind of failure; counts are diagnostics
+            self._logged.add(key)
+            LOG.warning('%s: %s', self.name, self.design_report)
+
+    # -- control --------------------------------------------------------------------
+    def _due(self, t: float) -> bool:
+        if self.surface is None:
+            return True
+        return t - self.surface.lin.t >= self.gains.relinearization_period * (1 - 1e-9)
+
+    def _compute(self, obs: Observation) -> float:
+        g = self.gains
+        x = obs.state
+        if self._due(obs.t):
+            self.redesign(obs)
+        sf = self.surface
+        kind = sf.design.kind
+        ref = lz.reference(sf.lin, kind, self.derived, self.model.geometry.set_height,
+                           obs.set_height)
+        s = sf.value(x, ref)
+        f_zero, b_vec = lz.drift_and_input(self.packed, x, obs.stage_position)
+        if g.equivalent_control == 'linearized':
+            lin = sf.lin
+            f_zero = lin.f0 - lin.b * lin.u0 + lin.a @ (x - lin.x0)
+            b_vec = lin.b
+        b_s = float(sf.gradient @ b_vec)
+        u_eq = -float(sf.gradient @ f_zero) / b_s
+        sat = max(-1.0, min(1.0, s / g.boundary_layer))
+        switching = -g.switching_gain * sat * math.copysign(1.0, b_s)
+        self._check_reaching(x, s, ref)
+        self._prev_state = x.copy()
+        self._last_u = u_eq + switching
+        self._diagnostics.update(s=s, u_eq=u_eq, switching=switching, b_s=b_s,
+                                 reaching_violations=float(self.violations),
+                                 reached=float(self.reached),
+                                 relinearizations=float(self.relinearizations),
+                                 design_fallbacks=float(self.design_fallbacks))
+        for i, (k, ks) in enumerate(zip(self.k_full(sf), self._k_scaled_full(sf)), 1):
+            self._diagnostics[f'K_LQ_{i}'] = float(k)
+            self._diagnostics[f'K_LQ_scaled_{i}'] = float(ks)
+        return self._last_u
+
+    def _k_scaled_full(self, surface: Surface) -> np.ndarray:
+        coords = lz.COORDINATES[self.gains.design][:-1]
+        out = np.zeros(len(coords))
+        for name, value in zip(surface.design.names[:-1], surface.k_scaled):
+            out[coords.index(name)] = value
+        return out
+
+    def _check_reaching(self, x: np.ndarray, s: float, ref: np.ndarray) -> None:
+        """Count ticks outside the boundary layer where |s| did not decrease (Eq. 30)."""
+        phi = self.gains.boundary_layer
+        if self._prev_state is not None and self.reached:
+            s_prev = self.surface.value(self._prev_state, ref)  # same surface for both
+            if abs(s_prev) > phi and s_prev * (s - s_prev) >= 0.0:
+                self.violations += 1
+        if abs(s) <= phi:
+            self.reached = True

@@ -1,0 +1,53 @@
+"""
+Super-twisting (second-order sliding mode) height control, as in the paper's ref. [1].
+
+On the surface of :mod:`.classical_smc`, s = e_z_dot + lambda e_z::
+
+    u = u_eq + sign(b_s) (-k1 |s|^(1/2) sign(s) + v),   v_dot = -k2 sign(s)
+
+(Levant's algorithm; b_s = ds_dot/du > 0 orients it). The command is continuous: the
+discontinuity sits in v_dot, which is integrated over each control period (forward Euler,
+the zero-order hold of the plant input), so chattering is reduced to O(T) in s_dot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+from afm_ros.control.base import Controller, Observation
+from afm_ros.control.classical_smc import equivalent_control, height_surface
+from afm_ros.control.registry import register
+from afm_ros.params import param
+
+
+@dataclass(frozen=True, kw_only=True)
+class SuperTwistingParams:
+    """Surface slope and the two super-twisting gains."""
+
+    slope: float = param('1/s', 'positive', 'lambda of s = e_z_dot + lambda e_z')
+    k1: float = param('N/(m/s)^0.5', 'positive', 'gain of -k1 |s|^0.5 sign(s)')
+    k2: float = param('N/s', 'positive', 'gain of v_dot = -k2 sign(s)')
+
+
+@register
+class SuperTwistingController(Controller):
+    """Second-order sliding mode with equivalent control; see the module docstring."""
+
+    name = 'super_twisting'
+    Params = SuperTwistingParams
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.v = 0.0
+
+    def _compute(self, obs: Observation) -> float:
+        g = self.gains
+        s, grad = height_surface(self, obs, g.slope)
+        u_eq, b_s = equivalent_control(self, obs, grad)
+        sign_s = math.copysign(1.0, s) if s != 0.0 else 0.0
+        direction = math.copysign(1.0, b_s)
+        twisting = direction * (-g.k1 * math.sqrt(abs(s)) * sign_s + self.v)
+        self._diagnostics.update(s=s, u_eq=u_eq, switching=twisting, v=self.v)
+        self.v -= g.k2 * sign_s * self.period
+        return u_eq + twisting
