@@ -253,11 +253,10 @@ def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float) -> N
         return
     print(f'bag: {bag}')
     try:
-        from afm_ros.bagrecord import record_from_bag
-        from afm_ros.config import from_parameters as parse
         from afm_ros.metrics import summary_metrics
+        from afm_ros.nodes.bagrecord import record_from_bag, stored_config
         record, stored = record_from_bag(bag)
-        config = parse(stored['parameters']['/**']['ros__parameters'])
+        config = stored_config(stored)
         metrics = summary_metrics(record, config)
     except Exception as exc:  # the run is over; a summary failure must not hide the bag
         print(f'summary unavailable: {exc}')

@@ -17,10 +17,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 #: QoS profiles by name: (reliability, durability, depth).
-#: ``lockstep``: reliable, and transient-local depth 1 so that a node that joins late (a
-#: controller swapped in with ``ros2 run``) still receives the state the plant is waiting on.
+#: ``lockstep``: reliable and transient-local, so that a node that joins late (a controller
+#: swapped in with ``ros2 run``) still receives the state the plant is waiting on; the depth
+#: keeps a slow recorder from losing a tick (controllers answer only the newest tick).
 QOS = {
-    'lockstep': ('reliable', 'transient_local', 1),
+    'lockstep': ('reliable', 'transient_local', 100),
     'stream': ('reliable', 'volatile', 1000),
     'clock': ('best_effort', 'volatile', 1),
 }
@@ -51,8 +52,11 @@ TOPICS: tuple[Topic, ...] = (
           'Particle displacement y_p and LuGre bristle deflection b_p, and their rates.'),
     Topic('/particle_pose', 'geometry_msgs/msg/PoseStamped', 'm', 'plant_node',
           ('recorder_node',), 'stream',
-          'Particle centre in the frame "substrate": origin below the initial apex, '
+          'Particle centre at t_k in the frame "substrate": origin below the initial apex, '
           'y along the push, z up.'),
+    Topic('/particle_path', 'nav_msgs/msg/Path', 'm', 'plant_node', ('recorder_node',),
+          'stream', 'Sub-period detail: the particle pose at every integrator step of the '
+          'period that ended at the stamp (slips last nanoseconds; a period is 1 us).'),
     Topic('/interaction', 'sensor_msgs/msg/JointState', 'see CHANNELS', 'plant_node',
           ('recorder_node',), 'stream',
           'Interaction outputs at t_k (separation, forces, JKR depths, apex position) and '

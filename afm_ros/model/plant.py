@@ -130,3 +130,13 @@ class Plant:
         return {'separation_min': float(seps.min()), 'separation_max': float(seps.max()),
                 'particle_velocity_max': float(np.abs(log_x[:, dynamics.YP_DOT]).max()),
                 'normal_force_max': float(forces.max())}
+
+
+def warm_up(params: PlantParams) -> None:
+    """Load (or compile) every numba kernel once, so the first control period is not slow.
+
+    Nodes call this before they report ready: the lockstep run then measures physics, not
+    loading the compiled cache.
+    """
+    plant = Plant(params)
+    plant.advance(1e-9, 0.0, 0.0)

@@ -12,13 +12,16 @@ from typing import Any
 import numpy as np
 from rclpy.serialization import deserialize_message
 
+from afm_ros.bag import BagError
 from afm_ros.bag.reader import read_config, read_messages
+from afm_ros.config import from_parameters, WorkcellConfig
 from afm_ros.embedded import RunRecord
 from afm_ros.model import dynamics
+from afm_ros.model.derived import derive
 from afm_ros.nodes.common import stamp_ns
 
 _TOPICS = ('/tip_state', '/particle_state', '/interaction', '/piezo_force',
-           '/stage_velocity', '/height_setpoint', '/particle_pose',
+           '/stage_velocity', '/height_setpoint', '/particle_path',
            '/controller/diagnostics')
 
 
@@ -38,16 +41,27 @@ def decode(path: str | Path, topics: tuple[str, ...] | None = None):
         yield msg.topic, deserialize_message(msg.data, cls), msg.log_time_ns
 
 
+def stored_config(stored: dict[str, Any]) -> WorkcellConfig:
+    """The validated workcell configuration stored in a bag by the launcher."""
+    try:
+        raw = stored['parameters']['/**']['ros__parameters']
+    except (KeyError, TypeError):
+        raise BagError('the stored configuration has no parameters/"/**"/ros__parameters; '
+                       'was the bag recorded by the afm_ros launcher?') from None
+    return from_parameters(raw)
+
+
 def record_from_bag(path: str | Path) -> tuple[RunRecord, dict[str, Any]]:
     """Rebuild the per-tick history (and return the stored configuration) of a bag."""
     from afm_ros.bag.reader import topics as bag_topics
+    stored = read_config(path)
     present = tuple(t for t in _TOPICS if t in bag_topics(path))
     by_tick: dict[str, dict[int, Any]] = {t: {} for t in present}
     poses: list[tuple[int, float]] = []
     for topic, msg, _ in decode(path, present):
         t_ns = stamp_ns(msg.header.stamp)
-        if topic == '/particle_pose':
-            poses.append((t_ns, msg.pose.position.y))
+        if topic == '/particle_path':
+            poses.extend((stamp_ns(p.header.stamp), p.pose.position.y) for p in msg.poses)
         else:
             by_tick[topic][t_ns] = msg
     ticks = sorted(by_tick['/tip_state'])
@@ -79,5 +93,9 @@ def record_from_bag(path: str | Path) -> tuple[RunRecord, dict[str, Any]]:
     if poses:
         poses.sort()
         rec.substep_t = [np.array([p[0] * 1e-9 for p in poses])]
-        rec.substep_x = [np.array([p[1] for p in poses])]
-    return rec, read_config(path)
+        # Only y_p is on the path: pose y = D_set + y_p (origin below the initial apex).
+        d_set = derive(stored_config(stored).plant).d_set
+        sub = np.full((len(poses), dynamics.N_STATES), np.nan)
+        sub[:, dynamics.YP] = [p[1] - d_set for p in poses]
+        rec.substep_x = [sub]
+    return rec, stored

@@ -13,7 +13,7 @@ from typing import Callable, Sequence
 from builtin_interfaces.msg import Time
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -37,6 +37,22 @@ class NodeExit(Exception):
     def __init__(self, code: int, message: str) -> None:
         super().__init__(message)
         self.code = code
+
+
+_EXECUTORS: dict[int, SingleThreadedExecutor] = {}
+
+
+def spin_once(node: Node, timeout_sec: float) -> None:
+    """Handle ready callbacks of ``node`` (or wait up to ``timeout_sec``).
+
+    One executor per node, kept: ``rclpy.spin_once`` adds and removes the node on every
+    call, which rebuilds the wait set and costs milliseconds per lockstep tick.
+    """
+    executor = _EXECUTORS.get(id(node))
+    if executor is None:
+        executor = _EXECUTORS[id(node)] = SingleThreadedExecutor()
+        executor.add_node(node)
+    executor.spin_once(timeout_sec=timeout_sec)
 
 
 def make_node(name: str) -> Node:
@@ -153,7 +169,7 @@ def wait_for_subscribers(node: Node, pubs: dict, peers: dict[str, int],
                                short.items())
             raise NodeExit(EXIT_WATCHDOG, f'startup: subscribers missing after '
                            f'{workcell.startup_timeout} s: {detail}')
-        rclpy.spin_once(node, timeout_sec=0.02)
+        spin_once(node, timeout_sec=0.02)
 
 
 def run_node(name: str, body: Callable[[Node], int], args: list[str] | None = None) -> int:

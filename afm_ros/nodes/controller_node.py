@@ -18,7 +18,8 @@ from sensor_msgs.msg import JointState
 
 from afm_ros.control.base import ControllerError, Observation
 from afm_ros.control.registry import available, create
-from afm_ros.nodes.common import (EXIT_BAD_INPUT, EXIT_CONFIG, EXIT_OK, joint_state,
+from afm_ros.model.plant import warm_up
+from afm_ros.nodes.common import (spin_once, EXIT_BAD_INPUT, EXIT_CONFIG, EXIT_OK, joint_state,
                                   node_config, NodeExit, run_node, stamp, stamp_ns,
                                   state_from_msgs, wait_for_subscribers)
 from afm_ros.nodes.qos import profile_for_topic
@@ -61,7 +62,15 @@ class ControllerNode:
 
     def _try_answer(self) -> None:
         ready = set.intersection(*(set(box) for box in self.inbox.values())) - self.answered
-        for t_ns in sorted(ready):
+        if not ready:
+            return
+        # Answer the newest complete tick only: a controller that joins late receives the
+        # retained history, and the plant waits on the newest tick.
+        newest = max(ready)
+        for box in self.inbox.values():
+            for t_old in [t for t in box if t < newest]:
+                del box[t_old]
+        for t_ns in [newest]:
             tip = self.inbox['/tip_state'].pop(t_ns)
             particle = self.inbox['/particle_state'].pop(t_ns)
             setpoint = self.inbox['/height_setpoint'].pop(t_ns)
@@ -91,11 +100,12 @@ class ControllerNode:
             self.answered.add(t_ns)
 
     def run(self) -> int:
+        warm_up(self.controller.model)
         wait_for_subscribers(self.node, self.pubs, {'/piezo_force': 1},
                              self.config.workcell)
         self.node.get_logger().info(f'controller {self.controller.name} ready')
         while rclpy.ok():
-            rclpy.spin_once(self.node, timeout_sec=0.1)
+            spin_once(self.node, timeout_sec=0.1)
             self._try_answer()
         return EXIT_OK
 

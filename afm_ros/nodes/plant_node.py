@@ -10,6 +10,7 @@ import sys
 import time
 
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from nav_msgs.msg import Path
 import numpy as np
 import rclpy
 from rclpy.node import Node
@@ -17,8 +18,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from afm_ros.model import dynamics
-from afm_ros.model.plant import IntegrationError, Plant
-from afm_ros.nodes.common import (EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, EXIT_WATCHDOG,
+from afm_ros.model.plant import IntegrationError, Plant, warm_up
+from afm_ros.nodes.common import (spin_once, EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, EXIT_WATCHDOG,
                                   joint_state, node_config, NodeExit, particle_state_msg,
                                   run_node, seconds_to_ns, stamp, stamp_ns, tip_state_msg,
                                   wait_for_subscribers)
@@ -38,6 +39,7 @@ class PlantNode:
                      for name, tp in (('/clock', Clock), ('/tip_state', JointState),
                                       ('/particle_state', JointState),
                                       ('/particle_pose', PoseStamped),
+                                      ('/particle_path', Path),
                                       ('/interaction', JointState))}
         self.forces: dict[int, float] = {}
         self.velocities: dict[int, float] = {}
@@ -72,13 +74,16 @@ class PlantNode:
         out = p.outputs()
         x = p.state
         self._send('/clock', Clock(clock=stamp(t_ns)))
+        self._send('/particle_pose', self._pose(t_ns, x[dynamics.YP]))
+        path = Path()
+        path.header.stamp = stamp(t_ns)
+        path.header.frame_id = FRAME_ID
         if log_t is not None:
             # Sub-period detail: slips last nanoseconds, a period is a microsecond.
             stride = self.config.workcell.substep_stride
-            for i in range(1, len(log_t), stride):
-                self._publish_pose(seconds_to_ns(log_t[i]), log_x[i, dynamics.YP])
-        else:
-            self._publish_pose(t_ns, x[dynamics.YP])
+            path.poses = [self._pose(seconds_to_ns(log_t[i]), log_x[i, dynamics.YP])
+                          for i in range(1, len(log_t), stride)]
+        self._send('/particle_path', path)
         ext = extremes or {'separation_min': out[dynamics.O_H],
                            'separation_max': out[dynamics.O_H],
                            'particle_velocity_max': abs(x[dynamics.YP_DOT]),
@@ -92,14 +97,14 @@ class PlantNode:
         self._send('/tip_state', tip_state_msg(t_ns, x, p.stage_position,
                                                       last_velocity))
 
-    def _publish_pose(self, t_ns: int, y_p: float) -> None:
+    def _pose(self, t_ns: int, y_p: float) -> PoseStamped:
         msg = PoseStamped()
         msg.header.stamp = stamp(t_ns)
         msg.header.frame_id = FRAME_ID
         msg.pose.position.y = self.plant.derived.d_set + float(y_p)
         msg.pose.position.z = self.config.plant.particle.radius
         msg.pose.orientation.w = 1.0
-        self._send('/particle_pose', msg)
+        return msg
 
     def _wait_for_answers(self, t_ns: int) -> tuple[float, float]:
         timeout = self.config.workcell.watchdog_timeout
@@ -114,7 +119,7 @@ class PlantNode:
                 raise NodeExit(EXIT_WATCHDOG, f'watchdog: no {" and no ".join(missing)} '
                                f'stamped t={t_ns} ns within {timeout} s (wall clock); is '
                                f'the publisher running?')
-            rclpy.spin_once(self.node, timeout_sec=0.05)
+            spin_once(self.node, timeout_sec=0.05)
         if self.error is not None:
             raise self.error
         return self.forces.pop(t_ns), self.velocities.pop(t_ns)
@@ -134,23 +139,35 @@ class PlantNode:
     def run(self) -> int:
         sc = self.config.scenario
         log = self.node.get_logger()
+        warm_up(self.config.plant)
         wait_for_subscribers(self.node, self.pubs, {
             '/tip_state': 2, '/particle_state': 1}, self.config.workcell)
         log.info(f'plant ready: {sc.n_ticks} periods of {self.period:g} s')
         last_velocity = 0.0
         self._publish_state(0, last_velocity, None)
+        spent = {'waiting': 0.0, 'physics': 0.0, 'publishing': 0.0}
+        clock = time.perf_counter()
         for k in range(sc.n_ticks):
             t_ns = sc.tick_time_ns(k)
             force, velocity = self._wait_for_answers(t_ns)
+            now = time.perf_counter()
+            spent['waiting'] += now - clock
             try:
                 result = self.plant.advance(self.period, force, velocity)
             except IntegrationError as exc:
                 raise NodeExit(EXIT_FAILURE, str(exc)) from None
             last_velocity = velocity
+            clock = time.perf_counter()
+            spent['physics'] += clock - now
             self._publish_state(sc.tick_time_ns(k + 1), last_velocity, result.extremes,
                                 result.log_t, result.log_x)
             print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',
                   flush=True)
+            now = time.perf_counter()
+            spent['publishing'] += now - clock
+            clock = now
+        loop = ', '.join(f'{k} {v:.3f} s' for k, v in spent.items())
+        log.info(f'lockstep loop done: {loop}')
         self._flush()
         counts = ' '.join(f'{name}={n}' for name, n in sorted(self.published.items()))
         print(f'published {counts}', flush=True)

@@ -12,7 +12,7 @@ import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from afm_ros.nodes.common import (EXIT_OK, node_config, run_node, stamp, stamp_ns,
+from afm_ros.nodes.common import (spin_once, EXIT_OK, node_config, run_node, stamp, stamp_ns,
                                   wait_for_subscribers)
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.topics import FRAME_ID
@@ -68,7 +68,7 @@ class TrajectoryNode:
         if self.pending is not None and self.pending not in self.answered:
             self._answer(self.pending)
         while rclpy.ok():
-            rclpy.spin_once(self.node, timeout_sec=0.1)
+            spin_once(self.node, timeout_sec=0.1)
         return EXIT_OK
 
 

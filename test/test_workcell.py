@@ -1,0 +1,142 @@
+"""The workcell end to end: real nodes in real processes, lockstep, launcher, watchdog."""
+from pathlib import Path
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from afm_ros.config import from_parameters, load_config, read_parameters_file
+from afm_ros.embedded import run_embedded
+from rosutil import executable, REPO_ROOT, ros_test_env, running
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(600)]
+
+
+def _launch(tmp_path: Path, domain: int, name: str, *extra: str) -> subprocess.CompletedProcess:
+    env = ros_test_env(domain)
+    return subprocess.run([str(executable('workcell')), '--bag-dir', str(tmp_path),
+                           '--name', name, '--quiet', *extra], env=env, cwd=REPO_ROOT,
+                          capture_output=True, text=True, timeout=400)
+
+
+def _states(bag: Path) -> np.ndarray:
+    from afm_ros.nodes.bagrecord import record_from_bag
+    record, _ = record_from_bag(bag)
+    return np.asarray(record.state)
+
+
+@pytest.fixture(scope='module')
+def default_runs(tmp_path_factory):
+    """Two launcher runs of the default scenario (determinism) in their own domains."""
+    out = tmp_path_factory.mktemp('workcell')
+    runs = [_launch(out, 81 + i, f'run{i}') for i in range(2)]
+    return out, runs
+
+
+def test_default_scenario_end_to_end(default_runs):
+    out, runs = default_runs
+    proc = runs[0]
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    bag = out / 'run0'
+    assert (bag / 'metadata.yaml').is_file() and (bag / 'run0_0.mcap').is_file()
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    n = load_config().scenario.n_ticks
+    for topic in ('/tip_state', '/particle_state', '/interaction', '/clock'):
+        assert counts[topic] == n + 1, (topic, counts)
+    # The peers answer every tick they see, the final one included.
+    for topic in ('/piezo_force', '/stage_velocity', '/height_setpoint'):
+        assert counts[topic] in (n, n + 1), (topic, counts)
+    # The plant's own count of what it published equals what the bag holds.
+    published = [ln for ln in (out / 'run0.logs' / 'plant_node.log').read_text().splitlines()
+                 if ln.startswith('published ')][0]
+    for item in published.split()[1:]:
+        topic, value = item.split('=')
+        assert counts[topic] == int(value), (topic, counts[topic], value)
+    assert 'mean_velocity_ratio' in proc.stdout, proc.stdout
+
+
+def test_two_runs_identical_and_equal_to_embedded(default_runs):
+    out, runs = default_runs
+    assert all(r.returncode == 0 for r in runs), [r.stderr for r in runs]
+    first, second = _states(out / 'run0'), _states(out / 'run1')
+    assert first.shape == second.shape
+    assert np.array_equal(first, second)
+    embedded = np.asarray(run_embedded(load_config()).state)
+    assert first.shape == embedded.shape
+    assert np.array_equal(first, embedded), np.abs(first - embedded).max(axis=0)
+
+
+def test_bad_params_file_fails_before_any_node_starts(tmp_path):
+    raw = read_parameters_file(REPO_ROOT / 'config' / 'default.yaml')
+    raw['plant']['particle']['raduis'] = raw['plant']['particle'].pop('radius')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
+    proc = _launch(tmp_path, 84, 'bad', '--params', str(bad))
+    assert proc.returncode == 2
+    assert 'plant.particle.raduis' in proc.stderr
+    assert not (tmp_path / 'bad').exists() and not (tmp_path / 'bad.logs').exists()
+
+
+def test_unknown_controller_lists_choices(tmp_path):
+    proc = _launch(tmp_path, 84, 'x', '--controller', 'nope')
+    assert proc.returncode == 2
+    assert 'nope' in proc.stderr and 'pid' in proc.stderr
+
+
+def test_installed_node_rejects_a_misspelled_parameter(tmp_path):
+    raw = read_parameters_file(REPO_ROOT / 'config' / 'default.yaml')
+    raw['workcell']['watchdog_timout'] = 1.0
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
+    for node in ('plant_node', 'trajectory_node', 'controller_node'):
+        proc = subprocess.run([str(executable(node)), '--ros-args', '--params-file', str(bad)],
+                              env=ros_test_env(85), capture_output=True, text=True,
+                              timeout=60)
+        assert proc.returncode == 2, (node, proc.stderr)
+        assert 'workcell.watchdog_timout' in proc.stderr, (node, proc.stderr)
+
+
+def test_killed_controller_gives_clear_error_and_intact_bag(tmp_path):
+    from afm_ros.bag.reader import read_messages
+    raw = read_parameters_file(REPO_ROOT / 'config' / 'default.yaml')
+    raw['workcell']['watchdog_timeout'] = 3.0
+    raw['workcell']['record'] = True
+    from_parameters(raw)
+    params = tmp_path / 'params.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
+    ros_args = ['--ros-args', '--params-file', str(params)]
+    env = ros_test_env(86)
+    bag = tmp_path / 'killed'
+    logs = {n: open(tmp_path / f'{n}.log', 'w+') for n in
+            ('recorder', 'trajectory', 'controller', 'plant')}
+    with running([str(executable('recorder_node')), '--output', str(bag)] + ros_args, env,
+                 stdout=logs['recorder'], stderr=subprocess.STDOUT) as recorder, \
+            running([str(executable('trajectory_node'))] + ros_args, env,
+                    stdout=logs['trajectory'], stderr=subprocess.STDOUT), \
+            running([str(executable('controller_node'))] + ros_args, env,
+                    stdout=logs['controller'], stderr=subprocess.STDOUT) as controller, \
+            running([str(executable('plant_node'))] + ros_args, env,
+                    stdout=logs['plant'], stderr=subprocess.STDOUT) as plant:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            logs['plant'].seek(0)
+            if logs['plant'].read().count('progress ') >= 5:
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail('plant made no progress')
+        controller.kill()
+        rc = plant.wait(timeout=60)
+        logs['plant'].seek(0)
+        text = logs['plant'].read()
+        assert rc == 3, text
+        assert 'watchdog' in text and '/piezo_force' in text, text
+        recorder.send_signal(subprocess.signal.SIGINT)
+        recorder.wait(timeout=30)
+    ticks = [m for m in read_messages(bag, ['/tip_state'])]
+    done = text.count('progress ')
+    assert len(ticks) == done + 1  # t_0 and every completed period: nothing lost
