@@ -1,0 +1,244 @@
+"""
+Replay a bag: republish its CDR bytes on their topics with the recorded timing.
+
+Messages are published in ``log_time`` order, message k at ``wall_0 + (log_time_k -
+t_begin) / rate`` with ``t_begin`` the bag's first ``log_time`` plus ``--start-offset``;
+``--rate 0`` publishes as fast as possible; then every publisher keeps at least
+:data:`FAST_DEPTH` samples, so that a reliable subscriber with a deep queue loses nothing
+(a depth-1 writer would replace samples not yet acknowledged). Before exiting, the player
+waits (bounded) until reliable subscribers acknowledged every sample.
+``/clock`` carries the recorded ``log_time`` of each message before it is published, unless
+the bag's own ``/clock`` is replayed (then the recorded clock is what subscribers get).
+Publisher QoS comes from the topic contract (by published name), else reliable depth 100.
+
+Usage: ``player_node BAG [--rate R] [--topics T ...] [--remap /a:=/b ...]
+[--start-offset S] [--loop] [--wait-subscribers N] [--wait-timeout S] [--delay S]
+[--ros-args ...]``.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from typing import Any
+
+from builtin_interfaces.msg import Time
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock
+
+from afm_ros.bag import BagError, reader
+from afm_ros.nodes.qos import profile_for_topic
+from afm_ros.nodes.recorder_node import message_class
+
+CLOCK_TOPIC = '/clock'
+FAST_DEPTH = 1000
+#: Bound of the final wait for acknowledgements: a deep Fast DDS writer's heartbeat period
+#: is 3 s, and acknowledgements come after a heartbeat.
+ACK_TIMEOUT = Duration(seconds=5.0)
+
+
+def split_remap_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """
+    Return ``(argv without --remap items, the items)``.
+
+    ``from:=to`` outside ``--ros-args`` is rcl's deprecated remap syntax, which
+    ``remove_ros_args`` would swallow and ``rclpy.init`` apply, so the player takes its
+    ``--remap`` items out of the command line first.
+    """
+    rest: list[str] = []
+    items: list[str] = []
+    in_ros_args = collecting = False
+    for arg in argv:
+        if in_ros_args:
+            in_ros_args = arg != '--'
+            rest.append(arg)
+        elif arg == '--ros-args':
+            in_ros_args, collecting = True, False
+            rest.append(arg)
+        elif arg == '--remap':
+            collecting = True
+        elif arg.startswith('--remap='):
+            items.append(arg.partition('=')[2])
+            collecting = False
+        elif collecting and not arg.startswith('-'):
+            items.append(arg)
+        else:
+            collecting = False
+            rest.append(arg)
+    return rest, items
+
+
+def parse_remaps(items: list[str], topics: list[str]) -> dict[str, str]:
+    """Return ``{bag topic: published topic}`` from ``/a:=/b`` items; BagError if bad."""
+    remap = {t: t for t in topics}
+    for item in items:
+        source, sep, target = item.partition(':=')
+        if not sep or not source.startswith('/') or not target.startswith('/'):
+            raise BagError(f'bad remap {item!r}; expected /from:=/to')
+        if source not in remap:
+            raise BagError(f'cannot remap {source}: not among the played topics '
+                           f'({", ".join(topics)})')
+        remap[source] = target
+    return remap
+
+
+class PlayerNode(Node):
+    """Publishers for the played topics (and ``/clock``) and the timed replay loop."""
+
+    def __init__(self, types: dict[str, str], remap: dict[str, str], fast: bool) -> None:
+        super().__init__('player_node')
+        self.remap = remap
+        self.pubs: dict[str, Any] = {}
+        self.reliable: set[str] = set()
+        for topic, target in remap.items():
+            qos = profile_for_topic(target)
+            if fast:
+                qos.depth = max(qos.depth, FAST_DEPTH)
+            self.pubs[topic] = self.create_publisher(message_class(types[topic]), target, qos)
+            if qos.reliability == ReliabilityPolicy.RELIABLE:
+                self.reliable.add(topic)
+        self.clock_pub = None
+        if CLOCK_TOPIC not in remap.values():
+            self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC,
+                                                   profile_for_topic(CLOCK_TOPIC))
+        self.published = 0
+
+    def wait_for_subscribers(self, count: int, timeout: float, stop: list[int]) -> bool:
+        """Wait until every publisher has ``count`` subscribers; False on timeout."""
+        deadline = time.monotonic() + timeout
+        while not stop:
+            short = [self.remap[t] for t, p in self.pubs.items()
+                     if p.get_subscription_count() < count]
+            if not short:
+                return True
+            if time.monotonic() > deadline:
+                print(f'warning: fewer than {count} subscribers on {", ".join(short)} after '
+                      f'{timeout} s; playing anyway', file=sys.stderr, flush=True)
+                return False
+            time.sleep(0.02)
+        return False
+
+    def play(self, path: str, topics: list[str], rate: float, offset_ns: int,
+             stop: list[int]) -> None:
+        """Play the bag once (until it ends or ``stop`` is non-empty)."""
+        first, _ = reader.time_range(path)
+        begin = first + offset_ns
+        wall0 = time.monotonic_ns()
+        last_clock = None
+        for msg in reader.read_messages(path, topics):
+            if stop:
+                return
+            if msg.log_time_ns < begin:
+                continue
+            if rate > 0:
+                target = wall0 + (msg.log_time_ns - begin) / rate
+                while not stop:
+                    remaining = (target - time.monotonic_ns()) / 1e9
+                    if remaining <= 0:
+                        break
+                    time.sleep(min(remaining, 0.05))
+            if self.clock_pub is not None and msg.log_time_ns != last_clock:
+                sec, nanosec = divmod(msg.log_time_ns, 1_000_000_000)
+                self.clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+                last_clock = msg.log_time_ns
+            self.pubs[msg.topic].publish(msg.data)
+            self.published += 1
+
+    def wait_delivered(self) -> None:
+        """Wait (bounded) until reliable subscribers hold every sample, before exiting."""
+        for topic in self.reliable:
+            self.pubs[topic].wait_for_all_acked(ACK_TIMEOUT)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the argument parser (ROS arguments are removed before parsing)."""
+    parser = argparse.ArgumentParser(prog='player_node', description=__doc__.splitlines()[0])
+    parser.add_argument('bag', help='bag folder or .mcap file')
+    parser.add_argument('--rate', type=float, default=1.0,
+                        help='playback rate; 0 = as fast as possible (default 1)')
+    parser.add_argument('--topics', nargs='+', help='topics to play (default: all)')
+    parser.add_argument('--remap', nargs='+', default=[], metavar='/FROM:=/TO',
+                        help='publish bag topic FROM on TO (taken out before rclpy sees it)')
+    parser.add_argument('--start-offset', type=float, default=0.0, metavar='SECONDS',
+                        help='skip this much of the bag from its start')
+    parser.add_argument('--loop', action='store_true', help='play again and again')
+    parser.add_argument('--wait-subscribers', type=int, default=0, metavar='N',
+                        help='before playing, wait until each topic has N subscribers')
+    parser.add_argument('--wait-timeout', type=float, default=10.0, metavar='SECONDS',
+                        help='bound of --wait-subscribers (default 10 s)')
+    parser.add_argument('--delay', type=float, default=0.0, metavar='SECONDS',
+                        help='sleep before playing (after --wait-subscribers), so that the '
+                        'subscribers also finish matching the player')
+    return parser
+
+
+def _check(opts: argparse.Namespace) -> tuple[dict[str, str], list[str], dict[str, str]]:
+    if opts.rate < 0:
+        raise BagError(f'--rate must be >= 0, got {opts.rate}')
+    if opts.start_offset < 0:
+        raise BagError(f'--start-offset must be >= 0, got {opts.start_offset}')
+    if opts.wait_subscribers < 0:
+        raise BagError('--wait-subscribers must be >= 0')
+    if opts.delay < 0:
+        raise BagError(f'--delay must be >= 0, got {opts.delay}')
+    types = reader.topics(opts.bag)
+    selected = opts.topics or sorted(types)
+    unknown = [t for t in selected if t not in types]
+    if unknown:
+        raise BagError(f'unknown topic {", ".join(unknown)} in {opts.bag}; the bag has: '
+                       f'{", ".join(sorted(types)) or "no topics"}')
+    return types, selected, parse_remaps(opts.remap, selected)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Play a bag; return the exit status."""
+    argv, remaps = split_remap_args(list(sys.argv if args is None else args))
+    opts = build_parser().parse_args(remove_ros_args(argv)[1:])
+    opts.remap = remaps
+    stop: list[int] = []
+
+    def request_stop(signum: int, _frame: Any) -> None:
+        stop.append(signum)
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    try:
+        types, selected, remap = _check(opts)
+    except BagError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 1
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = PlayerNode(types, remap, fast=opts.rate == 0)
+        if opts.wait_subscribers:
+            node.wait_for_subscribers(opts.wait_subscribers, opts.wait_timeout, stop)
+        deadline = time.monotonic() + opts.delay
+        while not stop and time.monotonic() < deadline:
+            time.sleep(0.01)
+        print('player ready', flush=True)
+        offset_ns = int(round(opts.start_offset * 1e9))
+        while not stop:
+            node.play(opts.bag, selected, opts.rate, offset_ns, stop)
+            if not opts.loop:
+                break
+        node.wait_delivered()
+        print(f'player done ({node.published} messages)', flush=True)
+        return 0
+    except BagError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""rclpy QoS profiles from the topic contract (``afm_ros.topics.QOS``), in one place."""
+from __future__ import annotations
+
+from typing import Any
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from afm_ros.topics import QOS, TOPICS
+
+_RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE,
+                'best_effort': ReliabilityPolicy.BEST_EFFORT}
+_DURABILITY = {'volatile': DurabilityPolicy.VOLATILE,
+               'transient_local': DurabilityPolicy.TRANSIENT_LOCAL}
+#: Depth used for topics outside the contract.
+DEFAULT_DEPTH = 100
+
+
+def qos_profile(name: str) -> QoSProfile:
+    """Return the rclpy profile of the contract's QoS ``name``; ValueError lists the names."""
+    if name not in QOS:
+        raise ValueError(f'unknown QoS profile {name!r}; the contract has: {", ".join(QOS)}')
+    reliability, durability, depth = QOS[name]
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=_RELIABILITY[reliability],
+                      durability=_DURABILITY[durability])
+
+
+def profile_for_topic(topic_name: str) -> QoSProfile:
+    """Return the contract profile of ``topic_name``, or reliable, volatile, depth 100."""
+    for entry in TOPICS:
+        if entry.name == topic_name:
+            return qos_profile(entry.qos)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEFAULT_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def _duration(nanoseconds: int) -> dict[str, int]:
+    sec, nsec = divmod(int(nanoseconds), 1_000_000_000)
+    return {'sec': sec, 'nsec': nsec}
+
+
+def profile_to_dict(profile: QoSProfile) -> dict[str, Any]:
+    """Return ``profile`` in rosbag2's version-9 ``offered_qos_profiles`` form."""
+    return {
+        'history': profile.history.name.lower(),
+        'depth': int(profile.depth),
+        'reliability': profile.reliability.name.lower(),
+        'durability': profile.durability.name.lower(),
+        'deadline': _duration(profile.deadline.nanoseconds),
+        'lifespan': _duration(profile.lifespan.nanoseconds),
+        'liveliness': profile.liveliness.name.lower(),
+        'liveliness_lease_duration': _duration(profile.liveliness_lease_duration.nanoseconds),
+        'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
+    }

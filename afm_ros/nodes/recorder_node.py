@@ -1,0 +1,208 @@
+"""
+Record workcell topics into a rosbag2-compatible MCAP bag (``ros2 bag record`` in rclpy).
+
+Subscriptions are raw (CDR bytes, no deserialization); ``log_time`` is the middleware's
+receive time and ``publish_time`` the source timestamp (both system time, ns), as rosbag2
+does. With the ROS parameter ``use_sim_time:=true`` the receive time is read from the node
+clock instead (rosbag2's ``--use-sim-time``): sim time at receipt, 0 before the first
+``/clock``. SIGINT and SIGTERM finalize the bag; see :mod:`afm_ros.bag.writer` for what a
+SIGKILL leaves. Prints ``recorder ready`` once every subscription exists.
+
+Usage: ``recorder_node [--output PATH] [--topics T ...] [--compression none|zstd]
+[--config FILE] [--ros-args ...]``.
+"""
+from __future__ import annotations
+
+import argparse
+from datetime import datetime
+import functools
+import importlib
+from pathlib import Path
+import signal
+import sys
+import time
+from typing import Any
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+import yaml
+
+from afm_ros.bag import BagError
+from afm_ros.bag.writer import BagWriter
+from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
+from afm_ros.topics import TOPICS
+
+#: Subscription queue depth: the recorder must never be the reason a message is lost.
+DEPTH = 1000
+FLUSH_PERIOD = 0.25
+DISCOVERY_PERIOD = 0.5
+
+
+def message_class(msgtype: str) -> Any:
+    """Return the Python class of ``pkg/msg/Type``; BagError if it cannot be imported."""
+    package, _, name = msgtype.partition('/msg/')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError):
+        raise BagError(f'message type {msgtype} is not installed') from None
+
+
+class RecorderNode(Node):
+    """Subscribe (raw) to the given topics and append every message to ``writer``."""
+
+    def __init__(self, writer: BagWriter, topics: list[str]) -> None:
+        super().__init__('recorder_node')
+        self.writer = writer
+        self.contract = {t.name: t.type for t in TOPICS}
+        self.pending = list(topics)
+        self.received = 0
+        self._subs: list[Any] = []
+        self._announced = False
+        self._last_warning = time.monotonic()
+        self.create_timer(FLUSH_PERIOD, self.writer.flush_if_due)
+        self._discovery = self.create_timer(DISCOVERY_PERIOD, self._subscribe_known)
+        self._subscribe_known()
+
+    def _subscribe_known(self) -> None:
+        discovered = dict(self.get_topic_names_and_types())
+        for topic in list(self.pending):
+            if topic in self.contract:
+                self._subscribe(topic, self.contract[topic], profile_for_topic(topic))
+            elif topic in discovered:
+                self._subscribe_discovered(topic, discovered[topic])
+        if self.pending and time.monotonic() - self._last_warning > 5.0:
+            self._last_warning = time.monotonic()
+            self.get_logger().warning(f'waiting for publishers of {", ".join(self.pending)}')
+        if not self.pending and not self._announced:
+            self._discovery.cancel()
+            self._announce()
+
+    def _subscribe_discovered(self, topic: str, types: list[str]) -> None:
+        if len(types) != 1:
+            self.get_logger().error(f'{topic} has several types {types}; not recorded')
+            self.pending.remove(topic)
+            return
+        infos = self.get_publishers_info_by_topic(topic)
+        offered = [info.qos_profile for info in infos]
+        best_effort = any(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in offered)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                         reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                         else ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        self._subscribe(topic, types[0], qos, [profile_to_dict(p) for p in offered])
+
+    def _subscribe(self, topic: str, msgtype: str, offered: QoSProfile,
+                   offered_dicts: list[dict[str, Any]] | None = None) -> None:
+        # Reliable unless the publisher is best effort (a reliable reader would not match);
+        # volatile, so a late publisher's transient-local history is not recorded twice.
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                         reliability=offered.reliability,
+                         durability=DurabilityPolicy.VOLATILE)
+        self.writer.add_topic(topic, msgtype,
+                              offered_dicts if offered_dicts is not None
+                              else [profile_to_dict(offered)])
+        self._subs.append(self.create_subscription(
+            message_class(msgtype), topic, functools.partial(self._on_message, topic), qos,
+            raw=True))
+        self.pending.remove(topic)
+
+    def _announce(self) -> None:
+        self._announced = True
+        self.get_logger().info(f'recording {len(self._subs)} topics to {self.writer.path}')
+        print('recorder ready', flush=True)
+
+    def _on_message(self, topic: str, data: bytes, info: Any) -> None:
+        if self.get_clock().ros_time_is_active:
+            log_time = self.get_clock().now().nanoseconds
+        else:
+            log_time = info['received_timestamp'] or time.time_ns()
+        self.writer.write(topic, data, log_time, info['source_timestamp'])
+        self.received += 1
+
+
+def read_config_file(path: str) -> str:
+    """Return the YAML text of a configuration file; BagError unless it is a mapping."""
+    try:
+        text = Path(path).read_text(encoding='utf-8')
+    except OSError as exc:
+        raise BagError(f'cannot read configuration {path}: {exc.strerror}') from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise BagError(f'configuration {path} is not valid YAML: {exc}') from None
+    if not isinstance(data, dict):
+        raise BagError(f'configuration {path} is not a YAML mapping')
+    return text
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the argument parser (ROS arguments are removed before parsing)."""
+    parser = argparse.ArgumentParser(prog='recorder_node', description=__doc__.splitlines()[0])
+    parser.add_argument('--output', help='bag folder to create (default bags/afm_<time>)')
+    parser.add_argument('--topics', nargs='+', help='topics to record (default: contract)')
+    parser.add_argument('--compression', choices=('none', 'zstd'), default='none')
+    parser.add_argument('--config', help='YAML file stored in the bag as run configuration')
+    parser.add_argument('--chunk-size', type=int, default=None,
+                        help='bytes per chunk (default: the writer default, 64 KiB)')
+    return parser
+
+
+def _drain(executor: SingleThreadedExecutor, node: RecorderNode, budget: float = 1.0) -> None:
+    """Take the messages already delivered to the subscriptions before closing."""
+    deadline = time.monotonic() + budget
+    while time.monotonic() < deadline:
+        before = node.received
+        executor.spin_once(timeout_sec=0.05)
+        if node.received == before:
+            return
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the recorder until SIGINT or SIGTERM; return the exit status."""
+    argv = sys.argv if args is None else args
+    opts = build_parser().parse_args(remove_ros_args(argv)[1:])
+    stop: list[int] = []
+
+    def request_stop(signum: int, _frame: Any) -> None:
+        stop.append(signum)
+
+    # Own handlers, so that a signal never interrupts a write halfway through a chunk.
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    try:
+        config = None if opts.config is None else read_config_file(opts.config)
+        output = opts.output or f'bags/afm_{datetime.now():%Y_%m_%d-%H_%M_%S}'
+        topics = opts.topics or [t.name for t in TOPICS]
+        kwargs = {} if opts.chunk_size is None else {'chunk_size': opts.chunk_size}
+        writer = BagWriter(output, compression=opts.compression, config=config, **kwargs)
+    except BagError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 1
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = RecorderNode(writer, topics)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop:
+            executor.spin_once(timeout_sec=0.1)
+        _drain(executor, node)
+        return 0
+    except BagError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 1
+    finally:
+        writer.close()
+        count = node.received if node is not None else 0
+        print(f'recorder closed {writer.path} ({count} messages)', flush=True)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,386 @@
+"""
+Recorder and player as real processes (``python -m afm_ros.nodes.recorder_node``, ...).
+
+The test process publishes or subscribes with rclpy in its own context; each test has its
+own ``ROS_DOMAIN_ID`` in 60..69 and localhost discovery. Recorded bags are checked with
+``afm_ros.bag.reader`` and with ``rosbags`` (independent), messages decoded with rclpy.
+"""
+import contextlib
+import os
+from pathlib import Path
+import signal
+import statistics
+import subprocess
+import sys
+import time
+
+from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
+from mcap.exceptions import McapError
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+import pytest
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
+import rosutil
+from sensor_msgs.msg import JointState
+from test_bag_roundtrip import assert_same, make_message
+import yaml
+
+from afm_ros.bag import reader
+from afm_ros.bag.recover import recover
+from afm_ros.bag.writer import BagWriter
+from afm_ros.nodes.qos import profile_for_topic
+from afm_ros.topics import TOPICS
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+
+CLASSES = {'/tip_state': JointState, '/piezo_force': WrenchStamped,
+           '/particle_pose': PoseStamped, '/height_setpoint': PointStamped}
+TYPES = {t.name: t.type for t in TOPICS}
+CONFIG_TEXT = '# run configuration\ncontroller: osmc\nplant:\n  mass: 1.5e-11\n'
+
+
+@contextlib.contextmanager
+def ros_node(domain, monkeypatch, name='test_node'):
+    """Yield (node, executor) of an rclpy context on ``domain`` (localhost only)."""
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node(name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+
+
+def _wait_for_line(log: Path, line: str, proc, timeout: float = 30.0) -> None:
+    def ready():
+        assert proc.poll() is None, f'process exited early:\n{log.read_text()}'
+        return line in log.read_text()
+    rosutil.wait_until(ready, timeout, what=f'{line!r} in {log}')
+
+
+@contextlib.contextmanager
+def recorder(tmp_path, domain, *extra):
+    """Run the recorder on ``tmp_path/bag`` with CONFIG_TEXT; yield (proc, bag, log)."""
+    config = tmp_path / 'run_config.yaml'
+    config.write_text(CONFIG_TEXT)
+    log = tmp_path / 'recorder.log'
+    cmd = [sys.executable, '-m', 'afm_ros.nodes.recorder_node', '--output',
+           str(tmp_path / 'bag'), '--config', str(config), *extra]
+    with open(log, 'w') as out, rosutil.running(cmd, rosutil.ros_test_env(domain),
+                                                stdout=out, stderr=subprocess.STDOUT) as proc:
+        _wait_for_line(log, 'recorder ready', proc)
+        yield proc, tmp_path / 'bag', log
+
+
+def publish(node, topics, n, start=0):
+    """Publish ``n`` messages per topic after the recorder matched; return them by topic."""
+    pubs = {t: node.create_publisher(CLASSES[t], t, profile_for_topic(t)) for t in topics}
+    rosutil.wait_until(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()),
+                       20, what='recorder subscriptions')
+    sent = {t: [] for t in topics}
+    for i in range(start, start + n):
+        for topic, pub in pubs.items():
+            msg = make_message(topic, i)
+            pub.publish(msg)
+            sent[topic].append(msg)
+            if profile_for_topic(topic).depth < 10:
+                # Depth 1: the next sample would replace an unacknowledged one (lockstep).
+                assert pub.wait_for_all_acked(Duration(seconds=5))
+    for pub in pubs.values():
+        # A deep writer's acknowledgements wait for its heartbeat (Fast DDS: up to 3 s).
+        assert pub.wait_for_all_acked(Duration(seconds=10))
+    return sent
+
+
+def stop(proc, sig, timeout=30):
+    proc.send_signal(sig)
+    return proc.wait(timeout=timeout)
+
+
+def test_recorder_records_every_message_and_finalizes_on_sigint(tmp_path, monkeypatch):
+    topics = ['/tip_state', '/piezo_force', '/particle_pose']
+    with ros_node(60, monkeypatch) as (node, _), recorder(tmp_path, 60) as (proc, bag, log):
+        sent = publish(node, topics, 40)
+        assert stop(proc, signal.SIGINT) == 0, log.read_text()
+    info = reader.bag_info(bag)
+    expected = {t.name: 40 if t.name in topics else 0 for t in TOPICS}
+    assert {t: i.message_count for t, i in info.topics.items()} == expected
+    assert {t: i.type for t, i in info.topics.items()} == TYPES
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['message_count'] == 120
+    got = {t: [] for t in topics}
+    for msg in reader.read_messages(bag):
+        assert msg.log_time_ns >= msg.publish_time_ns  # received after sent, same clock
+        got[msg.topic].append(deserialize_message(msg.data, CLASSES[msg.topic]))
+    for topic in topics:
+        for expected_msg, decoded in zip(sent[topic], got[topic], strict=True):
+            assert_same(expected_msg, decoded)
+    assert reader.read_config_text(bag) == CONFIG_TEXT
+    with AnyReader([bag]) as bag_reader:  # independent reader, checks the type hashes
+        values = [bag_reader.deserialize(raw, c.msgtype)
+                  for c, _, raw in bag_reader.messages() if c.topic == '/piezo_force']
+    for expected_msg, decoded in zip(sent['/piezo_force'], values, strict=True):
+        assert_same(expected_msg, decoded)
+
+
+def test_recorder_finalizes_on_sigterm(tmp_path, monkeypatch):
+    with ros_node(61, monkeypatch) as (node, _), recorder(tmp_path, 61) as (proc, bag, log):
+        publish(node, ['/tip_state'], 20)
+        assert stop(proc, signal.SIGTERM) == 0, log.read_text()
+    assert (bag / 'metadata.yaml').is_file()
+    assert reader.bag_info(bag).topics['/tip_state'].message_count == 20
+
+
+def _complete_chunk_messages(path: Path) -> int:
+    """Count messages in the readable chunks of an unfinished MCAP (mcap library)."""
+    count = 0
+    with open(path, 'rb') as stream:
+        with contextlib.suppress(McapError, ValueError):
+            for record in StreamReader(stream, validate_crcs=True).records:
+                count += isinstance(record, Message)
+    return count
+
+
+def test_sigkill_then_recover_keeps_completed_chunks(tmp_path, monkeypatch):
+    with ros_node(62, monkeypatch) as (node, _), \
+            recorder(tmp_path, 62, '--chunk-size', '1024') as (proc, bag, _):
+        first = publish(node, ['/tip_state'], 60)['/tip_state']
+        time.sleep(1.5)  # > max chunk age (0.5 s) + flush timer period: all 60 flushed
+        pub = node.create_publisher(JointState, '/tip_state', profile_for_topic('/tip_state'))
+        for i in range(60, 70):
+            pub.publish(make_message('/tip_state', i))
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    mcap = bag / 'bag_0.mcap'
+    assert not (bag / 'metadata.yaml').exists()
+    before = mcap.read_bytes()
+    result = subprocess.run([sys.executable, '-m', 'afm_ros.bag.cli', 'info', str(bag)],
+                            capture_output=True, text=True, env=rosutil.ros_test_env(62))
+    assert result.returncode == 1 and 'truncated or unfinished' in result.stderr
+    readable = _complete_chunk_messages(mcap)
+    report = recover(bag, tmp_path / 'rescued')
+    assert mcap.read_bytes() == before
+    assert report.messages == readable >= 60
+    got = [deserialize_message(m.data, JointState)
+           for m in reader.read_messages(tmp_path / 'rescued')]
+    everything = first + [make_message('/tip_state', i) for i in range(60, 70)]
+    for expected_msg, decoded in zip(everything[:len(got)], got, strict=True):
+        assert_same(expected_msg, decoded)
+    assert reader.read_config_text(tmp_path / 'rescued') == CONFIG_TEXT
+
+
+# --- player -------------------------------------------------------------------------------
+
+T0 = 1_750_000_000_000_000_000
+MS = 1_000_000
+
+
+def schedule():
+    """Return [(topic, i, log_time)]: irregular spacing over about 1.2 s, three topics."""
+    rows = []
+    t = T0
+    for i in range(30):
+        t += (20 if i % 2 else 60) * MS
+        rows.append(('/tip_state', i, t))
+        rows.append(('/height_setpoint', i, t + 7 * MS))
+        if i % 3 == 0:
+            rows.append(('/particle_pose', i, t + 13 * MS))
+    return rows
+
+
+def make_player_bag(path):
+    rows = schedule()
+    with BagWriter(path) as writer:
+        for topic in ('/tip_state', '/height_setpoint', '/particle_pose'):
+            writer.add_topic(topic, TYPES[topic])
+        for topic, i, log in rows:
+            writer.write(topic, serialize_message(make_message(topic, i)), log, log - MS)
+    return rows
+
+
+class Listener:
+    """Raw subscriptions that keep (topic, bytes, received_timestamp)."""
+
+    def __init__(self, node, topics):
+        self.got = []
+        self.clock = []
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        for topic in topics:
+            node.create_subscription(CLASSES.get(topic, JointState), topic,
+                                     lambda data, info, t=topic: self._on(t, data, info),
+                                     qos, raw=True)
+        node.create_subscription(Clock, '/clock', self.clock.append,
+                                 QoSProfile(depth=1000,
+                                            reliability=ReliabilityPolicy.BEST_EFFORT))
+
+    def _on(self, topic, data, info):
+        self.got.append((topic, data, info['received_timestamp']))
+
+
+def play(tmp_path, domain, executor, listener, expected, *args, timeout=30.0):
+    """Run the player on tmp_path/bag until it exits and ``expected`` messages arrived."""
+    log = tmp_path / 'player.log'
+    cmd = [sys.executable, '-m', 'afm_ros.nodes.player_node', str(tmp_path / 'bag'), *args]
+    with open(log, 'w') as out, rosutil.running(cmd, rosutil.ros_test_env(domain),
+                                                stdout=out, stderr=subprocess.STDOUT) as proc:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and (proc.poll() is None
+                                               or len(listener.got) < expected):
+            executor.spin_once(timeout_sec=0.01)
+            if proc.poll() is not None and len(listener.got) >= expected:
+                break
+        for _ in range(20):  # anything still in flight beyond the expected count
+            executor.spin_once(timeout_sec=0.01)
+        assert proc.wait(timeout=10) == 0, log.read_text()
+    return log.read_text()
+
+
+def _check_decoded(rows, got, remap=None):
+    remap = remap or {}
+    by_topic = {}
+    for topic, data, _ in got:
+        by_topic.setdefault(topic, []).append(data)
+    for topic in {r[0] for r in rows}:
+        sent = [make_message(topic, i) for t, i, _ in rows if t == topic]
+        received = [deserialize_message(d, CLASSES[topic])
+                    for d in by_topic.get(remap.get(topic, topic), [])]
+        assert len(received) == len(sent), topic
+        for expected_msg, decoded in zip(sent, received):
+            assert_same(expected_msg, decoded)
+
+
+#: Rate-1 timing bounds, measured on this 2-core machine while other jobs ran (load
+#: average 1.5-2.5): the receive-time spacing matches the recorded log-time spacing with a
+#: median error of 0.15-1.2 ms, but CPU contention stalls the player now and then by 10 to
+#: 120 ms (a bare ``time.sleep`` schedule in a plain process shows 18-48 ms worst lateness
+#: at the same time), after which the absolute schedule catches up. So the checks are
+#: robust ones: the median spacing error, and the slope of a Theil-Sen fit of receive time
+#: against log time (1 at rate 1; a rate off by 5 % gives 0.95 or 1.05), plus a loose bound
+#: on the worst offset (a player that does not wait at all is off by about 1 s).
+MEDIAN_SPACING_ERROR_NS = 2 * MS
+SLOPE_TOLERANCE = 0.02
+MAX_OFFSET_NS = 300 * MS
+
+
+def theil_sen_slope(pairs, min_gap):
+    """Return the median slope over all point pairs at least ``min_gap`` apart in x."""
+    slopes = [(y1 - y0) / (x1 - x0) for k, (x0, y0) in enumerate(pairs)
+              for x1, y1 in pairs[k + 1:] if x1 - x0 >= min_gap]
+    return statistics.median(slopes)
+
+
+def test_player_rate_1_reproduces_recorded_spacing(tmp_path, monkeypatch):
+    rows = make_player_bag(tmp_path / 'bag')
+    with ros_node(63, monkeypatch) as (node, executor):
+        listener = Listener(node, ['/tip_state', '/height_setpoint', '/particle_pose'])
+        play(tmp_path, 63, executor, listener, len(rows), '--rate', '1',
+             '--wait-subscribers', '1', '--delay', '0.5')
+    _check_decoded(rows, listener.got)
+    # Message identity -> recorded log time; received in the order of the log times.
+    log_of = {(t, i): log for t, i, log in rows}
+    order = []
+    for topic, data, recv in listener.got:
+        stamp = deserialize_message(data, CLASSES[topic]).header.stamp.sec - 10
+        order.append((log_of[(topic, stamp)], recv))
+    order.sort(key=lambda pair: pair[1])
+    logs = [p[0] for p in order]
+    assert logs == sorted(logs)
+    spacing = [abs((r1 - r0) - (l1 - l0)) for (l0, r0), (l1, r1) in zip(order, order[1:])]
+    slope = theil_sen_slope(order, 200 * MS)
+    offsets = [(r - order[0][1]) - (log - order[0][0]) for log, r in order]
+    centre = statistics.median(offsets)
+    worst = max(abs(o - centre) for o in offsets)
+    print(f'rate 1: spacing error median {statistics.median(spacing) / 1e6:.3f} ms, max '
+          f'{max(spacing) / 1e6:.3f} ms; slope {slope:.4f}; worst offset {worst / 1e6:.3f} '
+          f'ms over {(logs[-1] - logs[0]) / 1e9:.2f} s')
+    assert statistics.median(spacing) < MEDIAN_SPACING_ERROR_NS
+    assert abs(slope - 1.0) < SLOPE_TOLERANCE
+    assert worst < MAX_OFFSET_NS
+    # /clock carries recorded log times, never going back.
+    clocks = [c.clock.sec * 10**9 + c.clock.nanosec for c in listener.clock]
+    assert clocks and set(clocks) <= {r[2] for r in rows} and clocks == sorted(clocks)
+
+
+def test_player_rate_0_with_start_offset_is_fast_and_lossless(tmp_path, monkeypatch):
+    rows = make_player_bag(tmp_path / 'bag')
+    begin = min(r[2] for r in rows) + 500 * MS
+    kept = [r for r in rows if r[2] >= begin]
+    with ros_node(64, monkeypatch) as (node, executor):
+        listener = Listener(node, ['/tip_state', '/height_setpoint', '/particle_pose'])
+        play(tmp_path, 64, executor, listener, len(kept), '--rate', '0',
+             '--start-offset', '0.5', '--wait-subscribers', '1')
+    _check_decoded(kept, listener.got)
+    recv = [g[2] for g in listener.got]
+    assert max(recv) - min(recv) < 0.5 * (kept[-1][2] - kept[0][2])
+
+
+def test_player_topic_selection_and_remap(tmp_path, monkeypatch):
+    rows = make_player_bag(tmp_path / 'bag')
+    chosen = [r for r in rows if r[0] in ('/tip_state', '/particle_pose')]
+    with ros_node(65, monkeypatch) as (node, executor):
+        listener = Listener(node, ['/replay/tip_state', '/particle_pose', '/tip_state',
+                                   '/height_setpoint'])
+        play(tmp_path, 65, executor, listener, len(chosen), '--rate', '0',
+             '--topics', '/tip_state', '/particle_pose',
+             '--remap', '/tip_state:=/replay/tip_state', '--wait-subscribers', '1')
+    assert {g[0] for g in listener.got} == {'/replay/tip_state', '/particle_pose'}
+    CLASSES['/replay/tip_state'] = JointState
+    try:
+        _check_decoded(chosen, listener.got, remap={'/tip_state': '/replay/tip_state'})
+    finally:
+        del CLASSES['/replay/tip_state']
+
+
+def test_player_loop_until_sigint(tmp_path, monkeypatch):
+    with BagWriter(tmp_path / 'bag') as writer:
+        writer.add_topic('/tip_state', TYPES['/tip_state'])
+        for i in range(5):
+            writer.write('/tip_state', serialize_message(make_message('/tip_state', i)),
+                         T0 + i * MS, T0 + i * MS)
+    log = tmp_path / 'player.log'
+    cmd = [sys.executable, '-m', 'afm_ros.nodes.player_node', str(tmp_path / 'bag'),
+           '--loop', '--rate', '1', '--wait-subscribers', '1']
+    with ros_node(66, monkeypatch) as (node, executor):
+        listener = Listener(node, ['/tip_state'])
+        with open(log, 'w') as out, rosutil.running(cmd, rosutil.ros_test_env(66), stdout=out,
+                                                    stderr=subprocess.STDOUT) as proc:
+            deadline = time.monotonic() + 30
+            while len(listener.got) < 15 and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.01)
+            assert stop(proc, signal.SIGINT) == 0, log.read_text()
+    assert len(listener.got) >= 15
+    stamps = [deserialize_message(d, JointState).header.stamp.sec - 10
+              for _, d, _ in listener.got[:15]]
+    assert stamps == list(range(5)) * 3
+
+
+@pytest.mark.parametrize('args, needle', [
+    (['{tmp}/nowhere'], 'no such file or folder'),
+    (['{tmp}'], 'is not a bag'),
+    (['{bag}', '--topics', '/nope'], 'unknown topic /nope'),
+    (['{bag}', '--remap', '/tip_state=/x'], 'bad remap'),
+    (['{bag}', '--rate', '-1'], '--rate must be >= 0'),
+])
+def test_player_bad_input(tmp_path, args, needle):
+    (tmp_path / 'empty').mkdir()
+    make_player_bag(tmp_path / 'bag')
+    argv = [a.format(tmp=tmp_path / 'empty', bag=tmp_path / 'bag') for a in args]
+    result = subprocess.run([sys.executable, '-m', 'afm_ros.nodes.player_node', *argv],
+                            capture_output=True, text=True, env=rosutil.ros_test_env(67),
+                            timeout=60)
+    assert result.returncode == 1
+    assert result.stderr.startswith('error: ') and needle in result.stderr, result.stderr
+    assert 'Traceback' not in result.stderr + result.stdout
