@@ -4,6 +4,7 @@ References are to the paper's equations; corrections to MODEL_NOTES items.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 import math
 
@@ -51,17 +52,41 @@ def effective_modulus(e1: float, nu1: float, e2: float, nu2: float,
     return 1.0 / ((1.0 - nu1 ** 2) / e1 + (1.0 - nu2 ** 2) / e2)
 
 
-def initial_distance(r_t: float, r_p: float, gap: float, set_height: float) -> float:
+def initial_distance(r_t: float, r_p: float, gap: float, set_height: float,
+                     sink: float = 0.0) -> float:
     """Return D_set for a surface gap ``gap`` at apex height ``set_height`` (item 3).
 
-    D_set = sqrt((R_t + R_p + h0)^2 - (h_set - R_p)^2).
+    D_set = sqrt((R_t + R_p + h0)^2 - (h_set - R_p + sink)^2); ``sink`` is the particle's
+    depth in the substrate when JKR depths are fed back (``options.jkr_feedback``).
     """
-    arg = (r_t + r_p + gap) ** 2 - (set_height - r_p) ** 2
+    arg = (r_t + r_p + gap) ** 2 - (set_height - r_p + sink) ** 2
     if arg <= 0.0:
+        # The vertical centre offset alone exceeds R_t + R_p + h0: the tip passes over
+        # the particle, it does not overlap it (h0 <= 0 is rejected by the schema).
         raise ParameterError(
             'plant.geometry: no horizontal distance gives the initial gap '
-            f'{gap!r} m at set height {set_height!r} m (tip and particle overlap)')
+            f'{gap!r} m at set height {set_height!r} m (the apex centre is more than '
+            'R_t + R_p + h0 above the particle centre)')
     return math.sqrt(arg)
+
+
+def _initial_sink(p: PlantParams, d: DerivedConstants) -> float:
+    """
+    Particle/substrate JKR depth at rest with the gap h0 (used with ``jkr_feedback``).
+
+    With feedback the particle centre sits delta_ps lower, so D_set must include it or the
+    initial gap is not h0 (Table 1: 0.42 nm instead of 2 nm, and the particle snaps at
+    t = 0). Fixed point of delta = JKR(A_adh - F(h0) n_z(delta)), as in dynamics._contact.
+    """
+    from afm_ros.model.contact import dmt_force, jkr_depth  # numba only when needed
+    g, it = p.geometry, p.interaction
+    dist = p.tip.radius + p.particle.radius + g.initial_gap
+    force = dmt_force(g.initial_gap, it.hamaker_tp, d.r_tp, d.e_tp, it.interatomic_distance)
+    sink = 0.0
+    for _ in range(40):
+        n_z = (p.particle.radius - sink - g.set_height) / dist
+        sink = jkr_depth(d.adhesion_ps - force * n_z, d.r_ps, d.e_ps, d.w_ps)
+    return sink
 
 
 def derive(p: PlantParams) -> DerivedConstants:
@@ -83,7 +108,7 @@ def derive(p: PlantParams) -> DerivedConstants:
             f'plant.geometry.set_height: {p.geometry.set_height!r} m puts the tip apex '
             f'(radius {tp.radius!r} m) into the substrate')
     inter = p.interaction
-    return DerivedConstants(
+    d = DerivedConstants(
         k_z=k_z,
         k_theta=k_theta,
         tip_lever=cb.tip_height + cb.thickness / 2.0,
@@ -108,3 +133,8 @@ def derive(p: PlantParams) -> DerivedConstants:
         d_set=initial_distance(tp.radius, pp.radius, p.geometry.initial_gap,
                                p.geometry.set_height),
     )
+    if p.options.jkr_feedback:
+        d = dataclasses.replace(d, d_set=initial_distance(
+            tp.radius, pp.radius, p.geometry.initial_gap, p.geometry.set_height,
+            _initial_sink(p, d)))
+    return d

@@ -127,3 +127,8 @@ class PlantParams:
     options: ModelOptions
     integrator: IntegratorParams
 
+    def validate(self, prefix: str) -> None:
+        """Reject an impossible initial geometry at validation, not when the plant starts."""
+        from afm_ros.model.derived import derive  # derived imports this module
+        derive(self)
+
