@@ -131,4 +131,3 @@ class PlantParams:
         """Reject an impossible initial geometry at validation, not when the plant starts."""
         from afm_ros.model.derived import derive  # derived imports this module
         derive(self)
-

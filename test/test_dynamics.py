@@ -1,0 +1,226 @@
+"""
+Equations of motion and the plant integrator against independent references.
+
+- Linearized modes at rest (numerical Jacobian of ``dynamics.rhs``, eigenvalues) equal
+  sqrt(k_z / (m_t + m_c)), sqrt(k_theta / (I_t + I_c)) and the LuGre bristle mode.
+- The Lagrangian coupling terms conserve the cantilever's energy at large amplitude.
+- The contact geometry (items 2, 4) matches a direct computation.
+- ``Plant.advance`` over one and two control periods equals scipy's Radau at rtol 1e-10
+  on the same right-hand side, with the input switching exactly at the period boundary.
+"""
+import copy
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from afm_ros.config import default_config_path, from_parameters, load_config, read_parameters_file
+from afm_ros.embedded import run_embedded
+from afm_ros.model import dynamics
+from afm_ros.model.contact import dmt_force
+from afm_ros.model.derived import derive
+from afm_ros.model.plant import IntegrationError, Plant, STATE_SCALE
+
+PERIOD = 1e-6
+
+
+def _params(gap=None, **cantilever):
+    raw = copy.deepcopy(read_parameters_file(default_config_path()))
+    if gap is not None:
+        raw['plant']['geometry']['initial_gap'] = gap
+    raw['plant']['cantilever'].update(cantilever)
+    return from_parameters(raw).plant
+
+
+def _jacobian(packed, x):
+    jac = np.empty((dynamics.N_STATES, dynamics.N_STATES))
+    for j in range(dynamics.N_STATES):
+        step = np.zeros(dynamics.N_STATES)
+        step[j] = 1e-6 * STATE_SCALE[j]
+        up = dynamics.rhs(0.0, x + step, packed, 0.0, 0.0, 0.0, 0.0)
+        down = dynamics.rhs(0.0, x - step, packed, 0.0, 0.0, 0.0, 0.0)
+        jac[:, j] = (up - down) / (2.0 * step[j])
+    return jac
+
+
+def _closest(eigenvalues, target):
+    return eigenvalues[np.argmin(np.abs(eigenvalues - target))]
+
+
+@pytest.mark.parametrize('zeta_z, zeta_theta', [(0.0, 0.0), (0.05, 0.1)])
+def test_linearized_modes_at_rest(zeta_z, zeta_theta):
+    # Tip 10 um from the particle: no interaction force or stiffness to speak of.
+    p = _params(gap=10e-6, damping_ratio_z=zeta_z, damping_ratio_theta=zeta_theta)
+    d = derive(p)
+    eig = np.linalg.eigvals(_jacobian(dynamics.pack(p, d), np.zeros(dynamics.N_STATES)))
+    w_z = math.sqrt(d.k_z / (p.cantilever.tip_mass + d.m_c))
+    w_th = math.sqrt(d.k_theta / (p.cantilever.tip_inertia + d.i_c))
+    assert w_z == pytest.approx(2.4117e4, rel=1e-4)   # MODEL_NOTES
+    assert w_th == pytest.approx(1.0491e6, rel=1e-4)
+    fr = p.friction
+    w_b = math.sqrt(fr.bristle_stiffness / d.m_p)
+    zeta_b = fr.bristle_damping / (2.0 * math.sqrt(fr.bristle_stiffness * d.m_p))
+    for w, zeta in ((w_z, zeta_z), (w_th, zeta_theta), (w_b, zeta_b)):
+        expected = complex(-zeta * w, w * math.sqrt(1.0 - zeta ** 2))
+        lam = _closest(eig, expected)
+        assert abs(lam - expected) < 1e-6 * w, (lam, expected)
+        assert abs(_closest(eig, expected.conjugate()) - expected.conjugate()) < 1e-6 * w
+    # The seventh: the particle's position, free to be anywhere (eigenvalue 0).
+    assert abs(_closest(eig, 0.0)) < 1e-6 * w_z
+
+
+def test_cantilever_energy_is_conserved_at_large_amplitude():
+    # No damping, stage at rest, particle far away: the Lagrangian of the lumped
+    # cantilever, with its m_t (H'/2) sin(theta) z' theta' coupling and the centripetal
+    # term, conserves T + V. At theta = 0.2 rad a wrong or missing term breaks this.
+    p = _params(gap=50e-6)
+    d = derive(p)
+    packed = dynamics.pack(p, d)
+    m_t, lever = p.cantilever.tip_mass, d.tip_lever
+    idx = [dynamics.THETA, dynamics.Z, dynamics.THETA_DOT, dynamics.Z_DOT]
+
+    def cantilever_rhs(t, q):
+        # The particle states stay at rest (no force reaches them from 50 um away).
+        x = np.zeros(dynamics.N_STATES)
+        x[idx] = q
+        return dynamics.rhs(t, x, packed, 0.0, 0.0, 0.0, 0.0)[idx]
+
+    sol = solve_ivp(cantilever_rhs, (0.0, 3e-5), [0.2, 0.0, 0.0, 1e-2], method='DOP853',
+                    rtol=1e-12, atol=[1e-16, 1e-20, 1e-10, 1e-14])
+    assert sol.success
+    th, z, thd, zd = sol.y
+    torsion = 0.5 * d.inertia_theta * thd ** 2 + 0.5 * d.k_theta * th ** 2
+    vertical = 0.5 * d.mass_z * zd ** 2 + 0.5 * d.k_z * z ** 2
+    total = torsion + vertical + m_t * 0.5 * lever * np.sin(th) * zd * thd
+    assert np.ptp(total) < 1e-10 * total[0]
+    # The coupling is exercised: the modes exchange percents of the energy.
+    assert np.ptp(vertical) > 1e-2 * total[0]
+    assert np.ptp(torsion + vertical) > 1e-2 * total[0]
+
+
+def test_contact_geometry_and_forces_match_a_direct_computation():
+    p = _params()
+    d = derive(p)
+    packed = dynamics.pack(p, d)
+    x = np.zeros(dynamics.N_STATES)
+    x[dynamics.THETA], x[dynamics.Z], x[dynamics.YP] = -3e-6, -2e-10, 0.5e-9
+    yc = 3e-9
+    lever = p.cantilever.tip_height + p.cantilever.thickness / 2.0
+    y_a = yc - lever * math.sin(x[dynamics.THETA])
+    z_a = p.geometry.set_height + x[dynamics.Z] + lever * (1.0 - math.cos(x[dynamics.THETA]))
+    dy, dz = d.d_set + x[dynamics.YP] - y_a, p.particle.radius - z_a
+    dist = math.hypot(dy, dz)
+    h = dist - p.tip.radius - p.particle.radius
+    it = p.interaction
+    f = dmt_force(h, it.hamaker_tp, d.r_tp, d.e_tp, it.interatomic_distance)
+    out = dynamics.interaction(x, yc, packed)
+    assert h < 0.0 < f  # pressed in: repulsive
+    assert out[dynamics.O_H] == pytest.approx(h, rel=1e-9)
+    assert out[dynamics.O_ZA] == pytest.approx(z_a, rel=1e-12)
+    assert out[dynamics.O_YA] == pytest.approx(y_a, rel=1e-12)
+    assert out[dynamics.O_F] == pytest.approx(f, rel=1e-6)
+    assert out[dynamics.O_FY] == pytest.approx(f * dy / dist, rel=1e-6)
+    assert out[dynamics.O_FPS] == pytest.approx(d.adhesion_ps - f * dz / dist, rel=1e-9)
+    # At rest with a relaxed bristle the friction force is zero: m_p y_p'' = F n_y.
+    acc = dynamics.rhs(0.0, x, packed, 0.0, 0.0, yc, 0.0)
+    assert acc[dynamics.YP_DOT] == pytest.approx(f * dy / dist / d.m_p, rel=1e-6)
+
+
+def test_repulsive_contact_pushes_the_particle_forward_and_the_tip_back_and_down():
+    # Item 4: with the apex below the particle centre (h_set < R_p) the paper's psi
+    # branch pushes the particle backwards; the unit vector n does not. Springs relaxed
+    # (x = 0), the stage 2.6 nm on: pressed in, so only the contact force acts.
+    p = _params()
+    packed = dynamics.pack(p, derive(p))
+    x = np.zeros(dynamics.N_STATES)
+    out = dynamics.interaction(x, 2.6e-9, packed)
+    assert out[dynamics.O_H] < 0.0 < out[dynamics.O_F]
+    acc = dynamics.rhs(0.0, x, packed, 0.0, 0.0, 2.6e-9, 0.0)
+    assert acc[dynamics.YP_DOT] > 0.0    # particle forward
+    assert acc[dynamics.THETA_DOT] > 0.0  # apex y_c - H' sin(theta) pushed back
+    assert acc[dynamics.Z_DOT] < 0.0      # and down (the particle centre is higher)
+
+
+# ---------------------------------------------------------------------------------------
+# Plant.advance against scipy Radau at rtol 1e-10
+
+
+@pytest.fixture(scope='module')
+def approach():
+    """Run the default scenario's first 20 ticks: the state just before the snap-in."""
+    config = load_config()
+    return config, run_embedded(config, n_ticks=20)
+
+
+def _reference(packed, x0, t0, yc0, inputs, atol):
+    """Independent solve, restarted at each boundary with that period's inputs."""
+    x, t, yc, states = np.array(x0, float), t0, yc0, []
+    for u, vel in inputs:
+        sol = solve_ivp(dynamics.rhs, (t, t + PERIOD), x, method='Radau', rtol=1e-10,
+                        atol=atol, args=(packed, u, vel, yc, t))
+        assert sol.success, sol.message
+        x, t, yc = sol.y[:, -1], t + PERIOD, yc + vel * PERIOD
+        states.append(x)
+    return states
+
+
+def _scaled_error(plant, x, ref):
+    return np.abs(x - ref) / (plant.atol + plant.rtol * np.abs(ref))
+
+
+@pytest.mark.parametrize('case', ['snap_in_contact', 'stage_reversal'])
+def test_two_periods_match_a_tight_reference_and_the_input_switch_does_not_leak(
+        approach, case):
+    config, rec = approach
+    plant = Plant(config.plant)
+    if case == 'snap_in_contact':
+        # Ticks 19 and 20: the particle breaks away, snaps onto the tip and sticks.
+        k = 19
+        plant.state, plant.t = rec.state[k].copy(), rec.t[k]
+        plant.stage_position = rec.stage_position[k]
+        inputs = [(rec.force[k], 5e-5), (rec.force[k] + 3e-10, 5e-5)]
+    else:
+        # From rest: a force step and a stage reversal at the boundary.
+        inputs = [(0.0, 5e-5), (1e-9, -5e-5)]
+    x0, t0, yc0 = plant.state.copy(), plant.t, plant.stage_position
+    atol = plant.atol * 1e-3
+    ref = _reference(plant.packed, x0, t0, yc0, inputs, atol)
+
+    first = plant.advance(PERIOD, *inputs[0])
+    assert first.t == t0 + PERIOD and first.log_t[-1] == first.t
+    assert first.stage_position == pytest.approx(yc0 + inputs[0][1] * PERIOD, rel=1e-15)
+    np.testing.assert_array_equal(first.log_x[-1], first.state)
+    assert np.all(_scaled_error(plant, first.state, ref[0]) < 3.0)
+
+    second = plant.advance(PERIOD, *inputs[1])
+    assert second.log_t[0] == first.t and second.t == first.t + PERIOD
+    assert np.all(_scaled_error(plant, second.state, ref[1]) < 3.0)
+    if case == 'snap_in_contact':
+        a0 = config.plant.interaction.interatomic_distance
+        assert first.extremes['separation_min'] > a0   # still approaching
+        assert second.extremes['separation_min'] < a0  # contact within the period
+        assert second.extremes['particle_velocity_max'] > 0.1  # m/s: the snap
+
+    # No leak: the second input held from the start gives a distinguishably different
+    # state at the first boundary, far outside the agreement above.
+    leaked = _reference(plant.packed, x0, t0, yc0, inputs[1:], atol)[0]
+    assert np.max(_scaled_error(plant, first.state, leaked)) > 100.0
+
+
+def test_failed_integration_names_the_time_and_the_state():
+    raw = copy.deepcopy(read_parameters_file(default_config_path()))
+    raw['plant']['integrator']['max_steps'] = 3
+    plant = Plant(from_parameters(raw).plant)
+    with pytest.raises(IntegrationError, match=r'failed at t=.* s .*more than 3 steps.*'
+                                               r'theta=.*y_p=.*z_dot='):
+        plant.advance(PERIOD, 0.0, 5e-5)
+
+
+@pytest.mark.parametrize('bad', [(PERIOD, math.nan, 0.0), (PERIOD, 0.0, math.inf),
+                                 (0.0, 0.0, 0.0), (-PERIOD, 0.0, 0.0)])
+def test_advance_rejects_bad_inputs(bad):
+    plant = Plant(_params())
+    with pytest.raises(ValueError):
+        plant.advance(*bad)
+    assert plant.t == 0.0 and not np.any(plant.state)
