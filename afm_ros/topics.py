@@ -99,3 +99,22 @@ def topic(name: str) -> Topic:
             return entry
     known = ', '.join(t.name for t in TOPICS)
     raise ValueError(f'unknown topic {name!r}; the contract has: {known}')
+
+
+def markdown_table() -> str:
+    """The contract as the README's topic table (test_readme.py keeps the two equal)."""
+    rows = ['| topic | type | units | publisher | subscribers | QoS | content |',
+            '|---|---|---|---|---|---|---|']
+    for t in TOPICS:
+        rel, dur, depth = QOS[t.qos]
+        rows.append(f'| `{t.name}` | `{t.type}` | {t.units} | {t.publisher} | '
+                    f'{", ".join(t.subscribers)} | {rel}, {dur}, depth {depth} | '
+                    f'{t.description} |')
+    rows.append('')
+    rows.append('Channels of the `sensor_msgs/JointState` topics (`name[i]` and '
+                '`position[i]`; `velocity[i]` is the rate where given):')
+    rows.append('')
+    for name, channels in CHANNELS.items():
+        listed = ', '.join(f'`{c}` [{u}]' for c, u in channels)
+        rows.append(f'- `{name}`: {listed}')
+    return '\n'.join(rows)

@@ -141,7 +141,7 @@ class PlantNode:
         log = self.node.get_logger()
         warm_up(self.config.plant)
         wait_for_subscribers(self.node, self.pubs, {
-            '/tip_state': 2, '/particle_state': 1}, self.config.workcell)
+            '/tip_state': 2}, self.config.workcell)
         log.info(f'plant ready: {sc.n_ticks} periods of {self.period:g} s')
         last_velocity = 0.0
         self._publish_state(0, last_velocity, None)

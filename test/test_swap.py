@@ -1,0 +1,46 @@
+"""Swapping controllers: a controller executable joining a waiting graph, and a controller
+that is not part of afm_ros, written against the documented topic contract alone."""
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+import pytest
+
+from rosutil import executable, REPO_ROOT, ros_test_env, running
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
+PARAMS = ['--ros-args', '--params-file', str(REPO_ROOT / 'config' / 'default.yaml')]
+
+
+def _run_graph(tmp_path: Path, domain: int, controller_cmd: list[str], delay: float) -> str:
+    """Start plant + trajectory, then (after ``delay``) the controller; return plant log."""
+    env = ros_test_env(domain)
+    plant_log = open(tmp_path / 'plant.log', 'w+')
+    with running([str(executable('trajectory_node'))] + PARAMS, env,
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
+            running([str(executable('plant_node'))] + PARAMS, env, stdout=plant_log,
+                    stderr=subprocess.STDOUT) as plant:
+        time.sleep(delay)  # the plant is up and waiting for a controller
+        assert plant.poll() is None, 'the plant must wait for a controller'
+        with running(controller_cmd, env, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL):
+            rc = plant.wait(timeout=200)
+    plant_log.seek(0)
+    text = plant_log.read()
+    assert rc == 0, text
+    return text
+
+
+def test_controller_executable_joins_a_waiting_plant(tmp_path):
+    text = _run_graph(tmp_path, 71, [str(executable('lqr_controller'))] + PARAMS, 3.0)
+    assert 'scenario complete' in text
+    assert text.count('progress ') == 60
+
+
+def test_external_controller_from_the_contract_alone(tmp_path):
+    script = Path(__file__).parent / 'fixtures' / 'external_controller.py'
+    assert 'afm_ros' not in script.read_text().split('"""')[2]  # no afm_ros import
+    text = _run_graph(tmp_path, 72, [sys.executable, str(script)], 1.0)
+    assert 'scenario complete' in text
+    assert text.count('progress ') == 60
