@@ -31,11 +31,12 @@ from sensor_msgs.msg import JointState
 from test_bag_roundtrip import assert_same, make_message
 import yaml
 
+from afm_ros import topics as contract
 from afm_ros.bag import reader
 from afm_ros.bag.recover import recover
 from afm_ros.bag.writer import BagWriter
 from afm_ros.nodes.qos import profile_for_topic
-from afm_ros.topics import TOPICS
+from afm_ros.topics import QOS, TOPICS
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
@@ -111,7 +112,11 @@ def stop(proc, sig, timeout=30):
 
 
 def test_recorder_records_every_message_and_finalizes_on_sigint(tmp_path, monkeypatch):
-    topics = ['/tip_state', '/piezo_force', '/particle_pose']
+    # Lockstep topics: transient local with depth >= 40, so even samples sent before the
+    # recorder's side of the match completed reach it (a volatile topic gives no such
+    # guarantee for the first samples after a new publisher appears; see docs/BAGS.md).
+    topics = ['/tip_state', '/piezo_force', '/height_setpoint']
+    assert all(QOS[contract.topic(t).qos][1:] >= ('transient_local', 40) for t in topics)
     with ros_node(60, monkeypatch) as (node, _), recorder(tmp_path, 60) as (proc, bag, log):
         sent = publish(node, topics, 40)
         assert stop(proc, signal.SIGINT) == 0, log.read_text()
@@ -121,12 +126,16 @@ def test_recorder_records_every_message_and_finalizes_on_sigint(tmp_path, monkey
     assert {t: i.type for t, i in info.topics.items()} == TYPES
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['message_count'] == 120
+    for entry in meta['topics_with_message_count']:
+        offered = entry['topic_metadata']['offered_qos_profiles'][0]
+        wanted = QOS[contract.topic(entry['topic_metadata']['name']).qos]
+        assert (offered['reliability'], offered['durability'], offered['depth']) == wanted
     got = {t: [] for t in topics}
     for msg in reader.read_messages(bag):
         assert msg.log_time_ns >= msg.publish_time_ns  # received after sent, same clock
         got[msg.topic].append(deserialize_message(msg.data, CLASSES[msg.topic]))
-    for topic in topics:
-        for expected_msg, decoded in zip(sent[topic], got[topic], strict=True):
+    for name in topics:
+        for expected_msg, decoded in zip(sent[name], got[name], strict=True):
             assert_same(expected_msg, decoded)
     assert reader.read_config_text(bag) == CONFIG_TEXT
     with AnyReader([bag]) as bag_reader:  # independent reader, checks the type hashes

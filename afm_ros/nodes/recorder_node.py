@@ -32,9 +32,9 @@ from rclpy.utilities import remove_ros_args
 import yaml
 
 from afm_ros.bag import BagError
-from afm_ros.bag.writer import BagWriter
+from afm_ros.bag.writer import BagWriter, qos_dict
 from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
-from afm_ros.topics import TOPICS
+from afm_ros.topics import QOS, TOPICS
 
 #: Subscription queue depth: the recorder must never be the reason a message is lost.
 DEPTH = 1000
@@ -57,10 +57,10 @@ class RecorderNode(Node):
     def __init__(self, writer: BagWriter, topics: list[str]) -> None:
         super().__init__('recorder_node')
         self.writer = writer
-        self.contract = {t.name: t.type for t in TOPICS}
+        self.contract = {t.name: t for t in TOPICS}
         self.pending = list(topics)
         self.received = 0
-        self._subs: list[Any] = []
+        self._subs: dict[str, Any] = {}
         self._announced = False
         self._last_warning = time.monotonic()
         self.create_timer(FLUSH_PERIOD, self.writer.flush_if_due)
@@ -71,7 +71,10 @@ class RecorderNode(Node):
         discovered = dict(self.get_topic_names_and_types())
         for topic in list(self.pending):
             if topic in self.contract:
-                self._subscribe(topic, self.contract[topic], profile_for_topic(topic))
+                entry = self.contract[topic]
+                # What the contract's publishers offer, with rmw's defaults filled in.
+                self._subscribe(topic, entry.type, profile_for_topic(topic),
+                                [qos_dict(*QOS[entry.qos])])
             elif topic in discovered:
                 self._subscribe_discovered(topic, discovered[topic])
         if self.pending and time.monotonic() - self._last_warning > 5.0:
@@ -86,28 +89,29 @@ class RecorderNode(Node):
             self.get_logger().error(f'{topic} has several types {types}; not recorded')
             self.pending.remove(topic)
             return
-        infos = self.get_publishers_info_by_topic(topic)
-        offered = [info.qos_profile for info in infos]
+        offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+        # rosbag2's adaptation: the strongest request every publisher can serve.
         best_effort = any(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in offered)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+        volatile = any(p.durability != DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
                          else ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+                         durability=DurabilityPolicy.VOLATILE if volatile or not offered
+                         else DurabilityPolicy.TRANSIENT_LOCAL)
         self._subscribe(topic, types[0], qos, [profile_to_dict(p) for p in offered])
 
     def _subscribe(self, topic: str, msgtype: str, offered: QoSProfile,
-                   offered_dicts: list[dict[str, Any]] | None = None) -> None:
-        # Reliable unless the publisher is best effort (a reliable reader would not match);
-        # volatile, so a late publisher's transient-local history is not recorded twice.
+                   offered_dicts: list[dict[str, Any]]) -> None:
+        # Same reliability and durability as the publishers offer: a reliable reader would
+        # not match a best-effort writer, and a transient-local reader gets the samples a
+        # writer sent before this reader had matched it (Fast DDS drops those for a
+        # volatile reader); a transient-local writer's history thus reaches the bag once.
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
-                         reliability=offered.reliability,
-                         durability=DurabilityPolicy.VOLATILE)
-        self.writer.add_topic(topic, msgtype,
-                              offered_dicts if offered_dicts is not None
-                              else [profile_to_dict(offered)])
-        self._subs.append(self.create_subscription(
+                         reliability=offered.reliability, durability=offered.durability)
+        self.writer.add_topic(topic, msgtype, offered_dicts)
+        self._subs[topic] = self.create_subscription(
             message_class(msgtype), topic, functools.partial(self._on_message, topic), qos,
-            raw=True))
+            raw=True)
         self.pending.remove(topic)
 
     def _announce(self) -> None:
@@ -116,6 +120,26 @@ class RecorderNode(Node):
         print('recorder ready', flush=True)
 
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
+        self._record(topic, data, info)
+        self._take_waiting()
+
+    def _take_waiting(self) -> None:
+        """
+        Take every message already queued on any subscription, without the executor.
+
+        The executor dispatches one message per wait (about 100-200 us each in rclpy); a
+        direct take costs a fraction of that, so bursts do not overflow the queues. Order
+        across topics does not matter: readers order by ``log_time``.
+        """
+        for topic, sub in self._subs.items():
+            for _ in range(DEPTH):
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    break
+                self._record(topic, *taken)
+
+    def _record(self, topic: str, data: bytes, info: Any) -> None:
         if self.get_clock().ros_time_is_active:
             log_time = self.get_clock().now().nanoseconds
         else:
