@@ -16,6 +16,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from afm_ros.config import default_config_path, from_parameters, load_config, read_parameters_file
+from afm_ros.control.registry import create
 from afm_ros.embedded import run_embedded
 from afm_ros.model import dynamics
 from afm_ros.model.contact import dmt_force
@@ -150,7 +151,8 @@ def test_repulsive_contact_pushes_the_particle_forward_and_the_tip_back_and_down
 def approach():
     """Run the default scenario's first 20 ticks: the state just before the snap-in."""
     config = load_config()
-    return config, run_embedded(config, n_ticks=20)
+    pid = create(config.controller, config.raw['plant'], PERIOD, name='pid')
+    return config, run_embedded(config, controller=pid, n_ticks=20)
 
 
 def _reference(packed, x0, t0, yc0, inputs, atol):
