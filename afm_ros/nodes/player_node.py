@@ -188,7 +188,7 @@ def _check(opts: argparse.Namespace) -> tuple[dict[str, str], list[str], dict[st
     if opts.delay < 0:
         raise BagError(f'--delay must be >= 0, got {opts.delay}')
     types = reader.topics(opts.bag)
-    selected = opts.topics or sorted(types)
+    selected = list(dict.fromkeys(opts.topics)) if opts.topics else sorted(types)
     unknown = [t for t in selected if t not in types]
     if unknown:
         raise BagError(f'unknown topic {", ".join(unknown)} in {opts.bag}; the bag has: '
@@ -213,9 +213,9 @@ def main(args: list[str] | None = None) -> int:
     except BagError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 1
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
         node = PlayerNode(types, remap, fast=opts.rate == 0)
         if opts.wait_subscribers:
             node.wait_for_subscribers(opts.wait_subscribers, opts.wait_timeout, stop)

@@ -58,7 +58,7 @@ class RecorderNode(Node):
         super().__init__('recorder_node')
         self.writer = writer
         self.contract = {t.name: t for t in TOPICS}
-        self.pending = list(topics)
+        self.pending = list(dict.fromkeys(topics))
         self.received = 0
         self._subs: dict[str, Any] = {}
         self._announced = False
@@ -206,9 +206,9 @@ def main(args: list[str] | None = None) -> int:
     except BagError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 1
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
         node = RecorderNode(writer, topics)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
