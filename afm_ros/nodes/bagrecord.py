@@ -1,4 +1,5 @@
-"""Decode a recorded workcell bag back into a :class:`~afm_ros.embedded.RunRecord`.
+"""
+Decode a recorded workcell bag back into a :class:`~afm_ros.embedded.RunRecord`.
 
 ROS layer (it deserializes CDR with rclpy and the message packages); used by the
 launcher's summary, the re-simulation check and the report.
@@ -12,6 +13,7 @@ from typing import Any
 import numpy as np
 from rclpy.serialization import deserialize_message
 
+from afm_ros import topics
 from afm_ros.bag import BagError
 from afm_ros.bag.reader import read_config, read_messages
 from afm_ros.config import from_parameters, WorkcellConfig
@@ -26,7 +28,7 @@ _TOPICS = ('/tip_state', '/particle_state', '/interaction', '/piezo_force',
 
 
 def message_class(type_name: str) -> type:
-    """The Python class of rosidl type ``pkg/msg/Type``."""
+    """Return the Python class of rosidl type ``pkg/msg/Type``."""
     pkg, kind, name = type_name.split('/')
     return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
@@ -42,7 +44,7 @@ def decode(path: str | Path, topics: tuple[str, ...] | None = None):
 
 
 def stored_config(stored: dict[str, Any]) -> WorkcellConfig:
-    """The validated workcell configuration stored in a bag by the launcher."""
+    """Return the validated workcell configuration stored in a bag by the launcher."""
     try:
         raw = stored['parameters']['/**']['ros__parameters']
     except (KeyError, TypeError):
@@ -66,6 +68,11 @@ def record_from_bag(path: str | Path) -> tuple[RunRecord, dict[str, Any]]:
             by_tick[topic][t_ns] = msg
     ticks = sorted(by_tick['/tip_state'])
     rec = RunRecord()
+    # Per-period extremes on /interaction after the output channels (topics.CHANNELS);
+    # an attribute beside the RunRecord fields: a dict per tick, empty before the first.
+    rec.extremes = []
+    n_out = len(dynamics.OUTPUT_NAMES)
+    extreme_names = [name for name, _ in topics.CHANNELS['/interaction'][n_out:]]
     for t_ns in ticks:
         tip = by_tick['/tip_state'][t_ns]
         part = by_tick['/particle_state'][t_ns]
@@ -81,6 +88,8 @@ def record_from_bag(path: str | Path) -> tuple[RunRecord, dict[str, Any]]:
         rec.outputs.append(np.array(inter.position[:len(dynamics.OUTPUT_NAMES)])
                            if inter is not None else np.full(len(dynamics.OUTPUT_NAMES),
                                                              np.nan))
+        rec.extremes.append(dict(zip(extreme_names, inter.position[n_out:]))
+                            if inter is not None else {})
         sp = by_tick.get('/height_setpoint', {}).get(t_ns)
         rec.set_height.append(sp.point.z if sp is not None else np.nan)
         force = by_tick.get('/piezo_force', {}).get(t_ns)

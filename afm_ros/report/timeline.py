@@ -1,0 +1,125 @@
+"""
+The run at integrator resolution: every tick and every accepted integrator step between.
+
+Pure (numpy and the plant core). A slip lasts nanoseconds and a control period is a
+microsecond, so figures and statistics must not be drawn from the per-tick samples. An
+embedded :class:`~afm_ros.embedded.RunRecord` carries the full sub-step states; a bag
+carries only the particle position y_p between ticks (``/particle_path``). For a bag the
+other states are recovered by re-integrating every period from its recorded tick state
+with its recorded force and stage velocity (zero-order hold, as the plant did): each period
+starts again from the recorded state, so nothing accumulates, and the deviation of each
+period's end from the next recorded tick is measured (:attr:`Timeline.max_deviation`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from afm_ros.model import dynamics
+from afm_ros.model.plant import Plant
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """
+    States and interaction outputs at every tick and integrator step, time-ordered.
+
+    ``t`` [s] (n,); ``x`` (n, 7) in the order of :data:`dynamics.STATE_NAMES`; ``outputs``
+    (n, 10) in the order of :data:`dynamics.OUTPUT_NAMES`; ``period`` (n,) the control
+    period each point belongs to (-1 for the initial tick); ``source``: ``'record'`` (the
+    record's own sub-step states) or ``'resimulated'``; ``max_deviation`` the largest
+    |y_p| difference [m] between a re-integrated period end and the recorded next tick
+    (0 for ``'record'``).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    outputs: np.ndarray
+    period: np.ndarray
+    source: str
+    max_deviation: float
+
+    def output(self, name: str) -> np.ndarray:
+        """Return the output channel ``name`` (one of :data:`dynamics.OUTPUT_NAMES`)."""
+        return self.outputs[:, dynamics.OUTPUT_NAMES.index(name)]
+
+
+def n_periods(record: Any) -> int:
+    """Return the number of complete control periods in ``record`` (ticks minus one)."""
+    return max(0, len(record.t) - 1)
+
+
+def has_full_substeps(record: Any) -> bool:
+    """Whether ``record`` holds finite full sub-step states for every period."""
+    n = n_periods(record)
+    if n == 0 or len(record.substep_x) != n or len(record.substep_t) != n:
+        return False
+    return all(np.asarray(x).ndim == 2 and np.isfinite(x).all() for x in record.substep_x)
+
+
+def _resimulate(record: Any, config: Any) -> tuple[list, list, float]:
+    """Re-integrate every period from its recorded tick state; return (ts, xs, max dev)."""
+    plant = Plant(config.plant)
+    times, states = [], []
+    deviation = 0.0
+    for k in range(n_periods(record)):
+        force, velocity = record.force[k], record.stage_velocity[k]
+        if not (np.isfinite(force) and np.isfinite(velocity)):
+            raise ValueError(f'period {k} (t = {record.t[k] * 1e6:.3f} us) has no recorded '
+                             f'force or stage velocity; cannot recover its sub-steps')
+        plant.t = float(record.t[k])
+        plant.state = np.asarray(record.state[k], dtype=float).copy()
+        plant.stage_position = float(record.stage_position[k])
+        result = plant.advance(float(record.t[k + 1] - record.t[k]), force, velocity)
+        times.append(result.log_t[1:])
+        states.append(result.log_x[1:])
+        deviation = max(deviation, abs(result.state[dynamics.YP]
+                                       - record.state[k + 1][dynamics.YP]))
+    return times, states, deviation
+
+
+def timeline(record: Any, config: Any) -> Timeline:
+    """Return the run of ``record`` (ran with ``config``) at integrator resolution."""
+    if len(record.t) == 0:
+        raise ValueError('the record has no ticks')
+    packed = Plant(config.plant).packed
+    if has_full_substeps(record):
+        times, states, source, deviation = record.substep_t, record.substep_x, 'record', 0.0
+    else:
+        times, states, deviation = _resimulate(record, config)
+        source = 'resimulated'
+    t_parts = [np.array([record.t[0]])]
+    x_parts = [np.asarray(record.state[0], dtype=float)[None, :]]
+    p_parts = [np.array([-1])]
+    for k, (ts, xs) in enumerate(zip(times, states)):
+        t_parts.append(np.asarray(ts, dtype=float))
+        x_parts.append(np.asarray(xs, dtype=float))
+        p_parts.append(np.full(len(ts), k))
+    t = np.concatenate(t_parts)
+    x = np.concatenate(x_parts)
+    period = np.concatenate(p_parts)
+    outputs = np.empty((len(t), len(dynamics.OUTPUT_NAMES)))
+    stage = np.asarray(record.stage_position, dtype=float)
+    tick_t = np.asarray(record.t, dtype=float)
+    vel = np.asarray(record.stage_velocity, dtype=float)
+    for i in range(len(t)):
+        k = period[i]
+        # The stage moves linearly over a period (zero-order-hold velocity).
+        yc = stage[0] if k < 0 else stage[k] + vel[k] * (t[i] - tick_t[k])
+        outputs[i] = dynamics.interaction(x[i], yc, packed)
+    return Timeline(t=t, x=x, outputs=outputs, period=period, source=source,
+                    max_deviation=float(deviation))
+
+
+def period_extremes(line: Timeline, name: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return (min, max) of output ``name`` over each of the ``n`` periods (nan if empty)."""
+    values = line.output(name)
+    lo = np.full(n, np.nan)
+    hi = np.full(n, np.nan)
+    for k in range(n):
+        sel = values[line.period == k]
+        if len(sel):
+            lo[k], hi[k] = sel.min(), sel.max()
+    return lo, hi
