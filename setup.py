@@ -1,4 +1,5 @@
-"""Packaging for afm_ros (ament_python).
+"""
+Packaging for afm_ros (ament_python).
 
 Executables go to ``<prefix>/lib/afm_ros`` (see setup.cfg) so that ``ros2 run afm_ros
 <name>`` finds them; the shipped parameter files go to ``share/afm_ros/config``.
@@ -22,6 +23,7 @@ EXECUTABLES = {
     'player_node': 'afm_ros.nodes.player_node:main',
     'workcell': 'afm_ros.launcher:main',
     'afm_bag': 'afm_ros.bag.cli:main',
+    'afm_compare': 'afm_ros.compare:main',
 }
 
 setup(

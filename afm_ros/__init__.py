@@ -1,4 +1,5 @@
-"""afm_ros: an AFM nanomanipulation workcell for ROS 2.
+"""
+afm_ros: an AFM nanomanipulation workcell for ROS 2.
 
 Pure layers (no ROS imports): :mod:`afm_ros.params`, :mod:`afm_ros.model`,
 :mod:`afm_ros.control`, :mod:`afm_ros.scenario`, :mod:`afm_ros.config`, :mod:`afm_ros.bag`.

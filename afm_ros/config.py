@@ -1,4 +1,5 @@
-"""The workcell configuration: one YAML file (a ROS 2 parameters file), validated whole.
+"""
+The workcell configuration: one YAML file (a ROS 2 parameters file), validated whole.
 
 The shipped ``config/default.yaml`` is a ROS parameters file whose ``/**`` section holds
 the groups ``plant``, ``scenario``, ``controller`` and ``workcell``; every node is started
@@ -49,7 +50,7 @@ class WorkcellConfig:
 
 
 def default_config_path() -> Path:
-    """The shipped default parameters file (source tree or installed share/)."""
+    """Return the shipped default parameters file (source tree or installed share/)."""
     here = Path(__file__).resolve().parent.parent / 'config' / 'default.yaml'
     if here.exists():
         return here

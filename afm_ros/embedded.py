@@ -1,4 +1,5 @@
-"""Embedded mode: the workcell's pure cores in one process, without DDS.
+"""
+Embedded mode: the workcell's pure cores in one process, without DDS.
 
 The same plant, trajectory and controller objects the nodes wrap, stepped in the same
 lockstep order, so an embedded run is the reference the multi-process run must equal
@@ -19,7 +20,8 @@ from afm_ros.model.plant import Plant
 
 @dataclass
 class RunRecord:
-    """Per-tick history of a run (tick k at t_k = k T; arrays of length n_ticks + 1).
+    """
+    Per-tick history of a run (tick k at t_k = k T; arrays of length n_ticks + 1).
 
     ``force[k]`` and ``stage_velocity[k]`` are held over [t_k, t_k+1) (last entry: nan);
     ``outputs[k]`` are the interaction outputs at t_k; ``substeps`` the integrator's step
@@ -39,7 +41,7 @@ class RunRecord:
     wall_time: float = 0.0
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The history as numpy arrays."""
+        """Return the history as numpy arrays."""
         return {name: np.asarray(getattr(self, name)) for name in
                 ('t', 'state', 'stage_position', 'outputs', 'set_height', 'force',
                  'stage_velocity')}
@@ -47,7 +49,7 @@ class RunRecord:
 
 def observation(t: float, plant: Plant, set_height: float, last_velocity: float
                 ) -> Observation:
-    """What the controller sees at t_k (the same fields the ROS messages carry)."""
+    """Return what the controller sees at t_k (the same fields the ROS messages carry)."""
     return Observation(t=t, state=plant.state.copy(), stage_position=plant.stage_position,
                        stage_velocity=last_velocity, set_height=set_height)
 

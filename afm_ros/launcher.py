@@ -1,4 +1,5 @@
-"""workcell: start the nodes as separate processes, run one scenario, stop, summarize.
+"""
+workcell: start the nodes as separate processes, run one scenario, stop, summarize.
 
 A Python launcher (ROS launch files need ``launch``, which users may lack): validates the
 configuration before anything starts, isolates the run (``--domain-id``, discovery on
@@ -114,20 +115,34 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help=f'controller by name (default: controller.name); one of '
                         f'{", ".join(available())}')
     parser.add_argument('--domain-id', type=int, default=None,
-                        help='ROS_DOMAIN_ID of the run (default: the environment\'s)')
+                        help="ROS_DOMAIN_ID of the run (default: the environment's)")
     parser.add_argument('--bag-dir', type=Path, default=Path('bags'),
-                        help='folder receiving the run\'s bag (default: bags/)')
+                        help="folder receiving the run's bag (default: bags/)")
     parser.add_argument('--name', default=None, help='run name (default: run_<time>)')
     parser.add_argument('--no-record', action='store_true', help='do not record a bag')
     parser.add_argument('--compression', choices=('none', 'zstd'), default='none')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
+    parser.add_argument('--from-bag', type=Path, default=None, metavar='BAG',
+                        help='re-simulate the configuration stored in BAG and check that '
+                        'the new run equals the recorded one')
     return parser.parse_args(argv)
 
 
 def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path]:
     """Validate the configuration with the launcher's overrides; return it and its path."""
-    path = opts.params or default_config_path()
-    raw = read_parameters_file(path)
+    if opts.from_bag is not None:
+        from afm_ros.bag import BagError
+        from afm_ros.bag.reader import read_config
+        try:
+            stored = read_config(opts.from_bag)
+            raw = stored['parameters']['/**']['ros__parameters']
+        except (BagError, KeyError, TypeError) as exc:
+            raise ParameterError(f'{opts.from_bag}: no afm_ros run configuration stored '
+                                 f'({exc})') from None
+        path = opts.from_bag
+    else:
+        path = opts.params or default_config_path()
+        raw = read_parameters_file(path)
     if opts.controller is not None:
         if opts.controller not in available():
             raise ParameterError(f'unknown controller {opts.controller!r}; available: '
@@ -203,7 +218,29 @@ def main(argv: list[str] | None = None) -> int:
               f'{proc.log_path}:\n{proc.tail()}', file=sys.stderr)
     _summary(bag if not opts.no_record else None, log_dir, wall,
              time.monotonic() - started if procs else 0.0)
+    if code == 0 and opts.from_bag is not None and not opts.no_record:
+        code = _compare_runs(opts.from_bag, bag)
     return code
+
+
+def _compare_runs(original: Path, new: Path) -> int:
+    """Compare the per-tick states of two bags; 0 when identical."""
+    import numpy as np
+
+    from afm_ros.nodes.bagrecord import record_from_bag
+    a = np.asarray(record_from_bag(original)[0].state)
+    b = np.asarray(record_from_bag(new)[0].state)
+    if a.shape != b.shape:
+        print(f'error: re-simulation has {len(b)} ticks, {original} has {len(a)}',
+              file=sys.stderr)
+        return 1
+    diff = float(np.abs(a - b).max()) if a.size else 0.0
+    if diff != 0.0:
+        print(f'error: re-simulation differs from {original}: max |dx| = {diff:.3e}',
+              file=sys.stderr)
+        return 1
+    print(f're-simulation matches {original}: {len(a)} ticks, states identical')
+    return 0
 
 
 def _wait_line(proc: Process, lines: queue.Queue, text: str, timeout: float) -> None:

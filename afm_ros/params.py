@@ -1,4 +1,5 @@
-"""Typed, validated parameter groups: the one schema behind the YAML files and ROS parameters.
+"""
+Typed, validated parameter groups: the one schema behind the YAML files and ROS parameters.
 
 A parameter group is a frozen dataclass whose fields carry their unit and constraint in the
 field metadata (see :func:`param`). :func:`from_mapping` builds a group from a nested
@@ -89,7 +90,8 @@ def _check_value(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
 
 
 def from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str = '') -> T:
-    """Build parameter group ``cls`` from a nested mapping, validating every key.
+    """
+    Build parameter group ``cls`` from a nested mapping, validating every key.
 
     Raises
     ------

@@ -1,4 +1,5 @@
-"""The scenario: stage-velocity and set-height profile in segments, and the control period.
+"""
+The scenario: stage-velocity and set-height profile in segments, and the control period.
 
 Pure Python. Segment i lasts ``segment_durations[i]`` [s] with the stage at
 ``segment_velocities[i]`` [m/s] and the apex set height ``segment_set_heights[i]`` [m]
@@ -66,4 +67,3 @@ class Scenario:
             k -= ticks
         # After the last segment the stage stops and the height is held.
         return 0.0, self.segment_set_heights[-1], 'stop'
-

@@ -1,4 +1,5 @@
-"""The workcell's topic contract: one definition every node, the recorder and the README use.
+"""
+The workcell's topic contract: one definition every node, the recorder and the README use.
 
 Pure data (no ROS imports), so the contract can be read, tested and rendered without rclpy.
 Types are rosidl names (``pkg/msg/Type``). All values are SI (REP-103); every message is
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 #: keeps a slow recorder from losing a tick (controllers answer only the newest tick).
 QOS = {
     'lockstep': ('reliable', 'transient_local', 100),
-    'stream': ('reliable', 'volatile', 1000),
+    'stream': ('reliable', 'transient_local', 1000),
     'clock': ('best_effort', 'volatile', 1),
 }
 
@@ -102,7 +103,7 @@ def topic(name: str) -> Topic:
 
 
 def markdown_table() -> str:
-    """The contract as the README's topic table (test_readme.py keeps the two equal)."""
+    """Return the contract as the README's topic table (test_readme.py keeps the two equal)."""
     rows = ['| topic | type | units | publisher | subscribers | QoS | content |',
             '|---|---|---|---|---|---|---|']
     for t in TOPICS:

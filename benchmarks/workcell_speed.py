@@ -1,4 +1,5 @@
-"""Benchmark: the multi-process workcell against the embedded run of the same scenario.
+"""
+Benchmark: the multi-process workcell against the embedded run of the same scenario.
 
 Runs one scenario with at least 20 nm of pushing (20 us approach + 400 us push at
 5e-5 m/s) embedded and through the launcher (recording, as the main job does), in the same

@@ -64,7 +64,7 @@
       segment_velocities: [5.0e-5, 5.0e-5]    # m/s (Table 1 V_stage, item 14)
       segment_set_heights: [7.68e-8, 7.68e-8] # m
     controller:
-      name: pid
+      name: smc                     # the paper's optimal sliding mode; see docs/CONTROL.md
       saturation: 1.0e-7            # N, |u| limit
       pid:
         kp: 8.9                     # N/m (50 k_z)

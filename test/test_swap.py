@@ -1,12 +1,15 @@
-"""Swapping controllers: a controller executable joining a waiting graph, and a controller
-that is not part of afm_ros, written against the documented topic contract alone."""
+"""
+Swapping controllers.
+
+A controller executable joining a waiting graph, and a controller that is not part of
+afm_ros, written against the documented topic contract alone.
+"""
 from pathlib import Path
 import subprocess
 import sys
 import time
 
 import pytest
-
 from rosutil import executable, REPO_ROOT, ros_test_env, running
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]

@@ -5,11 +5,11 @@ import time
 
 import numpy as np
 import pytest
+from rosutil import executable, REPO_ROOT, ros_test_env, running
 import yaml
 
 from afm_ros.config import from_parameters, load_config, read_parameters_file
 from afm_ros.embedded import run_embedded
-from rosutil import executable, REPO_ROOT, ros_test_env, running
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(600)]
 
@@ -137,6 +137,13 @@ def test_killed_controller_gives_clear_error_and_intact_bag(tmp_path):
         assert 'watchdog' in text and '/piezo_force' in text, text
         recorder.send_signal(subprocess.signal.SIGINT)
         recorder.wait(timeout=30)
-    ticks = [m for m in read_messages(bag, ['/tip_state'])]
+    ticks = list(read_messages(bag, ['/tip_state']))
     done = text.count('progress ')
     assert len(ticks) == done + 1  # t_0 and every completed period: nothing lost
+
+
+def test_resimulate_from_bag_matches(default_runs, tmp_path):
+    out, runs = default_runs
+    proc = _launch(tmp_path, 87, 'again', '--from-bag', str(out / 'run0'))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'states identical' in proc.stdout

@@ -1,4 +1,5 @@
-"""The controller plug-in interface (pure Python, no ROS).
+"""
+The controller plug-in interface (pure Python, no ROS).
 
 A controller maps an :class:`Observation` at tick t_k to the vertical control force u_k
 [N], held over [t_k, t_k+1) by the plant. Subclasses implement :meth:`Controller._compute`;
@@ -26,7 +27,8 @@ class ControllerError(RuntimeError):
 
 @dataclass(frozen=True)
 class Observation:
-    """What a controller knows at tick t_k (everything stamped t_k on the contract).
+    """
+    What a controller knows at tick t_k (everything stamped t_k on the contract).
 
     ``state`` is the plant state x (7,) in the order of
     :data:`afm_ros.model.dynamics.STATE_NAMES` (from /tip_state and /particle_state);
@@ -42,7 +44,8 @@ class Observation:
 
 
 class Controller(ABC):
-    """Base class of every controller; see the module docstring for the contract.
+    """
+    Base class of every controller; see the module docstring for the contract.
 
     Parameters
     ----------

@@ -1,4 +1,5 @@
-"""Controllers registered by name, and the ``controller`` parameter group.
+"""
+Controllers registered by name, and the ``controller`` parameter group.
 
 ``controller.name`` chooses the controller; ``controller.<name>.*`` are its gains (validated
 by its ``Params`` class); ``controller.model`` optionally overrides plant parameters for
@@ -66,7 +67,7 @@ class ControllerConfig:
     model_overrides: Mapping[str, Any]
 
     def model(self, plant: Mapping[str, Any]) -> PlantParams:
-        """The controller's model: the plant mapping with ``controller.model`` merged."""
+        """Return the controller's model: the plant mapping with ``controller.model`` merged."""
         merged = _merge(copy.deepcopy(dict(plant)), self.model_overrides, 'controller.model')
         return from_mapping(PlantParams, merged, 'plant')
 

@@ -1,4 +1,5 @@
-"""Tip/particle interaction (DMT, Eq. 13) and JKR contact depths (Eq. 18, corrected).
+"""
+Tip/particle interaction (DMT, Eq. 13) and JKR contact depths (Eq. 18, corrected).
 
 Scalar functions compiled with numba (``njit``) so the integrator can call them without
 Python overhead; each stays callable from Python. SI units; forces positive when repulsive
@@ -13,7 +14,8 @@ from numba import njit
 
 @njit(cache=True)
 def dmt_force(h: float, hamaker: float, radius: float, modulus: float, a0: float) -> float:
-    """Derjaguin/DMT force along the centre line at surface separation ``h`` (Eq. 13).
+    """
+    Derjaguin/DMT force along the centre line at surface separation ``h`` (Eq. 13).
 
     Van der Waals attraction -H R/(6 h^2) for h >= a0; below a0 the attraction is frozen at
     its a0 value and the Hertz repulsion (4/3) E* sqrt(R) (a0 - h)^(3/2) is added. The force
@@ -21,8 +23,16 @@ def dmt_force(h: float, hamaker: float, radius: float, modulus: float, a0: float
 
     Parameters
     ----------
-    h : separation [m]; hamaker : Hamaker constant [J]; radius : effective radius R~ [m];
-    modulus : effective modulus E* [Pa]; a0 : interatomic distance [m].
+    h : float
+        Surface separation [m].
+    hamaker : float
+        Hamaker constant [J].
+    radius : float
+        Effective radius R~ [m].
+    modulus : float
+        Effective modulus E* [Pa].
+    a0 : float
+        Interatomic distance [m].
 
     """
     if h >= a0:
@@ -33,7 +43,8 @@ def dmt_force(h: float, hamaker: float, radius: float, modulus: float, a0: float
 
 @njit(cache=True)
 def jkr_contact_radius(load: float, radius: float, modulus: float, work: float) -> float:
-    """JKR contact radius a for normal ``load`` (Johnson, Kendall, Roberts 1971).
+    """
+    JKR contact radius a for normal ``load`` (Johnson, Kendall, Roberts 1971).
 
     a^3 = (R/K) [F + 3 pi w R + sqrt(6 pi w R F + (3 pi w R)^2)], K = (4/3) E*. Below the
     pull-off load -1.5 pi w R there is no equilibrium: the surfaces separate and 0 is
@@ -50,7 +61,8 @@ def jkr_contact_radius(load: float, radius: float, modulus: float, work: float) 
 
 @njit(cache=True)
 def jkr_depth(load: float, radius: float, modulus: float, work: float) -> float:
-    """JKR penetration depth delta = a^2/R - (2/3) sqrt(6 pi w a / K) (Eq. 18, item 9).
+    """
+    JKR penetration depth delta = a^2/R - (2/3) sqrt(6 pi w a / K) (Eq. 18, item 9).
 
     The paper writes 3 pi w a under the root; 6 pi w a is the standard form, which gives
     the textbook zero-load depth a0^2/(3R). Returns 0 below the pull-off load.

@@ -1,4 +1,5 @@
-"""Derived constants of the plant: computed here and only here, from :class:`PlantParams`.
+"""
+Derived constants of the plant: computed here and only here, from :class:`PlantParams`.
 
 References are to the paper's equations; corrections to MODEL_NOTES items.
 """
@@ -54,7 +55,8 @@ def effective_modulus(e1: float, nu1: float, e2: float, nu2: float,
 
 def initial_distance(r_t: float, r_p: float, gap: float, set_height: float,
                      sink: float = 0.0) -> float:
-    """Return D_set for a surface gap ``gap`` at apex height ``set_height`` (item 3).
+    """
+    Return D_set for a surface gap ``gap`` at apex height ``set_height`` (item 3).
 
     D_set = sqrt((R_t + R_p + h0)^2 - (h_set - R_p + sink)^2); ``sink`` is the particle's
     depth in the substrate when JKR depths are fed back (``options.jkr_feedback``).

@@ -1,4 +1,5 @@
-"""Equations of motion of the tip/particle/substrate system (paper Sec. 2, corrected).
+"""
+Equations of motion of the tip/particle/substrate system (paper Sec. 2, corrected).
 
 State vector (SI), MODEL_NOTES item 5::
 
@@ -114,7 +115,8 @@ def _contact(x: np.ndarray, yc: float, p: np.ndarray):
 @njit(cache=True)
 def rhs(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float,
         t0: float) -> np.ndarray:
-    """Time derivative of the state (see module docstring).
+    """
+    Time derivative of the state (see module docstring).
 
     ``u`` [N] and the stage velocity ``vel`` [m/s] are held over the period that starts at
     ``t0`` [s] with the stage at ``yc0`` [m].
@@ -148,7 +150,8 @@ def rhs(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float
 
 @njit(cache=True)
 def interaction(x: np.ndarray, yc: float, p: np.ndarray) -> np.ndarray:
-    """Interaction outputs at state x, stage position yc; channels :data:`OUTPUT_NAMES`.
+    """
+    Interaction outputs at state x, stage position yc; channels :data:`OUTPUT_NAMES`.
 
     JKR depths are outputs (item 10): tip/particle under load F while in contact
     (h < a0), else 0; particle/substrate under the load A_adh - F n_z (item 11).

@@ -1,4 +1,5 @@
-"""LuGre friction between particle and substrate (Eq. 19; Canudas de Wit et al. 1995).
+"""
+LuGre friction between particle and substrate (Eq. 19; Canudas de Wit et al. 1995).
 
 The paper's Eq. 15 multiplies this force by sign(v); LuGre already carries the sign, so
 the product is an option only (MODEL_NOTES item 6). Compiled with numba, callable from
@@ -28,7 +29,8 @@ def bristle_rate(v: float, b: float, sigma0: float, f_c: float, f_s: float,
 @njit(cache=True)
 def lugre_force(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
                 f_v: float, f_c: float, f_s: float, v_s: float) -> float:
-    """Friction force on the particle, opposing +v when positive [N].
+    """
+    Friction force on the particle, opposing +v when positive [N].
 
     F = sigma_0 b + sigma_1 exp(-(v/v_d)^2) db/dt + F_v v.
     """

@@ -1,4 +1,5 @@
-"""Plant parameters: the paper's Table 1 plus the values it leaves out (MODEL_NOTES item 12).
+"""
+Plant parameters: the paper's Table 1 plus the values it leaves out (MODEL_NOTES item 12).
 
 Values live in ``config/default.yaml`` (the shipped default is Table 1); this module is the
 schema: names, SI units, constraints. Derived quantities are computed in

@@ -1,4 +1,5 @@
-"""The plant: owns the state and advances it one control period at a time (pure Python).
+"""
+The plant: owns the state and advances it one control period at a time (pure Python).
 
 :class:`Plant` is what the plant node wraps and what embedded runs and tests drive.
 """
@@ -22,7 +23,8 @@ class IntegrationError(RuntimeError):
 
 @dataclass(frozen=True)
 class PeriodResult:
-    """What one control period produced.
+    """
+    What one control period produced.
 
     ``state`` is x at the period's end (order of :data:`dynamics.STATE_NAMES`);
     ``outputs`` the interaction outputs there (:data:`dynamics.OUTPUT_NAMES`);
@@ -44,7 +46,8 @@ class PeriodResult:
 
 
 class Plant:
-    """Stiff integration of the corrected paper model under zero-order-hold inputs.
+    """
+    Stiff integration of the corrected paper model under zero-order-hold inputs.
 
     Parameters
     ----------
@@ -75,7 +78,8 @@ class Plant:
         return dynamics.interaction(self.state, self.stage_position, self.packed)
 
     def advance(self, duration: float, force: float, stage_velocity: float) -> PeriodResult:
-        """Integrate over [t, t + duration] with ``force`` [N] and ``stage_velocity`` [m/s].
+        """
+        Integrate over [t, t + duration] with ``force`` [N] and ``stage_velocity`` [m/s].
 
         Raises
         ------
@@ -133,7 +137,8 @@ class Plant:
 
 
 def warm_up(params: PlantParams) -> None:
-    """Load (or compile) every numba kernel once, so the first control period is not slow.
+    """
+    Load (or compile) every numba kernel once, so the first control period is not slow.
 
     Nodes call this before they report ready: the lockstep run then measures physics, not
     loading the compiled cache.

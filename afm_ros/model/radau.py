@@ -1,4 +1,5 @@
-"""Compiled Radau IIA (order 5) integrator for the stiff plant, one control period at a time.
+"""
+Compiled Radau IIA (order 5) integrator for the stiff plant, one control period at a time.
 
 Why a dedicated integrator: the plant's Jacobian spans 8-9 decades (vertical mode 2.4e4
 rad/s, LuGre bristle 5.6e10 rad/s) and slips last nanoseconds, so an L-stable implicit
@@ -102,15 +103,37 @@ def _norm(v: np.ndarray, scale: np.ndarray) -> float:
 def integrate_period(t0: float, t1: float, x0: np.ndarray, h0: float, p: np.ndarray,
                      u: float, vel: float, yc0: float, rtol: float, atol: np.ndarray,
                      scale: np.ndarray, max_steps: int, log: np.ndarray):
-    """Advance x0 from t0 to exactly t1 with inputs held; log every accepted step.
+    """
+    Advance x0 from t0 to exactly t1 with inputs held; log every accepted step.
 
     Parameters
     ----------
-    t0, t1 : period bounds [s]; x0 : state at t0 (7,); h0 : first trial step [s];
-    p : packed parameters; u : control force [N]; vel : stage velocity [m/s];
-    yc0 : stage position at t0 [m]; rtol, atol (7,) : tolerances; scale (7,) : typical
-    state magnitudes for Jacobian steps; max_steps : step limit; log : (max_steps + 1, 8)
-    buffer receiving (t, x) at t0 and after each accepted step.
+    t0 : float
+        Period start [s].
+    t1 : float
+        Period end [s]; the last step lands on it exactly.
+    x0 : ndarray, shape (7,)
+        State at t0.
+    h0 : float
+        First trial step [s].
+    p : ndarray
+        Packed parameters (:func:`afm_ros.model.dynamics.pack`).
+    u : float
+        Control force [N], held.
+    vel : float
+        Stage velocity [m/s], held.
+    yc0 : float
+        Stage position at t0 [m].
+    rtol : float
+        Relative tolerance.
+    atol : ndarray, shape (7,)
+        Absolute tolerances.
+    scale : ndarray, shape (7,)
+        Typical state magnitudes (Jacobian steps).
+    max_steps : int
+        Step limit.
+    log : ndarray, shape (max_steps + 1, 8)
+        Receives (t, x) at t0 and after each accepted step.
 
     Returns
     -------

@@ -1,4 +1,5 @@
-"""What every workcell node shares: config from ROS parameters, stamps, message conversion.
+"""
+What every workcell node shares: config from ROS parameters, stamps, message conversion.
 
 The only place where plant/controller values meet message fields (the edge). Channel
 names and orders come from :mod:`afm_ros.topics`.
@@ -43,7 +44,8 @@ _EXECUTORS: dict[int, SingleThreadedExecutor] = {}
 
 
 def spin_once(node: Node, timeout_sec: float) -> None:
-    """Handle ready callbacks of ``node`` (or wait up to ``timeout_sec``).
+    """
+    Handle ready callbacks of ``node`` (or wait up to ``timeout_sec``).
 
     One executor per node, kept: ``rclpy.spin_once`` adds and removes the node on every
     call, which rebuilds the wait set and costs milliseconds per lockstep tick.
@@ -62,7 +64,8 @@ def make_node(name: str) -> Node:
 
 
 def node_config(node: Node) -> WorkcellConfig:
-    """Validate the node's parameters as one workcell configuration.
+    """
+    Validate the node's parameters as one workcell configuration.
 
     rclpy would silently ignore a misspelled key; here every key must belong to the
     schema (afm_ros.config), so a typo stops the node with a message naming it.
@@ -97,7 +100,7 @@ def seconds_to_ns(t: float) -> int:
 
 def joint_state(topic: str, t_ns: int, position: Sequence[float],
                 velocity: Sequence[float] = ()) -> JointState:
-    """A JointState carrying the channels of ``topic`` (names from the contract)."""
+    """Return a JointState carrying the channels of ``topic`` (names from the contract)."""
     msg = JointState()
     msg.header.stamp = stamp(t_ns)
     msg.header.frame_id = FRAME_ID
@@ -150,7 +153,8 @@ def state_from_msgs(tip: JointState, particle: JointState) -> tuple[np.ndarray, 
 
 def wait_for_subscribers(node: Node, pubs: dict, peers: dict[str, int],
                          workcell: WorkcellParams) -> None:
-    """Block until each publisher has its peers (+1 recorder when recording).
+    """
+    Block until each publisher has its peers (+1 recorder when recording).
 
     DDS delivers reliably only to matched readers: publishing before discovery completes
     would lose messages for a recorder. ``peers`` gives the non-recorder subscribers

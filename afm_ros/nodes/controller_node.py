@@ -1,4 +1,5 @@
-"""controller_node: any registered controller behind the workcell's topic contract.
+"""
+controller_node: any registered controller behind the workcell's topic contract.
 
 For each tick it waits for /tip_state, /particle_state and /height_setpoint stamped t_k,
 then publishes /piezo_force stamped t_k and /controller/diagnostics. The controller is
@@ -19,9 +20,19 @@ from sensor_msgs.msg import JointState
 from afm_ros.control.base import ControllerError, Observation
 from afm_ros.control.registry import available, create
 from afm_ros.model.plant import warm_up
-from afm_ros.nodes.common import (spin_once, EXIT_BAD_INPUT, EXIT_CONFIG, EXIT_OK, joint_state,
-                                  node_config, NodeExit, run_node, stamp, stamp_ns,
-                                  state_from_msgs, wait_for_subscribers)
+from afm_ros.nodes.common import (
+    EXIT_BAD_INPUT,
+    EXIT_CONFIG,
+    EXIT_OK,
+    node_config,
+    NodeExit,
+    run_node,
+    spin_once,
+    stamp,
+    stamp_ns,
+    state_from_msgs,
+    wait_for_subscribers,
+)
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.params import ParameterError
 from afm_ros.topics import FRAME_ID

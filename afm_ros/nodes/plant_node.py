@@ -1,4 +1,5 @@
-"""plant_node: owns the plant state and integrates it one control period at a time.
+"""
+plant_node: owns the plant state and integrates it one control period at a time.
 
 Lockstep (afm_ros/topics.py): publish the state stamped t_k, wait for /piezo_force and
 /stage_velocity stamped t_k, integrate [t_k, t_k+1], repeat. A watchdog ends the run with
@@ -19,10 +20,23 @@ from sensor_msgs.msg import JointState
 
 from afm_ros.model import dynamics
 from afm_ros.model.plant import IntegrationError, Plant, warm_up
-from afm_ros.nodes.common import (spin_once, EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, EXIT_WATCHDOG,
-                                  joint_state, node_config, NodeExit, particle_state_msg,
-                                  run_node, seconds_to_ns, stamp, stamp_ns, tip_state_msg,
-                                  wait_for_subscribers)
+from afm_ros.nodes.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILURE,
+    EXIT_OK,
+    EXIT_WATCHDOG,
+    joint_state,
+    node_config,
+    NodeExit,
+    particle_state_msg,
+    run_node,
+    seconds_to_ns,
+    spin_once,
+    stamp,
+    stamp_ns,
+    tip_state_msg,
+    wait_for_subscribers,
+)
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.topics import FRAME_ID
 
@@ -48,7 +62,7 @@ class PlantNode:
         node.create_subscription(TwistStamped, '/stage_velocity', self._on_velocity,
                                  profile_for_topic('/stage_velocity'))
         self.error: NodeExit | None = None
-        self.published = {name: 0 for name in self.pubs}
+        self.published = dict.fromkeys(self.pubs, 0)
 
     def _send(self, name: str, msg) -> None:
         self.pubs[name].publish(msg)
@@ -125,7 +139,8 @@ class PlantNode:
         return self.forces.pop(t_ns), self.velocities.pop(t_ns)
 
     def _flush(self) -> None:
-        """Wait until every reader acknowledged what was published, at the end of the run.
+        """
+        Wait until every reader acknowledged what was published, at the end of the run.
 
         Not per tick: an acknowledgement can take a DDS heartbeat period (seconds). The
         launcher compares the bag's counts with :attr:`published` instead.

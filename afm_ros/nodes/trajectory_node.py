@@ -1,4 +1,5 @@
-"""trajectory_node: answers each /tip_state tick with the stage velocity and set height.
+"""
+trajectory_node: answers each /tip_state tick with the stage velocity and set height.
 
 The profile is the ``scenario`` group (segments of constant stage velocity and set
 height); after the last segment the stage stops.
@@ -12,8 +13,15 @@ import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from afm_ros.nodes.common import (spin_once, EXIT_OK, node_config, run_node, stamp, stamp_ns,
-                                  wait_for_subscribers)
+from afm_ros.nodes.common import (
+    EXIT_OK,
+    node_config,
+    run_node,
+    spin_once,
+    stamp,
+    stamp_ns,
+    wait_for_subscribers,
+)
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.topics import FRAME_ID
 
