@@ -23,6 +23,7 @@ EXECUTABLES = {
     'player_node': 'afm_ros.nodes.player_node:main',
     'workcell': 'afm_ros.launcher:main',
     'afm_bag': 'afm_ros.bag.cli:main',
+    'afm_report': 'afm_ros.nodes.report_cli:main',
     'afm_compare': 'afm_ros.compare:main',
 }
 

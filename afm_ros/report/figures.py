@@ -1,0 +1,246 @@
+"""
+The paper's Figs. 7-9 and a stick-slip detail, drawn from a run (pure: matplotlib, Agg).
+
+Every curve that can change within a control period (particle position and velocity,
+separation, forces, JKR depths) is drawn from the run at integrator resolution
+(:mod:`afm_ros.report.timeline`): a slip lasts ~3.5 ns and a period is 1 us, so per-tick
+samples would alias the stick-slip into a pattern of their own. The control force is a
+zero-order hold and is drawn as steps. Axes in nm, nN, Angstrom, us (ns in the zooms).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import matplotlib
+from matplotlib.figure import Figure
+from matplotlib.ticker import ScalarFormatter
+import numpy as np
+
+from afm_ros.model import dynamics
+from afm_ros.report.stickslip import Slip
+from afm_ros.report.timeline import Timeline
+
+matplotlib.use('Agg')
+
+NM, NN, ANGSTROM, US, NS = 1e9, 1e9, 1e10, 1e6, 1e9
+DPI = 100
+#: File names of the figures, in the order :func:`write_figures` writes them.
+FILES = ('fig7_tracking.png', 'fig8_klq.png', 'fig9_jkr_depths.png', 'stickslip_detail.png')
+#: Width of the single-slip zoom on each side of the slip [s].
+SLIP_ZOOM = 6e-9
+
+
+def _plain(ax: Any) -> None:
+    """Plain tick labels (no offset): 76.8000 nm, not 1e-4 + 7.68e1."""
+    fmt = ScalarFormatter(useOffset=False)
+    fmt.set_scientific(False)
+    ax.yaxis.set_major_formatter(fmt)
+
+
+def _contact_line(ax: Any, contact_time: float) -> None:
+    if np.isfinite(contact_time):
+        ax.axvline(contact_time * US, color='0.6', lw=0.8, ls=':', label='first contact')
+
+
+def _contact_inset(ax: Any, t: np.ndarray, v: np.ndarray, contact_time: float,
+                   scale: float, color: str) -> None:
+    """Add an inset on the contact phase, where the stick-slip ripple is."""
+    if not np.isfinite(contact_time):
+        return
+    sel = t >= contact_time
+    if np.count_nonzero(sel) < 2:
+        return
+    inset = ax.inset_axes([0.48, 0.12, 0.48, 0.42])
+    inset.plot(t[sel] * US, v[sel] * scale, color=color, lw=0.6)
+    inset.tick_params(labelsize=7)
+    inset.set_title('in contact (zoom)', fontsize=7)
+    _plain(inset)
+
+
+def fig7(line: Timeline, record: Any, metrics: dict, stats: dict, path: Path) -> Path:
+    """Write Fig. 7: (a) apex height, (b) control force, (c) particle, (d) separation."""
+    t = line.t
+    ticks = np.asarray(record.t)
+    contact = metrics.get('contact_time', np.nan)
+    fig = Figure(figsize=(11, 8), dpi=DPI, layout='constrained')
+    (a, b), (c, d) = fig.subplots(2, 2)
+    a.plot(t * US, line.output('apex_height') * NM, lw=0.8, label='apex height $z_a$')
+    a.step(ticks * US, np.asarray(record.set_height) * NM, where='post', color='k', ls='--',
+           lw=0.8, label='set height $h_{ref}$')
+    a.set_title(f'(a) tip apex height (max undershoot '
+                f'{metrics.get("height_undershoot_max", np.nan) * ANGSTROM:.3f} Å)')
+    a.set_ylabel('height [nm]')
+    _plain(a)
+    force = np.asarray(record.force, dtype=float)
+    b.step(ticks * US, force * NN, where='post', lw=0.8, label='u (zero-order hold)')
+    b.set_title(f'(b) control force (peak {metrics.get("force_peak", np.nan) * NN:.3f} nN)')
+    b.set_ylabel('force [nN]')
+    y = line.x[:, dynamics.YP]
+    c.plot(t * US, y * NM, lw=0.8, label='particle $y_p$ (integrator steps)')
+    if np.isfinite(contact):
+        stage = np.asarray(record.stage_position, dtype=float)
+        y0 = np.interp(contact, t, y)
+        s0 = np.interp(contact, ticks, stage)
+        after = ticks >= contact
+        c.plot(ticks[after] * US, (stage[after] - s0 + y0) * NM, 'k--', lw=0.8,
+               label='stage, from the particle at contact')
+    c.set_title(f'(c) particle position ({stats.get("slip_count", 0)} slips, '
+                f'{stats.get("slips_per_nm", np.nan):.1f} per nm)')
+    c.set_ylabel('y [nm]')
+    h = line.output('separation')
+    d.plot(t * US, h * ANGSTROM, lw=0.8, label='separation h')
+    d.axhline(3.75, color='r', lw=0.8, ls='--', label='$a_0$ = 3.75 Å (repulsive below)')
+    d.axhline(21.0, color='0.5', lw=0.8, ls=':', label='paper: ~21 Å')
+    _contact_inset(d, t, h, contact, ANGSTROM, 'C0')
+    d.set_title(f'(d) tip-particle separation (mean in contact '
+                f'{stats.get("mean_separation_contact", np.nan) * ANGSTROM:.2f} Å)')
+    d.set_ylabel('h [Å]')
+    for ax, where in ((a, 'upper left'), (b, 'lower right'), (c, 'upper left'),
+                      (d, 'upper right')):
+        _contact_line(ax, contact)
+        ax.set_xlabel('time [us]')
+        ax.legend(fontsize=7, loc=where)
+        ax.grid(alpha=0.3)
+    fig.suptitle('Fig. 7: nanoparticle pushing under height control')
+    fig.savefig(path)
+    return path
+
+
+def klq_keys(diagnostics: Sequence[dict]) -> tuple[list[str], list[str]]:
+    """Return the (SI, scaled) K_LQ diagnostic keys, in coefficient order."""
+    keys = sorted({k for d in diagnostics for k in d if k.startswith('K_LQ')},
+                  key=lambda k: (k.startswith('K_LQ_scaled'), int(k.rsplit('_', 1)[-1])
+                                 if k.rsplit('_', 1)[-1].isdigit() else 0, k))
+    return ([k for k in keys if not k.startswith('K_LQ_scaled')],
+            [k for k in keys if k.startswith('K_LQ_scaled')])
+
+
+def fig8(record: Any, controller: str, path: Path) -> Path:
+    """Write Fig. 8: the K_LQ coefficients over time (or say that there are none)."""
+    diags = list(record.diagnostics)
+    si, scaled = klq_keys(diags)
+    if not si and not scaled:
+        fig = Figure(figsize=(7, 3), dpi=DPI)
+        fig.text(0.5, 0.5, f'Fig. 8: controller "{controller}" has no K_LQ coefficients\n'
+                 '(no K_LQ_* keys on /controller/diagnostics;\n'
+                 'record a run with --controller smc for this figure)',
+                 ha='center', va='center')
+        fig.savefig(path)
+        return path
+    t = np.asarray(record.t[:len(diags)]) * US
+    columns = [col for col in (si, scaled) if col]
+    rows = max(len(col) for col in columns)
+    fig = Figure(figsize=(5.5 * len(columns), 2.3 * rows + 0.8), dpi=DPI,
+                 layout='constrained')
+    axes = np.atleast_2d(fig.subplots(rows, len(columns), sharex=True, squeeze=False))
+    for j, col in enumerate(columns):
+        for i, key in enumerate(col):
+            ax = axes[i, j]
+            values = np.array([d.get(key, np.nan) for d in diags], dtype=float)
+            ax.step(t, values, where='post', lw=0.9, color=f'C{i}', label=key)
+            ax.set_title(f'{key} (final {values[-1]:.4g})', fontsize=9)
+            ax.legend(fontsize=7, loc='best')
+            ax.grid(alpha=0.3)
+        axes[rows - 1, j].set_xlabel('time [us]')
+        for i in range(len(col), rows):
+            axes[i, j].set_visible(False)
+    axes[0, 0].set_ylabel('SI units')
+    if len(columns) > 1:
+        axes[0, 1].set_ylabel('scaled coordinates')
+    fig.suptitle(f'Fig. 8: optimal sliding-surface slopes $K_{{LQ}}$ ({controller})')
+    fig.savefig(path)
+    return path
+
+
+def fig9(line: Timeline, metrics: dict, path: Path) -> Path:
+    """Write Fig. 9: (a) tip-particle and (b) particle-substrate JKR depths."""
+    t = line.t
+    contact = metrics.get('contact_time', np.nan)
+    fig = Figure(figsize=(11, 4.5), dpi=DPI, layout='constrained')
+    a, b = fig.subplots(1, 2)
+    for ax, name, label, title, color in (
+            (a, 'jkr_depth_tp', r'$\delta_{tp}$', '(a) tip-particle penetration depth', 'C0'),
+            (b, 'jkr_depth_ps', r'$\delta_{ps}$', '(b) particle-substrate penetration depth',
+             'C1')):
+        values = line.output(name)
+        ax.plot(t * US, values * NM, lw=0.8, color=color, label=label)
+        _contact_inset(ax, t, values, contact, NM, color)
+        _contact_line(ax, contact)
+        ax.set_title(title)
+        ax.set_xlabel('time [us]')
+        ax.set_ylabel('depth [nm]')
+        _plain(ax)
+        ax.legend(fontsize=7, loc='upper left')
+        ax.grid(alpha=0.3)
+    fig.suptitle('Fig. 9: JKR contact deformations (integrator resolution)')
+    fig.savefig(path)
+    return path
+
+
+def _detail_column(axes: Sequence[Any], line: Timeline, t0: float, t1: float,
+                   origin: float, scale: float, unit: str, ticks: np.ndarray) -> None:
+    sel = (line.t >= t0) & (line.t <= t1)
+    ts = (line.t[sel] - origin) * scale
+    pos, force, vel = axes
+    pos.plot(ts, line.x[sel, dynamics.YP] * NM, '.-', ms=1.5, lw=0.8,
+             label='$y_p$ (integrator steps)')
+    inside = ticks[(ticks >= t0) & (ticks <= t1)]
+    if len(inside):
+        y_ticks = np.interp(inside, line.t, line.x[:, dynamics.YP])
+        pos.plot((inside - origin) * scale, y_ticks * NM, 'ks', ms=4,
+                 label='per-tick samples (1 us)')
+    pos.set_ylabel('y_p [nm]')
+    _plain(pos)
+    force.plot(ts, line.output('push_force_y')[sel] * NN, lw=2.5, alpha=0.5,
+               label='pushing force $F n_y$')
+    force.plot(ts, line.output('friction_force')[sel] * NN, lw=0.9, label='LuGre friction')
+    force.set_ylabel('force [nN]')
+    vel.plot(ts, line.x[sel, dynamics.YP_DOT] * 1e3, lw=0.9, color='C2',
+             label='particle velocity')
+    vel.set_ylabel('velocity [mm/s]')
+    vel.set_xlabel(f'time [{unit}]' + (f' from {origin * US:.4f} us' if origin else ''))
+    for ax in axes:
+        for tick in inside:
+            ax.axvline((tick - origin) * scale, color='k', alpha=0.5, lw=0.8, ls='--')
+        ax.legend(fontsize=7, loc='best')
+        ax.grid(alpha=0.3)
+
+
+def stickslip_detail(line: Timeline, record: Any, slips: list[Slip], path: Path) -> Path:
+    """Write the stick-slip detail: three slips (us) and one slip (ns), forces, velocity."""
+    if not slips:
+        fig = Figure(figsize=(7, 3), dpi=DPI)
+        fig.text(0.5, 0.5, 'Stick-slip detail: no slips detected in the pushing window',
+                 ha='center', va='center')
+        fig.savefig(path)
+        return path
+    i = max(0, min(len(slips) // 2, len(slips) - 3))
+    group = slips[i:i + 3]
+    one = slips[i]
+    fig = Figure(figsize=(12, 8), dpi=DPI, layout='constrained')
+    axes = fig.subplots(3, 2)
+    ticks = np.asarray(record.t)
+    span = group[-1].end - group[0].start
+    pad = max(0.15 * span, 50e-9)
+    _detail_column(axes[:, 0], line, group[0].start - pad, group[-1].end + pad, 0.0, US,
+                   'us', ticks)
+    axes[0, 0].set_title(f'slips {i + 1}-{i + len(group)} of {len(slips)} '
+                         '(dashed: control ticks)')
+    _detail_column(axes[:, 1], line, one.start - SLIP_ZOOM, one.end + SLIP_ZOOM, one.start,
+                   NS, 'ns', ticks)
+    axes[0, 1].set_title(f'slip {i + 1}: {one.size * NM * 10:.3f} Å in '
+                         f'{one.duration * NS:.2f} ns')
+    fig.suptitle('Stick-slip detail at integrator resolution')
+    fig.savefig(path)
+    return path
+
+
+def write_figures(line: Timeline, record: Any, controller: str, metrics: dict, stats: dict,
+                  slips: list[Slip], out_dir: Path) -> list[Path]:
+    """Write every figure of :data:`FILES` into ``out_dir``; return their paths."""
+    out_dir = Path(out_dir)
+    return [fig7(line, record, metrics, stats, out_dir / FILES[0]),
+            fig8(record, controller, out_dir / FILES[1]),
+            fig9(line, metrics, out_dir / FILES[2]),
+            stickslip_detail(line, record, slips, out_dir / FILES[3])]
