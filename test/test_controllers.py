@@ -195,4 +195,4 @@ def test_compare_reports_a_missing_gain_group(tmp_path, capsys):
     assert compare.main(['--config', str(path)]) == 1
     assert 'error: no gain group controller.lqr' in capsys.readouterr().err
     assert path.read_text() == before
-    assert from_parameters(raw).controller.name == 'pid'   # the file itself is valid
+    assert from_parameters(raw).controller.name == raw['controller']['name']  # still valid
