@@ -1,0 +1,256 @@
+"""
+The report command: figures, metrics.json and stick-slip statistics.
+
+Statistics against synthetic runs with known answers; the figures and metrics.json on an
+embedded run; the bag path (sub-steps re-integrated from the tick states) against the
+embedded truth; and the command on a bag recorded by the launcher.
+"""
+import copy
+import hashlib
+import json
+import math
+from pathlib import Path
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rosutil import executable, REPO_ROOT, ros_test_env
+
+from afm_ros.config import from_parameters, load_config
+from afm_ros.embedded import run_embedded, RunRecord
+from afm_ros.model import dynamics
+from afm_ros.model.derived import derive
+from afm_ros.report import cli, METRICS_FILE, write_report
+from afm_ros.report.figures import FILES
+from afm_ros.report.stickslip import default_threshold, detect_slips, statistics
+from afm_ros.report.timeline import timeline
+
+PERIOD = 1e-6
+GRID = 0.5e-9          # sub-step spacing of the synthetic runs [s]
+STEP = 0.05e-9         # slip size [m]
+RAMP = 4e-9            # slip duration [m/s -> 0.0125 m/s during a slip]
+SLIP_PERIOD = 0.4e-6   # one slip every 400 ns
+N_SLIPS = 20
+CONTACT = 2e-6         # the synthetic first contact [s]
+N_TICKS = 12
+H_REST = -1.0e-10      # separation while the particle is at rest [m]
+
+
+def staircase(t: np.ndarray) -> np.ndarray:
+    """y_p(t): at rest until the first slip, then N_SLIPS linear ramps of STEP in RAMP."""
+    first = CONTACT + 0.1e-6
+    y = np.zeros_like(t)
+    for j in range(N_SLIPS):
+        start = first + j * SLIP_PERIOD
+        y += STEP * np.clip((t - start) / RAMP, 0.0, 1.0)
+    return y
+
+
+def synthetic_record(config, stage_velocity: float = 0.0) -> tuple[RunRecord, float]:
+    """Return a run whose tip stands still at the stage position Y; return (record, Y)."""
+    p, d = config.plant, derive(config.plant)
+    r_sum = p.tip.radius + p.particle.radius
+    dz = p.particle.radius - p.geometry.set_height
+    # Stage (and apex, theta = z = 0) placed so that h = H_REST with the particle at rest.
+    y_stage = d.d_set - math.sqrt((r_sum + H_REST) ** 2 - dz ** 2)
+    rec = RunRecord()
+    for k in range(N_TICKS + 1):
+        t_k = k * PERIOD
+        rec.t.append(t_k)
+        x = np.zeros(dynamics.N_STATES)
+        x[dynamics.YP] = staircase(np.array([t_k]))[0]
+        rec.state.append(x)
+        rec.stage_position.append(y_stage)
+        rec.outputs.append(np.full(len(dynamics.OUTPUT_NAMES), np.nan))
+        rec.set_height.append(p.geometry.set_height)
+        rec.force.append(0.0 if k < N_TICKS else np.nan)
+        rec.stage_velocity.append(stage_velocity if k < N_TICKS else np.nan)
+        if k == N_TICKS:
+            break
+        ts = t_k + GRID * np.arange(1, int(round(PERIOD / GRID)) + 1)
+        xs = np.zeros((len(ts), dynamics.N_STATES))
+        xs[:, dynamics.YP] = staircase(ts)
+        xs[:, dynamics.YP_DOT] = np.gradient(xs[:, dynamics.YP], ts)
+        rec.substep_t.append(ts)
+        rec.substep_x.append(xs)
+    return rec, y_stage
+
+
+def separation(config, y_p: np.ndarray, y_stage: float) -> np.ndarray:
+    """Return h from the geometry (MODEL_NOTES items 2-4) with theta = z = 0: the reference."""
+    p, d = config.plant, derive(config.plant)
+    dy = d.d_set + y_p - y_stage
+    dz = p.particle.radius - p.geometry.set_height
+    return np.hypot(dy, dz) - (p.tip.radius + p.particle.radius)
+
+
+@pytest.fixture(scope='module')
+def config():
+    return load_config()
+
+
+def test_staircase_statistics_have_the_known_answers(config):
+    rec, y_stage = synthetic_record(config)
+    line = timeline(rec, config)
+    assert line.source == 'record'
+    stats, slips = statistics(line, rec, CONTACT, threshold=1e-3)
+    assert stats['slip_count'] == N_SLIPS == len(slips)
+    assert stats['mean_slip_size'] == pytest.approx(STEP, rel=1e-6)
+    assert stats['slip_size_std'] == pytest.approx(0.0, abs=1e-6 * STEP)
+    assert stats['mean_slip_duration'] == pytest.approx(RAMP, rel=1e-6)
+    assert stats['push_distance'] == pytest.approx(N_SLIPS * STEP, rel=1e-9)
+    assert stats['slips_per_nm'] == pytest.approx(1.0 / (STEP * 1e9), rel=1e-6)  # 20 /nm
+    window = N_TICKS * PERIOD - CONTACT
+    assert stats['stuck_fraction'] == pytest.approx(1.0 - N_SLIPS * RAMP / window, rel=1e-9)
+    assert stats['motion_onset_time'] == pytest.approx(CONTACT + 0.1e-6, abs=1e-15)
+    assert stats['push_onset_time'] == stats['motion_onset_time']
+    # Separation: at rest it is H_REST; averaged over the window it is the time mean of the
+    # geometric separation along the staircase (dense independent grid).
+    assert stats['motion_onset_separation'] == pytest.approx(H_REST, abs=1e-15)
+    dense = np.linspace(CONTACT, N_TICKS * PERIOD, 2_000_001)
+    reference = separation(config, staircase(dense), y_stage)
+    assert stats['mean_separation_contact'] == pytest.approx(reference.mean(), rel=1e-4)
+    assert stats['separation_min_contact'] == pytest.approx(H_REST, abs=1e-15)
+    assert stats['separation_max_contact'] == pytest.approx(reference.max(), rel=1e-9)
+
+
+def test_no_contact_reports_only_the_onset(config):
+    rec, _ = synthetic_record(config)
+    stats, slips = statistics(timeline(rec, config), rec, math.nan, threshold=1e-3)
+    assert slips == [] and stats['slip_count'] == 0
+    assert math.isnan(stats['slips_per_nm']) and math.isnan(stats['stuck_fraction'])
+    assert stats['motion_onset_time'] == pytest.approx(CONTACT + 0.1e-6, abs=1e-15)
+
+
+def test_slip_detection_merges_ringing_and_survives_nanosecond_stamps():
+    t = np.arange(0.0, 2e-6, 0.1e-9)
+    # One slip that rings (two fast stretches 2 ns apart), then a clean one 500 ns later.
+    y = (0.03e-9 * np.clip((t - 0.2e-6) / 3e-9, 0, 1) - 0.005e-9 * np.clip(
+        (t - 0.205e-6) / 1e-9, 0, 1) + 0.005e-9 * np.clip((t - 0.207e-6) / 1e-9, 0, 1)
+        + 0.03e-9 * np.clip((t - 0.7e-6) / 3e-9, 0, 1))
+    slips = detect_slips(t, y, 1e-3)
+    assert len(slips) == 2
+    assert slips[0].size == pytest.approx(0.03e-9, rel=1e-6)
+    assert slips[0].end == pytest.approx(0.208e-6, abs=1e-12)
+    assert len(detect_slips(t, y, 1e-3, merge_gap=1e-9)) == 3
+    # A bag stamps in whole nanoseconds: several steps share a stamp; same slips.
+    stamped = np.round(t * 1e9) * 1e-9
+    assert [round(s.size * 1e12) for s in detect_slips(stamped, y, 1e-3)] == [30, 30]
+    with pytest.raises(ValueError, match='threshold'):
+        detect_slips(t, y, 0.0)
+
+
+def test_default_threshold_follows_the_stage_speed(config):
+    rec, _ = synthetic_record(config, stage_velocity=5e-5)
+    assert default_threshold(rec) == pytest.approx(20.0 * 5e-5)
+    rec0, _ = synthetic_record(config, stage_velocity=0.0)
+    assert default_threshold(rec0) == 1e-3
+
+
+@pytest.fixture(scope='module')
+def embedded_smc():
+    raw = copy.deepcopy(dict(load_config().raw))
+    raw['controller']['name'] = 'smc'
+    cfg = from_parameters(raw)
+    return run_embedded(cfg), cfg
+
+
+def bag_like(record: RunRecord) -> RunRecord:
+    """Return what a bag keeps: tick data, and between ticks only y_p at nanosecond stamps."""
+    rec = copy.copy(record)
+    t = np.concatenate(record.substep_t)
+    x = np.full((len(t), dynamics.N_STATES), np.nan)
+    x[:, dynamics.YP] = np.concatenate(record.substep_x)[:, dynamics.YP]
+    rec.substep_t = [np.round(t * 1e9) * 1e-9]
+    rec.substep_x = [x]
+    return rec
+
+
+def test_bag_path_resimulates_the_embedded_truth(embedded_smc):
+    record, cfg = embedded_smc
+    truth = timeline(record, cfg)
+    bag = timeline(bag_like(record), cfg)
+    assert truth.source == 'record' and bag.source == 'resimulated'
+    assert bag.max_deviation < 1e-15  # each period ends on the recorded next tick
+    # Same trajectory: y_p of the re-integration at the embedded step times.
+    after = truth.t > 21e-6  # after the snap-in ringing (0.4 m/s, grids differ there)
+    y_bag = np.interp(truth.t[after], bag.t, bag.x[:, dynamics.YP])
+    assert np.max(np.abs(y_bag - truth.x[after, dynamics.YP])) < 5e-12
+    contact = 21e-6
+    ref, _ = statistics(truth, record, contact)
+    got, _ = statistics(bag, bag_like(record), contact)
+    assert got['slip_count'] == ref['slip_count'] > 40
+    for key in ('mean_slip_size', 'stuck_fraction', 'mean_separation_contact',
+                'motion_onset_separation'):
+        assert got[key] == pytest.approx(ref[key], rel=1e-3), key
+
+
+def test_report_on_an_embedded_run_writes_every_file(embedded_smc, tmp_path):
+    record, cfg = embedded_smc
+    report = write_report(record, cfg, tmp_path / 'out')
+    names = sorted(p.name for p in report.files)
+    assert names == sorted([*FILES, METRICS_FILE])
+    for name in FILES:
+        data = (tmp_path / 'out' / name).read_bytes()
+        assert data[:8] == b'\x89PNG\r\n\x1a\n' and 20_000 < len(data) < 400_000, name
+    doc = json.loads((tmp_path / 'out' / METRICS_FILE).read_text())
+    assert doc['controller'] == 'smc' and doc['timeline']['source'] == 'record'
+    assert doc['summary']['success'] is True
+    s = doc['stick_slip']
+    # The paper's story in numbers (MODEL_NOTES: ~30 slips per nm; contact below a0).
+    assert 20 < s['slips_per_nm'] < 45 and 0.9 < s['stuck_fraction'] < 1.0
+    assert s['mean_separation_contact'] < 3.75e-10
+    assert s['motion_onset_separation'] > 3.75e-10  # snap-in from the attractive branch
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    from afm_ros.bag import BagError
+
+    def broken(_):
+        raise BagError('not an MCAP file')
+
+    (tmp_path / 'bag').mkdir()
+    assert cli.main([str(tmp_path / 'bag')], broken) == 1
+    assert capsys.readouterr().err == 'error: not an MCAP file\n'
+    assert cli.main([str(tmp_path / 'missing')], broken) == 1
+    assert 'error: bag not found' in capsys.readouterr().err
+    assert cli.default_out_dir(Path('/x/bags/run1')) == Path('/x/bags/run1.report')
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(300)
+def test_report_command_on_a_launcher_bag(tmp_path):
+    env = ros_test_env(56)
+    run = subprocess.run([str(executable('workcell')), '--bag-dir', str(tmp_path),
+                          '--name', 'run', '--quiet'], env=env, cwd=REPO_ROOT,
+                         capture_output=True, text=True, timeout=240)
+    assert run.returncode == 0, run.stderr
+    bag = tmp_path / 'run'
+    before = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in bag.iterdir()}
+    proc = subprocess.run([sys.executable, '-m', 'afm_ros.nodes.report_cli', str(bag)],
+                          env=env, cwd=REPO_ROOT, capture_output=True, text=True,
+                          timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / 'run.report'
+    assert f'report: {out}' in proc.stdout
+    for name in (*FILES, METRICS_FILE):
+        assert (out / name).stat().st_size > 1000, name
+    assert {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in bag.iterdir()} == before  # the bag is only read
+    doc = json.loads((out / METRICS_FILE).read_text())
+    assert doc['timeline']['source'] == 'resimulated'
+    # The same scenario in-process gives the same stick-slip (the nodes are deterministic).
+    cfg = load_config()
+    record = run_embedded(cfg)
+    ref = write_report(record, cfg, tmp_path / 'embedded').stick_slip
+    got = doc['stick_slip']
+    assert got['slip_count'] == ref['slip_count']
+    assert doc['recorded_path_slip_count'] == ref['slip_count']
+    assert got['stuck_fraction'] == pytest.approx(ref['stuck_fraction'], rel=1e-3)
+    assert got['mean_slip_size'] == pytest.approx(ref['mean_slip_size'], rel=1e-3)
+    bad = subprocess.run([sys.executable, '-m', 'afm_ros.nodes.report_cli',
+                          str(tmp_path / 'nope')], env=env, cwd=REPO_ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1 and bad.stderr.startswith('error: ')
+    assert 'Traceback' not in bad.stderr
