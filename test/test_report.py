@@ -216,6 +216,9 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert cli.main([str(tmp_path / 'missing')], broken) == 1
     assert 'error: bag not found' in capsys.readouterr().err
     assert cli.default_out_dir(Path('/x/bags/run1')) == Path('/x/bags/run1.report')
+    (tmp_path / 'bag' / 'metadata.yaml').write_text('')
+    (tmp_path / 'bag' / 'bag_0.mcap').write_bytes(b'')
+    assert cli.default_out_dir(tmp_path / 'bag' / 'bag_0.mcap') == tmp_path / 'bag.report'
 
 
 @pytest.mark.ros
@@ -228,9 +231,8 @@ def test_report_command_on_a_launcher_bag(tmp_path):
     assert run.returncode == 0, run.stderr
     bag = tmp_path / 'run'
     before = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in bag.iterdir()}
-    proc = subprocess.run([sys.executable, '-m', 'afm_ros.nodes.report_cli', str(bag)],
-                          env=env, cwd=REPO_ROOT, capture_output=True, text=True,
-                          timeout=240)
+    proc = subprocess.run([str(executable('afm_report')), str(bag)], env=env, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / 'run.report'
     assert f'report: {out}' in proc.stdout
@@ -249,6 +251,7 @@ def test_report_command_on_a_launcher_bag(tmp_path):
     assert doc['recorded_path_slip_count'] == ref['slip_count']
     assert got['stuck_fraction'] == pytest.approx(ref['stuck_fraction'], rel=1e-3)
     assert got['mean_slip_size'] == pytest.approx(ref['mean_slip_size'], rel=1e-3)
+    # From a source tree too; errors are one line.
     bad = subprocess.run([sys.executable, '-m', 'afm_ros.nodes.report_cli',
                           str(tmp_path / 'nope')], env=env, cwd=REPO_ROOT,
                          capture_output=True, text=True, timeout=120)

@@ -29,8 +29,10 @@ Loader = Callable[[Path], tuple[Any, Any]]
 
 
 def default_out_dir(bag: Path) -> Path:
-    """Return ``<bag>.report`` beside the bag folder (or file)."""
+    """Return ``<bag>.report`` beside the bag folder (or bare ``.mcap`` file)."""
     bag = Path(bag)
+    if bag.is_file() and (bag.parent / 'metadata.yaml').is_file():
+        bag = bag.parent  # a file of a rosbag2 folder: write beside the folder, not in it
     return bag.parent / f'{bag.name}.report'
 
 
