@@ -19,7 +19,7 @@ import numpy as np
 from afm_ros.metrics import METRICS, summary_metrics
 from afm_ros.report import stickslip
 from afm_ros.report.figures import write_figures
-from afm_ros.report.timeline import has_full_substeps, timeline
+from afm_ros.report.timeline import has_full_substeps, recorded_path, timeline
 
 METRICS_FILE = 'metrics.json'
 
@@ -31,6 +31,7 @@ class Report:
     files: list[Path]
     summary: dict[str, Any]
     stick_slip: dict[str, Any]
+    warnings: list[str]
 
 
 def _json_value(value: Any) -> Any:
@@ -43,34 +44,56 @@ def _json_value(value: Any) -> Any:
     return value if math.isfinite(value) else None
 
 
-def _recorded_path_slips(record: Any, threshold: float, contact_time: float) -> int | None:
-    """Slips in the record's own sub-step y_p (a bag's /particle_path), as a cross-check."""
-    if not record.substep_t or has_full_substeps(record):
-        return None
-    t = np.concatenate([np.asarray(ts, dtype=float) for ts in record.substep_t])
-    y = np.concatenate([np.asarray(xs, dtype=float)[:, 1] for xs in record.substep_x])
+def _slips_in(t: np.ndarray, y: np.ndarray, threshold: float, contact_time: float) -> int:
     slips = stickslip.detect_slips(t, y, threshold)
     return sum(1 for s in slips if s.start >= contact_time)
 
 
 def write_report(record: Any, config: Any, out_dir: str | Path) -> Report:
-    """Write the figures and ``metrics.json`` for ``record`` (ran with ``config``)."""
+    """
+    Write the figures and ``metrics.json`` for ``record`` (ran with ``config``).
+
+    Statistics come from the run at integrator resolution; when a bag's re-integration
+    does not reproduce its recorded ticks (a bag not made by this plant), from what was
+    recorded instead (``/particle_path`` and the per-tick separations), and the report
+    says so (:attr:`Report.warnings`).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     line = timeline(record, config)
     summary = summary_metrics(record, config)
-    stats, slips = stickslip.statistics(line, record, summary['contact_time'])
+    contact = summary['contact_time']
+    path = None if has_full_substeps(record) else recorded_path(record)
+    warnings = []
+    if line.reproduces_record:
+        stats, slips = stickslip.statistics(line, record, contact)
+        source = 'timeline'
+    else:
+        warnings.append(f're-integrating the recorded ticks does not reproduce them (max '
+                        f'|dy_p| {line.max_deviation:.3g} m): the statistics use the '
+                        f'recorded path and ticks, the sub-period curves are not the run')
+        ticks = (np.asarray(record.t), np.asarray(record.outputs)[:, 0])
+        stats, slips = stickslip.statistics(line, record, contact, trajectory=path,
+                                            separation=ticks)
+        source = 'recorded path'
     name = config.controller.name
-    files = write_figures(line, record, name, summary, stats, slips, out)
+    files = write_figures(line, record, name, summary, stats, slips, out,
+                          warning='NOT THE RECORDED RUN: see metrics.json' if warnings
+                          else None)
+    threshold = stats['velocity_threshold']
     doc = {
         'controller': name,
         'summary': {key: _json_value(summary[key]) for key, _ in METRICS},
         'stick_slip': {key: _json_value(stats[key]) for key, _ in stickslip.STATISTICS},
         'units': {**dict(METRICS), **dict(stickslip.STATISTICS)},
+        'statistics_from': source,
         'timeline': {'source': line.source, 'points': int(len(line.t)),
-                     'max_resimulation_deviation_m': line.max_deviation},
-        'recorded_path_slip_count': _recorded_path_slips(
-            record, stats['velocity_threshold'], summary['contact_time']),
+                     'max_resimulation_deviation_m': line.max_deviation,
+                     'reproduces_record': line.reproduces_record,
+                     'slip_count': _slips_in(line.t, line.x[:, 1], threshold, contact)},
+        'recorded_path_slip_count': (None if path is None or not math.isfinite(contact)
+                                     else _slips_in(*path, threshold, contact)),
+        'warnings': warnings,
         'notes': {
             'slips_per_nm': 'slips per nm the particle travelled from first contact',
             'stuck_fraction': 'time outside slips / time from first contact to the end',
@@ -78,9 +101,10 @@ def write_report(record: Any, config: Any, out_dir: str | Path) -> Report:
             'motion_onset': 'first slip of the run, either direction (snap-in)',
             'push_onset': 'first forward slip after first contact',
             'timeline': 'resimulated: sub-steps re-integrated from the recorded tick states '
-                        'and commands (a bag records only y_p between ticks)',
+                        'and commands (a bag records only y_p between ticks, at ns stamps)',
         },
     }
     metrics_path = out / METRICS_FILE
     metrics_path.write_text(json.dumps(doc, indent=2) + '\n')
-    return Report(files=[*files, metrics_path], summary=summary, stick_slip=stats)
+    return Report(files=[*files, metrics_path], summary=summary, stick_slip=stats,
+                  warnings=warnings)

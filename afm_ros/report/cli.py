@@ -75,6 +75,8 @@ def main(argv: list[str] | None = None, load: Loader | None = None) -> int:
     except (BagError, ParameterError, IntegrationError, ValueError, OSError) as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 1
+    for warning in report.warnings:
+        print(f'warning: {warning}', file=sys.stderr)
     s, m = report.stick_slip, report.summary
     print(f'report: {out}')
     for path in report.files:

@@ -58,8 +58,8 @@ def _contact_inset(ax: Any, t: np.ndarray, v: np.ndarray, contact_time: float,
     _plain(inset)
 
 
-def fig7(line: Timeline, record: Any, metrics: dict, stats: dict, path: Path) -> Path:
-    """Write Fig. 7: (a) apex height, (b) control force, (c) particle, (d) separation."""
+def fig7(line: Timeline, record: Any, metrics: dict, stats: dict) -> Figure:
+    """Draw Fig. 7: (a) apex height, (b) control force, (c) particle, (d) separation."""
     t = line.t
     ticks = np.asarray(record.t)
     contact = metrics.get('contact_time', np.nan)
@@ -103,8 +103,7 @@ def fig7(line: Timeline, record: Any, metrics: dict, stats: dict, path: Path) ->
         ax.legend(fontsize=7, loc=where)
         ax.grid(alpha=0.3)
     fig.suptitle('Fig. 7: nanoparticle pushing under height control')
-    fig.savefig(path)
-    return path
+    return fig
 
 
 def klq_keys(diagnostics: Sequence[dict]) -> tuple[list[str], list[str]]:
@@ -116,8 +115,8 @@ def klq_keys(diagnostics: Sequence[dict]) -> tuple[list[str], list[str]]:
             [k for k in keys if k.startswith('K_LQ_scaled')])
 
 
-def fig8(record: Any, controller: str, path: Path) -> Path:
-    """Write Fig. 8: the K_LQ coefficients over time (or say that there are none)."""
+def fig8(record: Any, controller: str) -> Figure:
+    """Draw Fig. 8: the K_LQ coefficients over time (or say that there are none)."""
     diags = list(record.diagnostics)
     si, scaled = klq_keys(diags)
     if not si and not scaled:
@@ -126,8 +125,7 @@ def fig8(record: Any, controller: str, path: Path) -> Path:
                  '(no K_LQ_* keys on /controller/diagnostics;\n'
                  'record a run with --controller smc for this figure)',
                  ha='center', va='center')
-        fig.savefig(path)
-        return path
+        return fig
     t = np.asarray(record.t[:len(diags)]) * US
     columns = [col for col in (si, scaled) if col]
     rows = max(len(col) for col in columns)
@@ -149,12 +147,11 @@ def fig8(record: Any, controller: str, path: Path) -> Path:
     if len(columns) > 1:
         axes[0, 1].set_ylabel('scaled coordinates')
     fig.suptitle(f'Fig. 8: optimal sliding-surface slopes $K_{{LQ}}$ ({controller})')
-    fig.savefig(path)
-    return path
+    return fig
 
 
-def fig9(line: Timeline, metrics: dict, path: Path) -> Path:
-    """Write Fig. 9: (a) tip-particle and (b) particle-substrate JKR depths."""
+def fig9(line: Timeline, metrics: dict) -> Figure:
+    """Draw Fig. 9: (a) tip-particle and (b) particle-substrate JKR depths."""
     t = line.t
     contact = metrics.get('contact_time', np.nan)
     fig = Figure(figsize=(11, 4.5), dpi=DPI, layout='constrained')
@@ -174,8 +171,7 @@ def fig9(line: Timeline, metrics: dict, path: Path) -> Path:
         ax.legend(fontsize=7, loc='upper left')
         ax.grid(alpha=0.3)
     fig.suptitle('Fig. 9: JKR contact deformations (integrator resolution)')
-    fig.savefig(path)
-    return path
+    return fig
 
 
 def _detail_column(axes: Sequence[Any], line: Timeline, t0: float, t1: float,
@@ -207,14 +203,13 @@ def _detail_column(axes: Sequence[Any], line: Timeline, t0: float, t1: float,
         ax.grid(alpha=0.3)
 
 
-def stickslip_detail(line: Timeline, record: Any, slips: list[Slip], path: Path) -> Path:
-    """Write the stick-slip detail: three slips (us) and one slip (ns), forces, velocity."""
+def stickslip_detail(line: Timeline, record: Any, slips: list[Slip]) -> Figure:
+    """Draw the stick-slip detail: three slips (us) and one slip (ns), forces, velocity."""
     if not slips:
         fig = Figure(figsize=(7, 3), dpi=DPI)
         fig.text(0.5, 0.5, 'Stick-slip detail: no slips detected in the pushing window',
                  ha='center', va='center')
-        fig.savefig(path)
-        return path
+        return fig
     i = max(0, min(len(slips) // 2, len(slips) - 3))
     group = slips[i:i + 3]
     one = slips[i]
@@ -232,15 +227,20 @@ def stickslip_detail(line: Timeline, record: Any, slips: list[Slip], path: Path)
     axes[0, 1].set_title(f'slip {i + 1}: {one.size * NM * 10:.3f} Å in '
                          f'{one.duration * NS:.2f} ns')
     fig.suptitle('Stick-slip detail at integrator resolution')
-    fig.savefig(path)
-    return path
+    return fig
 
 
 def write_figures(line: Timeline, record: Any, controller: str, metrics: dict, stats: dict,
-                  slips: list[Slip], out_dir: Path) -> list[Path]:
-    """Write every figure of :data:`FILES` into ``out_dir``; return their paths."""
+                  slips: list[Slip], out_dir: Path, warning: str | None = None) -> list[Path]:
+    """Write every figure of :data:`FILES` into ``out_dir`` (``warning`` on each)."""
     out_dir = Path(out_dir)
-    return [fig7(line, record, metrics, stats, out_dir / FILES[0]),
-            fig8(record, controller, out_dir / FILES[1]),
-            fig9(line, metrics, out_dir / FILES[2]),
-            stickslip_detail(line, record, slips, out_dir / FILES[3])]
+    figures = [fig7(line, record, metrics, stats), fig8(record, controller),
+               fig9(line, metrics), stickslip_detail(line, record, slips)]
+    paths = []
+    for fig, name in zip(figures, FILES):
+        if warning:
+            fig.text(0.5, 0.5, warning, color='red', alpha=0.4, fontsize=20, ha='center',
+                     va='center', rotation=20)
+        fig.savefig(out_dir / name)
+        paths.append(out_dir / name)
+    return paths

@@ -114,8 +114,12 @@ def _window_mean(t: np.ndarray, v: np.ndarray, start: float) -> tuple[float, flo
     return mean, float(vs.min()), float(vs.max())
 
 
+Series = tuple[np.ndarray, np.ndarray]
+
+
 def statistics(line: Timeline, record: Any, contact_time: float,
-               threshold: float | None = None, merge_gap: float = MERGE_GAP
+               threshold: float | None = None, merge_gap: float = MERGE_GAP,
+               trajectory: Series | None = None, separation: Series | None = None
                ) -> tuple[dict[str, float], list[Slip]]:
     """
     Return (the statistics of :data:`STATISTICS`, the slips of the pushing window).
@@ -128,12 +132,14 @@ def statistics(line: Timeline, record: Any, contact_time: float,
     of the window outside slips. The motion onset is the start of the first slip of the
     run in either direction (with adhesion: the snap-in that pulls the particle towards the
     tip); the push onset the first forward slip in the window; the separation there is h
-    at that instant (before the particle has moved).
+    at that instant (before the particle has moved). ``trajectory`` (t, y_p) and
+    ``separation`` (t, h) replace the timeline's where it does not reproduce the record
+    (then: the recorded path and the per-tick separations).
     """
     threshold = default_threshold(record) if threshold is None else threshold
-    t = line.t
-    y = line.x[:, dynamics.YP]
-    h = line.output('separation')
+    t, y = trajectory if trajectory is not None else (line.t, line.x[:, dynamics.YP])
+    t, y = unique_times(t, y)
+    t_h, h = separation if separation is not None else (line.t, line.output('separation'))
     all_slips = detect_slips(t, y, threshold, merge_gap)
     nan = math.nan
     stats: dict[str, float] = {key: nan for key, _ in STATISTICS}
@@ -142,7 +148,7 @@ def statistics(line: Timeline, record: Any, contact_time: float,
     if all_slips:
         first = all_slips[0]
         stats['motion_onset_time'] = first.start
-        stats['motion_onset_separation'] = float(np.interp(first.start, t, h))
+        stats['motion_onset_separation'] = float(np.interp(first.start, t_h, h))
     if not math.isfinite(contact_time):
         return stats, []
     slips = [s for s in all_slips if s.start >= contact_time]
@@ -167,8 +173,8 @@ def statistics(line: Timeline, record: Any, contact_time: float,
     forward = [s for s in slips if s.size > 0.0]
     if forward:
         stats['push_onset_time'] = forward[0].start
-        stats['push_onset_separation'] = float(np.interp(forward[0].start, t, h))
-    mean, lo, hi = _window_mean(t, h, contact_time)
+        stats['push_onset_separation'] = float(np.interp(forward[0].start, t_h, h))
+    mean, lo, hi = _window_mean(np.asarray(t_h), np.asarray(h), contact_time)
     stats['mean_separation_contact'] = mean
     stats['separation_min_contact'] = lo
     stats['separation_max_contact'] = hi

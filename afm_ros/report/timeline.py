@@ -20,6 +20,10 @@ import numpy as np
 from afm_ros.model import dynamics
 from afm_ros.model.plant import Plant
 
+#: A re-integration reproduces the recording when every period ends within this of the
+#: recorded next tick's y_p [m] (the integrator's length tolerance is 1e-15 m).
+RESIMULATION_TOLERANCE = 1e-12
+
 
 @dataclass(frozen=True)
 class Timeline:
@@ -41,6 +45,11 @@ class Timeline:
     source: str
     max_deviation: float
 
+    @property
+    def reproduces_record(self) -> bool:
+        """Whether the sub-steps are the record's own or re-integrate it faithfully."""
+        return self.source == 'record' or self.max_deviation <= RESIMULATION_TOLERANCE
+
     def output(self, name: str) -> np.ndarray:
         """Return the output channel ``name`` (one of :data:`dynamics.OUTPUT_NAMES`)."""
         return self.outputs[:, dynamics.OUTPUT_NAMES.index(name)]
@@ -57,6 +66,18 @@ def has_full_substeps(record: Any) -> bool:
     if n == 0 or len(record.substep_x) != n or len(record.substep_t) != n:
         return False
     return all(np.asarray(x).ndim == 2 and np.isfinite(x).all() for x in record.substep_x)
+
+
+def recorded_path(record: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """Return (t, y_p) of the record's own sub-steps (with tick 0), or None if it has none."""
+    if not record.substep_t:
+        return None
+    t = np.concatenate([[record.t[0]], *[np.asarray(ts, dtype=float)
+                                         for ts in record.substep_t]])
+    y = np.concatenate([[record.state[0][dynamics.YP]],
+                        *[np.asarray(xs, dtype=float)[:, dynamics.YP]
+                          for xs in record.substep_x]])
+    return t, y
 
 
 def _resimulate(record: Any, config: Any) -> tuple[list, list, float]:
