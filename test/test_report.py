@@ -26,6 +26,8 @@ from afm_ros.report.figures import FILES
 from afm_ros.report.stickslip import default_threshold, detect_slips, statistics
 from afm_ros.report.timeline import timeline
 
+BAG_GRID = 1e-9        # a bag stamps in whole nanoseconds
+
 PERIOD = 1e-6
 GRID = 0.5e-9          # sub-step spacing of the synthetic runs [s]
 STEP = 0.05e-9         # slip size [m]
@@ -257,3 +259,89 @@ def test_report_command_on_a_launcher_bag(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 1 and bad.stderr.startswith('error: ')
     assert 'Traceback' not in bad.stderr
+
+
+def write_synthetic_bag(path: Path, config) -> None:
+    """
+    Write a bag as the launcher would, with the staircase on /particle_path.
+
+    Ticks every 1 us; recorded separation 1 nm before CONTACT and H_REST from then on;
+    the particle path at every nanosecond. Not a run of the plant: re-integrating its
+    ticks cannot reproduce it, so the report must measure what was recorded.
+    """
+    from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped, WrenchStamped
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from afm_ros.bag.writer import BagWriter
+    from afm_ros.nodes.common import stamp
+
+    d_set = derive(config.plant).d_set
+    h_set = config.plant.geometry.set_height
+    raw = json.loads(json.dumps(dict(config.raw)))  # plain containers for YAML
+    run_config = {'parameters': {'/**': {'ros__parameters': raw}}}
+    types = {'/tip_state': 'sensor_msgs/msg/JointState',
+             '/particle_state': 'sensor_msgs/msg/JointState',
+             '/interaction': 'sensor_msgs/msg/JointState',
+             '/piezo_force': 'geometry_msgs/msg/WrenchStamped',
+             '/stage_velocity': 'geometry_msgs/msg/TwistStamped',
+             '/height_setpoint': 'geometry_msgs/msg/PointStamped',
+             '/particle_path': 'nav_msgs/msg/Path'}
+    with BagWriter(path, config=run_config) as bag:
+        for name, kind in types.items():
+            bag.add_topic(name, kind)
+        for k in range(N_TICKS + 1):
+            t_ns = int(round(k * PERIOD * 1e9))
+            y_k = float(staircase(np.array([k * PERIOD]))[0])
+            msgs = {}
+            tip = JointState(name=['torsion', 'deflection', 'stage'],
+                             position=[0.0, 0.0, 0.0], velocity=[0.0, 0.0, 0.0])
+            part = JointState(name=['particle', 'bristle'], position=[y_k, 0.0],
+                              velocity=[0.0, 0.0])
+            h = 1e-9 if k * PERIOD < CONTACT else H_REST
+            inter = JointState(position=[h, 0.0, 0.0, 0.0, 0.0, h_set, 0.0, 0.0, 0.0, 0.0,
+                                         h, h, 0.0, 0.0])
+            msgs['/tip_state'], msgs['/particle_state'], msgs['/interaction'] = \
+                tip, part, inter
+            setpoint = PointStamped()
+            setpoint.point.z = h_set
+            msgs['/height_setpoint'] = setpoint
+            if k < N_TICKS:
+                msgs['/piezo_force'] = WrenchStamped()
+                msgs['/stage_velocity'] = TwistStamped()
+            if k > 0:
+                path_msg = PathMsg()
+                times = (k - 1) * PERIOD + BAG_GRID * np.arange(1, round(PERIOD / BAG_GRID) + 1)
+                for t_i, y_i in zip(times, staircase(times)):
+                    pose = PoseStamped()
+                    pose.header.stamp = stamp(int(round(t_i * 1e9)))
+                    pose.pose.position.y = d_set + float(y_i)
+                    path_msg.poses.append(pose)
+                msgs['/particle_path'] = path_msg
+            for name, msg in msgs.items():
+                msg.header.stamp = stamp(t_ns)
+                bag.write(name, serialize_message(msg), t_ns, t_ns)
+
+
+def test_report_measures_a_synthetic_bag(config, tmp_path, capsys):
+    from afm_ros.nodes import report_cli
+
+    bag = tmp_path / 'synthetic'
+    write_synthetic_bag(bag, config)
+    assert report_cli.main([str(bag)]) == 0
+    captured = capsys.readouterr()
+    assert 'warning: re-integrating the recorded ticks does not reproduce them' in captured.err
+    doc = json.loads((tmp_path / 'synthetic.report' / METRICS_FILE).read_text())
+    assert doc['statistics_from'] == 'recorded path'
+    assert doc['summary']['contact_time'] == pytest.approx(CONTACT)
+    s = doc['stick_slip']
+    assert s['slip_count'] == N_SLIPS == doc['recorded_path_slip_count']
+    assert s['mean_slip_size'] == pytest.approx(STEP, rel=1e-6)
+    assert s['slips_per_nm'] == pytest.approx(1.0 / (STEP * 1e9), rel=1e-6)
+    assert s['mean_slip_duration'] == pytest.approx(RAMP, rel=1e-6)
+    window = N_TICKS * PERIOD - CONTACT
+    assert s['stuck_fraction'] == pytest.approx(1.0 - N_SLIPS * RAMP / window, rel=1e-9)
+    assert s['motion_onset_time'] == pytest.approx(CONTACT + 0.1e-6, abs=1e-15)
+    assert s['motion_onset_separation'] == pytest.approx(H_REST, abs=1e-18)
+    assert s['mean_separation_contact'] == pytest.approx(H_REST, abs=1e-18)

@@ -76,10 +76,14 @@ def write_report(record: Any, config: Any, out_dir: str | Path) -> Report:
         stats, slips = stickslip.statistics(line, record, contact, trajectory=path,
                                             separation=ticks)
         source = 'recorded path'
+    part = None
+    if warnings and path is not None:
+        t_u, y_u = stickslip.unique_times(*path)
+        part = (t_u, y_u, np.gradient(y_u, t_u) if len(t_u) > 1 else np.zeros_like(y_u))
     name = config.controller.name
     files = write_figures(line, record, name, summary, stats, slips, out,
                           warning='NOT THE RECORDED RUN: see metrics.json' if warnings
-                          else None)
+                          else None, part=part)
     threshold = stats['velocity_threshold']
     doc = {
         'controller': name,

@@ -58,7 +58,17 @@ def _contact_inset(ax: Any, t: np.ndarray, v: np.ndarray, contact_time: float,
     _plain(inset)
 
 
-def fig7(line: Timeline, record: Any, metrics: dict, stats: dict) -> Figure:
+#: A particle trajectory (t [s], y_p [m], y_p_dot [m/s]).
+Particle = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def particle(line: Timeline) -> Particle:
+    """Return the particle trajectory of ``line``."""
+    return line.t, line.x[:, dynamics.YP], line.x[:, dynamics.YP_DOT]
+
+
+def fig7(line: Timeline, record: Any, metrics: dict, stats: dict,
+         part: Particle | None = None) -> Figure:
     """Draw Fig. 7: (a) apex height, (b) control force, (c) particle, (d) separation."""
     t = line.t
     ticks = np.asarray(record.t)
@@ -76,11 +86,11 @@ def fig7(line: Timeline, record: Any, metrics: dict, stats: dict) -> Figure:
     b.step(ticks * US, force * NN, where='post', lw=0.8, label='u (zero-order hold)')
     b.set_title(f'(b) control force (peak {metrics.get("force_peak", np.nan) * NN:.3f} nN)')
     b.set_ylabel('force [nN]')
-    y = line.x[:, dynamics.YP]
-    c.plot(t * US, y * NM, lw=0.8, label='particle $y_p$ (integrator steps)')
+    t_p, y, _ = particle(line) if part is None else part
+    c.plot(t_p * US, y * NM, lw=0.8, label='particle $y_p$ (integrator steps)')
     if np.isfinite(contact):
         stage = np.asarray(record.stage_position, dtype=float)
-        y0 = np.interp(contact, t, y)
+        y0 = np.interp(contact, t_p, y)
         s0 = np.interp(contact, ticks, stage)
         after = ticks >= contact
         c.plot(ticks[after] * US, (stage[after] - s0 + y0) * NM, 'k--', lw=0.8,
@@ -174,16 +184,19 @@ def fig9(line: Timeline, metrics: dict) -> Figure:
     return fig
 
 
-def _detail_column(axes: Sequence[Any], line: Timeline, t0: float, t1: float,
-                   origin: float, scale: float, unit: str, ticks: np.ndarray) -> None:
+def _detail_column(axes: Sequence[Any], line: Timeline, part: Particle, t0: float,
+                   t1: float, origin: float, scale: float, unit: str,
+                   ticks: np.ndarray) -> None:
     sel = (line.t >= t0) & (line.t <= t1)
     ts = (line.t[sel] - origin) * scale
+    t_p, y_p, v_p = part
+    sel_p = (t_p >= t0) & (t_p <= t1)
+    ts_p = (t_p[sel_p] - origin) * scale
     pos, force, vel = axes
-    pos.plot(ts, line.x[sel, dynamics.YP] * NM, '.-', ms=1.5, lw=0.8,
-             label='$y_p$ (integrator steps)')
+    pos.plot(ts_p, y_p[sel_p] * NM, '.-', ms=1.5, lw=0.8, label='$y_p$ (integrator steps)')
     inside = ticks[(ticks >= t0) & (ticks <= t1)]
     if len(inside):
-        y_ticks = np.interp(inside, line.t, line.x[:, dynamics.YP])
+        y_ticks = np.interp(inside, t_p, y_p)
         pos.plot((inside - origin) * scale, y_ticks * NM, 'ks', ms=4,
                  label='per-tick samples (1 us)')
     pos.set_ylabel('y_p [nm]')
@@ -192,8 +205,7 @@ def _detail_column(axes: Sequence[Any], line: Timeline, t0: float, t1: float,
                label='pushing force $F n_y$')
     force.plot(ts, line.output('friction_force')[sel] * NN, lw=0.9, label='LuGre friction')
     force.set_ylabel('force [nN]')
-    vel.plot(ts, line.x[sel, dynamics.YP_DOT] * 1e3, lw=0.9, color='C2',
-             label='particle velocity')
+    vel.plot(ts_p, v_p[sel_p] * 1e3, lw=0.9, color='C2', label='particle velocity')
     vel.set_ylabel('velocity [mm/s]')
     vel.set_xlabel(f'time [{unit}]' + (f' from {origin * US:.4f} us' if origin else ''))
     for ax in axes:
@@ -203,13 +215,15 @@ def _detail_column(axes: Sequence[Any], line: Timeline, t0: float, t1: float,
         ax.grid(alpha=0.3)
 
 
-def stickslip_detail(line: Timeline, record: Any, slips: list[Slip]) -> Figure:
+def stickslip_detail(line: Timeline, record: Any, slips: list[Slip],
+                     part: Particle | None = None) -> Figure:
     """Draw the stick-slip detail: three slips (us) and one slip (ns), forces, velocity."""
     if not slips:
         fig = Figure(figsize=(7, 3), dpi=DPI)
         fig.text(0.5, 0.5, 'Stick-slip detail: no slips detected in the pushing window',
                  ha='center', va='center')
         return fig
+    part = particle(line) if part is None else part
     i = max(0, min(len(slips) // 2, len(slips) - 3))
     group = slips[i:i + 3]
     one = slips[i]
@@ -218,11 +232,11 @@ def stickslip_detail(line: Timeline, record: Any, slips: list[Slip]) -> Figure:
     ticks = np.asarray(record.t)
     span = group[-1].end - group[0].start
     pad = max(0.15 * span, 50e-9)
-    _detail_column(axes[:, 0], line, group[0].start - pad, group[-1].end + pad, 0.0, US,
+    _detail_column(axes[:, 0], line, part, group[0].start - pad, group[-1].end + pad, 0.0, US,
                    'us', ticks)
     axes[0, 0].set_title(f'slips {i + 1}-{i + len(group)} of {len(slips)} '
                          '(dashed: control ticks)')
-    _detail_column(axes[:, 1], line, one.start - SLIP_ZOOM, one.end + SLIP_ZOOM, one.start,
+    _detail_column(axes[:, 1], line, part, one.start - SLIP_ZOOM, one.end + SLIP_ZOOM, one.start,
                    NS, 'ns', ticks)
     axes[0, 1].set_title(f'slip {i + 1}: {one.size * NM * 10:.3f} Å in '
                          f'{one.duration * NS:.2f} ns')
@@ -231,11 +245,17 @@ def stickslip_detail(line: Timeline, record: Any, slips: list[Slip]) -> Figure:
 
 
 def write_figures(line: Timeline, record: Any, controller: str, metrics: dict, stats: dict,
-                  slips: list[Slip], out_dir: Path, warning: str | None = None) -> list[Path]:
-    """Write every figure of :data:`FILES` into ``out_dir`` (``warning`` on each)."""
+                  slips: list[Slip], out_dir: Path, warning: str | None = None,
+                  part: Particle | None = None) -> list[Path]:
+    """
+    Write every figure of :data:`FILES` into ``out_dir``; return their paths.
+
+    ``part``: the particle trajectory to draw (default: the timeline's); ``warning``: a
+    watermark on every figure.
+    """
     out_dir = Path(out_dir)
-    figures = [fig7(line, record, metrics, stats), fig8(record, controller),
-               fig9(line, metrics), stickslip_detail(line, record, slips)]
+    figures = [fig7(line, record, metrics, stats, part), fig8(record, controller),
+               fig9(line, metrics), stickslip_detail(line, record, slips, part)]
     paths = []
     for fig, name in zip(figures, FILES):
         if warning:
