@@ -29,6 +29,10 @@ from afm_ros.control.registry import available
 from afm_ros.params import ParameterError
 
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
+#: What a replay feeds the controller, and what it records of the controller.
+REPLAYED = ('/tip_state', '/particle_state', '/height_setpoint')
+REPLAY_OUTPUTS = ('/piezo_force', '/controller/diagnostics')
+REPLAY_GRACE = 1.0
 STOP_TIMEOUT = 10.0
 
 
@@ -122,6 +126,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--no-record', action='store_true', help='do not record a bag')
     parser.add_argument('--compression', choices=('none', 'zstd'), default='none')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
+    parser.add_argument('--replay', type=Path, default=None, metavar='BAG',
+                        help='drive the controller (--controller, default: the recorded '
+                        'one) with the states recorded in BAG and record its commands: '
+                        'what would this controller have commanded on that run')
     parser.add_argument('--from-bag', type=Path, default=None, metavar='BAG',
                         help='re-simulate the configuration stored in BAG and check that '
                         'the new run equals the recorded one')
@@ -130,16 +138,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path]:
     """Validate the configuration with the launcher's overrides; return it and its path."""
-    if opts.from_bag is not None:
+    source_bag = opts.from_bag or opts.replay
+    if opts.from_bag is not None and opts.replay is not None:
+        raise ParameterError('--from-bag and --replay exclude each other')
+    if source_bag is not None:
         from afm_ros.bag import BagError
         from afm_ros.bag.reader import read_config
         try:
-            stored = read_config(opts.from_bag)
+            stored = read_config(source_bag)
             raw = stored['parameters']['/**']['ros__parameters']
         except (BagError, KeyError, TypeError) as exc:
-            raise ParameterError(f'{opts.from_bag}: no afm_ros run configuration stored '
+            raise ParameterError(f'{source_bag}: no afm_ros run configuration stored '
                                  f'({exc})') from None
-        path = opts.from_bag
+        path = source_bag
     else:
         path = opts.params or default_config_path()
         raw = read_parameters_file(path)
@@ -188,15 +199,22 @@ def main(argv: list[str] | None = None) -> int:
                           'parameters': {'/**': {'ros__parameters': raw}}}
             config_file = log_dir / 'run_config.yaml'
             config_file.write_text(yaml.safe_dump(run_config, sort_keys=False))
+            topics = ['--topics'] + list(REPLAYED + REPLAY_OUTPUTS) if opts.replay else []
             procs['recorder_node'] = Process(
                 'recorder_node', executable('recorder_node') + [
                     '--output', str(bag), '--config', str(config_file),
-                    '--compression', opts.compression] + ros_args, env, log_dir, lines)
+                    '--compression', opts.compression] + topics + ros_args, env, log_dir,
+                lines)
             _wait_line(procs['recorder_node'], lines, 'recorder ready', 60.0)
         started = time.monotonic()
-        for node in NODES:
-            procs[node] = Process(node, executable(node) + ros_args, env, log_dir, lines)
-        code, failed = _monitor(procs, lines, opts.quiet)
+        for node, cmd in _graph(opts, ros_args):
+            procs[node] = Process(node, cmd, env, log_dir, lines)
+        code, failed = _monitor(procs, lines, opts.quiet,
+                                'player_node' if opts.replay else 'plant_node')
+        if opts.replay and code == 0:
+            # The player is done; give the controller time to answer the last ticks it
+            # received (the command count is checked against the source bag below).
+            time.sleep(REPLAY_GRACE)
     except KeyboardInterrupt:
         interrupted = True
         code = 130
@@ -204,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'error: {exc}', file=sys.stderr)
         code = 1
     finally:
-        for node in list(NODES) + ['recorder_node']:
+        for node in ['player_node'] + list(NODES) + ['recorder_node']:
             if node in procs:
                 rc = procs[node].stop()
                 if rc not in (0, None, -signal.SIGINT) and node not in failed and \
@@ -217,10 +235,55 @@ def main(argv: list[str] | None = None) -> int:
         print(f'error: {node} failed (exit code {proc.proc.returncode}); last lines of '
               f'{proc.log_path}:\n{proc.tail()}', file=sys.stderr)
     _summary(bag if not opts.no_record else None, log_dir, wall,
-             time.monotonic() - started if procs else 0.0)
+             time.monotonic() - started if procs else 0.0, metrics=opts.replay is None)
     if code == 0 and opts.from_bag is not None and not opts.no_record:
         code = _compare_runs(opts.from_bag, bag)
+    if code == 0 and opts.replay is not None and not opts.no_record:
+        code = _compare_commands(opts.replay, bag)
     return code
+
+
+def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, list[str]]]:
+    """Return the nodes to start after the recorder, in order, with their commands."""
+    if opts.replay is None:
+        return [(node, executable(node) + ros_args) for node in NODES]
+    subscribers = '1' if opts.no_record else '2'  # the controller (+ the recorder)
+    return [('controller_node', executable('controller_node') + ros_args),
+            ('player_node', executable('player_node') + [
+                str(opts.replay), '--rate', '0', '--topics', *REPLAYED,
+                '--wait-subscribers', subscribers, '--delay', '0.5'])]
+
+
+def _compare_commands(original: Path, new: Path) -> int:
+    """Check one command per replayed tick; report whether they equal the recorded ones."""
+    from afm_ros.bag.reader import read_config
+    from afm_ros.nodes.bagrecord import decode, stored_config
+    from afm_ros.nodes.common import stamp_ns
+
+    def forces(bag: Path) -> dict[int, float]:
+        return {stamp_ns(m.header.stamp): m.wrench.force.z
+                for _, m, _ in decode(bag, ('/piezo_force',))}
+
+    ticks = [stamp_ns(m.header.stamp) for _, m, _ in decode(original, ('/tip_state',))]
+    replayed = forces(new)
+    missing = sorted(set(ticks) - set(replayed))
+    if missing:
+        print(f'error: the controller answered {len(replayed)} of {len(ticks)} replayed '
+              f'ticks; first missing t={missing[0]} ns', file=sys.stderr)
+        return 1
+    recorded = forces(original)
+    same = stored_config(read_config(original)).controller.name == \
+        stored_config(read_config(new)).controller.name
+    common = sorted(set(recorded) & set(replayed))
+    diff = max((abs(recorded[t] - replayed[t]) for t in common), default=0.0)
+    print(f'replay: {len(replayed)} commands for {len(ticks)} ticks; max |u - u_recorded| = '
+          f'{diff:.3e} N' + (' (same controller: commands identical)' if same and diff == 0
+                             else ''))
+    if same and diff != 0.0:
+        print('error: the recorded controller, replayed on its own inputs, commanded '
+              'differently', file=sys.stderr)
+        return 1
+    return 0
 
 
 def _compare_runs(original: Path, new: Path) -> int:
@@ -258,9 +321,9 @@ def _wait_line(proc: Process, lines: queue.Queue, text: str, timeout: float) -> 
     raise RuntimeError(f'{proc.name} not ready within {timeout} s; see {proc.log_path}')
 
 
-def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool
-             ) -> tuple[int, list[str]]:
-    """Wait for the plant to finish; a node that exits first fails the run."""
+def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
+             finisher: str = 'plant_node') -> tuple[int, list[str]]:
+    """Wait for ``finisher`` to finish; a node that exits first fails the run."""
     shown = -1
     while True:
         try:
@@ -274,21 +337,24 @@ def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool
                           f'({pct:3d} %)', flush=True)
         except queue.Empty:
             pass
-        plant_rc = procs['plant_node'].poll()
-        if plant_rc is not None:
-            return (0, []) if plant_rc == 0 else (1, ['plant_node'])
+        done_rc = procs[finisher].poll()
+        if done_rc is not None:
+            return (0, []) if done_rc == 0 else (1, [finisher])
         for node, proc in procs.items():
             rc = proc.poll()
-            if rc is not None and node != 'plant_node':
+            if rc is not None and node != finisher:
                 return 1, [node]
 
 
-def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float) -> None:
+def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
+             metrics: bool = True) -> None:
     print(f'wall time: {wall:.2f} s (nodes running {run_wall:.2f} s)')
     print(f'logs: {log_dir}')
     if bag is None or not bag.exists():
         return
     print(f'bag: {bag}')
+    if not metrics:
+        return
     try:
         from afm_ros.metrics import summary_metrics
         from afm_ros.nodes.bagrecord import record_from_bag, stored_config

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 #: QoS profiles by name: (reliability, durability, depth).
 #: ``lockstep``: reliable and transient-local, so that a node that joins late (a controller
-#: swapped in with ``ros2 run``) still receives the state the plant is waiting on; the depth
-#: keeps a slow recorder from losing a tick (controllers answer only the newest tick).
+#: swapped in with ``ros2 run`` while the plant waits) still receives the state the plant
+#: is waiting on; the depth keeps a slow recorder from losing a tick.
 QOS = {
     'lockstep': ('reliable', 'transient_local', 100),
     'stream': ('reliable', 'transient_local', 1000),

@@ -147,3 +147,16 @@ def test_resimulate_from_bag_matches(default_runs, tmp_path):
     proc = _launch(tmp_path, 87, 'again', '--from-bag', str(out / 'run0'))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert 'states identical' in proc.stdout
+
+
+def test_replay_drives_a_controller_and_records_its_commands(default_runs, tmp_path):
+    """Issue 5, use 2: what would controller X have commanded on this run."""
+    out, _ = default_runs
+    same = _launch(tmp_path, 88, 'same', '--replay', str(out / 'run0'))
+    assert same.returncode == 0, same.stdout + same.stderr
+    assert 'commands identical' in same.stdout  # determinism through the bag
+    other = _launch(tmp_path, 88, 'other', '--replay', str(out / 'run0'), '--controller', 'pid')
+    assert other.returncode == 0, other.stdout + other.stderr
+    n = load_config().scenario.n_ticks + 1
+    assert f'replay: {n} commands for {n} ticks' in other.stdout
+    assert 'identical' not in other.stdout

@@ -72,16 +72,16 @@ class ControllerNode:
         return callback
 
     def _try_answer(self) -> None:
-        ready = set.intersection(*(set(box) for box in self.inbox.values())) - self.answered
+        complete = set.intersection(*(set(box) for box in self.inbox.values()))
+        ready = sorted(complete - self.answered)
         if not ready:
             return
-        # Answer the newest complete tick only: a controller that joins late receives the
-        # retained history, and the plant waits on the newest tick.
-        newest = max(ready)
-        for box in self.inbox.values():
-            for t_old in [t for t in box if t < newest]:
-                del box[t_old]
-        for t_ns in [newest]:
+        # Every tick in order (a replayed bag delivers many at once); a tick whose inputs
+        # are not all here yet holds back the later ones (topics may arrive reordered).
+        incomplete = set().union(*(set(box) for box in self.inbox.values())) - complete
+        if incomplete:
+            ready = [t for t in ready if t < min(incomplete)]
+        for t_ns in ready:
             tip = self.inbox['/tip_state'].pop(t_ns)
             particle = self.inbox['/particle_state'].pop(t_ns)
             setpoint = self.inbox['/height_setpoint'].pop(t_ns)
@@ -112,8 +112,9 @@ class ControllerNode:
 
     def run(self) -> int:
         warm_up(self.controller.model)
-        wait_for_subscribers(self.node, self.pubs, {'/piezo_force': 1},
-                             self.config.workcell)
+        # No wait for the plant: its reader exists before it publishes a tick, and the
+        # lockstep topics are transient-local. Only a recorder must be there first.
+        wait_for_subscribers(self.node, self.pubs, {}, self.config.workcell)
         self.node.get_logger().info(f'controller {self.controller.name} ready')
         while rclpy.ok():
             spin_once(self.node, timeout_sec=0.1)
