@@ -31,6 +31,13 @@ FILES = ('fig7_tracking.png', 'fig8_klq.png', 'fig9_jkr_depths.png', 'stickslip_
 SLIP_ZOOM = 6e-9
 
 
+def _num(value: Any, scale: float, fmt: str, unit: str = '') -> str:
+    """Format ``value * scale``; 'n/a' for a missing value (no contact, no slips)."""
+    if value is None or not np.isfinite(value):
+        return 'n/a'
+    return f'{value * scale:{fmt}}{unit}'
+
+
 def _plain(ax: Any) -> None:
     """Plain tick labels (no offset): 76.8000 nm, not 1e-4 + 7.68e1."""
     fmt = ScalarFormatter(useOffset=False)
@@ -79,12 +86,12 @@ def fig7(line: Timeline, record: Any, metrics: dict, stats: dict,
     a.step(ticks * US, np.asarray(record.set_height) * NM, where='post', color='k', ls='--',
            lw=0.8, label='set height $h_{ref}$')
     a.set_title(f'(a) tip apex height (max undershoot '
-                f'{metrics.get("height_undershoot_max", np.nan) * ANGSTROM:.3f} Å)')
+                f'{_num(metrics.get("height_undershoot_max"), ANGSTROM, ".3f", " Å")})')
     a.set_ylabel('height [nm]')
     _plain(a)
     force = np.asarray(record.force, dtype=float)
     b.step(ticks * US, force * NN, where='post', lw=0.8, label='u (zero-order hold)')
-    b.set_title(f'(b) control force (peak {metrics.get("force_peak", np.nan) * NN:.3f} nN)')
+    b.set_title(f'(b) control force (peak {_num(metrics.get("force_peak"), NN, ".3f", " nN")})')
     b.set_ylabel('force [nN]')
     t_p, y, _ = particle(line) if part is None else part
     c.plot(t_p * US, y * NM, lw=0.8, label='particle $y_p$ (integrator steps)')
@@ -96,7 +103,7 @@ def fig7(line: Timeline, record: Any, metrics: dict, stats: dict,
         c.plot(ticks[after] * US, (stage[after] - s0 + y0) * NM, 'k--', lw=0.8,
                label='stage, from the particle at contact')
     c.set_title(f'(c) particle position ({stats.get("slip_count", 0)} slips, '
-                f'{stats.get("slips_per_nm", np.nan):.1f} per nm)')
+                f'{_num(stats.get("slips_per_nm"), 1.0, ".1f")} per nm)')
     c.set_ylabel('y [nm]')
     h = line.output('separation')
     d.plot(t * US, h * ANGSTROM, lw=0.8, label='separation h')
@@ -104,7 +111,7 @@ def fig7(line: Timeline, record: Any, metrics: dict, stats: dict,
     d.axhline(21.0, color='0.5', lw=0.8, ls=':', label='paper: ~21 Å')
     _contact_inset(d, t, h, contact, ANGSTROM, 'C0')
     d.set_title(f'(d) tip-particle separation (mean in contact '
-                f'{stats.get("mean_separation_contact", np.nan) * ANGSTROM:.2f} Å)')
+                f'{_num(stats.get("mean_separation_contact"), ANGSTROM, ".2f", " Å")})')
     d.set_ylabel('h [Å]')
     for ax, where in ((a, 'upper left'), (b, 'lower right'), (c, 'upper left'),
                       (d, 'upper right')):
