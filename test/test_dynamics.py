@@ -158,13 +158,50 @@ def approach():
 def _reference(packed, x0, t0, yc0, inputs, atol):
     """Independent solve, restarted at each boundary with that period's inputs."""
     x, t, yc, states = np.array(x0, float), t0, yc0, []
+    last = None
     for u, vel in inputs:
+        if last is not None and vel != last:
+            x = _momentum_jump(packed, x, last, vel)
+        last = vel
         sol = solve_ivp(dynamics.rhs, (t, t + PERIOD), x, method='Radau', rtol=1e-10,
                         atol=atol, args=(packed, u, vel, yc, t))
         assert sol.success, sol.message
         x, t, yc = sol.y[:, -1], t + PERIOD, yc + vel * PERIOD
         states.append(x)
     return states
+
+
+def _momentum_jump(packed, x, v_old, v_new):
+    """Independent impulse: solve p(x_after, v_new) = p(x_before, v_old) with fsolve."""
+    from scipy.optimize import fsolve
+    target = np.array(dynamics.generalized_momenta(x, packed, v_old))
+
+    def residual(rates):
+        trial = x.copy()
+        trial[dynamics.THETA_DOT], trial[dynamics.Z_DOT] = rates
+        return (np.array(dynamics.generalized_momenta(trial, packed, v_new)) - target) / \
+            np.abs(target).max()
+
+    rates = fsolve(residual, [x[dynamics.THETA_DOT], x[dynamics.Z_DOT]], xtol=1e-14)
+    out = x.copy()
+    out[dynamics.THETA_DOT], out[dynamics.Z_DOT] = rates
+    return out
+
+
+def test_stage_velocity_step_conserves_the_generalized_momenta(approach):
+    config, rec = approach
+    plant = Plant(config.plant)
+    x = rec.state[-1].copy()   # near contact, theta != 0
+    dv = -1e-4
+    after = dynamics.stage_velocity_step(x, plant.packed, dv)
+    before_p = dynamics.generalized_momenta(x, plant.packed, 5e-5)
+    after_p = dynamics.generalized_momenta(after, plant.packed, 5e-5 + dv)
+    assert after_p == pytest.approx(before_p, rel=1e-12, abs=1e-30)
+    # Positions do not jump; the torsion rate does, by m_t (H'/2) dv / I to first order.
+    assert np.array_equal(after[[0, 1, 2, 5]], x[[0, 1, 2, 5]])
+    d = plant.derived
+    kick = config.plant.cantilever.tip_mass * d.tip_lever / 2 * dv / d.inertia_theta
+    assert after[dynamics.THETA_DOT] - x[dynamics.THETA_DOT] == pytest.approx(kick, rel=1e-6)
 
 
 def _scaled_error(plant, x, ref):

@@ -148,6 +148,39 @@ def rhs(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float
     return out
 
 
+def generalized_momenta(x: np.ndarray, p: np.ndarray, stage_velocity: float
+                        ) -> tuple[float, float]:
+    """Momenta conjugate to theta and z, dT/d(theta_dot) and dT/d(z_dot).
+
+    p_theta = I th' + m_t (H'/2) (z' sin(th) - V cos(th)), p_z = M z' + m_t (H'/2) sin(th) th'.
+    """
+    coup = p[P_MT] * 0.5 * p[P_HL]
+    th = x[THETA]
+    p_th = p[P_ITH] * x[THETA_DOT] + coup * (x[Z_DOT] * math.sin(th)
+                                              - stage_velocity * math.cos(th))
+    p_z = p[P_MZ] * x[Z_DOT] + coup * math.sin(th) * x[THETA_DOT]
+    return p_th, p_z
+
+
+def stage_velocity_step(x: np.ndarray, p: np.ndarray, dv: float) -> np.ndarray:
+    """State just after the stage velocity jumps by ``dv`` [m/s] (an impulsive base push).
+
+    The base acceleration is a Dirac pulse; the generalized forces stay finite, so the
+    momenta of :func:`generalized_momenta` are continuous: [[I, m12], [m12, M]] [dth', dz']
+    = [m_t (H'/2) cos(th) dv, 0]. Positions do not jump. (The paper has no such term: its
+    Eq. 9 omits the base acceleration; a 50 um/s step kicks th' by about 22 rad/s.)
+    """
+    coup = p[P_MT] * 0.5 * p[P_HL]
+    th = x[THETA]
+    m12 = coup * math.sin(th)
+    det = p[P_ITH] * p[P_MZ] - m12 * m12
+    rhs_th = coup * math.cos(th) * dv
+    out = x.copy()
+    out[THETA_DOT] += p[P_MZ] * rhs_th / det
+    out[Z_DOT] += -m12 * rhs_th / det
+    return out
+
+
 @njit(cache=True)
 def interaction(x: np.ndarray, yc: float, p: np.ndarray) -> np.ndarray:
     """

@@ -71,6 +71,9 @@ class Plant:
         self.t = t0
         self.state = np.zeros(dynamics.N_STATES)
         self.stage_position = 0.0
+        #: Stage velocity of the last period; None until the first: the stage is taken to
+        #: be moving at the first commanded velocity already (a steady approach).
+        self.stage_velocity: float | None = None
         self._h = 1e-9
 
     def outputs(self) -> np.ndarray:
@@ -96,6 +99,9 @@ class Plant:
         if duration <= 0.0:
             raise ValueError(f'duration must be > 0, got {duration!r} s')
         t1 = self.t + duration
+        if self.stage_velocity is not None and stage_velocity != self.stage_velocity:
+            self.state = dynamics.stage_velocity_step(
+                self.state, self.packed, stage_velocity - self.stage_velocity)
         status, t, x, h, n_acc, n_rej, n_rhs = radau.integrate_period(
             self.t, t1, self.state, self._h, self.packed, float(force),
             float(stage_velocity), self.stage_position, self.rtol, self.atol, STATE_SCALE,
@@ -113,6 +119,7 @@ class Plant:
         self.t = t1
         self.state = x
         self.stage_position = yc0 + stage_velocity * duration
+        self.stage_velocity = float(stage_velocity)
         self._h = h
         log_t = log[:, 0].copy()
         log_x = log[:, 1:].copy()
