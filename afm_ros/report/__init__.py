@@ -19,7 +19,7 @@ import numpy as np
 from afm_ros.metrics import METRICS, summary_metrics
 from afm_ros.report import stickslip
 from afm_ros.report.figures import write_figures
-from afm_ros.report.timeline import has_full_substeps, recorded_path, timeline
+from afm_ros.report.timeline import full_record, has_full_substeps, recorded_path, timeline
 
 METRICS_FILE = 'metrics.json'
 
@@ -61,7 +61,9 @@ def write_report(record: Any, config: Any, out_dir: str | Path) -> Report:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     line = timeline(record, config)
-    summary = summary_metrics(record, config)
+    # A bag's sub-steps hold only y_p: judge contact on the re-integrated steps instead.
+    summary = summary_metrics(full_record(record, line) if line.source == 'resimulated'
+                              and line.reproduces_record else record, config)
     contact = summary['contact_time']
     path = None if has_full_substeps(record) else recorded_path(record)
     warnings = []

@@ -50,9 +50,15 @@ def _contact_line(ax: Any, contact_time: float) -> None:
         ax.axvline(contact_time * US, color='0.6', lw=0.8, ls=':', label='first contact')
 
 
+def _settled(stats: dict, contact_time: float) -> float:
+    """Return the start of the pushing window (after the snap-in), else first contact."""
+    start = stats.get('window_start')
+    return start if start is not None and np.isfinite(start) else contact_time
+
+
 def _contact_inset(ax: Any, t: np.ndarray, v: np.ndarray, contact_time: float,
                    scale: float, color: str) -> None:
-    """Add an inset on the contact phase, where the stick-slip ripple is."""
+    """Add an inset on the pushing phase (after the snap-in), where the ripple is."""
     if not np.isfinite(contact_time):
         return
     sel = t >= contact_time
@@ -61,7 +67,7 @@ def _contact_inset(ax: Any, t: np.ndarray, v: np.ndarray, contact_time: float,
     inset = ax.inset_axes([0.48, 0.12, 0.48, 0.42])
     inset.plot(t[sel] * US, v[sel] * scale, color=color, lw=0.6)
     inset.tick_params(labelsize=7)
-    inset.set_title('in contact (zoom)', fontsize=7)
+    inset.set_title('pushing, after the snap-in (zoom)', fontsize=7)
     _plain(inset)
 
 
@@ -95,13 +101,14 @@ def fig7(line: Timeline, record: Any, metrics: dict, stats: dict,
     b.set_ylabel('force [nN]')
     t_p, y, _ = particle(line) if part is None else part
     c.plot(t_p * US, y * NM, lw=0.8, label='particle $y_p$ (integrator steps)')
-    if np.isfinite(contact):
+    start = _settled(stats, contact)
+    if np.isfinite(start):
         stage = np.asarray(record.stage_position, dtype=float)
-        y0 = np.interp(contact, t_p, y)
-        s0 = np.interp(contact, ticks, stage)
-        after = ticks >= contact
+        y0 = np.interp(start, t_p, y)
+        s0 = np.interp(start, ticks, stage)
+        after = ticks >= start
         c.plot(ticks[after] * US, (stage[after] - s0 + y0) * NM, 'k--', lw=0.8,
-               label='stage, from the particle at contact')
+               label='stage, from the particle after the snap-in')
     c.set_title(f'(c) particle position ({stats.get("slip_count", 0)} slips, '
                 f'{_num(stats.get("slips_per_nm"), 1.0, ".1f")} per nm)')
     c.set_ylabel('y [nm]')
@@ -109,7 +116,7 @@ def fig7(line: Timeline, record: Any, metrics: dict, stats: dict,
     d.plot(t * US, h * ANGSTROM, lw=0.8, label='separation h')
     d.axhline(3.75, color='r', lw=0.8, ls='--', label='$a_0$ = 3.75 Å (repulsive below)')
     d.axhline(21.0, color='0.5', lw=0.8, ls=':', label='paper: ~21 Å')
-    _contact_inset(d, t, h, contact, ANGSTROM, 'C0')
+    _contact_inset(d, t, h, _settled(stats, contact), ANGSTROM, 'C0')
     d.set_title(f'(d) tip-particle separation (mean in contact '
                 f'{_num(stats.get("mean_separation_contact"), ANGSTROM, ".2f", " Å")})')
     d.set_ylabel('h [Å]')
@@ -167,7 +174,7 @@ def fig8(record: Any, controller: str) -> Figure:
     return fig
 
 
-def fig9(line: Timeline, metrics: dict) -> Figure:
+def fig9(line: Timeline, metrics: dict, stats: dict) -> Figure:
     """Draw Fig. 9: (a) tip-particle and (b) particle-substrate JKR depths."""
     t = line.t
     contact = metrics.get('contact_time', np.nan)
@@ -179,7 +186,7 @@ def fig9(line: Timeline, metrics: dict) -> Figure:
              'C1')):
         values = line.output(name)
         ax.plot(t * US, values * NM, lw=0.8, color=color, label=label)
-        _contact_inset(ax, t, values, contact, NM, color)
+        _contact_inset(ax, t, values, _settled(stats, contact), NM, color)
         _contact_line(ax, contact)
         ax.set_title(title)
         ax.set_xlabel('time [us]')
@@ -262,7 +269,7 @@ def write_figures(line: Timeline, record: Any, controller: str, metrics: dict, s
     """
     out_dir = Path(out_dir)
     figures = [fig7(line, record, metrics, stats, part), fig8(record, controller),
-               fig9(line, metrics), stickslip_detail(line, record, slips, part)]
+               fig9(line, metrics, stats), stickslip_detail(line, record, slips, part)]
     paths = []
     for fig, name in zip(figures, FILES):
         if warning:

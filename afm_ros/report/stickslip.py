@@ -31,7 +31,8 @@ MERGE_GAP = 10e-9
 STATISTICS = (
     ('slip_count', ''), ('slips_per_nm', '1/nm'), ('mean_slip_size', 'm'),
     ('slip_size_std', 'm'), ('mean_slip_duration', 's'), ('stuck_fraction', '1'),
-    ('push_distance', 'm'), ('stage_travel', 'm'), ('velocity_threshold', 'm/s'),
+    ('window_start', 's'), ('push_distance', 'm'), ('stage_travel', 'm'),
+    ('velocity_threshold', 'm/s'),
     ('motion_onset_time', 's'), ('motion_onset_separation', 'm'),
     ('push_onset_time', 's'), ('push_onset_separation', 'm'),
     ('mean_separation_contact', 'm'), ('separation_min_contact', 'm'),
@@ -126,8 +127,9 @@ def statistics(line: Timeline, record: Any, contact_time: float,
 
     ``line`` is the run at integrator resolution (:func:`afm_ros.report.timeline.timeline`)
     and ``record`` its per-tick history; the pushing window runs from ``contact_time`` [s]
-    (first sustained contact, :func:`afm_ros.metrics.summary_metrics`) to the end; without
-    contact (nan) only the onset of motion is reported. ``slips_per_nm``: slips per nm the
+    (first sustained contact, :func:`afm_ros.metrics.summary_metrics`; or the end of the
+    slip in progress then, the snap-in) to the end; without contact (nan) only the onset
+    of motion is reported. ``slips_per_nm``: slips per nm the
     particle travelled in the window (the distance pushed); ``stuck_fraction``: the part
     of the window outside slips. The motion onset is the start of the first slip of the
     run in either direction (with adhesion: the snap-in that pulls the particle towards the
@@ -151,13 +153,17 @@ def statistics(line: Timeline, record: Any, contact_time: float,
         stats['motion_onset_separation'] = float(np.interp(first.start, t_h, h))
     if not math.isfinite(contact_time):
         return stats, []
-    slips = [s for s in all_slips if s.start >= contact_time]
+    # A slip in progress at first contact is the snap-in: the window starts after it.
+    start = max([s.end for s in all_slips if s.start < contact_time < s.end],
+                default=contact_time)
+    stats['window_start'] = start
+    slips = [s for s in all_slips if s.start >= start]
     t_end = float(t[-1])
-    y0 = float(np.interp(contact_time, t, y))
+    y0 = float(np.interp(start, t, y))
     push = float(y[-1] - y0)
     stage = np.asarray(record.stage_position, dtype=float)
     stats['push_distance'] = push
-    stats['stage_travel'] = float(stage[-1] - np.interp(contact_time, record.t, stage))
+    stats['stage_travel'] = float(stage[-1] - np.interp(start, record.t, stage))
     stats['slip_count'] = len(slips)
     if push > 0.0:
         stats['slips_per_nm'] = len(slips) / (push * 1e9)
@@ -166,15 +172,15 @@ def statistics(line: Timeline, record: Any, contact_time: float,
         stats['mean_slip_size'] = float(sizes.mean())
         stats['slip_size_std'] = float(sizes.std())
         stats['mean_slip_duration'] = float(np.mean([s.duration for s in slips]))
-    window = t_end - contact_time
+    window = t_end - start
     if window > 0.0:
-        slipping = sum(min(s.end, t_end) - max(s.start, contact_time) for s in slips)
+        slipping = sum(min(s.end, t_end) - max(s.start, start) for s in slips)
         stats['stuck_fraction'] = float(1.0 - slipping / window)
     forward = [s for s in slips if s.size > 0.0]
     if forward:
         stats['push_onset_time'] = forward[0].start
         stats['push_onset_separation'] = float(np.interp(forward[0].start, t_h, h))
-    mean, lo, hi = _window_mean(np.asarray(t_h), np.asarray(h), contact_time)
+    mean, lo, hi = _window_mean(np.asarray(t_h), np.asarray(h), start)
     stats['mean_separation_contact'] = mean
     stats['separation_min_contact'] = lo
     stats['separation_max_contact'] = hi

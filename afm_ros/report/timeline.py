@@ -12,6 +12,7 @@ period's end from the next recorded tick is measured (:attr:`Timeline.max_deviat
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any
 
@@ -132,6 +133,20 @@ def timeline(record: Any, config: Any) -> Timeline:
         outputs[i] = dynamics.interaction(x[i], yc, packed)
     return Timeline(t=t, x=x, outputs=outputs, period=period, source=source,
                     max_deviation=float(deviation))
+
+
+def full_record(record: Any, line: Timeline) -> Any:
+    """
+    Return a copy of ``record`` with the sub-steps of ``line``, one array per period.
+
+    What an embedded run records; :func:`afm_ros.metrics.summary_metrics` then judges
+    contact on every integrator step of a bag too, not only at the ticks.
+    """
+    full = copy.copy(record)
+    n = n_periods(record)
+    full.substep_t = [line.t[line.period == k] for k in range(n)]
+    full.substep_x = [line.x[line.period == k] for k in range(n)]
+    return full
 
 
 def period_extremes(line: Timeline, name: str, n: int) -> tuple[np.ndarray, np.ndarray]:
