@@ -6,13 +6,14 @@ separation, forces, JKR depths) is drawn from the run at integrator resolution
 (:mod:`afm_ros.report.timeline`): a slip lasts ~3.5 ns and a period is 1 us, so per-tick
 samples would alias the stick-slip into a pattern of their own. The control force is a
 zero-order hold and is drawn as steps. Axes in nm, nN, Angstrom, us (ns in the zooms).
+Figures are plain :class:`matplotlib.figure.Figure` objects saved to PNG (rendered by
+Agg), never pyplot: no global backend is switched and no GUI is needed.
 """
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any, Sequence
 
-import matplotlib
 from matplotlib.figure import Figure
 from matplotlib.ticker import ScalarFormatter
 import numpy as np
@@ -20,8 +21,6 @@ import numpy as np
 from afm_ros.model import dynamics
 from afm_ros.report.stickslip import Slip
 from afm_ros.report.timeline import Timeline
-
-matplotlib.use('Agg')
 
 NM, NN, ANGSTROM, US, NS = 1e9, 1e9, 1e10, 1e6, 1e9
 DPI = 100
