@@ -33,6 +33,9 @@ NODES = ('trajectory_node', 'controller_node', 'plant_node')
 REPLAYED = ('/tip_state', '/particle_state', '/height_setpoint')
 REPLAY_OUTPUTS = ('/piezo_force', '/controller/diagnostics')
 REPLAY_GRACE = 1.0
+#: The recorder only has to keep up on average (deep, transient-local queues), so it runs
+#: at a lower priority than the lockstep chain it would otherwise slow down (2 cores).
+RECORDER_NICENESS = 5
 STOP_TIMEOUT = 10.0
 
 
@@ -68,13 +71,15 @@ class Process:
     """One node process in its own process group, its output teed to a log file."""
 
     def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_dir: Path,
-                 lines: queue.Queue | None = None) -> None:
+                 lines: queue.Queue | None = None, niceness: int = 0) -> None:
         self.name = name
         self.log_path = log_dir / f'{name}.log'
         self._log = open(self.log_path, 'w')
         self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     start_new_session=True, text=True, bufsize=1)
+                                     start_new_session=True, text=True, bufsize=1,
+                                     preexec_fn=(lambda: os.nice(niceness)) if niceness
+                                     else None)
         self._thread = threading.Thread(target=self._pump, args=(lines,), daemon=True)
         self._thread.start()
 
@@ -126,6 +131,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--no-record', action='store_true', help='do not record a bag')
     parser.add_argument('--compression', choices=('none', 'zstd'), default='none')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
+    parser.add_argument('--no-report', action='store_true',
+                        help='do not write the figures and metrics next to the bag')
     parser.add_argument('--replay', type=Path, default=None, metavar='BAG',
                         help='drive the controller (--controller, default: the recorded '
                         'one) with the states recorded in BAG and record its commands: '
@@ -204,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
                 'recorder_node', executable('recorder_node') + [
                     '--output', str(bag), '--config', str(config_file),
                     '--compression', opts.compression] + topics + ros_args, env, log_dir,
-                lines)
+                lines, niceness=RECORDER_NICENESS)
             _wait_line(procs['recorder_node'], lines, 'recorder ready', 60.0)
         started = time.monotonic()
         for node, cmd in _graph(opts, ros_args):
@@ -235,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f'error: {node} failed (exit code {proc.proc.returncode}); last lines of '
               f'{proc.log_path}:\n{proc.tail()}', file=sys.stderr)
     _summary(bag if not opts.no_record else None, log_dir, wall,
-             time.monotonic() - started if procs else 0.0, metrics=opts.replay is None)
+             time.monotonic() - started if procs else 0.0, metrics=opts.replay is None,
+             report=not opts.no_report)
     if code == 0 and opts.from_bag is not None and not opts.no_record:
         code = _compare_runs(opts.from_bag, bag)
     if code == 0 and opts.replay is not None and not opts.no_record:
@@ -347,7 +355,7 @@ def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
 
 
 def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
-             metrics: bool = True) -> None:
+             metrics: bool = True, report: bool = True) -> None:
     print(f'wall time: {wall:.2f} s (nodes running {run_wall:.2f} s)')
     print(f'logs: {log_dir}')
     if bag is None or not bag.exists():
@@ -367,6 +375,19 @@ def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
     for key, value in metrics.items():
         print(f'  {key:24s} {value:.6g}' if isinstance(value, float)
               else f'  {key:24s} {value}')
+    if not report:
+        return
+    try:
+        from afm_ros.report import write_report
+        from afm_ros.report.cli import default_out_dir
+        out = default_out_dir(bag)
+        written = write_report(record, config, out)
+    except Exception as exc:  # as above: the bag is the run's result, the report a view
+        print(f'report unavailable: {exc}')
+        return
+    for warning in written.warnings:
+        print(f'warning: {warning}')
+    print(f'report: {out} (figures and metrics.json)')
 
 
 if __name__ == '__main__':

@@ -55,9 +55,10 @@ TOPICS: tuple[Topic, ...] = (
           ('recorder_node',), 'stream',
           'Particle centre at t_k in the frame "substrate": origin below the initial apex, '
           'y along the push, z up.'),
-    Topic('/particle_path', 'nav_msgs/msg/Path', 'm', 'plant_node', ('recorder_node',),
-          'stream', 'Sub-period detail: the particle pose at every integrator step of the '
-          'period that ended at the stamp (slips last nanoseconds; a period is 1 us).'),
+    Topic('/plant/substeps', 'sensor_msgs/msg/PointCloud2', 'see SUBSTEP_COLUMNS',
+          'plant_node', ('recorder_node',), 'stream',
+          'Sub-period detail: the full state at every integrator step of the period that '
+          'ended at the stamp, a float64 table (slips last nanoseconds; a period is 1 us).'),
     Topic('/interaction', 'sensor_msgs/msg/JointState', 'see CHANNELS', 'plant_node',
           ('recorder_node',), 'stream',
           'Interaction outputs at t_k (separation, forces, JKR depths, apex position) and '
@@ -90,6 +91,11 @@ CHANNELS: dict[str, tuple[tuple[str, str], ...]] = {
     ),
 }
 
+#: Columns of /plant/substeps (PointCloud2 fields, float64): time, then the plant state.
+SUBSTEP_COLUMNS: tuple[tuple[str, str], ...] = (
+    ('t', 's'), ('theta', 'rad'), ('y_p', 'm'), ('z', 'm'), ('theta_dot', 'rad/s'),
+    ('y_p_dot', 'm/s'), ('b_p', 'm'), ('z_dot', 'm/s'))
+
 FRAME_ID = 'substrate'
 
 
@@ -118,4 +124,7 @@ def markdown_table() -> str:
     for name, channels in CHANNELS.items():
         listed = ', '.join(f'`{c}` [{u}]' for c, u in channels)
         rows.append(f'- `{name}`: {listed}')
+    listed = ', '.join(f'`{c}` [{u}]' for c, u in SUBSTEP_COLUMNS)
+    rows.append(f'- `/plant/substeps` (PointCloud2 float64 fields, one point per step): '
+                f'{listed}')
     return '\n'.join(rows)

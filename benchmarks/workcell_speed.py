@@ -1,7 +1,7 @@
 """
 Benchmark: the multi-process workcell against the embedded run of the same scenario.
 
-Runs one scenario with at least 20 nm of pushing (20 us approach + 400 us push at
+Runs one scenario with at least 20 nm of pushing (20 us approach + 420 us push at
 5e-5 m/s) embedded and through the launcher (recording, as the main job does), in the same
 run, and prints wall times, their ratio and the start-up time separately. Start-up is
 launch until the plant logs "plant ready" (numba cache load, rclpy, discovery); the run
@@ -48,7 +48,7 @@ def plant_times(log: Path) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--push-us', type=float, default=400.0)
+    parser.add_argument('--push-us', type=float, default=420.0)
     parser.add_argument('--domain-id', type=int, default=97)
     opts = parser.parse_args()
     raw = scenario(opts.push_us)
@@ -72,6 +72,8 @@ def main() -> None:
         if proc.returncode != 0:
             sys.exit(f'workcell failed:\n{proc.stdout}\n{proc.stderr}')
         times = plant_times(Path(tmp) / 'bench.logs' / 'plant_node.log')
+        loop = [ln for ln in (Path(tmp) / 'bench.logs' / 'plant_node.log').read_text()
+                .splitlines() if 'lockstep loop done' in ln]
     startup = times['plant ready'] - start
     run = times['lockstep loop done'] - times['plant ready']
     flush = times['scenario complete'] - times['lockstep loop done']
@@ -82,6 +84,7 @@ def main() -> None:
     print(f'{"workcell start-up":28s}{startup:10.3f}')
     print(f'{"workcell final ack wait":28s}{flush:10.3f}')
     print(f'{"workcell total (launcher)":28s}{total:10.3f}')
+    print(f'plant node breakdown: {loop[0].split("lockstep loop done: ")[1]}')
     print(f'ratio workcell/embedded (start-up excluded): {run / embedded.wall_time:.3f} '
           f'(target <= 1.5)')
 

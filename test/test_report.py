@@ -243,16 +243,18 @@ def test_report_command_on_a_launcher_bag(tmp_path):
     assert {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
             for p in bag.iterdir()} == before  # the bag is only read
     doc = json.loads((out / METRICS_FILE).read_text())
-    assert doc['timeline']['source'] == 'resimulated'
-    # The same scenario in-process gives the same stick-slip (the nodes are deterministic).
+    # The bag records every integrator step (/plant/substeps): no re-integration needed.
+    assert doc['timeline']['source'] == 'record'
+    assert doc['recorded_path_slip_count'] is None  # no y_p-only /particle_path in it
+    # The same scenario in-process gives the same stick-slip (the nodes are deterministic,
+    # and the bag holds the very sub-steps).
     cfg = load_config()
     record = run_embedded(cfg)
     ref = write_report(record, cfg, tmp_path / 'embedded').stick_slip
     got = doc['stick_slip']
     assert got['slip_count'] == ref['slip_count']
-    assert doc['recorded_path_slip_count'] == ref['slip_count']
-    assert got['stuck_fraction'] == pytest.approx(ref['stuck_fraction'], rel=1e-3)
-    assert got['mean_slip_size'] == pytest.approx(ref['mean_slip_size'], rel=1e-3)
+    assert got['stuck_fraction'] == pytest.approx(ref['stuck_fraction'], rel=1e-12)
+    assert got['mean_slip_size'] == pytest.approx(ref['mean_slip_size'], rel=1e-12)
     # From a source tree too; errors are one line.
     bad = subprocess.run([sys.executable, '-m', 'afm_ros.nodes.report_cli',
                           str(tmp_path / 'nope')], env=env, cwd=REPO_ROOT,

@@ -57,6 +57,11 @@ def test_default_scenario_end_to_end(default_runs):
         topic, value = item.split('=')
         assert counts[topic] == int(value), (topic, counts[topic], value)
     assert 'mean_velocity_ratio' in proc.stdout, proc.stdout
+    report = out / 'run0.report'
+    assert f'report: {report}' in proc.stdout
+    assert {p.name for p in report.iterdir()} >= {'fig7_tracking.png', 'fig8_klq.png',
+                                                   'fig9_jkr_depths.png',
+                                                   'stickslip_detail.png', 'metrics.json'}
 
 
 def test_two_runs_identical_and_equal_to_embedded(default_runs):

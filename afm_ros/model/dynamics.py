@@ -150,7 +150,8 @@ def rhs(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float
 
 def generalized_momenta(x: np.ndarray, p: np.ndarray, stage_velocity: float
                         ) -> tuple[float, float]:
-    """Momenta conjugate to theta and z, dT/d(theta_dot) and dT/d(z_dot).
+    """
+    Momenta conjugate to theta and z, dT/d(theta_dot) and dT/d(z_dot).
 
     p_theta = I th' + m_t (H'/2) (z' sin(th) - V cos(th)), p_z = M z' + m_t (H'/2) sin(th) th'.
     """
@@ -163,7 +164,8 @@ def generalized_momenta(x: np.ndarray, p: np.ndarray, stage_velocity: float
 
 
 def stage_velocity_step(x: np.ndarray, p: np.ndarray, dv: float) -> np.ndarray:
-    """State just after the stage velocity jumps by ``dv`` [m/s] (an impulsive base push).
+    """
+    State just after the stage velocity jumps by ``dv`` [m/s] (an impulsive base push).
 
     The base acceleration is a Dirac pulse; the generalized forces stay finite, so the
     momenta of :func:`generalized_momenta` are continuous: [[I, m12], [m12, M]] [dth', dz']

@@ -152,3 +152,8 @@ def warm_up(params: PlantParams) -> None:
     """
     plant = Plant(params)
     plant.advance(1e-9, 0.0, 0.0)
+    # The kernels controllers call from Python have dispatchers of their own.
+    x, p = plant.state, plant.packed
+    dynamics.rhs(0.0, x, p, 0.0, 0.0, 0.0, 0.0)
+    dynamics.jacobian(0.0, x, p, 0.0, 0.0, 0.0, 0.0, STATE_SCALE)
+    dynamics.interaction(x, 0.0, p)

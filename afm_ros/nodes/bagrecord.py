@@ -20,10 +20,10 @@ from afm_ros.config import from_parameters, WorkcellConfig
 from afm_ros.embedded import RunRecord
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
-from afm_ros.nodes.common import stamp_ns
+from afm_ros.nodes.common import stamp_ns, substeps_rows
 
 _TOPICS = ('/tip_state', '/particle_state', '/interaction', '/piezo_force',
-           '/stage_velocity', '/height_setpoint', '/particle_path',
+           '/stage_velocity', '/height_setpoint', '/plant/substeps', '/particle_path',
            '/controller/diagnostics')
 
 
@@ -60,9 +60,12 @@ def record_from_bag(path: str | Path) -> tuple[RunRecord, dict[str, Any]]:
     present = tuple(t for t in _TOPICS if t in bag_topics(path))
     by_tick: dict[str, dict[int, Any]] = {t: {} for t in present}
     poses: list[tuple[int, float]] = []
+    substeps: dict[int, np.ndarray] = {}
     for topic, msg, _ in decode(path, present):
         t_ns = stamp_ns(msg.header.stamp)
-        if topic == '/particle_path':
+        if topic == '/plant/substeps':
+            substeps[t_ns] = substeps_rows(msg)
+        elif topic == '/particle_path':  # bags of afm_ros before /plant/substeps
             poses.extend((stamp_ns(p.header.stamp), p.pose.position.y) for p in msg.poses)
         else:
             by_tick[topic][t_ns] = msg
@@ -99,7 +102,12 @@ def record_from_bag(path: str | Path) -> tuple[RunRecord, dict[str, Any]]:
         diag = by_tick.get('/controller/diagnostics', {}).get(t_ns)
         if diag is not None:
             rec.diagnostics.append(dict(zip(diag.name, diag.position)))
-    if poses:
+    if substeps:
+        # The table stamped t_k+1 holds the steps of period k.
+        tables = [substeps.get(t, np.empty((0, 1 + dynamics.N_STATES))) for t in ticks[1:]]
+        rec.substep_t = [table[:, 0].copy() for table in tables]
+        rec.substep_x = [table[:, 1:].copy() for table in tables]
+    elif poses:
         poses.sort()
         rec.substep_t = [np.array([p[0] * 1e-9 for p in poses])]
         # Only y_p is on the path: pose y = D_set + y_p (origin below the initial apex).

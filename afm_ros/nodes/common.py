@@ -16,13 +16,13 @@ import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, PointCloud2, PointField
 
 from afm_ros.config import from_parameters, WorkcellConfig, WorkcellParams
 from afm_ros.model import dynamics
 from afm_ros.model.friction import bristle_rate
 from afm_ros.params import ParameterError, unflatten
-from afm_ros.topics import CHANNELS, FRAME_ID
+from afm_ros.topics import CHANNELS, FRAME_ID, SUBSTEP_COLUMNS
 
 #: Exit codes of the nodes (the launcher names them in its summary).
 EXIT_OK, EXIT_CONFIG, EXIT_WATCHDOG, EXIT_BAD_INPUT, EXIT_FAILURE = 0, 2, 3, 4, 5
@@ -124,6 +124,38 @@ def particle_state_msg(t_ns: int, x: np.ndarray, packed: np.ndarray) -> JointSta
                         packed[dynamics.P_FC], packed[dynamics.P_FS], packed[dynamics.P_VS])
     return joint_state('/particle_state', t_ns, (x[dynamics.YP], x[dynamics.BP]),
                        (x[dynamics.YP_DOT], rate))
+
+
+def substeps_msg(t_ns: int, rows: np.ndarray) -> PointCloud2:
+    """
+    /plant/substeps: one row per integrator step, float64 columns (t, then the state).
+
+    ``sensor_msgs/PointCloud2`` is ROS's stamped table of typed, named columns; the bytes
+    come straight from numpy, so a period of a thousand steps costs microseconds, where a
+    message object per step costs ~70 us each (measured).
+    """
+    msg = PointCloud2()
+    msg.header.stamp = stamp(t_ns)
+    msg.header.frame_id = FRAME_ID
+    msg.height = 1
+    msg.width = int(rows.shape[0])
+    msg.fields = [PointField(name=name, offset=8 * i, datatype=PointField.FLOAT64, count=1)
+                  for i, (name, _) in enumerate(SUBSTEP_COLUMNS)]
+    msg.is_bigendian = False
+    msg.point_step = 8 * len(SUBSTEP_COLUMNS)
+    msg.row_step = msg.point_step * msg.width
+    msg.is_dense = True
+    msg.data = np.ascontiguousarray(rows, dtype='<f8').tobytes()
+    return msg
+
+
+def substeps_rows(msg: PointCloud2) -> np.ndarray:
+    """Inverse of :func:`substeps_msg`: the (n, 8) float64 table."""
+    names = [f.name for f in msg.fields]
+    expected = [name for name, _ in SUBSTEP_COLUMNS]
+    if names != expected or msg.point_step != 8 * len(expected):
+        raise ValueError(f'/plant/substeps: expected float64 columns {expected}, got {names}')
+    return np.frombuffer(bytes(msg.data), dtype='<f8').reshape(-1, len(expected))
 
 
 def check_joint_state(topic: str, msg: JointState) -> None:

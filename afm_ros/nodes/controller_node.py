@@ -59,10 +59,6 @@ class ControllerNode:
         }
         self.inbox: dict[str, dict[int, object]] = {'/tip_state': {}, '/particle_state': {},
                                                     '/height_setpoint': {}}
-        for topic, tp in (('/tip_state', JointState), ('/particle_state', JointState),
-                          ('/height_setpoint', PointStamped)):
-            node.create_subscription(tp, topic, self._inbox_cb(topic),
-                                     profile_for_topic(topic))
         self.answered: set[int] = set()
         self.error: NodeExit | None = None
 
@@ -115,6 +111,12 @@ class ControllerNode:
         # No wait for the plant: its reader exists before it publishes a tick, and the
         # lockstep topics are transient-local. Only a recorder must be there first.
         wait_for_subscribers(self.node, self.pubs, {}, self.config.workcell)
+        # Subscribe only once able to answer (warm, outputs matched): the graph starts when
+        # the plant and the trajectory node see this node's subscriptions.
+        for topic, tp in (('/tip_state', JointState), ('/particle_state', JointState),
+                          ('/height_setpoint', PointStamped)):
+            self.node.create_subscription(tp, topic, self._inbox_cb(topic),
+                                          profile_for_topic(topic))
         self.node.get_logger().info(f'controller {self.controller.name} ready')
         while rclpy.ok():
             spin_once(self.node, timeout_sec=0.1)

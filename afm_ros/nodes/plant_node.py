@@ -11,12 +11,11 @@ import sys
 import time
 
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
-from nav_msgs.msg import Path
 import numpy as np
 import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, PointCloud2
 
 from afm_ros.model import dynamics
 from afm_ros.model.plant import IntegrationError, Plant, warm_up
@@ -30,10 +29,10 @@ from afm_ros.nodes.common import (
     NodeExit,
     particle_state_msg,
     run_node,
-    seconds_to_ns,
     spin_once,
     stamp,
     stamp_ns,
+    substeps_msg,
     tip_state_msg,
     wait_for_subscribers,
 )
@@ -53,7 +52,7 @@ class PlantNode:
                      for name, tp in (('/clock', Clock), ('/tip_state', JointState),
                                       ('/particle_state', JointState),
                                       ('/particle_pose', PoseStamped),
-                                      ('/particle_path', Path),
+                                      ('/plant/substeps', PointCloud2),
                                       ('/interaction', JointState))}
         self.forces: dict[int, float] = {}
         self.velocities: dict[int, float] = {}
@@ -89,15 +88,11 @@ class PlantNode:
         x = p.state
         self._send('/clock', Clock(clock=stamp(t_ns)))
         self._send('/particle_pose', self._pose(t_ns, x[dynamics.YP]))
-        path = Path()
-        path.header.stamp = stamp(t_ns)
-        path.header.frame_id = FRAME_ID
-        if log_t is not None:
-            # Sub-period detail: slips last nanoseconds, a period is a microsecond.
-            stride = self.config.workcell.substep_stride
-            path.poses = [self._pose(seconds_to_ns(log_t[i]), log_x[i, dynamics.YP])
-                          for i in range(1, len(log_t), stride)]
-        self._send('/particle_path', path)
+        # Sub-period detail: slips last nanoseconds, a period is a microsecond.
+        stride = self.config.workcell.substep_stride
+        rows = (np.column_stack([log_t[1::stride], log_x[1::stride]]) if log_t is not None
+                else np.empty((0, 1 + dynamics.N_STATES)))
+        self._send('/plant/substeps', substeps_msg(t_ns, rows))
         ext = extremes or {'separation_min': out[dynamics.O_H],
                            'separation_max': out[dynamics.O_H],
                            'particle_velocity_max': abs(x[dynamics.YP_DOT]),
@@ -121,7 +116,9 @@ class PlantNode:
         return msg
 
     def _wait_for_answers(self, t_ns: int) -> tuple[float, float]:
-        timeout = self.config.workcell.watchdog_timeout
+        # The first answers may wait for peers still starting (discovery under load).
+        wc = self.config.workcell
+        timeout = wc.startup_timeout if t_ns == 0 else wc.watchdog_timeout
         deadline = time.monotonic() + timeout
         while t_ns not in self.forces or t_ns not in self.velocities:
             if self.error is not None:

@@ -39,16 +39,11 @@ class TrajectoryNode:
                 PointStamped, '/height_setpoint', profile_for_topic('/height_setpoint')),
         }
         self.answered: set[int] = set()
-        node.create_subscription(JointState, '/tip_state', self._on_state,
-                                 profile_for_topic('/tip_state'))
-        self.ready = False
 
     def _on_state(self, msg: JointState) -> None:
         t_ns = stamp_ns(msg.header.stamp)
-        if not self.ready or t_ns in self.answered:
-            self.pending = t_ns
-            return
-        self._answer(t_ns)
+        if t_ns not in self.answered:
+            self._answer(t_ns)
 
     def _answer(self, t_ns: int) -> None:
         sc = self.config.scenario
@@ -68,13 +63,13 @@ class TrajectoryNode:
         self.answered.add(t_ns)
 
     def run(self) -> int:
-        self.pending = None
+        # The controller subscribes to the set height once it is ready; subscribing to
+        # /tip_state only then makes the plant start when the whole graph can answer.
         wait_for_subscribers(self.node, self.pubs, {'/stage_velocity': 1,
                                                     '/height_setpoint': 1},
                              self.config.workcell)
-        self.ready = True
-        if self.pending is not None and self.pending not in self.answered:
-            self._answer(self.pending)
+        self.node.create_subscription(JointState, '/tip_state', self._on_state,
+                                      profile_for_topic('/tip_state'))
         while rclpy.ok():
             spin_once(self.node, timeout_sec=0.1)
         return EXIT_OK

@@ -3,9 +3,10 @@ The run at integrator resolution: every tick and every accepted integrator step 
 
 Pure (numpy and the plant core). A slip lasts nanoseconds and a control period is a
 microsecond, so figures and statistics must not be drawn from the per-tick samples. An
-embedded :class:`~afm_ros.embedded.RunRecord` carries the full sub-step states; a bag
-carries only the particle position y_p between ticks (``/particle_path``). For a bag the
-other states are recovered by re-integrating every period from its recorded tick state
+embedded :class:`~afm_ros.embedded.RunRecord` and a bag with ``/plant/substeps`` carry the
+full sub-step states; an older bag carries only the particle position y_p between ticks
+(``/particle_path``). For such a bag the other states are recovered by re-integrating
+every period from its recorded tick state
 with its recorded force and stage velocity (zero-order hold, as the plant did): each period
 starts again from the recorded state, so nothing accumulates, and the deviation of each
 period's end from the next recorded tick is measured (:attr:`Timeline.max_deviation`).
