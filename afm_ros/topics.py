@@ -7,7 +7,7 @@ stamped with simulation time. Named vectors use ``sensor_msgs/JointState`` (name
 arrays), the ROS idiom for generalized coordinates; the channel names and their units are
 listed in :data:`CHANNELS`.
 
-Lockstep handshake (see docs/ARCHITECTURE.md): at tick k the plant publishes the state
+Lockstep handshake (README, "Topics"): at tick k the plant publishes the state
 stamped t_k on ``/tip_state`` and ``/particle_state``; the trajectory node answers with
 ``/stage_velocity`` and ``/height_setpoint`` stamped t_k; the controller answers with
 ``/piezo_force`` stamped t_k. The plant integrates [t_k, t_k+1] only when it holds both
