@@ -46,6 +46,29 @@ def plant_times(log: Path) -> dict[str, float]:
     return times
 
 
+def run_workcell(raw: dict, tmp: str, domain: int, name: str, extra: list[str]) -> dict:
+    """Run the launcher once; return its timings from the plant's log and its own clock."""
+    params = Path(tmp) / f'{name}.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    launcher = REPO / 'install' / 'afm_ros' / 'lib' / 'afm_ros' / 'workcell'
+    cmd = [str(launcher)] if launcher.exists() else [sys.executable, '-m', 'afm_ros.launcher']
+    start = time.time()
+    proc = subprocess.run(cmd + ['--params', str(params), '--bag-dir', tmp, '--name', name,
+                                 '--quiet', '--no-report', *extra], env=env,
+                          capture_output=True, text=True)
+    total = time.time() - start
+    if proc.returncode != 0:
+        sys.exit(f'workcell failed:\n{proc.stdout}\n{proc.stderr}')
+    log = Path(tmp) / f'{name}.logs' / 'plant_node.log'
+    times = plant_times(log)
+    loop = [ln for ln in log.read_text().splitlines() if 'lockstep loop done' in ln][0]
+    return {'run': times['lockstep loop done'] - times['plant ready'],
+            'startup': times['plant ready'] - start,
+            'flush': times['scenario complete'] - times['lockstep loop done'],
+            'total': total, 'breakdown': loop.split('lockstep loop done: ')[1]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--push-us', type=float, default=420.0)
@@ -57,36 +80,18 @@ def main() -> None:
     embedded = run_embedded(config)
     travel = embedded.state[-1][1] - min(s[1] for s in embedded.state)
     with tempfile.TemporaryDirectory() as tmp:
-        params = Path(tmp) / 'params.yaml'
-        params.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
-        env = dict(os.environ, ROS_DOMAIN_ID=str(opts.domain_id),
-                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        launcher = REPO / 'install' / 'afm_ros' / 'lib' / 'afm_ros' / 'workcell'
-        cmd = ([str(launcher)] if launcher.exists() else [sys.executable, '-m',
-                                                           'afm_ros.launcher'])
-        start = time.time()
-        proc = subprocess.run(cmd + ['--params', str(params), '--bag-dir', tmp, '--name',
-                                     'bench', '--quiet'], env=env, capture_output=True,
-                              text=True)
-        total = time.time() - start
-        if proc.returncode != 0:
-            sys.exit(f'workcell failed:\n{proc.stdout}\n{proc.stderr}')
-        times = plant_times(Path(tmp) / 'bench.logs' / 'plant_node.log')
-        loop = [ln for ln in (Path(tmp) / 'bench.logs' / 'plant_node.log').read_text()
-                .splitlines() if 'lockstep loop done' in ln]
-    startup = times['plant ready'] - start
-    run = times['lockstep loop done'] - times['plant ready']
-    flush = times['scenario complete'] - times['lockstep loop done']
+        runs = {'recording (main job)': run_workcell(raw, tmp, opts.domain_id, 'rec', []),
+                'not recording': run_workcell(raw, tmp, opts.domain_id, 'norec',
+                                              ['--no-record'])}
     print(f'scenario: {config.scenario.n_ticks} periods, particle pushed {travel * 1e9:.2f} nm')
-    print(f'{"":28s}{"wall [s]":>10s}')
-    print(f'{"embedded":28s}{embedded.wall_time:10.3f}')
-    print(f'{"workcell run (no start-up)":28s}{run:10.3f}')
-    print(f'{"workcell start-up":28s}{startup:10.3f}')
-    print(f'{"workcell final ack wait":28s}{flush:10.3f}')
-    print(f'{"workcell total (launcher)":28s}{total:10.3f}')
-    print(f'plant node breakdown: {loop[0].split("lockstep loop done: ")[1]}')
-    print(f'ratio workcell/embedded (start-up excluded): {run / embedded.wall_time:.3f} '
-          f'(target <= 1.5)')
+    print(f'embedded: {embedded.wall_time:.3f} s')
+    print(f'{"workcell":22s}{"run [s]":>9s}{"ratio":>8s}{"start-up":>10s}{"final ack":>11s}'
+          f'{"total":>8s}  plant node: waiting / physics / publishing')
+    for label, r in runs.items():
+        print(f'{label:22s}{r["run"]:9.3f}{r["run"] / embedded.wall_time:8.3f}'
+              f'{r["startup"]:10.3f}{r["flush"]:11.3f}{r["total"]:8.3f}  {r["breakdown"]}')
+    print('ratio = workcell run (start-up and final acknowledgement excluded) / embedded; '
+          'target <= 1.5')
 
 
 if __name__ == '__main__':

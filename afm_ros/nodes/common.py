@@ -14,7 +14,8 @@ from typing import Callable, Sequence
 from builtin_interfaces.msg import Time
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, PointCloud2, PointField
 
@@ -48,11 +49,14 @@ def spin_once(node: Node, timeout_sec: float) -> None:
     Handle ready callbacks of ``node`` (or wait up to ``timeout_sec``).
 
     One executor per node, kept: ``rclpy.spin_once`` adds and removes the node on every
-    call, which rebuilds the wait set and costs milliseconds per lockstep tick.
+    call, which rebuilds the wait set and costs milliseconds per lockstep tick. The
+    EventsExecutor halves the round trip again (ROS_NOTES; measured here: waiting 0.84 ->
+    0.55 s and publishing 0.63 -> 0.37 s over 440 ticks); in this rclpy it hangs when spun
+    without a timeout, so every call passes one.
     """
     executor = _EXECUTORS.get(id(node))
     if executor is None:
-        executor = _EXECUTORS[id(node)] = SingleThreadedExecutor()
+        executor = _EXECUTORS[id(node)] = EventsExecutor()
         executor.add_node(node)
     executor.spin_once(timeout_sec=timeout_sec)
 
