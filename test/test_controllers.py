@@ -196,3 +196,33 @@ def test_compare_reports_a_missing_gain_group(tmp_path, capsys):
     assert 'error: no gain group controller.lqr' in capsys.readouterr().err
     assert path.read_text() == before
     assert from_parameters(raw).controller.name == raw['controller']['name']  # still valid
+
+
+def test_model_mismatch_gives_the_controller_its_own_model(config):
+    """controller.model overrides reach the controller's model only, and change the run."""
+    raw = _raw()
+    raw['controller']['model'] = {'cantilever': {'tip_mass': 3.6e-10},
+                                  'interaction': {'hamaker_tp': 2.688e-19}}
+    mismatched = from_parameters(raw)
+    assert mismatched.plant == config.plant  # the plant is untouched
+    ctrl = create(mismatched.controller, mismatched.raw['plant'],
+                  mismatched.scenario.control_period)
+    assert ctrl.model.cantilever.tip_mass == 3.6e-10
+    assert ctrl.model.interaction.hamaker_tp == 2.688e-19
+    assert ctrl.derived.mass_z == pytest.approx(3.6e-10 + ctrl.derived.m_c)
+    rec = run_embedded(mismatched, ctrl)
+    matched = run_embedded(config)
+    assert not np.array_equal(np.asarray(rec.force[:-1]), np.asarray(matched.force[:-1]))
+    m = summary_metrics(rec, mismatched)
+    assert m['success'] and m['height_error_max'] < HEIGHT_BOUND
+
+
+@pytest.mark.parametrize('override, message', [
+    ({'cantilever': {'tip_mas': 1e-10}}, 'unknown parameter controller.model.cantilever.tip_mas'),
+    ({'tip': {'radius': -1e-9}}, 'controller.model.tip.radius: must be > 0'),
+])
+def test_bad_model_override_is_rejected(override, message):
+    raw = _raw()
+    raw['controller']['model'] = override
+    with pytest.raises(ParameterError, match=message.replace('.', r'\.')):
+        from_parameters(raw)

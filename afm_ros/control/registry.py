@@ -69,7 +69,7 @@ class ControllerConfig:
     def model(self, plant: Mapping[str, Any]) -> PlantParams:
         """Return the controller's model: the plant mapping with ``controller.model`` merged."""
         merged = _merge(copy.deepcopy(dict(plant)), self.model_overrides, 'controller.model')
-        return from_mapping(PlantParams, merged, 'plant')
+        return from_mapping(PlantParams, merged, 'controller.model')
 
 
 def _merge(base: dict, overrides: Mapping[str, Any], prefix: str) -> dict:

@@ -41,7 +41,7 @@ class NodeExit(Exception):
         self.code = code
 
 
-_EXECUTORS: dict[int, SingleThreadedExecutor] = {}
+_EXECUTORS: dict[int, EventsExecutor] = {}
 
 
 def spin_once(node: Node, timeout_sec: float) -> None:
