@@ -47,3 +47,21 @@ def test_external_controller_from_the_contract_alone(tmp_path):
     text = _run_graph(tmp_path, 72, [sys.executable, str(script)], 1.0)
     assert 'scenario complete' in text
     assert text.count('progress ') == 60
+
+
+def test_nan_command_stops_the_plant_with_a_clear_error(tmp_path):
+    env = ros_test_env(73)
+    script = Path(__file__).parent / 'fixtures' / 'nan_controller.py'
+    log = open(tmp_path / 'plant.log', 'w+')
+    with running([str(executable('trajectory_node'))] + PARAMS, env,
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
+            running([sys.executable, str(script)], env, stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL), \
+            running([str(executable('plant_node'))] + PARAMS, env, stdout=log,
+                    stderr=subprocess.STDOUT) as plant:
+        rc = plant.wait(timeout=120)
+    log.seek(0)
+    text = log.read()
+    assert rc == 4, text
+    assert '/piezo_force at t=0 ns carries a non-finite value nan' in text
+    assert 'Traceback' not in text

@@ -165,3 +165,10 @@ def test_replay_drives_a_controller_and_records_its_commands(default_runs, tmp_p
     n = load_config().scenario.n_ticks + 1
     assert f'replay: {n} commands for {n} ticks' in other.stdout
     assert 'identical' not in other.stdout
+
+
+def test_missing_params_file_is_a_clear_error(tmp_path):
+    proc = _launch(tmp_path, 84, 'x', '--params', str(tmp_path / 'nope.yaml'))
+    assert proc.returncode == 2
+    assert proc.stderr.startswith('error: parameters file not found:')
+    assert 'Traceback' not in proc.stderr

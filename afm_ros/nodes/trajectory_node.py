@@ -63,10 +63,10 @@ class TrajectoryNode:
         self.answered.add(t_ns)
 
     def run(self) -> int:
-        # The controller subscribes to the set height once it is ready; subscribing to
-        # /tip_state only then makes the plant start when the whole graph can answer.
-        wait_for_subscribers(self.node, self.pubs, {'/stage_velocity': 1,
-                                                    '/height_setpoint': 1},
+        # Answers go out only once the plant (and a recorder) listen; the set height is
+        # transient-local, so a controller that subscribes later still gets it (and a
+        # controller that does not need it need not subscribe at all).
+        wait_for_subscribers(self.node, self.pubs, {'/stage_velocity': 1},
                              self.config.workcell)
         self.node.create_subscription(JointState, '/tip_state', self._on_state,
                                       profile_for_topic('/tip_state'))
