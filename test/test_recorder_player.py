@@ -131,7 +131,9 @@ def test_recorder_records_every_message_and_finalizes_on_sigint(tmp_path, monkey
         wanted = QOS[contract.topic(entry['topic_metadata']['name']).qos]
         assert (offered['reliability'], offered['durability'], offered['depth']) == wanted
     got = {t: [] for t in topics}
-    for msg in reader.read_messages(bag):
+    # In publish order: a sample sent before the recorder's side of the match completed
+    # arrives later, from the writer's history, so receive (log) order may differ.
+    for msg in sorted(reader.read_messages(bag), key=lambda m: m.publish_time_ns):
         assert msg.log_time_ns >= msg.publish_time_ns  # received after sent, same clock
         got[msg.topic].append(deserialize_message(msg.data, CLASSES[msg.topic]))
     for name in topics:
@@ -141,6 +143,7 @@ def test_recorder_records_every_message_and_finalizes_on_sigint(tmp_path, monkey
     with AnyReader([bag]) as bag_reader:  # independent reader, checks the type hashes
         values = [bag_reader.deserialize(raw, c.msgtype)
                   for c, _, raw in bag_reader.messages() if c.topic == '/piezo_force']
+    values.sort(key=lambda m: (m.header.stamp.sec, m.header.stamp.nanosec))
     for expected_msg, decoded in zip(sent['/piezo_force'], values, strict=True):
         assert_same(expected_msg, decoded)
 
