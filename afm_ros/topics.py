@@ -17,14 +17,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-#: QoS profiles by name: (reliability, durability, depth).
+#: QoS profiles by name: (reliability, durability, depth). ``clock``: a reliable writer
+#: serves best-effort readers (rclpy's use_sim_time subscription) as well as a recorder.
 #: ``lockstep``: reliable and transient-local, so that a node that joins late (a controller
 #: swapped in with ``ros2 run`` while the plant waits) still receives the state the plant
 #: is waiting on; the depth keeps a slow recorder from losing a tick.
 QOS = {
     'lockstep': ('reliable', 'transient_local', 100),
     'stream': ('reliable', 'transient_local', 1000),
-    'clock': ('best_effort', 'volatile', 1),
+    'clock': ('reliable', 'transient_local', 1000),
 }
 
 
@@ -43,7 +44,9 @@ class Topic:
 
 TOPICS: tuple[Topic, ...] = (
     Topic('/clock', 'rosgraph_msgs/msg/Clock', 's (sim time)', 'plant_node', ('any',),
-          'clock', 'Simulation time, published at every tick. Not a handshake.'),
+          'clock', 'Simulation time, published at every tick. Not a handshake. Offered '
+          'reliable so a recorder keeps every tick; use_sim_time subscribers (best effort, '
+          'depth 1) match it too.'),
     Topic('/tip_state', 'sensor_msgs/msg/JointState', 'rad, m; rad/s, m/s',
           'plant_node', ('controller', 'trajectory_node', 'recorder_node'), 'lockstep',
           'Cantilever state at t_k: torsion theta, base deflection z (up), stage position '

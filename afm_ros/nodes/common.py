@@ -197,7 +197,7 @@ def wait_for_subscribers(node: Node, pubs: dict, peers: dict[str, int],
     expected per topic; with ``workcell.record`` every topic also needs the recorder.
     """
     extra = 1 if workcell.record else 0
-    need = {name: peers.get(name, 0) + extra for name in pubs if name != '/clock'}
+    need = {name: peers.get(name, 0) + extra for name in pubs}
     deadline = time.monotonic() + workcell.startup_timeout
     while True:
         short = {n: (pubs[n].get_subscription_count(), c) for n, c in need.items()

@@ -144,7 +144,7 @@ class PlantNode:
         """
         timeout = rclpy.duration.Duration(seconds=self.config.workcell.watchdog_timeout)
         for name, pub in self.pubs.items():
-            if name != '/clock' and not pub.wait_for_all_acked(timeout):
+            if not pub.wait_for_all_acked(timeout):
                 raise NodeExit(EXIT_WATCHDOG, f'watchdog: {name} not acknowledged by its '
                                f'subscribers within {self.config.workcell.watchdog_timeout} s')
 
