@@ -20,7 +20,7 @@ from afm_ros.config import from_parameters, WorkcellConfig
 from afm_ros.embedded import RunRecord
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
-from afm_ros.nodes.common import stamp_ns, substeps_rows
+from afm_ros.nodes.common import NodeExit, stamp_ns, state_from_msgs, substeps_rows
 
 _TOPICS = ('/tip_state', '/particle_state', '/interaction', '/piezo_force',
            '/stage_velocity', '/height_setpoint', '/plant/substeps', '/particle_path',
@@ -79,14 +79,13 @@ def record_from_bag(path: str | Path) -> tuple[RunRecord, dict[str, Any]]:
     for t_ns in ticks:
         tip = by_tick['/tip_state'][t_ns]
         part = by_tick['/particle_state'][t_ns]
-        x = np.empty(dynamics.N_STATES)
-        x[dynamics.THETA], x[dynamics.Z] = tip.position[0], tip.position[1]
-        x[dynamics.THETA_DOT], x[dynamics.Z_DOT] = tip.velocity[0], tip.velocity[1]
-        x[dynamics.YP], x[dynamics.BP] = part.position[0], part.position[1]
-        x[dynamics.YP_DOT] = part.velocity[0]
+        try:
+            x, stage_position, _ = state_from_msgs(tip, part)
+        except NodeExit as exc:
+            raise BagError(f'{path}: {exc}') from None
         rec.t.append(t_ns * 1e-9)
         rec.state.append(x)
-        rec.stage_position.append(tip.position[2])
+        rec.stage_position.append(stage_position)
         inter = by_tick.get('/interaction', {}).get(t_ns)
         rec.outputs.append(np.array(inter.position[:len(dynamics.OUTPUT_NAMES)])
                            if inter is not None else np.full(len(dynamics.OUTPUT_NAMES),
