@@ -354,6 +354,20 @@ def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
                 return 1, [node]
 
 
+#: Display units for the summary: SI unit -> (scale, shown unit).
+_HUMAN = {'m': (1e12, 'pm'), 'N': (1e9, 'nN'), 's': (1e6, 'us')}
+
+
+def _human(value: Any, unit: str) -> str:
+    """Format a metric in the units people read AFM results in (pm, nN, us)."""
+    if isinstance(value, bool) or not isinstance(value, float):
+        return str(value)
+    scale, shown = _HUMAN.get(unit, (1.0, unit if unit != '1' else ''))
+    if unit == 'm' and abs(value) >= 1e-10:
+        scale, shown = 1e9, 'nm'
+    return f'{value * scale:.4g} {shown}'.rstrip()
+
+
 def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
              metrics: bool = True, report: bool = True) -> None:
     print(f'wall time: {wall:.2f} s (nodes running {run_wall:.2f} s)')
@@ -372,9 +386,9 @@ def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
     except Exception as exc:  # the run is over; a summary failure must not hide the bag
         print(f'summary unavailable: {exc}')
         return
-    for key, value in metrics.items():
-        print(f'  {key:24s} {value:.6g}' if isinstance(value, float)
-              else f'  {key:24s} {value}')
+    from afm_ros.metrics import METRICS
+    for key, unit in METRICS:
+        print(f'  {key:24s} {_human(metrics[key], unit)}')
     if not report:
         return
     try:
