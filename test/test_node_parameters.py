@@ -57,3 +57,27 @@ def test_every_shipped_value_reaches_every_node(monkeypatch):
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_a_node_started_without_parameters_runs_the_shipped_default(monkeypatch):
+    """`ros2 run afm_ros controller_node` alone: the shipped values, visible over ROS."""
+    env = ros_test_env(DOMAIN + 1)
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    expected = flatten(read_parameters_file(SHIPPED))
+    names = sorted(expected)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN + 1)
+    try:
+        node = Node('parameter_probe', context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        with running([str(executable('controller_node'))], env, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL):
+            got = _get(node, executor, 'controller_node', names)
+        for name in names:
+            value = list(got[name]) if isinstance(expected[name], list) else got[name]
+            assert value == expected[name], (name, value)
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)

@@ -19,10 +19,16 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, PointCloud2, PointField
 
-from afm_ros.config import from_parameters, WorkcellConfig, WorkcellParams
+from afm_ros.config import (
+    default_config_path,
+    from_parameters,
+    read_parameters_file,
+    WorkcellConfig,
+    WorkcellParams,
+)
 from afm_ros.model import dynamics
 from afm_ros.model.friction import bristle_rate
-from afm_ros.params import ParameterError, unflatten
+from afm_ros.params import flatten, ParameterError, unflatten
 from afm_ros.topics import CHANNELS, FRAME_ID, SUBSTEP_COLUMNS
 
 #: Exit codes of the nodes (the launcher names them in its summary).
@@ -77,8 +83,15 @@ def node_config(node: Node) -> WorkcellConfig:
     flat = {name: p.value for name, p in node.get_parameters_by_prefix('').items()
             if name not in RCLPY_BUILTIN_PARAMETERS and not name.startswith('qos_overrides.')}
     if not flat:
-        raise NodeExit(EXIT_CONFIG, 'no parameters given: start the node with '
-                       '--ros-args --params-file <afm_ros config>.yaml')
+        # `ros2 run afm_ros plant_node` with no parameters file: the shipped default,
+        # declared so that `ros2 param list/get` show what the node runs with.
+        try:
+            path = default_config_path()
+            flat = flatten(read_parameters_file(path))
+        except (FileNotFoundError, ParameterError) as exc:
+            raise NodeExit(EXIT_CONFIG, f'no parameters given and no default: {exc}') from None
+        node.declare_parameters('', list(flat.items()))
+        node.get_logger().info(f'no parameters given: using the shipped {path}')
     nested = unflatten({k: list(v) if isinstance(v, (list, tuple)) or
                         type(v).__name__ == 'array' else v for k, v in flat.items()})
     try:
