@@ -18,7 +18,6 @@ Usage: ``player_node BAG [--rate R] [--topics T ...] [--remap /a:=/b ...]
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from typing import Any
@@ -35,6 +34,7 @@ from rosgraph_msgs.msg import Clock
 from afm_ros.bag import BagError, reader
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.nodes.recorder_node import message_class
+from afm_ros.nodes.signals import stop_on_signals
 
 CLOCK_TOPIC = '/clock'
 FAST_DEPTH = 1000
@@ -201,13 +201,7 @@ def main(args: list[str] | None = None) -> int:
     argv, remaps = split_remap_args(list(sys.argv if args is None else args))
     opts = build_parser().parse_args(remove_ros_args(argv)[1:])
     opts.remap = remaps
-    stop: list[int] = []
-
-    def request_stop(signum: int, _frame: Any) -> None:
-        stop.append(signum)
-
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
+    stop = stop_on_signals()
     try:
         types, selected, remap = _check(opts)
     except BagError as exc:

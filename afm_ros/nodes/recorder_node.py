@@ -18,7 +18,6 @@ from datetime import datetime
 import functools
 import importlib
 from pathlib import Path
-import signal
 import sys
 import time
 from typing import Any
@@ -34,6 +33,7 @@ import yaml
 from afm_ros.bag import BagError
 from afm_ros.bag.writer import BagWriter, qos_dict
 from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
+from afm_ros.nodes.signals import stop_on_signals
 from afm_ros.topics import QOS, TOPICS
 
 #: Subscription queue depth: the recorder must never be the reason a message is lost.
@@ -189,14 +189,8 @@ def main(args: list[str] | None = None) -> int:
     """Run the recorder until SIGINT or SIGTERM; return the exit status."""
     argv = sys.argv if args is None else args
     opts = build_parser().parse_args(remove_ros_args(argv)[1:])
-    stop: list[int] = []
-
-    def request_stop(signum: int, _frame: Any) -> None:
-        stop.append(signum)
-
     # Own handlers, so that a signal never interrupts a write halfway through a chunk.
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
+    stop = stop_on_signals()
     try:
         config = None if opts.config is None else read_config_file(opts.config)
         output = opts.output or f'bags/afm_{datetime.now():%Y_%m_%d-%H_%M_%S}'
