@@ -86,6 +86,10 @@ class PlantNode:
         p = self.plant
         out = p.outputs()
         x = p.state
+        # The tick the peers answer first (/particle_state before /tip_state, which
+        # completes it): the stream topics below then go out while they compute.
+        self._send('/particle_state', particle_state_msg(t_ns, x, p.packed))
+        self._send('/tip_state', tip_state_msg(t_ns, x, p.stage_position, last_velocity))
         self._send('/clock', Clock(clock=stamp(t_ns)))
         self._send('/particle_pose', self._pose(t_ns, x[dynamics.YP]))
         # Sub-period detail: slips last nanoseconds, a period is a microsecond.
@@ -101,10 +105,6 @@ class PlantNode:
         values = list(out) + [ext['separation_min'], ext['separation_max'],
                               ext['particle_velocity_max'], ext['normal_force_max']]
         self._send('/interaction', joint_state('/interaction', t_ns, values))
-        self._send('/particle_state', particle_state_msg(t_ns, x, p.packed))
-        # /tip_state last: it is the tick the peers answer, everything else is out first.
-        self._send('/tip_state', tip_state_msg(t_ns, x, p.stage_position,
-                                                      last_velocity))
 
     def _pose(self, t_ns: int, y_p: float) -> PoseStamped:
         msg = PoseStamped()
