@@ -22,7 +22,7 @@ from mcap.summary import Summary
 import yaml
 
 from afm_ros.bag import BagError
-from afm_ros.bag.writer import CONFIG_KEY, CONFIG_RECORD, ROSBAG2_RECORD
+from afm_ros.bag.writer import CONFIG_KEY, CONFIG_RECORD, parse_config, ROSBAG2_RECORD
 
 MAGIC = b'\x89MCAP0\r\n'
 _FOOTER_RECORD = 1 + 8 + 8 + 8 + 4
@@ -291,13 +291,7 @@ def read_config(path: str | Path) -> dict[str, Any]:
     text = read_config_text(path)
     if text is None:
         raise BagError(f'{path} stores no run configuration ({CONFIG_RECORD})')
-    try:
-        config = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise BagError(f'stored configuration of {path} is not valid YAML: {exc}') from None
-    if not isinstance(config, dict):
-        raise BagError(f'stored configuration of {path} is not a mapping')
-    return config
+    return parse_config(text, f'stored configuration of {path}')
 
 
 def bag_info(path: str | Path) -> BagInfo:

@@ -78,6 +78,17 @@ def qos_dict(reliability: str, durability: str, depth: int,
     }
 
 
+def parse_config(text: str, what: str) -> dict[str, Any]:
+    """Parse a run configuration's YAML text; BagError naming ``what`` unless a mapping."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise BagError(f'{what} is not valid YAML: {exc}') from None
+    if not isinstance(data, dict):
+        raise BagError(f'{what} is not a YAML mapping')
+    return data
+
+
 def config_to_yaml(config: Mapping[str, Any] | str) -> str:
     """Return the YAML text stored for a configuration (a mapping, or YAML text as is)."""
     if isinstance(config, str):

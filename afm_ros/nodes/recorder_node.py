@@ -28,10 +28,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
-import yaml
 
 from afm_ros.bag import BagError
-from afm_ros.bag.writer import BagWriter, qos_dict
+from afm_ros.bag.writer import BagWriter, parse_config, qos_dict
 from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
 from afm_ros.nodes.signals import stop_on_signals
 from afm_ros.topics import QOS, TOPICS
@@ -154,12 +153,7 @@ def read_config_file(path: str) -> str:
         text = Path(path).read_text(encoding='utf-8')
     except OSError as exc:
         raise BagError(f'cannot read configuration {path}: {exc.strerror}') from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise BagError(f'configuration {path} is not valid YAML: {exc}') from None
-    if not isinstance(data, dict):
-        raise BagError(f'configuration {path} is not a YAML mapping')
+    parse_config(text, f'configuration {path}')
     return text
 
 
