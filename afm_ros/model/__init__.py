@@ -1,1 +1,42 @@
-"""Pure plant model: parameters, derived constants, equations of motion, integrator."""
+"""
+Pure plant model: parameters, derived constants, equations of motion, integrator.
+
+The numba kernels (``contact``, ``friction``, ``dynamics``, ``radau``) are cached on disk.
+numba invalidates a cache per source file only, so a kernel of ``radau.py`` compiled
+against an older ``dynamics.py`` would be loaded stale (seen here: wrong code, or a crash
+in ``NRT_adapt_ndarray_to_python``). The cache therefore lives in a folder named by a
+hash of all kernel sources: any edit recompiles every kernel together.
+"""
+import hashlib
+import os
+from pathlib import Path
+import tempfile
+
+import numba
+
+_HERE = Path(__file__).resolve().parent
+KERNEL_SOURCES = ('contact.py', 'friction.py', 'dynamics.py', 'radau.py')
+
+
+def _writable(folder: Path) -> bool:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
+
+
+def kernel_cache_dir() -> Path:
+    """Folder of the compiled kernels: ``<base>/numba-<hash of the kernel sources>``."""
+    digest = hashlib.sha256(b''.join((_HERE / name).read_bytes()
+                                     for name in KERNEL_SOURCES)).hexdigest()[:16]
+    bases = [Path(os.environ['NUMBA_CACHE_DIR'])] if os.environ.get('NUMBA_CACHE_DIR') \
+        else [_HERE / '__pycache__', Path.home() / '.cache' / 'afm_ros']
+    for base in bases:
+        if _writable(base):
+            return base / f'numba-{digest}'
+    return bases[-1] / f'numba-{digest}'  # numba then compiles without caching
+
+
+numba.config.CACHE_DIR = str(kernel_cache_dir())

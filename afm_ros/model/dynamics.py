@@ -210,6 +210,24 @@ def interaction(x: np.ndarray, yc: float, p: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def separation_and_force(log: np.ndarray, yc0: float, vel: float, p: np.ndarray
+                         ) -> np.ndarray:
+    """
+    (h, F) at every row (t, x...) of an integrator log over one period, shape (n, 2).
+
+    The stage moves as yc0 + vel (t - t_0) over the period; only the contact geometry is
+    evaluated (the period's extremes need no JKR depths).
+    """
+    out = np.empty((log.shape[0], 2))
+    t0 = log[0, 0]
+    for i in range(log.shape[0]):
+        h, f, ny, nz, z_a, y_a, dps = _contact(log[i, 1:], yc0 + vel * (log[i, 0] - t0), p)
+        out[i, 0] = h
+        out[i, 1] = f
+    return out
+
+
+@njit(cache=True)
 def jacobian(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float,
              t0: float, scale: np.ndarray) -> np.ndarray:
     """Forward-difference Jacobian d rhs / d x, steps relative to the state ``scale``."""

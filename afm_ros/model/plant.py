@@ -127,20 +127,15 @@ class Plant:
             t=t1, state=x.copy(), stage_position=self.stage_position,
             outputs=self.outputs(), log_t=log_t, log_x=log_x, n_steps=n_acc,
             n_rejected=n_rej, n_rhs=n_rhs,
-            extremes=self._extremes(log_t, log_x, yc0, stage_velocity))
+            extremes=self._extremes(log, yc0, stage_velocity))
 
-    def _extremes(self, log_t: np.ndarray, log_x: np.ndarray, yc0: float,
-                  vel: float) -> dict:
-        t0 = log_t[0]
-        seps = np.empty(len(log_t))
-        forces = np.empty(len(log_t))
-        for i in range(len(log_t)):
-            out = dynamics.interaction(log_x[i], yc0 + vel * (log_t[i] - t0), self.packed)
-            seps[i] = out[dynamics.O_H]
-            forces[i] = out[dynamics.O_F]
-        return {'separation_min': float(seps.min()), 'separation_max': float(seps.max()),
-                'particle_velocity_max': float(np.abs(log_x[:, dynamics.YP_DOT]).max()),
-                'normal_force_max': float(forces.max())}
+    def _extremes(self, log: np.ndarray, yc0: float, vel: float) -> dict:
+        # Compiled: this runs over every integrator step of every period (a hot path).
+        hf = dynamics.separation_and_force(log, yc0, vel, self.packed)
+        return {'separation_min': float(hf[:, 0].min()),
+                'separation_max': float(hf[:, 0].max()),
+                'particle_velocity_max': float(np.abs(log[:, 1 + dynamics.YP_DOT]).max()),
+                'normal_force_max': float(hf[:, 1].max())}
 
 
 def warm_up(params: PlantParams) -> None:
