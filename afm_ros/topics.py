@@ -8,9 +8,10 @@ arrays), the ROS idiom for generalized coordinates; the channel names and their 
 listed in :data:`CHANNELS`.
 
 Lockstep handshake (README, "Topics"): at tick k the plant publishes the state
-stamped t_k on ``/tip_state`` and ``/particle_state``; the trajectory node answers with
-``/stage_velocity`` and ``/height_setpoint`` stamped t_k; the controller answers with
-``/piezo_force`` stamped t_k. The plant integrates [t_k, t_k+1] only when it holds both
+stamped t_k on ``/tip_state`` and ``/particle_state``; the controller answers with
+``/piezo_force`` stamped t_k. The trajectory node publishes ``/stage_velocity`` and
+``/height_setpoint`` one tick ahead (they depend on the tick alone): tick k+1 when it sees
+``/tip_state`` stamped t_k. The plant integrates [t_k, t_k+1] only when it holds both
 answers for t_k. ``/clock`` is informative only (its subscriptions are best effort).
 """
 from __future__ import annotations

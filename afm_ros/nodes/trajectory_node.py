@@ -1,8 +1,12 @@
 """
-trajectory_node: answers each /tip_state tick with the stage velocity and set height.
+trajectory_node: publishes the stage velocity and set height one tick ahead of the plant.
 
 The profile is the ``scenario`` group (segments of constant stage velocity and set
-height); after the last segment the stage stops.
+height); after the last segment the stage stops. The commands depend on the tick index
+alone, so they need not wait for the state: the node publishes ticks 0 and 1 once the
+plant listens, then, on each ``/tip_state`` stamped t_k, tick k+1 (up to the scenario's
+last tick). The lockstep's critical path is then plant -> controller -> plant; this node's
+work overlaps the plant's integration of the period (measured: see benchmarks/README.md).
 """
 from __future__ import annotations
 
@@ -25,9 +29,12 @@ from afm_ros.nodes.common import (
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.topics import FRAME_ID
 
+#: Ticks published ahead of the newest state (within the lockstep topics' depth of 100).
+LOOKAHEAD = 1
+
 
 class TrajectoryNode:
-    """Stage-velocity and set-height publisher in lockstep with the plant."""
+    """Stage-velocity and set-height publisher, one tick ahead of the plant."""
 
     def __init__(self, node: Node) -> None:
         self.node = node
@@ -38,36 +45,39 @@ class TrajectoryNode:
             '/height_setpoint': node.create_publisher(
                 PointStamped, '/height_setpoint', profile_for_topic('/height_setpoint')),
         }
-        self.answered: set[int] = set()
+        self.next_tick = 0
 
     def _on_state(self, msg: JointState) -> None:
-        t_ns = stamp_ns(msg.header.stamp)
-        if t_ns not in self.answered:
-            self._answer(t_ns)
-
-    def _answer(self, t_ns: int) -> None:
         sc = self.config.scenario
-        k = round(t_ns / (sc.control_period * 1e9))
-        velocity, height, _ = sc.command(k)
-        twist = TwistStamped()
-        twist.header.stamp = stamp(t_ns)
-        twist.header.frame_id = FRAME_ID
-        twist.twist.linear.y = float(velocity)
-        point = PointStamped()
-        point.header.stamp = stamp(t_ns)
-        point.header.frame_id = FRAME_ID
-        point.point.z = float(height)
-        # Set height first: the controller needs it to answer; the plant needs both.
-        self.pubs['/height_setpoint'].publish(point)
-        self.pubs['/stage_velocity'].publish(twist)
-        self.answered.add(t_ns)
+        k = round(stamp_ns(msg.header.stamp) / (sc.control_period * 1e9))
+        self._publish_through(k + LOOKAHEAD)
+
+    def _publish_through(self, k_last: int) -> None:
+        """Publish every tick not yet sent up to ``k_last`` (at most the last tick)."""
+        sc = self.config.scenario
+        for k in range(self.next_tick, min(k_last, sc.n_ticks) + 1):
+            velocity, height, _ = sc.command(k)
+            t_ns = sc.tick_time_ns(k)
+            twist = TwistStamped()
+            twist.header.stamp = stamp(t_ns)
+            twist.header.frame_id = FRAME_ID
+            twist.twist.linear.y = float(velocity)
+            point = PointStamped()
+            point.header.stamp = stamp(t_ns)
+            point.header.frame_id = FRAME_ID
+            point.point.z = float(height)
+            # Set height first: the controller needs it to answer; the plant needs both.
+            self.pubs['/height_setpoint'].publish(point)
+            self.pubs['/stage_velocity'].publish(twist)
+            self.next_tick = k + 1
 
     def run(self) -> int:
-        # Answers go out only once the plant (and a recorder) listen; the set height is
-        # transient-local, so a controller that subscribes later still gets it (and a
-        # controller that does not need it need not subscribe at all).
+        # Commands go out only once the plant (and a recorder) listen; they are
+        # transient-local, so a controller that subscribes later still gets them (and a
+        # controller that does not need the set height need not subscribe at all).
         wait_for_subscribers(self.node, self.pubs, {'/stage_velocity': 1},
                              self.config.workcell)
+        self._publish_through(LOOKAHEAD)
         self.node.create_subscription(JointState, '/tip_state', self._on_state,
                                       profile_for_topic('/tip_state'))
         while rclpy.ok():
