@@ -209,7 +209,7 @@ def interaction(x: np.ndarray, yc: float, p: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def separation_and_force(log: np.ndarray, yc0: float, vel: float, p: np.ndarray
                          ) -> np.ndarray:
     """

@@ -99,7 +99,9 @@ def _norm(v: np.ndarray, scale: np.ndarray) -> float:
     return math.sqrt(acc / v.shape[0])
 
 
-@njit(cache=True)
+# nogil: the plant node publishes the previous tick's stream topics from a second thread
+# while this runs (afm_ros/nodes/plant_node.py).
+@njit(cache=True, nogil=True)
 def integrate_period(t0: float, t1: float, x0: np.ndarray, h0: float, p: np.ndarray,
                      u: float, vel: float, yc0: float, rtol: float, atol: np.ndarray,
                      scale: np.ndarray, max_steps: int, log: np.ndarray):

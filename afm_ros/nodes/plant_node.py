@@ -4,11 +4,16 @@ plant_node: owns the plant state and integrates it one control period at a time.
 Lockstep (afm_ros/topics.py): publish the state stamped t_k, wait for /piezo_force and
 /stage_velocity stamped t_k, integrate [t_k, t_k+1], repeat. A watchdog ends the run with
 a clear error when an answer does not arrive within ``workcell.watchdog_timeout``.
+
+Only the tick (``/particle_state``, ``/tip_state``) is published from the lockstep loop;
+the stream topics of t_k go out from a worker thread (:mod:`afm_ros.nodes.background`)
+while the next period is integrated.
 """
 from __future__ import annotations
 
 import sys
 import time
+from typing import Callable
 
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
@@ -19,6 +24,7 @@ from sensor_msgs.msg import JointState, PointCloud2
 
 from afm_ros.model import dynamics
 from afm_ros.model.plant import IntegrationError, Plant, warm_up
+from afm_ros.nodes.background import BackgroundPublisher
 from afm_ros.nodes.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
@@ -38,6 +44,9 @@ from afm_ros.nodes.common import (
 )
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.topics import FRAME_ID
+
+#: The lockstep topics the loop itself publishes; the others are stream topics.
+TICK_TOPICS = ('/particle_state', '/tip_state')
 
 
 class PlantNode:
@@ -61,7 +70,10 @@ class PlantNode:
         node.create_subscription(TwistStamped, '/stage_velocity', self._on_velocity,
                                  profile_for_topic('/stage_velocity'))
         self.error: NodeExit | None = None
-        self.published = dict.fromkeys(self.pubs, 0)
+        self.published = dict.fromkeys(TICK_TOPICS, 0)
+        self.streams = BackgroundPublisher(
+            {name: pub for name, pub in self.pubs.items() if name not in TICK_TOPICS},
+            name='plant_streams')
 
     def _send(self, name: str, msg) -> None:
         self.pubs[name].publish(msg)
@@ -80,23 +92,38 @@ class PlantNode:
                                   f'non-finite value {value!r}; stopping the run')
         buf[t_ns] = float(value)
 
-    def _publish_state(self, t_ns: int, last_velocity: float, extremes: dict | None,
-                       log_t: np.ndarray | None = None, log_x: np.ndarray | None = None
-                       ) -> None:
+    def _publish_tick(self, t_ns: int, last_velocity: float, extremes: dict | None,
+                      log_t: np.ndarray | None = None, log_x: np.ndarray | None = None
+                      ) -> Callable[[], list[tuple[str, object]]]:
+        """
+        Publish the tick stamped ``t_ns``; return the job that builds its stream topics.
+
+        The job captures the values now (the plant replaces, never mutates, its state
+        arrays); :meth:`_submit` hands it to the worker when the next integration starts,
+        so that it does not compete for the GIL with the wait for the answers.
+        """
         p = self.plant
-        out = p.outputs()
         x = p.state
-        # The tick the peers answer first (/particle_state before /tip_state, which
-        # completes it): the stream topics below then go out while they compute.
+        # The peers answer the tick: /particle_state, then /tip_state, which completes it.
         self._send('/particle_state', particle_state_msg(t_ns, x, p.packed))
         self._send('/tip_state', tip_state_msg(t_ns, x, p.stage_position, last_velocity))
-        self._send('/clock', Clock(clock=stamp(t_ns)))
-        self._send('/particle_pose', self._pose(t_ns, x[dynamics.YP]))
-        # Sub-period detail: slips last nanoseconds, a period is a microsecond.
+        out = p.outputs()
         stride = self.config.workcell.substep_stride
+        return lambda: self._streams(t_ns, x, out, extremes, log_t, log_x, stride)
+
+    def _submit(self, job: Callable[[], list[tuple[str, object]]]) -> None:
+        try:
+            self.streams.submit(job)
+        except RuntimeError as exc:
+            raise NodeExit(EXIT_FAILURE, str(exc)) from None
+
+    def _streams(self, t_ns: int, x: np.ndarray, out: np.ndarray, extremes: dict | None,
+                 log_t: np.ndarray | None, log_x: np.ndarray | None, stride: int
+                 ) -> list[tuple[str, object]]:
+        """Build the stream messages of tick ``t_ns`` (runs in the worker thread)."""
+        # Sub-period detail: slips last nanoseconds, a period is a microsecond.
         rows = (np.column_stack([log_t[1::stride], log_x[1::stride]]) if log_t is not None
                 else np.empty((0, 1 + dynamics.N_STATES)))
-        self._send('/plant/substeps', substeps_msg(t_ns, rows))
         ext = extremes or {'separation_min': out[dynamics.O_H],
                            'separation_max': out[dynamics.O_H],
                            'particle_velocity_max': abs(x[dynamics.YP_DOT]),
@@ -104,7 +131,10 @@ class PlantNode:
         # Channel order = dynamics.OUTPUT_NAMES, then the period's extremes (topics.py).
         values = list(out) + [ext['separation_min'], ext['separation_max'],
                               ext['particle_velocity_max'], ext['normal_force_max']]
-        self._send('/interaction', joint_state('/interaction', t_ns, values))
+        return [('/clock', Clock(clock=stamp(t_ns))),
+                ('/particle_pose', self._pose(t_ns, x[dynamics.YP])),
+                ('/plant/substeps', substeps_msg(t_ns, rows)),
+                ('/interaction', joint_state('/interaction', t_ns, values))]
 
     def _pose(self, t_ns: int, y_p: float) -> PoseStamped:
         msg = PoseStamped()
@@ -135,6 +165,12 @@ class PlantNode:
             raise self.error
         return self.forces.pop(t_ns), self.velocities.pop(t_ns)
 
+    def _close_streams(self) -> None:
+        try:
+            self.streams.close(self.config.workcell.watchdog_timeout)
+        except (RuntimeError, TimeoutError) as exc:
+            raise NodeExit(EXIT_FAILURE, str(exc)) from None
+
     def _flush(self) -> None:
         """
         Wait until every reader acknowledged what was published, at the end of the run.
@@ -155,8 +191,31 @@ class PlantNode:
         wait_for_subscribers(self.node, self.pubs, {
             '/tip_state': 2}, self.config.workcell)
         log.info(f'plant ready: {sc.n_ticks} periods of {self.period:g} s')
+        try:
+            spent = self._lockstep()
+        except NodeExit:
+            # What was computed goes out before the error ends the node (watchdog, NaN).
+            try:
+                self.streams.close(self.config.workcell.watchdog_timeout)
+            except (RuntimeError, TimeoutError) as exc:
+                log.error(str(exc))
+            raise
+        loop = ', '.join(f'{k} {v:.3f} s' for k, v in spent.items())
+        self._close_streams()
+        log.info(f'lockstep loop done: {loop} (stream topics, in parallel: '
+                 f'{self.streams.busy:.3f} s)')
+        self._flush()
+        published = self.published | self.streams.published
+        counts = ' '.join(f'{name}={n}' for name, n in sorted(published.items()))
+        print(f'published {counts}', flush=True)
+        log.info('scenario complete')
+        return EXIT_OK
+
+    def _lockstep(self) -> dict[str, float]:
+        """Run every period; return the seconds spent waiting, integrating, publishing."""
+        sc = self.config.scenario
         last_velocity = 0.0
-        self._publish_state(0, last_velocity, None)
+        streams = self._publish_tick(0, last_velocity, None)
         spent = {'waiting': 0.0, 'physics': 0.0, 'publishing': 0.0}
         clock = time.perf_counter()
         for k in range(sc.n_ticks):
@@ -164,6 +223,7 @@ class PlantNode:
             force, velocity = self._wait_for_answers(t_ns)
             now = time.perf_counter()
             spent['waiting'] += now - clock
+            self._submit(streams)  # published while the kernel runs (it releases the GIL)
             try:
                 result = self.plant.advance(self.period, force, velocity)
             except IntegrationError as exc:
@@ -171,20 +231,15 @@ class PlantNode:
             last_velocity = velocity
             clock = time.perf_counter()
             spent['physics'] += clock - now
-            self._publish_state(sc.tick_time_ns(k + 1), last_velocity, result.extremes,
-                                result.log_t, result.log_x)
+            streams = self._publish_tick(sc.tick_time_ns(k + 1), last_velocity,
+                                         result.extremes, result.log_t, result.log_x)
             print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',
                   flush=True)
             now = time.perf_counter()
             spent['publishing'] += now - clock
             clock = now
-        loop = ', '.join(f'{k} {v:.3f} s' for k, v in spent.items())
-        log.info(f'lockstep loop done: {loop}')
-        self._flush()
-        counts = ' '.join(f'{name}={n}' for name, n in sorted(self.published.items()))
-        print(f'published {counts}', flush=True)
-        log.info('scenario complete')
-        return EXIT_OK
+        self._submit(streams)
+        return spent
 
 
 def main(args: list[str] | None = None) -> None:

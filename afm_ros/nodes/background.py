@@ -1,0 +1,80 @@
+"""
+Publish a node's off-critical-path topics from a worker thread, in order.
+
+The plant's stream topics (``/clock``, ``/particle_pose``, ``/interaction``,
+``/plant/substeps``) are not part of the lockstep handshake; building and publishing them
+took about a millisecond per tick on the plant's critical path. Handed to this worker,
+they go out while the plant integrates the next period (its kernel releases the GIL).
+The backlog is bounded, so a slow reader slows the plant instead of growing memory, and an
+error in the worker is raised again in the caller's thread.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from typing import Any, Callable, Iterable
+
+#: A job returns the (topic, message) pairs to publish, built in the worker thread.
+Job = Callable[[], Iterable[tuple[str, Any]]]
+
+
+class BackgroundPublisher:
+    """Run publish jobs on one worker thread, in submission order."""
+
+    def __init__(self, publishers: dict[str, Any], backlog: int = 8,
+                 name: str = 'background_publisher') -> None:
+        self._publishers = publishers
+        self._jobs: queue.Queue[Job | None] = queue.Queue(maxsize=backlog)
+        self._error: BaseException | None = None
+        #: Messages published per topic (read after :meth:`close`).
+        self.published = dict.fromkeys(publishers, 0)
+        #: Seconds the worker spent building and publishing.
+        self.busy = 0.0
+        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, job: Job) -> None:
+        """Queue ``job``; block while the backlog is full; raise the worker's error."""
+        while True:
+            self._raise_if_failed()
+            try:
+                self._jobs.put(job, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def close(self, timeout: float) -> None:
+        """Publish every queued job, stop the worker; raise its error or TimeoutError."""
+        deadline = time.monotonic() + timeout
+        while self._thread.is_alive():
+            try:
+                self._jobs.put(None, timeout=0.1)
+                break
+            except queue.Full:
+                if time.monotonic() > deadline:
+                    break
+        self._thread.join(max(0.0, deadline - time.monotonic()))
+        self._raise_if_failed()
+        if self._thread.is_alive():
+            raise TimeoutError(f'background publishing did not finish within {timeout} s')
+
+    def _raise_if_failed(self) -> None:
+        if self._error is not None:
+            raise RuntimeError(f'background publishing failed: {self._error!r}') \
+                from self._error
+
+    def _work(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            start = time.perf_counter()
+            try:
+                for topic, msg in job():
+                    self._publishers[topic].publish(msg)
+                    self.published[topic] += 1
+            except BaseException as exc:  # handed to the caller by submit/close
+                self._error = exc
+                return
+            self.busy += time.perf_counter() - start
