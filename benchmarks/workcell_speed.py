@@ -9,12 +9,15 @@ time is "plant ready" until "lockstep loop done", from the plant's own log times
 final wait for every reader's acknowledgement (bounded by a DDS heartbeat period) is shown
 on its own line.
 
-    .venv/bin/python benchmarks/workcell_speed.py [--push-us 400]
+    .venv/bin/python benchmarks/workcell_speed.py [--push-us 420] [--repeats 3]
+
+The machine's load moves single runs by +-0.3x, so it runs ``--repeats`` rounds and prints
+every run and the median ratio of each mode.
 """
 import argparse
-import os
 from pathlib import Path
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -46,11 +49,10 @@ def plant_times(log: Path) -> dict[str, float]:
     return times
 
 
-def run_workcell(raw: dict, tmp: str, domain: int, name: str, extra: list[str]) -> dict:
+def run_workcell(raw: dict, tmp: str, env: dict, name: str, extra: list[str]) -> dict:
     """Run the launcher once; return its timings from the plant's log and its own clock."""
     params = Path(tmp) / f'{name}.yaml'
     params.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     launcher = REPO / 'install' / 'afm_ros' / 'lib' / 'afm_ros' / 'workcell'
     cmd = [str(launcher)] if launcher.exists() else [sys.executable, '-m', 'afm_ros.launcher']
     start = time.time()
@@ -69,29 +71,51 @@ def run_workcell(raw: dict, tmp: str, domain: int, name: str, extra: list[str]) 
             'total': total, 'breakdown': loop.split('lockstep loop done: ')[1]}
 
 
+def workcell_environment(domain: int) -> dict[str, str]:
+    """Return the environment of ``source scripts/env.sh`` (no sourcing needed first)."""
+    out = subprocess.run(['bash', '-c', f'source "{REPO}/scripts/env.sh" && env -0'],
+                         capture_output=True, check=True)
+    env = dict(item.split('=', 1) for item in out.stdout.decode().split('\0') if '=' in item)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return env
+
+
+MODES = {'recording (main job)': [], 'not recording': ['--no-record']}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--push-us', type=float, default=420.0)
     parser.add_argument('--domain-id', type=int, default=97)
+    parser.add_argument('--repeats', type=int, default=3,
+                        help='rounds of (embedded, recording, not recording); the ratios '
+                        'are each run against the embedded run of its round (default 3)')
     opts = parser.parse_args()
     raw = scenario(opts.push_us)
     config = from_parameters(raw)
+    env = workcell_environment(opts.domain_id)
     run_embedded(config, n_ticks=2)  # warm numba's cache, as the nodes find it warm
-    embedded = run_embedded(config)
-    travel = embedded.state[-1][1] - min(s[1] for s in embedded.state)
+    ratios: dict[str, list[float]] = {label: [] for label in MODES}
+    print(f'{"round":6s}{"workcell":22s}{"embedded":>9s}{"run [s]":>9s}{"ratio":>8s}'
+          f'{"start-up":>10s}{"final ack":>11s}{"total":>8s}  plant node: waiting / physics / '
+          f'publishing', flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        runs = {'recording (main job)': run_workcell(raw, tmp, opts.domain_id, 'rec', []),
-                'not recording': run_workcell(raw, tmp, opts.domain_id, 'norec',
-                                              ['--no-record'])}
+        for i in range(opts.repeats):
+            embedded = run_embedded(config)
+            for label, extra in MODES.items():
+                r = run_workcell(raw, tmp, env, f'{label.split()[0]}{i}', extra)
+                ratio = r['run'] / embedded.wall_time
+                ratios[label].append(ratio)
+                print(f'{i + 1:<6d}{label:22s}{embedded.wall_time:9.3f}{r["run"]:9.3f}'
+                      f'{ratio:8.3f}{r["startup"]:10.3f}{r["flush"]:11.3f}{r["total"]:8.3f}  '
+                      f'{r["breakdown"]}', flush=True)
+    travel = embedded.state[-1][1] - min(s[1] for s in embedded.state)
     print(f'scenario: {config.scenario.n_ticks} periods, particle pushed {travel * 1e9:.2f} nm')
-    print(f'embedded: {embedded.wall_time:.3f} s')
-    print(f'{"workcell":22s}{"run [s]":>9s}{"ratio":>8s}{"start-up":>10s}{"final ack":>11s}'
-          f'{"total":>8s}  plant node: waiting / physics / publishing')
-    for label, r in runs.items():
-        print(f'{label:22s}{r["run"]:9.3f}{r["run"] / embedded.wall_time:8.3f}'
-              f'{r["startup"]:10.3f}{r["flush"]:11.3f}{r["total"]:8.3f}  {r["breakdown"]}')
-    print('ratio = workcell run (start-up and final acknowledgement excluded) / embedded; '
-          'target <= 1.5')
+    for label, values in ratios.items():
+        print(f'{label:22s} ratio median {statistics.median(values):.3f} '
+              f'(min {min(values):.3f}, max {max(values):.3f}, {len(values)} rounds)')
+    print('ratio = workcell run (start-up and final acknowledgement excluded) / embedded of '
+          'the same round; target <= 1.5')
 
 
 if __name__ == '__main__':
