@@ -39,6 +39,13 @@ from afm_ros.topics import QOS, TOPICS
 DEPTH = 1000
 FLUSH_PERIOD = 0.25
 DISCOVERY_PERIOD = 0.5
+#: Seconds the recorder sleeps after handling a wake-up, so the next one finds a batch.
+#: Each executor wake-up costs ~0.15 ms of CPU (the wait set is rebuilt); the workcell
+#: sends ~10 messages per tick, spread over it, and the recorder shares 2 cores with the
+#: lockstep. A batch of 5 ms is ~1 message per topic, far below the queues' DEPTH, and
+#: ``log_time`` is the middleware's receive time, which batching does not change (with
+#: ``use_sim_time`` it is the clock at the take: no batching then).
+BATCH_PERIOD = 0.005
 
 
 def message_class(msgtype: str) -> Any:
@@ -201,7 +208,11 @@ def main(args: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop:
+            before = node.received
             executor.spin_once(timeout_sec=0.1)
+            # Not under sim time, where log_time is the clock at the take.
+            if node.received != before and not node.get_clock().ros_time_is_active:
+                time.sleep(BATCH_PERIOD)
         _drain(executor, node)
         return 0
     except BagError as exc:
