@@ -15,6 +15,7 @@ The machine's load moves single runs by +-0.3x, so it runs ``--repeats`` rounds 
 every run and the median ratio of each mode.
 """
 import argparse
+import importlib
 from pathlib import Path
 import re
 import statistics
@@ -27,6 +28,9 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+# Imported before numpy: the embedded run gets the nodes' BLAS setting (one thread), so
+# both sides run the same numerics configuration.
+importlib.import_module('afm_ros.nodes')
 
 from afm_ros.config import from_parameters, read_parameters_file  # noqa: E402
 from afm_ros.embedded import run_embedded  # noqa: E402
