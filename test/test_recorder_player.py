@@ -166,6 +166,11 @@ def _complete_chunk_messages(path: Path) -> int:
     return count
 
 
+def key(msg):
+    """Return the header stamp of ``msg`` as (sec, nanosec)."""
+    return msg.header.stamp.sec, msg.header.stamp.nanosec
+
+
 def test_sigkill_then_recover_keeps_completed_chunks(tmp_path, monkeypatch):
     with ros_node(62, monkeypatch) as (node, _), \
             recorder(tmp_path, 62, '--chunk-size', '1024') as (proc, bag, _):
@@ -186,11 +191,15 @@ def test_sigkill_then_recover_keeps_completed_chunks(tmp_path, monkeypatch):
     report = recover(bag, tmp_path / 'rescued')
     assert mcap.read_bytes() == before
     assert report.messages == readable >= 60
-    got = [deserialize_message(m.data, JointState)
-           for m in reader.read_messages(tmp_path / 'rescued')]
-    everything = first + [make_message('/tip_state', i) for i in range(60, 70)]
-    for expected_msg, decoded in zip(everything[:len(got)], got, strict=True):
-        assert_same(expected_msg, decoded)
+    # By stamp, not in file order: a sample sent before the recorder's side of the match
+    # completed arrives later, from the writer's history (see the SIGINT test above).
+    got = {key(m): m for m in (deserialize_message(raw.data, JointState)
+                               for raw in reader.read_messages(tmp_path / 'rescued'))}
+    sent = {key(m): m for m in first + [make_message('/tip_state', i) for i in range(60, 70)]}
+    assert len(got) == report.messages
+    assert {key(m) for m in first} <= set(got)  # every flushed message survived the kill
+    for stamp_key, decoded in got.items():
+        assert_same(sent[stamp_key], decoded)
     assert reader.read_config_text(tmp_path / 'rescued') == CONFIG_TEXT
 
 
