@@ -212,7 +212,9 @@ def main(argv: list[str] | None = None) -> int:
                     '--output', str(bag), '--config', str(config_file),
                     '--compression', opts.compression] + topics + ros_args, env, log_dir,
                 lines, niceness=RECORDER_NICENESS)
-            _wait_line(procs['recorder_node'], lines, 'recorder ready', 60.0)
+        # The nodes start at once, the recorder's start-up overlapping theirs: none of
+        # them publishes before the recorder's subscriptions matched (``workcell.record``;
+        # nodes/common.wait_for_subscribers), and a recorder that exits early fails the run.
         started = time.monotonic()
         for node, cmd in _graph(opts, ros_args):
             procs[node] = Process(node, cmd, env, log_dir, lines)
@@ -312,21 +314,6 @@ def _compare_runs(original: Path, new: Path) -> int:
         return 1
     print(f're-simulation matches {original}: {len(a)} ticks, states identical')
     return 0
-
-
-def _wait_line(proc: Process, lines: queue.Queue, text: str, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f'{proc.name} exited with code {proc.poll()} before it was '
-                               f'ready; see {proc.log_path}')
-        try:
-            name, line = lines.get(timeout=0.1)
-        except queue.Empty:
-            continue
-        if name == proc.name and text in line:
-            return
-    raise RuntimeError(f'{proc.name} not ready within {timeout} s; see {proc.log_path}')
 
 
 def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
