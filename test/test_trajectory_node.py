@@ -1,0 +1,92 @@
+"""
+trajectory_node (a real process) publishes one tick ahead of the plant's state, no further.
+
+Ticks 0 and 1 go out once the plant listens; each ``/tip_state`` stamped t_k releases tick
+k+1; nothing is published past the scenario's last tick. Values: the scenario's commands.
+"""
+import subprocess
+import threading
+import time
+
+from geometry_msgs.msg import PointStamped, TwistStamped
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosutil import executable, REPO_ROOT, ros_test_env, running, wait_until
+from sensor_msgs.msg import JointState
+
+from afm_ros.config import load_config
+from afm_ros.nodes.common import stamp, stamp_ns
+from afm_ros.nodes.qos import profile_for_topic
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
+DOMAIN = 77
+SHIPPED = REPO_ROOT / 'config' / 'default.yaml'
+
+
+def test_publishes_one_tick_ahead_of_the_state_and_stops_at_the_last_tick(monkeypatch):
+    scenario = load_config(SHIPPED).scenario
+    n = scenario.n_ticks
+    env = ros_test_env(DOMAIN)
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    got: dict[str, dict[int, float]] = {'/stage_velocity': {}, '/height_setpoint': {}}
+    lock = threading.Lock()
+
+    def keep(topic, value):
+        def callback(msg):
+            with lock:
+                got[topic][stamp_ns(msg.header.stamp)] = value(msg)
+        return callback
+
+    def ticks(topic):
+        with lock:
+            return sorted(got[topic])
+
+    node = Node('plant_probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    try:
+        node.create_subscription(TwistStamped, '/stage_velocity',
+                                 keep('/stage_velocity', lambda m: m.twist.linear.y),
+                                 profile_for_topic('/stage_velocity'))
+        node.create_subscription(PointStamped, '/height_setpoint',
+                                 keep('/height_setpoint', lambda m: m.point.z),
+                                 profile_for_topic('/height_setpoint'))
+        tip = node.create_publisher(JointState, '/tip_state', profile_for_topic('/tip_state'))
+        spinner.start()
+
+        def send_state(k):
+            msg = JointState()
+            msg.header.stamp = stamp(scenario.tick_time_ns(k))
+            tip.publish(msg)
+
+        t = [scenario.tick_time_ns(k) for k in range(n + 2)]
+        with running([str(executable('trajectory_node')), '--ros-args', '--params-file',
+                      str(SHIPPED)], env, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL):
+            wait_until(lambda: len(ticks('/stage_velocity')) >= 2, 60, what='ticks 0 and 1')
+            wait_until(lambda: tip.get_subscription_count() >= 1, 30, what='its /tip_state')
+            time.sleep(0.5)
+            assert ticks('/stage_velocity') == t[:2]  # no state yet: one tick ahead only
+            send_state(0)
+            time.sleep(0.5)
+            assert ticks('/stage_velocity') == t[:2]  # tick 1 was already out
+            for k in range(1, n + 1):
+                send_state(k)
+                wait_until(lambda k=k: len(ticks('/stage_velocity')) >= min(k + 2, n + 1),
+                           30, what=f'tick {k + 1}')
+            time.sleep(0.5)
+        assert ticks('/stage_velocity') == t[:n + 1]  # nothing past the last tick
+        assert ticks('/height_setpoint') == t[:n + 1]
+        for k in range(n + 1):
+            velocity, height, _ = scenario.command(k)
+            assert got['/stage_velocity'][t[k]] == velocity
+            assert got['/height_setpoint'][t[k]] == height
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
