@@ -47,6 +47,11 @@ from afm_ros.topics import FRAME_ID
 
 #: The lockstep topics the loop itself publishes; the others are stream topics.
 TICK_TOPICS = ('/particle_state', '/tip_state')
+#: Seconds a thread may hold the GIL while another waits for it (CPython's default 5 ms).
+#: The lockstep thread needs the GIL between kernel calls; with the default it could wait
+#: for the stream worker's slice. Measured over 4 paired 440-tick runs: physics 1.79 vs
+#: 2.22, 1.75 vs 1.94, 1.67 vs 1.83, 1.52 vs 1.58 s (this value vs the default).
+GIL_SWITCH_INTERVAL = 1e-4
 
 
 class PlantNode:
@@ -187,6 +192,7 @@ class PlantNode:
     def run(self) -> int:
         sc = self.config.scenario
         log = self.node.get_logger()
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         warm_up(self.config.plant)
         wait_for_subscribers(self.node, self.pubs, {
             '/tip_state': 2}, self.config.workcell)
