@@ -145,6 +145,9 @@ def test_killed_controller_gives_clear_error_and_intact_bag(tmp_path):
     ticks = list(read_messages(bag, ['/tip_state']))
     done = text.count('progress ')
     assert len(ticks) == done + 1  # t_0 and every completed period: nothing lost
+    # The stream topics of every published tick too (the plant's worker sent them).
+    for topic in ('/interaction', '/particle_pose', '/plant/substeps', '/clock'):
+        assert len(list(read_messages(bag, [topic]))) == len(ticks), topic
 
 
 def test_resimulate_from_bag_matches(default_runs, tmp_path):

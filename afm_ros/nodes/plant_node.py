@@ -52,6 +52,9 @@ TICK_TOPICS = ('/particle_state', '/tip_state')
 #: for the stream worker's slice. Measured over 4 paired 440-tick runs: physics 1.79 vs
 #: 2.22, 1.75 vs 1.94, 1.67 vs 1.83, 1.52 vs 1.58 s (this value vs the default).
 GIL_SWITCH_INTERVAL = 1e-4
+#: Seconds of waiting for the answers after which the newest tick's stream topics are
+#: released anyway (a round trip takes about a millisecond).
+STREAM_HOLD = 0.01
 
 
 class PlantNode:
@@ -79,6 +82,8 @@ class PlantNode:
         self.streams = BackgroundPublisher(
             {name: pub for name, pub in self.pubs.items() if name not in TICK_TOPICS},
             name='plant_streams')
+        #: The stream-topic job of the newest tick, until released to the worker.
+        self._held: Callable[[], list[tuple[str, object]]] | None = None
 
     def _send(self, name: str, msg) -> None:
         self.pubs[name].publish(msg)
@@ -99,13 +104,14 @@ class PlantNode:
 
     def _publish_tick(self, t_ns: int, last_velocity: float, extremes: dict | None,
                       log_t: np.ndarray | None = None, log_x: np.ndarray | None = None
-                      ) -> Callable[[], list[tuple[str, object]]]:
+                      ) -> None:
         """
-        Publish the tick stamped ``t_ns``; return the job that builds its stream topics.
+        Publish the tick stamped ``t_ns``; hold the job that builds its stream topics.
 
         The job captures the values now (the plant replaces, never mutates, its state
-        arrays); :meth:`_submit` hands it to the worker when the next integration starts,
-        so that it does not compete for the GIL with the wait for the answers.
+        arrays). :meth:`_release_streams` hands it to the worker when the next integration
+        starts, so that it does not compete for the GIL with the wait for the answers, or
+        once that wait is long (a slow peer, the watchdog): nothing computed is held back.
         """
         p = self.plant
         x = p.state
@@ -114,9 +120,12 @@ class PlantNode:
         self._send('/tip_state', tip_state_msg(t_ns, x, p.stage_position, last_velocity))
         out = p.outputs()
         stride = self.config.workcell.substep_stride
-        return lambda: self._streams(t_ns, x, out, extremes, log_t, log_x, stride)
+        self._held = lambda: self._streams(t_ns, x, out, extremes, log_t, log_x, stride)
 
-    def _submit(self, job: Callable[[], list[tuple[str, object]]]) -> None:
+    def _release_streams(self) -> None:
+        if self._held is None:
+            return
+        job, self._held = self._held, None
         try:
             self.streams.submit(job)
         except RuntimeError as exc:
@@ -154,8 +163,11 @@ class PlantNode:
         # The first answers may wait for peers still starting (discovery under load).
         wc = self.config.workcell
         timeout = wc.startup_timeout if t_ns == 0 else wc.watchdog_timeout
-        deadline = time.monotonic() + timeout
+        start = time.monotonic()
+        deadline = start + timeout
         while t_ns not in self.forces or t_ns not in self.velocities:
+            if self._held is not None and time.monotonic() - start > STREAM_HOLD:
+                self._release_streams()
             if self.error is not None:
                 raise self.error
             if time.monotonic() > deadline:
@@ -202,8 +214,9 @@ class PlantNode:
         except NodeExit:
             # What was computed goes out before the error ends the node (watchdog, NaN).
             try:
+                self._release_streams()
                 self.streams.close(self.config.workcell.watchdog_timeout)
-            except (RuntimeError, TimeoutError) as exc:
+            except (NodeExit, RuntimeError, TimeoutError) as exc:
                 log.error(str(exc))
             raise
         loop = ', '.join(f'{k} {v:.3f} s' for k, v in spent.items())
@@ -221,7 +234,7 @@ class PlantNode:
         """Run every period; return the seconds spent waiting, integrating, publishing."""
         sc = self.config.scenario
         last_velocity = 0.0
-        streams = self._publish_tick(0, last_velocity, None)
+        self._publish_tick(0, last_velocity, None)
         spent = {'waiting': 0.0, 'physics': 0.0, 'publishing': 0.0}
         clock = time.perf_counter()
         for k in range(sc.n_ticks):
@@ -229,7 +242,7 @@ class PlantNode:
             force, velocity = self._wait_for_answers(t_ns)
             now = time.perf_counter()
             spent['waiting'] += now - clock
-            self._submit(streams)  # published while the kernel runs (it releases the GIL)
+            self._release_streams()  # published while the kernel runs (it releases the GIL)
             try:
                 result = self.plant.advance(self.period, force, velocity)
             except IntegrationError as exc:
@@ -237,14 +250,14 @@ class PlantNode:
             last_velocity = velocity
             clock = time.perf_counter()
             spent['physics'] += clock - now
-            streams = self._publish_tick(sc.tick_time_ns(k + 1), last_velocity,
-                                         result.extremes, result.log_t, result.log_x)
+            self._publish_tick(sc.tick_time_ns(k + 1), last_velocity, result.extremes,
+                               result.log_t, result.log_x)
             print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',
                   flush=True)
             now = time.perf_counter()
             spent['publishing'] += now - clock
             clock = now
-        self._submit(streams)
+        self._release_streams()
         return spent
 
 
