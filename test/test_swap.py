@@ -38,7 +38,7 @@ def _run_graph(tmp_path: Path, domain: int, controller_cmd: list[str], delay: fl
 def test_controller_executable_joins_a_waiting_plant(tmp_path):
     text = _run_graph(tmp_path, 71, [str(executable('lqr_controller'))] + PARAMS, 3.0)
     assert 'scenario complete' in text
-    assert text.count('progress ') == 60
+    assert 'completed 60 of 60 periods' in text
 
 
 def test_external_controller_from_the_contract_alone(tmp_path):
@@ -46,7 +46,7 @@ def test_external_controller_from_the_contract_alone(tmp_path):
     assert 'afm_ros' not in script.read_text().split('"""')[2]  # no afm_ros import
     text = _run_graph(tmp_path, 72, [sys.executable, str(script)], 1.0)
     assert 'scenario complete' in text
-    assert text.count('progress ') == 60
+    assert 'completed 60 of 60 periods' in text
 
 
 def test_nan_command_stops_the_plant_with_a_clear_error(tmp_path):

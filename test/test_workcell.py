@@ -1,5 +1,6 @@
 """The workcell end to end: real nodes in real processes, lockstep, launcher, watchdog."""
 from pathlib import Path
+import re
 import subprocess
 import time
 
@@ -129,7 +130,7 @@ def test_killed_controller_gives_clear_error_and_intact_bag(tmp_path):
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             logs['plant'].seek(0)
-            if logs['plant'].read().count('progress ') >= 5:
+            if 'progress ' in logs['plant'].read():  # the first period is done
                 break
             time.sleep(0.05)
         else:
@@ -143,7 +144,8 @@ def test_killed_controller_gives_clear_error_and_intact_bag(tmp_path):
         recorder.send_signal(subprocess.signal.SIGINT)
         recorder.wait(timeout=30)
     ticks = list(read_messages(bag, ['/tip_state']))
-    done = text.count('progress ')
+    done = int(re.search(r'completed (\d+) of 60 periods', text).group(1))
+    assert 0 < done < 60, text
     assert len(ticks) == done + 1  # t_0 and every completed period: nothing lost
     # The stream topics of every published tick too (the plant's worker sent them).
     for topic in ('/interaction', '/particle_pose', '/plant/substeps', '/clock'):

@@ -11,6 +11,7 @@ while the next period is integrated.
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Callable
@@ -55,6 +56,9 @@ GIL_SWITCH_INTERVAL = 1e-4
 #: Seconds of waiting for the answers after which the newest tick's stream topics are
 #: released anyway (a round trip takes about a millisecond).
 STREAM_HOLD = 0.01
+#: Wall seconds between ``progress`` lines on stdout (the launcher shows them; a line per
+#: tick cost 0.1 ms of the lockstep thread's time, and as many log lines as ticks).
+PROGRESS_INTERVAL = 0.1
 
 
 class PlantNode:
@@ -84,6 +88,8 @@ class PlantNode:
             name='plant_streams')
         #: The stream-topic job of the newest tick, until released to the worker.
         self._held: Callable[[], list[tuple[str, object]]] | None = None
+        #: Periods integrated and published so far.
+        self.completed = 0
 
     def _send(self, name: str, msg) -> None:
         self.pubs[name].publish(msg)
@@ -218,7 +224,9 @@ class PlantNode:
                 self.streams.close(self.config.workcell.watchdog_timeout)
             except (NodeExit, RuntimeError, TimeoutError) as exc:
                 log.error(str(exc))
+            print(f'completed {self.completed} of {sc.n_ticks} periods', flush=True)
             raise
+        print(f'completed {self.completed} of {sc.n_ticks} periods', flush=True)
         loop = ', '.join(f'{k} {v:.3f} s' for k, v in spent.items())
         self._close_streams()
         log.info(f'lockstep loop done: {loop} (stream topics, in parallel: '
@@ -237,6 +245,7 @@ class PlantNode:
         self._publish_tick(0, last_velocity, None)
         spent = {'waiting': 0.0, 'physics': 0.0, 'publishing': 0.0}
         clock = time.perf_counter()
+        shown = -math.inf  # the first period is shown, then one line per PROGRESS_INTERVAL
         for k in range(sc.n_ticks):
             t_ns = sc.tick_time_ns(k)
             force, velocity = self._wait_for_answers(t_ns)
@@ -252,8 +261,11 @@ class PlantNode:
             spent['physics'] += clock - now
             self._publish_tick(sc.tick_time_ns(k + 1), last_velocity, result.extremes,
                                result.log_t, result.log_x)
-            print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',
-                  flush=True)
+            self.completed = k + 1
+            if k + 1 == sc.n_ticks or clock - shown >= PROGRESS_INTERVAL:
+                print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',
+                      flush=True)
+                shown = clock
             now = time.perf_counter()
             spent['publishing'] += now - clock
             clock = now
