@@ -36,6 +36,8 @@ REPLAY_GRACE = 1.0
 #: The recorder only has to keep up on average (deep, transient-local queues), so it runs
 #: at a lower priority than the lockstep chain it would otherwise slow down (2 cores).
 RECORDER_NICENESS = 5
+#: The Fast DDS profile next to the shipped parameters file.
+FASTDDS_PROFILE = 'fastdds.xml'
 STOP_TIMEOUT = 10.0
 
 
@@ -64,6 +66,13 @@ def run_environment(domain_id: int | None) -> dict[str, str]:
     env['PYTHONPATH'] = os.pathsep.join(
         [source_root] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
     env['PYTHONUNBUFFERED'] = '1'
+    # Fast DDS settings ROS QoS cannot express (config/fastdds.xml); the user's file wins.
+    try:
+        profile = default_config_path().parent / FASTDDS_PROFILE
+    except FileNotFoundError:
+        profile = None
+    if profile is not None and profile.is_file():
+        env.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(profile))
     return env
 
 
@@ -80,6 +89,7 @@ class Process:
                                      start_new_session=True, text=True, bufsize=1,
                                      preexec_fn=(lambda: os.nice(niceness)) if niceness
                                      else None)
+        self._interrupted = False
         self._thread = threading.Thread(target=self._pump, args=(lines,), daemon=True)
         self._thread.start()
 
@@ -93,11 +103,20 @@ class Process:
     def poll(self) -> int | None:
         return self.proc.poll()
 
+    def interrupt(self) -> None:
+        """Send SIGINT to the group once (if it still runs); :meth:`stop` waits for it."""
+        if self.proc.poll() is None and not self._interrupted:
+            self._interrupted = True
+            try:
+                os.killpg(self.proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+
     def stop(self, timeout: float = STOP_TIMEOUT) -> int:
         """SIGINT the group, then SIGKILL after ``timeout``; return the exit code."""
         if self.proc.poll() is None:
             try:
-                os.killpg(self.proc.pid, signal.SIGINT)
+                self.interrupt()
                 self.proc.wait(timeout)
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
@@ -231,8 +250,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f'error: {exc}', file=sys.stderr)
         code = 1
     finally:
-        for node in ['player_node'] + list(NODES) + ['recorder_node']:
-            if node in procs:
+        # The nodes stop together (SIGINT to all, then each is waited for); the recorder
+        # after them, so that it gets what they sent until they stopped.
+        peers = [n for n in ['player_node'] + list(NODES) if n in procs]
+        for group in (peers, ['recorder_node'] if 'recorder_node' in procs else []):
+            for node in group:
+                procs[node].interrupt()
+            for node in group:
                 rc = procs[node].stop()
                 if rc not in (0, None, -signal.SIGINT) and node not in failed and \
                         not interrupted:

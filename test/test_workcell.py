@@ -177,3 +177,21 @@ def test_missing_params_file_is_a_clear_error(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith('error: parameters file not found:')
     assert 'Traceback' not in proc.stderr
+
+
+def test_launcher_gives_nodes_the_fast_dds_profile_unless_the_user_set_one(monkeypatch):
+    import xml.etree.ElementTree as ET
+
+    from afm_ros.launcher import run_environment
+    shipped = REPO_ROOT / 'config' / 'fastdds.xml'
+    monkeypatch.delenv('FASTDDS_DEFAULT_PROFILES_FILE', raising=False)
+    assert Path(run_environment(None)['FASTDDS_DEFAULT_PROFILES_FILE']) == shipped
+    monkeypatch.setenv('FASTDDS_DEFAULT_PROFILES_FILE', '/elsewhere/mine.xml')
+    assert run_environment(None)['FASTDDS_DEFAULT_PROFILES_FILE'] == '/elsewhere/mine.xml'
+    # The profile Fast DDS reads: a default writer profile with a 100 ms heartbeat.
+    ns = {'dds': 'http://www.eprosima.com'}
+    writer = ET.parse(shipped).getroot().find('dds:profiles/dds:data_writer', ns)
+    assert writer.get('is_default_profile') == 'true'
+    period = writer.find('dds:times/dds:heartbeat_period', ns)
+    assert (period.find('dds:sec', ns).text, period.find('dds:nanosec', ns).text) == \
+        ('0', '100000000')

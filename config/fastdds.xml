@@ -1,0 +1,26 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!--
+  Fast DDS profile the afm_ros launcher gives its nodes (FASTDDS_DEFAULT_PROFILES_FILE,
+  unless the environment already names one). Only what ROS 2 QoS cannot express:
+
+  - heartbeat_period: a reliable writer learns that its readers have a sample from the
+    acknowledgement that follows a heartbeat. The plant waits, once at the end of a run,
+    until the recorder acknowledged everything (a bag with every message); with Fast DDS's
+    default of 3 s that wait took up to 3 s, with 100 ms it takes about 0.1 s
+    (benchmarks/README.md). Lost samples are also repaired sooner.
+
+  Other RMW implementations ignore this file. Use it with `ros2 run` too:
+    export FASTDDS_DEFAULT_PROFILES_FILE=$(ros2 pkg prefix afm_ros)/share/afm_ros/config/fastdds.xml
+-->
+<dds xmlns="http://www.eprosima.com">
+  <profiles>
+    <data_writer profile_name="afm_ros_writer" is_default_profile="true">
+      <times>
+        <heartbeat_period>
+          <sec>0</sec>
+          <nanosec>100000000</nanosec>
+        </heartbeat_period>
+      </times>
+    </data_writer>
+  </profiles>
+</dds>
