@@ -6,8 +6,11 @@
   - heartbeat_period: a reliable writer learns that its readers have a sample from the
     acknowledgement that follows a heartbeat. The plant waits, once at the end of a run,
     until the recorder acknowledged everything (a bag with every message); with Fast DDS's
-    default of 3 s that wait took up to 3 s, with 100 ms it takes about 0.1 s
-    (benchmarks/README.md). Lost samples are also repaired sooner.
+    default of 3 s that wait took up to 3 s, with 0.5 s it takes at most about 0.5 s. A
+    heartbeat goes to every reader of every writer that has unacknowledged samples, so
+    shorter periods cost the run itself: 100 ms made the 440-tick benchmark's run 0.08 s
+    slower on average over 5 paired runs (benchmarks/README.md). Lost samples are also
+    repaired sooner.
 
   Other RMW implementations ignore this file. Use it with `ros2 run` too:
     export FASTDDS_DEFAULT_PROFILES_FILE=$(ros2 pkg prefix afm_ros)/share/afm_ros/config/fastdds.xml
@@ -18,7 +21,7 @@
       <times>
         <heartbeat_period>
           <sec>0</sec>
-          <nanosec>100000000</nanosec>
+          <nanosec>500000000</nanosec>
         </heartbeat_period>
       </times>
     </data_writer>

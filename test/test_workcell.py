@@ -188,10 +188,10 @@ def test_launcher_gives_nodes_the_fast_dds_profile_unless_the_user_set_one(monke
     assert Path(run_environment(None)['FASTDDS_DEFAULT_PROFILES_FILE']) == shipped
     monkeypatch.setenv('FASTDDS_DEFAULT_PROFILES_FILE', '/elsewhere/mine.xml')
     assert run_environment(None)['FASTDDS_DEFAULT_PROFILES_FILE'] == '/elsewhere/mine.xml'
-    # The profile Fast DDS reads: a default writer profile with a 100 ms heartbeat.
+    # The profile Fast DDS reads: a default writer profile with a 0.5 s heartbeat.
     ns = {'dds': 'http://www.eprosima.com'}
     writer = ET.parse(shipped).getroot().find('dds:profiles/dds:data_writer', ns)
     assert writer.get('is_default_profile') == 'true'
     period = writer.find('dds:times/dds:heartbeat_period', ns)
     assert (period.find('dds:sec', ns).text, period.find('dds:nanosec', ns).text) == \
-        ('0', '100000000')
+        ('0', '500000000')
