@@ -11,8 +11,9 @@ on its own line.
 
     .venv/bin/python benchmarks/workcell_speed.py [--push-us 420] [--repeats 3]
 
-The machine's load moves single runs by +-0.3x, so it runs ``--repeats`` rounds and prints
-every run and the median ratio of each mode.
+The machine's load moves single runs by +-0.3x, so it runs ``--repeats`` rounds, each
+workcell run between two embedded runs (its baseline is their mean), and prints every run
+and the median ratio of each mode.
 """
 import argparse
 import importlib
@@ -92,8 +93,8 @@ def main() -> None:
     parser.add_argument('--push-us', type=float, default=420.0)
     parser.add_argument('--domain-id', type=int, default=97)
     parser.add_argument('--repeats', type=int, default=3,
-                        help='rounds of (embedded, recording, not recording); the ratios '
-                        'are each run against the embedded run of its round (default 3)')
+                        help='rounds of (recording, not recording), each workcell run '
+                        'between two embedded runs (default 3)')
     opts = parser.parse_args()
     raw = scenario(opts.push_us)
     config = from_parameters(raw)
@@ -103,14 +104,19 @@ def main() -> None:
     print(f'{"round":6s}{"workcell":22s}{"embedded":>9s}{"run [s]":>9s}{"ratio":>8s}'
           f'{"start-up":>10s}{"final ack":>11s}{"total":>8s}  plant node: waiting / physics / '
           f'publishing', flush=True)
+    embedded = run_embedded(config)
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(opts.repeats):
-            embedded = run_embedded(config)
             for label, extra in MODES.items():
                 r = run_workcell(raw, tmp, env, f'{label.split()[0]}{i}', extra)
-                ratio = r['run'] / embedded.wall_time
+                after = run_embedded(config)
+                # The machine's load drifts: the baseline is the embedded runs just before
+                # and just after this workcell run.
+                baseline = (embedded.wall_time + after.wall_time) / 2
+                embedded = after
+                ratio = r['run'] / baseline
                 ratios[label].append(ratio)
-                print(f'{i + 1:<6d}{label:22s}{embedded.wall_time:9.3f}{r["run"]:9.3f}'
+                print(f'{i + 1:<6d}{label:22s}{baseline:9.3f}{r["run"]:9.3f}'
                       f'{ratio:8.3f}{r["startup"]:10.3f}{r["flush"]:11.3f}{r["total"]:8.3f}  '
                       f'{r["breakdown"]}', flush=True)
     travel = embedded.state[-1][1] - min(s[1] for s in embedded.state)
@@ -118,8 +124,8 @@ def main() -> None:
     for label, values in ratios.items():
         print(f'{label:22s} ratio median {statistics.median(values):.3f} '
               f'(min {min(values):.3f}, max {max(values):.3f}, {len(values)} rounds)')
-    print('ratio = workcell run (start-up and final acknowledgement excluded) / embedded of '
-          'the same round; target <= 1.5')
+    print('ratio = workcell run (start-up and final acknowledgement excluded) / mean of the '
+          'embedded runs before and after it; target <= 1.5')
 
 
 if __name__ == '__main__':

@@ -242,8 +242,15 @@ def run_node(name: str, body: Callable[[Node], int], args: list[str] | None = No
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_OK  # SIGINT from the launcher or Ctrl-C: a clean stop
     finally:
+        # Executor, node, then the context: a participant left to the interpreter's exit
+        # was not destroyed in the nodes that load numba, and its Fast DDS segment stayed
+        # in /dev/shm (0.5 MB per node and run; test_node_cleanup.py).
         if node is not None:
+            executor = _EXECUTORS.pop(id(node), None)
+            if executor is not None:
+                executor.shutdown()
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        rclpy.get_default_context().destroy()
     return code

@@ -1,0 +1,56 @@
+"""
+Nodes leave no Fast DDS shared-memory segments behind when they stop.
+
+A participant that is not destroyed before the process exits leaves its segment in
+/dev/shm (0.5 MB each); every run leaked three until run_node destroyed the executor and
+the context explicitly. Checked for a node that ends by itself (the plant's start-up
+watchdog) and for one stopped with SIGINT (as the launcher stops them).
+"""
+from pathlib import Path
+import re
+import subprocess
+import time
+
+import pytest
+from rosutil import executable, REPO_ROOT, ros_test_env, running
+import yaml
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+SHM = Path('/dev/shm')
+SEGMENT = re.compile(r'^fastdds_[0-9a-f]{16}$')
+
+
+def _segments() -> set[str]:
+    return {p.name for p in SHM.iterdir() if SEGMENT.match(p.name)}
+
+
+@pytest.fixture
+def params(tmp_path):
+    raw = yaml.safe_load((REPO_ROOT / 'config' / 'default.yaml').read_text())
+    raw['/**']['ros__parameters']['workcell']['startup_timeout'] = 1.0
+    path = tmp_path / 'params.yaml'
+    path.write_text(yaml.safe_dump(raw))
+    return ['--ros-args', '--params-file', str(path)]
+
+
+@pytest.mark.skipif(not SHM.is_dir(), reason='no /dev/shm: Fast DDS uses no shared memory')
+def test_a_node_that_exits_by_itself_removes_its_segment(params):
+    before = _segments()
+    proc = subprocess.run([str(executable('plant_node'))] + params, env=ros_test_env(78),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 3, proc.stderr  # nobody answered: the start-up watchdog
+    assert _segments() - before == set()
+
+
+@pytest.mark.skipif(not SHM.is_dir(), reason='no /dev/shm: Fast DDS uses no shared memory')
+def test_a_node_stopped_with_sigint_removes_its_segment(params):
+    before = _segments()
+    with running([str(executable('controller_node'))] + params, env=ros_test_env(79),
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) as proc:
+        deadline = time.monotonic() + 60
+        while _segments() == before:  # its participant exists
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.05)
+        time.sleep(1.0)
+    assert proc.returncode == 0
+    assert _segments() - before == set()
