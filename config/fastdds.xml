@@ -12,11 +12,29 @@
     slower on average over 5 paired runs (benchmarks/README.md). Lost samples are also
     repaired sooner.
 
+  - leaseAnnouncement: the period of a participant's announcements to the participants it
+    knows (default 3 s). When the nodes start together, a participant sometimes misses
+    another's first announcements and matched it only at the next one: the workcell's
+    start-up took ~5 s instead of ~2 s in 4 of 12 runs; with 0.5 s, in none of 36 (the
+    slowest 2.9 s).
+
   Other RMW implementations ignore this file. Use it with `ros2 run` too:
     export FASTDDS_DEFAULT_PROFILES_FILE=$(ros2 pkg prefix afm_ros)/share/afm_ros/config/fastdds.xml
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
+    <participant profile_name="afm_ros_participant" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>500000000</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
     <data_writer profile_name="afm_ros_writer" is_default_profile="true">
       <times>
         <heartbeat_period>

@@ -195,3 +195,10 @@ def test_launcher_gives_nodes_the_fast_dds_profile_unless_the_user_set_one(monke
     period = writer.find('dds:times/dds:heartbeat_period', ns)
     assert (period.find('dds:sec', ns).text, period.find('dds:nanosec', ns).text) == \
         ('0', '500000000')
+    # ... and a default participant profile announcing itself every 0.5 s.
+    participant = ET.parse(shipped).getroot().find('dds:profiles/dds:participant', ns)
+    assert participant.get('is_default_profile') == 'true'
+    lease = participant.find('dds:rtps/dds:builtin/dds:discovery_config/'
+                             'dds:leaseAnnouncement', ns)
+    assert (lease.find('dds:sec', ns).text, lease.find('dds:nanosec', ns).text) == \
+        ('0', '500000000')
