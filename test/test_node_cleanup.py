@@ -54,3 +54,25 @@ def test_a_node_stopped_with_sigint_removes_its_segment(params):
         time.sleep(1.0)
     assert proc.returncode == 0
     assert _segments() - before == set()
+
+
+def _interrupted_in_a_kernel(node):
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as exc:
+        # What numba raises when the interrupt lands as a kernel returns (seen in the plant).
+        raise SystemError('CPUDispatcher(...) returned a result with an exception set') \
+            from exc
+
+
+def _broken(node):
+    raise SystemError('a genuine interpreter error')
+
+
+def test_sigint_inside_a_compiled_kernel_is_a_clean_stop_other_errors_are_not(monkeypatch):
+    from afm_ros.nodes.common import EXIT_OK, run_node
+    monkeypatch.setenv('ROS_DOMAIN_ID', '80')
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    assert run_node('interrupted_probe', _interrupted_in_a_kernel, []) == EXIT_OK
+    with pytest.raises(SystemError, match='genuine'):
+        run_node('broken_probe', _broken, [])

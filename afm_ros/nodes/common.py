@@ -241,6 +241,12 @@ def run_node(name: str, body: Callable[[Node], int], args: list[str] | None = No
             print(f'error: {exc}', file=sys.stderr)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_OK  # SIGINT from the launcher or Ctrl-C: a clean stop
+    except SystemError as exc:
+        # A SIGINT that lands while a compiled (numba) kernel hands back its result
+        # surfaces as a SystemError caused by the KeyboardInterrupt: the same clean stop.
+        if not isinstance(exc.__cause__, KeyboardInterrupt):
+            raise
+        code = EXIT_OK
     finally:
         # Executor, node, then the context: a participant left to the interpreter's exit
         # was not destroyed in the nodes that load numba, and its Fast DDS segment stayed
