@@ -6,8 +6,10 @@ A participant that is not destroyed before the process exits leaves its segment 
 the context explicitly. Checked for a node that ends by itself (the plant's start-up
 watchdog) and for one stopped with SIGINT (as the launcher stops them).
 """
+import os
 from pathlib import Path
 import re
+import signal
 import subprocess
 import time
 
@@ -56,23 +58,25 @@ def test_a_node_stopped_with_sigint_removes_its_segment(params):
     assert _segments() - before == set()
 
 
-def _interrupted_in_a_kernel(node):
-    try:
-        raise KeyboardInterrupt
-    except KeyboardInterrupt as exc:
-        # What numba raises when the interrupt lands as a kernel returns (seen in the plant).
-        raise SystemError('CPUDispatcher(...) returned a result with an exception set') \
-            from exc
-
-
-def _broken(node):
-    raise SystemError('a genuine interpreter error')
-
-
-def test_sigint_inside_a_compiled_kernel_is_a_clean_stop_other_errors_are_not(monkeypatch):
-    from afm_ros.nodes.common import EXIT_OK, run_node
+def test_a_signal_stops_a_node_at_its_next_spin(monkeypatch):
+    """SIGINT is only recorded; the node's next spin_once raises StopRequested: exit 0."""
+    from afm_ros.nodes.common import EXIT_OK, run_node, spin_once
     monkeypatch.setenv('ROS_DOMAIN_ID', '80')
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    assert run_node('interrupted_probe', _interrupted_in_a_kernel, []) == EXIT_OK
-    with pytest.raises(SystemError, match='genuine'):
-        run_node('broken_probe', _broken, [])
+    seen = []
+
+    def body(node):
+        os.kill(os.getpid(), signal.SIGINT)
+        seen.append('after the signal')  # not interrupted here
+        for _ in range(100):
+            spin_once(node, timeout_sec=0.01)
+        seen.append('spun 100 times')
+        return 5
+
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        assert run_node('stop_probe', body, []) == EXIT_OK
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    assert seen == ['after the signal']

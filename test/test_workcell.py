@@ -106,7 +106,9 @@ def test_installed_node_rejects_a_misspelled_parameter(tmp_path):
         assert 'workcell.watchdog_timout' in proc.stderr, (node, proc.stderr)
 
 
-def test_killed_controller_gives_clear_error_and_intact_bag(tmp_path):
+@pytest.mark.parametrize('how, domain', [('kill_controller', 86), ('sigint_plant', 89)])
+def test_run_stopped_midway_gives_clear_end_and_intact_bag(tmp_path, how, domain):
+    """A killed controller (watchdog, exit 3) or a Ctrl-C to the plant (exit 0)."""
     from afm_ros.bag.reader import read_messages
     raw = read_parameters_file(REPO_ROOT / 'config' / 'default.yaml')
     raw['workcell']['watchdog_timeout'] = 3.0
@@ -115,7 +117,7 @@ def test_killed_controller_gives_clear_error_and_intact_bag(tmp_path):
     params = tmp_path / 'params.yaml'
     params.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
     ros_args = ['--ros-args', '--params-file', str(params)]
-    env = ros_test_env(86)
+    env = ros_test_env(domain)
     bag = tmp_path / 'killed'
     logs = {n: open(tmp_path / f'{n}.log', 'w+') for n in
             ('recorder', 'trajectory', 'controller', 'plant')}
@@ -135,12 +137,19 @@ def test_killed_controller_gives_clear_error_and_intact_bag(tmp_path):
             time.sleep(0.05)
         else:
             pytest.fail('plant made no progress')
-        controller.kill()
+        if how == 'kill_controller':
+            controller.kill()
+        else:
+            plant.send_signal(subprocess.signal.SIGINT)
         rc = plant.wait(timeout=60)
         logs['plant'].seek(0)
         text = logs['plant'].read()
-        assert rc == 3, text
-        assert 'watchdog' in text and '/piezo_force' in text, text
+        if how == 'kill_controller':
+            assert rc == 3, text
+            assert 'watchdog' in text and '/piezo_force' in text, text
+        else:
+            assert rc == 0, text  # stopped at its next wait, not inside a kernel
+            assert 'Traceback' not in text, text
         recorder.send_signal(subprocess.signal.SIGINT)
         recorder.wait(timeout=30)
     ticks = list(read_messages(bag, ['/tip_state']))

@@ -17,6 +17,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState, PointCloud2, PointField
 
 from afm_ros.config import (
@@ -28,6 +29,7 @@ from afm_ros.config import (
 )
 from afm_ros.model import dynamics
 from afm_ros.model.friction import bristle_rate
+from afm_ros.nodes.signals import stop_on_signals
 from afm_ros.params import flatten, ParameterError, unflatten
 from afm_ros.topics import CHANNELS, FRAME_ID, SUBSTEP_COLUMNS
 
@@ -37,6 +39,14 @@ EXIT_OK, EXIT_CONFIG, EXIT_WATCHDOG, EXIT_BAD_INPUT, EXIT_FAILURE = 0, 2, 3, 4, 
 
 #: Parameters rclpy declares on every node; not part of the afm_ros schema.
 RCLPY_BUILTIN_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
+
+
+class StopRequested(Exception):
+    """Raised by :func:`spin_once` once SIGINT or SIGTERM arrived (a clean stop)."""
+
+
+#: Signals received since :func:`run_node` installed its handlers (empty: keep running).
+_STOP: list[int] = []
 
 
 class NodeExit(Exception):
@@ -59,12 +69,19 @@ def spin_once(node: Node, timeout_sec: float) -> None:
     EventsExecutor halves the round trip again (ROS_NOTES; measured here: waiting 0.84 ->
     0.55 s and publishing 0.63 -> 0.37 s over 440 ticks); in this rclpy it hangs when spun
     without a timeout, so every call passes one.
+
+    This is also where a node notices SIGINT/SIGTERM (:func:`run_node`'s handlers only
+    record it): :class:`StopRequested` is raised here, between callbacks, never inside a
+    compiled kernel or a half-built message.
     """
     executor = _EXECUTORS.get(id(node))
     if executor is None:
         executor = _EXECUTORS[id(node)] = EventsExecutor()
         executor.add_node(node)
-    executor.spin_once(timeout_sec=timeout_sec)
+    if not _STOP:
+        executor.spin_once(timeout_sec=timeout_sec)
+    if _STOP:
+        raise StopRequested(f'stopped by signal {_STOP[0]}')
 
 
 def make_node(name: str) -> Node:
@@ -226,8 +243,17 @@ def wait_for_subscribers(node: Node, pubs: dict, peers: dict[str, int],
 
 
 def run_node(name: str, body: Callable[[Node], int], args: list[str] | None = None) -> int:
-    """Init rclpy, build the node, run ``body``; map NodeExit/Ctrl-C to exit codes."""
-    rclpy.init(args=args)
+    """
+    Init rclpy, build the node, run ``body``; map NodeExit and a stop to exit codes.
+
+    SIGINT and SIGTERM only record a stop request (rclpy's own handlers would raise
+    KeyboardInterrupt wherever the main thread is, e.g. inside a numba kernel, which then
+    fails with a SystemError); :func:`spin_once` raises :class:`StopRequested` at its next
+    call, and the node stops cleanly (exit 0).
+    """
+    _STOP.clear()
+    stop_on_signals(_STOP)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = EXIT_OK
     try:
@@ -239,14 +265,8 @@ def run_node(name: str, body: Callable[[Node], int], args: list[str] | None = No
             node.get_logger().error(str(exc))
         else:
             print(f'error: {exc}', file=sys.stderr)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (StopRequested, KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_OK  # SIGINT from the launcher or Ctrl-C: a clean stop
-    except SystemError as exc:
-        # A SIGINT that lands while a compiled (numba) kernel hands back its result
-        # surfaces as a SystemError caused by the KeyboardInterrupt: the same clean stop.
-        if not isinstance(exc.__cause__, KeyboardInterrupt):
-            raise
-        code = EXIT_OK
     finally:
         # Executor, node, then the context: a participant left to the interpreter's exit
         # was not destroyed in the nodes that load numba, and its Fast DDS segment stayed

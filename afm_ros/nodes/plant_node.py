@@ -39,6 +39,7 @@ from afm_ros.nodes.common import (
     spin_once,
     stamp,
     stamp_ns,
+    StopRequested,
     substeps_msg,
     tip_state_msg,
     wait_for_subscribers,
@@ -217,8 +218,8 @@ class PlantNode:
         log.info(f'plant ready: {sc.n_ticks} periods of {self.period:g} s')
         try:
             spent = self._lockstep()
-        except NodeExit:
-            # What was computed goes out before the error ends the node (watchdog, NaN).
+        except (NodeExit, StopRequested):
+            # What was computed goes out before the node ends (watchdog, NaN, Ctrl-C).
             try:
                 self._release_streams()
                 self.streams.close(self.config.workcell.watchdog_timeout)
