@@ -98,6 +98,7 @@ class OptimalSmcController(Controller):
         self._last_u = 0.0
         self._prev_state: np.ndarray | None = None
         self._logged: set[str] = set()
+        self._k_diagnostics: dict[str, float] = {}
 
     # -- design ---------------------------------------------------------------------
     def _solve(self, lin: lz.Linearization, kind: str, q1: np.ndarray):
@@ -158,14 +159,24 @@ class OptimalSmcController(Controller):
         surface = Surface(lin=lin, design=dm, k=k_si, k_scaled=k_scaled, p=p,
                           gradient=gradient, full_ok=full_ok)
         self.surface = surface
-        self.history.append((obs.t, self.k_full(surface)))
+        k_full = self.k_full(surface)
+        self.history.append((obs.t, k_full))
+        # Published with every tick's diagnostics; they change only here.
+        self._k_diagnostics = {}
+        for i, (k, ks) in enumerate(zip(k_full, self._configured(surface, k_scaled)), 1):
+            self._k_diagnostics[f'K_LQ_{i}'] = float(k)
+            self._k_diagnostics[f'K_LQ_scaled_{i}'] = float(ks)
         return surface
 
     def k_full(self, surface: Surface) -> np.ndarray:
         """K_LQ in the coordinates of the configured design (zeros where it fell back)."""
+        return self._configured(surface, surface.k)
+
+    def _configured(self, surface: Surface, values: np.ndarray) -> np.ndarray:
+        """``values`` over the surface's design coordinates, in the configured design's."""
         coords = lz.COORDINATES[self.gains.design][:-1]
         out = np.zeros(len(coords))
-        for name, value in zip(surface.design.names[:-1], surface.k):
+        for name, value in zip(surface.design.names[:-1], values):
             out[coords.index(name)] = value
         return out
 
@@ -209,17 +220,8 @@ class OptimalSmcController(Controller):
                                  reached=float(self.reached),
                                  relinearizations=float(self.relinearizations),
                                  design_fallbacks=float(self.design_fallbacks))
-        for i, (k, ks) in enumerate(zip(self.k_full(sf), self._k_scaled_full(sf)), 1):
-            self._diagnostics[f'K_LQ_{i}'] = float(k)
-            self._diagnostics[f'K_LQ_scaled_{i}'] = float(ks)
+        self._diagnostics.update(self._k_diagnostics)
         return self._last_u
-
-    def _k_scaled_full(self, surface: Surface) -> np.ndarray:
-        coords = lz.COORDINATES[self.gains.design][:-1]
-        out = np.zeros(len(coords))
-        for name, value in zip(surface.design.names[:-1], surface.k_scaled):
-            out[coords.index(name)] = value
-        return out
 
     def _check_reaching(self, x: np.ndarray, s: float, ref: np.ndarray) -> None:
         """Count ticks outside the boundary layer where |s| did not decrease (Eq. 30)."""

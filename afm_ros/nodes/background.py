@@ -3,8 +3,9 @@ Publish a node's off-critical-path topics from a worker thread, in order.
 
 The plant's stream topics (``/clock``, ``/particle_pose``, ``/interaction``,
 ``/plant/substeps``) are not part of the lockstep handshake; building and publishing them
-took about a millisecond per tick on the plant's critical path. Handed to this worker,
-they go out while the plant integrates the next period (its kernel releases the GIL).
+on the plant's critical path took about half a millisecond per tick (the lockstep thread's
+publishing went from 0.45 to 0.23 s over 440 ticks). Handed to this worker, they go out
+while the plant integrates the next period (its kernel releases the GIL).
 The backlog is bounded, so a slow reader slows the plant instead of growing memory, and an
 error in the worker is raised again in the caller's thread.
 """

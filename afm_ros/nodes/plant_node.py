@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
 
 from afm_ros.model import dynamics
-from afm_ros.model.plant import IntegrationError, Plant, warm_up
+from afm_ros.model.plant import IntegrationError, PeriodResult, Plant, warm_up
 from afm_ros.nodes.background import BackgroundPublisher
 from afm_ros.nodes.common import (
     EXIT_BAD_INPUT,
@@ -109,9 +109,8 @@ class PlantNode:
                                   f'non-finite value {value!r}; stopping the run')
         buf[t_ns] = float(value)
 
-    def _publish_tick(self, t_ns: int, last_velocity: float, extremes: dict | None,
-                      log_t: np.ndarray | None = None, log_x: np.ndarray | None = None
-                      ) -> None:
+    def _publish_tick(self, t_ns: int, last_velocity: float,
+                      period: PeriodResult | None = None) -> None:
         """
         Publish the tick stamped ``t_ns``; hold the job that builds its stream topics.
 
@@ -125,9 +124,10 @@ class PlantNode:
         # The peers answer the tick: /particle_state, then /tip_state, which completes it.
         self._send('/particle_state', particle_state_msg(t_ns, x, p.packed))
         self._send('/tip_state', tip_state_msg(t_ns, x, p.stage_position, last_velocity))
-        out = p.outputs()
+        # The outputs at t_ns: Plant.advance computed them with the period's result.
+        out = period.outputs if period is not None else p.outputs()
         stride = self.config.workcell.substep_stride
-        self._held = lambda: self._streams(t_ns, x, out, extremes, log_t, log_x, stride)
+        self._held = lambda: self._streams(t_ns, x, out, stride, period)
 
     def _release_streams(self) -> None:
         if self._held is None:
@@ -138,17 +138,18 @@ class PlantNode:
         except RuntimeError as exc:
             raise NodeExit(EXIT_FAILURE, str(exc)) from None
 
-    def _streams(self, t_ns: int, x: np.ndarray, out: np.ndarray, extremes: dict | None,
-                 log_t: np.ndarray | None, log_x: np.ndarray | None, stride: int
-                 ) -> list[tuple[str, object]]:
+    def _streams(self, t_ns: int, x: np.ndarray, out: np.ndarray, stride: int,
+                 period: PeriodResult | None) -> list[tuple[str, object]]:
         """Build the stream messages of tick ``t_ns`` (runs in the worker thread)."""
-        # Sub-period detail: slips last nanoseconds, a period is a microsecond.
-        rows = (np.column_stack([log_t[1::stride], log_x[1::stride]]) if log_t is not None
-                else np.empty((0, 1 + dynamics.N_STATES)))
-        ext = extremes or {'separation_min': out[dynamics.O_H],
-                           'separation_max': out[dynamics.O_H],
-                           'particle_velocity_max': abs(x[dynamics.YP_DOT]),
-                           'normal_force_max': out[dynamics.O_F]}
+        if period is not None:
+            # Sub-period detail: slips last nanoseconds, a period is a microsecond.
+            rows = np.column_stack([period.log_t[1::stride], period.log_x[1::stride]])
+            ext = period.extremes
+        else:  # t_0: no period yet; its extremes are the state's own values
+            rows = np.empty((0, 1 + dynamics.N_STATES))
+            ext = {'separation_min': out[dynamics.O_H], 'separation_max': out[dynamics.O_H],
+                   'particle_velocity_max': abs(x[dynamics.YP_DOT]),
+                   'normal_force_max': out[dynamics.O_F]}
         # Channel order = dynamics.OUTPUT_NAMES, then the period's extremes (topics.py).
         values = list(out) + [ext['separation_min'], ext['separation_max'],
                               ext['particle_velocity_max'], ext['normal_force_max']]
@@ -243,7 +244,7 @@ class PlantNode:
         """Run every period; return the seconds spent waiting, integrating, publishing."""
         sc = self.config.scenario
         last_velocity = 0.0
-        self._publish_tick(0, last_velocity, None)
+        self._publish_tick(0, last_velocity)
         spent = {'waiting': 0.0, 'physics': 0.0, 'publishing': 0.0}
         clock = time.perf_counter()
         shown = -math.inf  # the first period is shown, then one line per PROGRESS_INTERVAL
@@ -260,8 +261,7 @@ class PlantNode:
             last_velocity = velocity
             clock = time.perf_counter()
             spent['physics'] += clock - now
-            self._publish_tick(sc.tick_time_ns(k + 1), last_velocity, result.extremes,
-                               result.log_t, result.log_x)
+            self._publish_tick(sc.tick_time_ns(k + 1), last_velocity, result)
             self.completed = k + 1
             if k + 1 == sc.n_ticks or clock - shown >= PROGRESS_INTERVAL:
                 print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',

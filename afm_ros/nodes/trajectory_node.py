@@ -5,8 +5,8 @@ The profile is the ``scenario`` group (segments of constant stage velocity and s
 height); after the last segment the stage stops. The commands depend on the tick index
 alone, so they need not wait for the state: the node publishes ticks 0 and 1 once the
 plant listens, then, on each ``/tip_state`` stamped t_k, tick k+1 (up to the scenario's
-last tick). The lockstep's critical path is then plant -> controller -> plant; this node's
-work overlaps the plant's integration of the period (measured: see benchmarks/README.md).
+last tick). The lockstep's critical path is then plant -> controller -> plant: this node
+no longer sits between the plant's tick and the controller's answer.
 """
 from __future__ import annotations
 
