@@ -87,6 +87,9 @@ def summary_metrics(record: Any, config: Any) -> dict[str, float | bool]:
     ``success``: contact made, never lost, no jump.
     """
     arr = record.arrays()
+    if len(arr['t']) < 2:
+        raise ValueError(f'the run has {len(arr["t"])} complete ticks (at least 2 needed): '
+                         f'no period was recorded, nothing to summarize')
     a0 = config.plant.interaction.interatomic_distance
     derived = derive(config.plant)
     packed = dynamics.pack(config.plant, derived)

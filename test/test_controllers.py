@@ -145,6 +145,14 @@ def _synthetic_record(config, heights, separations, particle):
     return rec
 
 
+@pytest.mark.parametrize('n', [0, 1])
+def test_summary_metrics_of_a_run_without_a_period_names_the_problem(config, n):
+    # A run that stopped before its first period (a peer never answered) has 0 or 1 ticks.
+    rec = _synthetic_record(config, [7.68e-8] * n, [1e-9] * n, [0.0] * n)
+    with pytest.raises(ValueError, match=f'the run has {n} complete ticks'):
+        summary_metrics(rec, config)
+
+
 def test_summary_metrics_of_a_synthetic_record(config):
     n = 21
     err = np.zeros(n)
