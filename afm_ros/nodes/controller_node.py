@@ -92,12 +92,13 @@ class ControllerNode:
                 u = self.controller.update(obs)
             except ControllerError as exc:
                 raise NodeExit(EXIT_BAD_INPUT, str(exc)) from None
-            diag = self.controller.diagnostics()
             msg = WrenchStamped()
             msg.header.stamp = stamp(t_ns)
             msg.header.frame_id = FRAME_ID
             msg.wrench.force.z = u
+            # The command first: the plant waits for it; the diagnostics are for records.
             self.pubs['/piezo_force'].publish(msg)
+            diag = self.controller.diagnostics()
             d = JointState()
             d.header.stamp = stamp(t_ns)
             d.header.frame_id = FRAME_ID
