@@ -57,6 +57,10 @@ GIL_SWITCH_INTERVAL = 1e-4
 #: Seconds of waiting for the answers after which the newest tick's stream topics are
 #: released anyway (a round trip takes about a millisecond).
 STREAM_HOLD = 0.01
+#: Waits for the answers longer than this are counted apart in the loop's summary line
+#: (a round trip takes about a millisecond; a longer one is a peer descheduled, e.g. a
+#: virtual CPU the host preempted).
+LONG_WAIT = 0.005
 #: Wall seconds between ``progress`` lines on stdout (the launcher shows them; a line per
 #: tick cost 0.1 ms of the lockstep thread's time, and as many log lines as ticks).
 PROGRESS_INTERVAL = 0.1
@@ -91,6 +95,8 @@ class PlantNode:
         self._held: Callable[[], list[tuple[str, object]]] | None = None
         #: Periods integrated and published so far.
         self.completed = 0
+        #: Wall seconds of each wait for the answers longer than LONG_WAIT.
+        self.long_waits: list[float] = []
 
     def _send(self, name: str, msg) -> None:
         self.pubs[name].publish(msg)
@@ -231,8 +237,10 @@ class PlantNode:
         print(f'completed {self.completed} of {sc.n_ticks} periods', flush=True)
         loop = ', '.join(f'{k} {v:.3f} s' for k, v in spent.items())
         self._close_streams()
+        long = self.long_waits
         log.info(f'lockstep loop done: {loop} (stream topics, in parallel: '
-                 f'{self.streams.busy:.3f} s)')
+                 f'{self.streams.busy:.3f} s); {len(long)} waits over {LONG_WAIT * 1e3:g} ms, '
+                 f'{sum(long):.3f} s in all, longest {max(long, default=0.0):.3f} s')
         self._flush()
         published = self.published | self.streams.published
         counts = ' '.join(f'{name}={n}' for name, n in sorted(published.items()))
@@ -253,6 +261,8 @@ class PlantNode:
             force, velocity = self._wait_for_answers(t_ns)
             now = time.perf_counter()
             spent['waiting'] += now - clock
+            if now - clock > LONG_WAIT:
+                self.long_waits.append(now - clock)
             self._release_streams()  # published while the kernel runs (it releases the GIL)
             try:
                 result = self.plant.advance(self.period, force, velocity)
