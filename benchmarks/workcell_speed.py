@@ -13,7 +13,11 @@ on its own line.
 
 The machine's load moves single runs by +-0.3x, so it runs ``--repeats`` rounds, each
 workcell run between two embedded runs (its baseline is their mean), and prints every run
-and the median ratio of each mode.
+and the median ratio of each mode. Between runs, each round also measures what the machine
+itself costs: the lockstep's round trip alone (``transport_floor.py``: the same messages
+between two bare processes, no physics) and how much of a busy second the host takes away
+(gaps over 1 ms). The last line turns the transport floor into the ratio the workcell
+would have if it added nothing else.
 """
 import argparse
 import importlib
@@ -32,6 +36,8 @@ sys.path.insert(0, str(REPO))
 # Imported before numpy: the embedded run gets the nodes' BLAS setting (one thread), so
 # both sides run the same numerics configuration.
 importlib.import_module('afm_ros.nodes')
+
+import transport_floor  # noqa: E402  (benchmarks/, next to this script)
 
 from afm_ros.config import from_parameters, read_parameters_file  # noqa: E402
 from afm_ros.embedded import run_embedded  # noqa: E402
@@ -88,6 +94,24 @@ def workcell_environment(domain: int) -> dict[str, str]:
 MODES = {'recording (main job)': [], 'not recording': ['--no-record']}
 
 
+def host_gaps(seconds: float = 1.0, threshold: float = 0.001) -> tuple[float, float]:
+    """
+    Busy-loop ``seconds``; return the share lost in gaps over ``threshold``, longest gap.
+
+    On an otherwise idle machine a gap is this process off its CPU: on a virtual machine,
+    the host running something else on that virtual CPU (not always counted as steal).
+    """
+    lost, longest = 0.0, 0.0
+    last = start = time.perf_counter()
+    while last - start < seconds:
+        now = time.perf_counter()
+        if now - last > threshold:
+            lost += now - last
+            longest = max(longest, now - last)
+        last = now
+    return lost / (last - start), longest
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--push-us', type=float, default=420.0)
@@ -101,6 +125,7 @@ def main() -> None:
     env = workcell_environment(opts.domain_id)
     run_embedded(config, n_ticks=2)  # warm numba's cache, as the nodes find it warm
     ratios: dict[str, list[float]] = {label: [] for label in MODES}
+    floors: list[float] = []
     print(f'{"round":6s}{"workcell":22s}{"embedded":>9s}{"run [s]":>9s}{"ratio":>8s}'
           f'{"start-up":>10s}{"final ack":>11s}{"total":>8s}  plant node: waiting / physics / '
           f'publishing', flush=True)
@@ -119,6 +144,14 @@ def main() -> None:
                 print(f'{i + 1:<6d}{label:22s}{baseline:9.3f}{r["run"]:9.3f}'
                       f'{ratio:8.3f}{r["startup"]:10.3f}{r["flush"]:11.3f}{r["total"]:8.3f}  '
                       f'{r["breakdown"]}', flush=True)
+            # This machine's own costs, measured between the runs (not during them).
+            floor = transport_floor.measure(300, embedded.wall_time / config.scenario.n_ticks,
+                                            env)
+            floors.append(floor['mean'])
+            lost, longest = host_gaps()
+            print(f'{i + 1:<6d}transport floor        {transport_floor.describe(floor)}; '
+                  f'host: a busy loop lost {lost:.1%} of 1 s in gaps over 1 ms (longest '
+                  f'{longest * 1e3:.0f} ms)', flush=True)
     travel = embedded.state[-1][1] - min(s[1] for s in embedded.state)
     print(f'scenario: {config.scenario.n_ticks} periods, particle pushed {travel * 1e9:.2f} nm')
     for label, values in ratios.items():
@@ -126,6 +159,11 @@ def main() -> None:
               f'(min {min(values):.3f}, max {max(values):.3f}, {len(values)} rounds)')
     print('ratio = workcell run (start-up and final acknowledgement excluded) / mean of the '
           'embedded runs before and after it; target <= 1.5')
+    floor = statistics.median(floors)
+    bound = 1 + config.scenario.n_ticks * floor / embedded.wall_time
+    print(f"transport floor: a round trip of the lockstep's messages alone (transport_floor.py) "
+          f"takes {floor * 1e6:.0f} us per tick (median of the rounds' means): with nothing "
+          f'else added, the ratio would be {bound:.2f}')
 
 
 if __name__ == '__main__':

@@ -1,0 +1,180 @@
+"""
+The lockstep's transport alone: what one tick's round trip costs on this machine.
+
+Two processes and nothing else: ``plant`` publishes a /particle_state and a /tip_state
+(sensor_msgs/JointState, the contract's QoS), ``controller`` answers with a /piezo_force
+(geometry_msgs/WrenchStamped) once it has both; between ticks ``plant`` computes for
+``--gap`` seconds (busy, like an integration). It prints one line::
+
+    round trip: median 750 us, mean 820 us, p90 950 us over 300 ticks (7 over 5 ms)
+
+This is the floor under the workcell's waiting and publishing: the same messages and
+executor, without physics, controller arithmetic, recorder, trajectory node or stream
+topics. ``workcell_speed.py`` runs it in every round. Run on its own::
+
+    source scripts/env.sh && python benchmarks/transport_floor.py [--ticks 300] [--gap 0.0035]
+"""
+import argparse
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+#: Seconds either side waits for its peer before it gives up.
+LIFETIME = 60.0
+#: Ticks run first and not counted (they include the answer direction's discovery).
+WARM = 10
+
+
+def _tick(k: int):
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1, k
+    msg.name = ['a', 'b', 'c']
+    msg.position = [0.0, 1.0, 2.0]
+    msg.velocity = [0.0, 1.0, 2.0]
+    return msg
+
+
+def _busy(seconds: float) -> None:
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
+def controller() -> None:
+    """Answer each tick once both of its JointStates are in (until stopped)."""
+    from geometry_msgs.msg import WrenchStamped
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import JointState
+
+    from afm_ros.nodes.qos import profile_for_topic
+    rclpy.init()
+    node = rclpy.create_node('transport_floor_controller')
+    pub = node.create_publisher(WrenchStamped, '/piezo_force', profile_for_topic('/piezo_force'))
+    seen: dict[int, int] = {}
+
+    def on_state(msg) -> None:
+        k = msg.header.stamp.nanosec
+        seen[k] = seen.get(k, 0) + 1
+        if seen[k] == 2:
+            answer = WrenchStamped()
+            answer.header.stamp = msg.header.stamp
+            pub.publish(answer)
+
+    for topic in ('/particle_state', '/tip_state'):
+        node.create_subscription(JointState, topic, on_state, profile_for_topic(topic))
+    executor = EventsExecutor()
+    executor.add_node(node)
+    deadline = time.monotonic() + LIFETIME
+    try:
+        while time.monotonic() < deadline:  # measure() stops it once the plant side is done
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    _close(executor, node)
+
+
+def _close(executor, node) -> None:
+    # As afm_ros.nodes.common.run_node: else Fast DDS leaves its segment in /dev/shm.
+    import rclpy
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    rclpy.get_default_context().destroy()
+
+
+def plant(ticks: int, gap: float) -> list[float]:
+    """Run ``ticks`` round trips; return each one's wall seconds."""
+    from geometry_msgs.msg import WrenchStamped
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import JointState
+
+    from afm_ros.nodes.qos import profile_for_topic
+    rclpy.init()
+    node = rclpy.create_node('transport_floor_plant')
+    pubs = [node.create_publisher(JointState, topic, profile_for_topic(topic))
+            for topic in ('/particle_state', '/tip_state')]
+    answered: set[int] = set()
+    node.create_subscription(WrenchStamped, '/piezo_force',
+                             lambda msg: answered.add(msg.header.stamp.nanosec),
+                             profile_for_topic('/piezo_force'))
+    executor = EventsExecutor()
+    executor.add_node(node)
+    deadline = time.monotonic() + LIFETIME
+    while (pubs[1].get_subscription_count() < 1 or
+           node.count_publishers('/piezo_force') < 1):
+        if time.monotonic() > deadline:
+            sys.exit('transport_floor: the controller process did not appear')
+        executor.spin_once(timeout_sec=0.02)
+    times = []
+    for k in range(ticks):
+        _busy(gap)
+        start = time.perf_counter()
+        for pub in pubs:
+            pub.publish(_tick(k))
+        while k not in answered:
+            if time.monotonic() > deadline:
+                sys.exit(f'transport_floor: tick {k} not answered')
+            executor.spin_once(timeout_sec=0.05)
+        times.append(time.perf_counter() - start)
+    _close(executor, node)
+    return times
+
+
+def measure(ticks: int, gap: float, env: dict[str, str] | None = None) -> dict[str, float]:
+    """Run both sides as processes; return median, mean and p90 [s] and the long ones."""
+    cmd = [sys.executable, __file__, '--ticks', str(ticks + WARM), '--gap', str(gap)]
+    peer = subprocess.Popen(cmd + ['--role', 'controller'], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        out = subprocess.run(cmd + ['--role', 'plant'], env=env, capture_output=True,
+                             text=True, timeout=LIFETIME + 30)
+    finally:
+        peer.send_signal(signal.SIGINT)
+        try:
+            peer.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            peer.kill()
+            peer.wait()
+    if out.returncode != 0:
+        sys.exit(f'transport_floor failed:\n{out.stdout}\n{out.stderr}')
+    times = sorted(float(v) for v in out.stdout.split())
+    return {'median': times[len(times) // 2], 'mean': sum(times) / len(times),
+            'p90': times[9 * len(times) // 10], 'long': sum(t > 0.005 for t in times),
+            'ticks': len(times)}
+
+
+def describe(r: dict[str, float]) -> str:
+    """One line for a :func:`measure` result."""
+    return (f'round trip: median {r["median"] * 1e6:.0f} us, mean {r["mean"] * 1e6:.0f} us, '
+            f'p90 {r["p90"] * 1e6:.0f} us over {r["ticks"]} ticks ({r["long"]} over 5 ms)')
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--ticks', type=int, default=300)
+    parser.add_argument('--gap', type=float, default=0.0035,
+                        help='busy seconds between ticks (default 0.0035, about one period '
+                        "of the benchmark scenario's physics)")
+    parser.add_argument('--role', choices=('plant', 'controller'))
+    opts = parser.parse_args()
+    if opts.role == 'controller':
+        controller()
+    elif opts.role == 'plant':
+        print('\n'.join(f'{t:.7f}' for t in plant(opts.ticks, opts.gap)[WARM:]))
+    else:
+        env = dict(os.environ)
+        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        print(describe(measure(opts.ticks, opts.gap, env)))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,46 @@
+"""
+benchmarks/transport_floor.py, the lockstep's round trip alone, as real processes.
+
+Only what the probe does, never how fast: every tick is answered and counted, the figures
+are ordered, and both processes are gone afterwards without leaving Fast DDS segments.
+"""
+from pathlib import Path
+import re
+import sys
+
+import pytest
+from rosutil import REPO_ROOT, ros_test_env
+
+sys.path.insert(0, str(REPO_ROOT / 'benchmarks'))
+import transport_floor  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
+SEGMENT = re.compile(r'^fastdds_[0-9a-f]{16}$')
+
+
+def _probes() -> list[str]:
+    found = []
+    for proc in Path('/proc').iterdir():
+        try:
+            cmd = (proc / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
+        except OSError:
+            continue
+        if 'transport_floor.py' in cmd and '--role' in cmd:
+            found.append(cmd)
+    return found
+
+
+def _segments() -> set[str]:
+    return {p.name for p in Path('/dev/shm').iterdir() if SEGMENT.match(p.name)}
+
+
+def test_every_tick_is_answered_and_both_sides_stop():
+    before = _segments()
+    result = transport_floor.measure(25, 0.0005, ros_test_env(74))
+    assert result['ticks'] == 25
+    assert 0.0 < result['median'] <= result['p90']
+    assert result['mean'] > 0.0 and 0 <= result['long'] <= 25
+    assert _probes() == []
+    assert _segments() - before == set()
+    line = transport_floor.describe(result)
+    assert line.startswith('round trip: median ') and 'over 25 ticks' in line
