@@ -61,12 +61,12 @@ def test_default_scenario_end_to_end(default_runs):
     loop = [ln for ln in (out / 'run0.logs' / 'plant_node.log').read_text().splitlines()
             if 'lockstep loop done' in ln][0]
     match = re.search(r'waiting ([\d.]+) s, .* (\d+) waits over 5 ms, ([\d.]+) s in all, '
-                      r'longest ([\d.]+) s', loop)
+                      r'longest ([\d.]+) ms', loop)
     assert match, loop
-    waiting, n_long, long_total, longest = (float(v) for v in match.groups())
+    waiting, n_long, long_total, longest_ms = (float(v) for v in match.groups())
     assert 0 <= n_long <= n and long_total <= waiting + 1e-3, loop
-    assert long_total >= n_long * 0.005 - 1e-3 and longest <= long_total + 1e-3, loop
-    assert (longest > 0.005) == (n_long > 0), loop
+    assert long_total >= n_long * 0.005 - 1e-3 and longest_ms * 1e-3 <= long_total + 1e-3, loop
+    assert (longest_ms >= 5.0) == (n_long > 0), loop  # printed to 0.1 ms
     assert 'mean_velocity_ratio' in proc.stdout, proc.stdout
     report = out / 'run0.report'
     assert f'report: {report}' in proc.stdout

@@ -240,7 +240,7 @@ class PlantNode:
         long = self.long_waits
         log.info(f'lockstep loop done: {loop} (stream topics, in parallel: '
                  f'{self.streams.busy:.3f} s); {len(long)} waits over {LONG_WAIT * 1e3:g} ms, '
-                 f'{sum(long):.3f} s in all, longest {max(long, default=0.0):.3f} s')
+                 f'{sum(long):.3f} s in all, longest {max(long, default=0.0) * 1e3:.1f} ms')
         self._flush()
         published = self.published | self.streams.published
         counts = ' '.join(f'{name}={n}' for name, n in sorted(published.items()))
