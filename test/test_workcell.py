@@ -154,12 +154,17 @@ def test_run_stopped_midway_gives_clear_end_and_intact_bag(tmp_path, how, domain
         rc = plant.wait(timeout=60)
         logs['plant'].seek(0)
         text = logs['plant'].read()
+        # Stopping, the plant waits (bounded) for its readers' acknowledgements: a dead
+        # controller never gives them; with every reader alive all arrive.
+        unacked = [ln for ln in text.splitlines() if 'before every reader acknowledged' in ln]
         if how == 'kill_controller':
             assert rc == 3, text
             assert 'watchdog' in text and '/piezo_force' in text, text
+            assert len(unacked) == 1 and '/tip_state' in unacked[0], text
         else:
             assert rc == 0, text  # stopped at its next wait, not inside a kernel
             assert 'Traceback' not in text, text
+            assert unacked == [], text
         recorder.send_signal(subprocess.signal.SIGINT)
         recorder.wait(timeout=30)
     ticks = list(read_messages(bag, ['/tip_state']))

@@ -37,6 +37,11 @@ from afm_ros.topics import CHANNELS, FRAME_ID, SUBSTEP_COLUMNS
 EXIT_OK, EXIT_CONFIG, EXIT_WATCHDOG, EXIT_BAD_INPUT, EXIT_FAILURE = 0, 2, 3, 4, 5
 
 
+#: Seconds, in all, a stopping node waits for its readers to acknowledge what it published
+#: (:func:`flush_publishers`): a recorder whose side of discovery completed late still
+#: gets every message; a reader that died costs this wait once.
+STOP_FLUSH_TIMEOUT = 3.0
+
 #: Parameters rclpy declares on every node; not part of the afm_ros schema.
 RCLPY_BUILTIN_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
 
@@ -242,6 +247,24 @@ def wait_for_subscribers(node: Node, pubs: dict, peers: dict[str, int],
         spin_once(node, timeout_sec=0.02)
 
 
+def flush_publishers(node: Node, timeout: float) -> list[str]:
+    """
+    Wait until every reader acknowledged every publisher's samples, ``timeout`` in all.
+
+    Return the topics not acknowledged in time. DDS discovery is two-sided: a publisher
+    can count a reader as matched (so the plant starts) before that reader knows the
+    publisher, and a sample sent then reaches it only from the publisher's history, which
+    is gone once the process exits.
+    """
+    deadline = time.monotonic() + timeout
+    late = []
+    for pub in node.publishers:
+        left = rclpy.duration.Duration(seconds=max(0.0, deadline - time.monotonic()))
+        if not pub.wait_for_all_acked(left):
+            late.append(pub.topic_name)
+    return late
+
+
 def run_node(name: str, body: Callable[[Node], int], args: list[str] | None = None) -> int:
     """
     Init rclpy, build the node, run ``body``; map NodeExit and a stop to exit codes.
@@ -249,7 +272,9 @@ def run_node(name: str, body: Callable[[Node], int], args: list[str] | None = No
     SIGINT and SIGTERM only record a stop request (rclpy's own handlers would raise
     KeyboardInterrupt wherever the main thread is, e.g. inside a numba kernel, which then
     fails with a SystemError); :func:`spin_once` raises :class:`StopRequested` at its next
-    call, and the node stops cleanly (exit 0).
+    call, and the node stops cleanly (exit 0). However it stops, the node first waits up
+    to :data:`STOP_FLUSH_TIMEOUT` for its readers (:func:`flush_publishers`), so that a
+    stop loses nothing it published.
     """
     _STOP.clear()
     stop_on_signals(_STOP)
@@ -268,6 +293,12 @@ def run_node(name: str, body: Callable[[Node], int], args: list[str] | None = No
     except (StopRequested, KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_OK  # SIGINT from the launcher or Ctrl-C: a clean stop
     finally:
+        if node is not None and rclpy.ok():
+            late = flush_publishers(node, STOP_FLUSH_TIMEOUT)
+            if late:
+                node.get_logger().warning(f'stopping before every reader acknowledged '
+                                          f'(waited {STOP_FLUSH_TIMEOUT:g} s): '
+                                          f'{", ".join(late)}')
         # Executor, node, then the context: a participant left to the interpreter's exit
         # was not destroyed in the nodes that load numba, and its Fast DDS segment stayed
         # in /dev/shm (0.5 MB per node and run; test_node_cleanup.py).
