@@ -58,8 +58,8 @@ GIL_SWITCH_INTERVAL = 1e-4
 #: released anyway (a round trip takes about a millisecond).
 STREAM_HOLD = 0.01
 #: Waits for the answers longer than this are counted apart in the loop's summary line
-#: (a round trip takes about a millisecond; a longer one is a peer descheduled, e.g. a
-#: virtual CPU the host preempted).
+#: (a round trip takes about a millisecond; a longer one is a peer that was off its CPU,
+#: e.g. on a virtual CPU the host preempted, or at t_0 still starting).
 LONG_WAIT = 0.005
 #: Wall seconds between ``progress`` lines on stdout (the launcher shows them; a line per
 #: tick cost 0.1 ms of the lockstep thread's time, and as many log lines as ticks).
