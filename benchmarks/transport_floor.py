@@ -46,17 +46,13 @@ def _busy(seconds: float) -> None:
         pass
 
 
-def controller() -> None:
+def controller(node) -> int:
     """Answer each tick once both of its JointStates are in (until stopped)."""
     from geometry_msgs.msg import WrenchStamped
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
 
+    from afm_ros.nodes.common import spin_once
     from afm_ros.nodes.qos import profile_for_topic
-    rclpy.init()
-    node = rclpy.create_node('transport_floor_controller')
     pub = node.create_publisher(WrenchStamped, '/piezo_force', profile_for_topic('/piezo_force'))
     seen: dict[int, int] = {}
 
@@ -70,51 +66,31 @@ def controller() -> None:
 
     for topic in ('/particle_state', '/tip_state'):
         node.create_subscription(JointState, topic, on_state, profile_for_topic(topic))
-    executor = EventsExecutor()
-    executor.add_node(node)
     deadline = time.monotonic() + LIFETIME
-    try:
-        while time.monotonic() < deadline:  # measure() stops it once the plant side is done
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    _close(executor, node)
+    while time.monotonic() < deadline:  # measure() stops it (SIGINT) once the plant is done
+        spin_once(node, timeout_sec=0.1)
+    return 0
 
 
-def _close(executor, node) -> None:
-    # As afm_ros.nodes.common.run_node: else Fast DDS leaves its segment in /dev/shm.
-    import rclpy
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown()
-    rclpy.get_default_context().destroy()
-
-
-def plant(ticks: int, gap: float) -> list[float]:
-    """Run ``ticks`` round trips; return each one's wall seconds."""
+def plant(node, ticks: int, gap: float, times: list[float]) -> int:
+    """Run ``ticks`` round trips; append each one's wall seconds to ``times``."""
     from geometry_msgs.msg import WrenchStamped
-    import rclpy
-    from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
 
+    from afm_ros.nodes.common import EXIT_WATCHDOG, NodeExit, spin_once
     from afm_ros.nodes.qos import profile_for_topic
-    rclpy.init()
-    node = rclpy.create_node('transport_floor_plant')
     pubs = [node.create_publisher(JointState, topic, profile_for_topic(topic))
             for topic in ('/particle_state', '/tip_state')]
     answered: set[int] = set()
     node.create_subscription(WrenchStamped, '/piezo_force',
                              lambda msg: answered.add(msg.header.stamp.nanosec),
                              profile_for_topic('/piezo_force'))
-    executor = EventsExecutor()
-    executor.add_node(node)
     deadline = time.monotonic() + LIFETIME
     while (pubs[1].get_subscription_count() < 1 or
            node.count_publishers('/piezo_force') < 1):
         if time.monotonic() > deadline:
-            sys.exit('transport_floor: the controller process did not appear')
-        executor.spin_once(timeout_sec=0.02)
-    times = []
+            raise NodeExit(EXIT_WATCHDOG, 'the controller process did not appear')
+        spin_once(node, timeout_sec=0.02)
     for k in range(ticks):
         _busy(gap)
         start = time.perf_counter()
@@ -122,11 +98,10 @@ def plant(ticks: int, gap: float) -> list[float]:
             pub.publish(_tick(k))
         while k not in answered:
             if time.monotonic() > deadline:
-                sys.exit(f'transport_floor: tick {k} not answered')
-            executor.spin_once(timeout_sec=0.05)
+                raise NodeExit(EXIT_WATCHDOG, f'tick {k} not answered')
+            spin_once(node, timeout_sec=0.05)
         times.append(time.perf_counter() - start)
-    _close(executor, node)
-    return times
+    return 0
 
 
 def measure(ticks: int, gap: float, env: dict[str, str] | None = None) -> dict[str, float]:
@@ -166,10 +141,15 @@ def main() -> None:
                         "of the benchmark scenario's physics)")
     parser.add_argument('--role', choices=('plant', 'controller'))
     opts = parser.parse_args()
-    if opts.role == 'controller':
-        controller()
-    elif opts.role == 'plant':
-        print('\n'.join(f'{t:.7f}' for t in plant(opts.ticks, opts.gap)[WARM:]))
+    if opts.role is not None:
+        # The nodes' own init, executor and clean stop (afm_ros.nodes.common.run_node).
+        from afm_ros.nodes.common import run_node
+        times: list[float] = []
+        body = controller if opts.role == 'controller' else \
+            (lambda node: plant(node, opts.ticks, opts.gap, times))
+        code = run_node(f'transport_floor_{opts.role}', body, [sys.argv[0]])
+        print('\n'.join(f'{t:.7f}' for t in times[WARM:]))
+        sys.exit(code)
     else:
         env = dict(os.environ)
         env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')

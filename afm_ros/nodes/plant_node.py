@@ -18,7 +18,6 @@ from typing import Callable
 
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
@@ -31,6 +30,7 @@ from afm_ros.nodes.common import (
     EXIT_FAILURE,
     EXIT_OK,
     EXIT_WATCHDOG,
+    flush_publishers,
     joint_state,
     node_config,
     NodeExit,
@@ -209,11 +209,11 @@ class PlantNode:
         Not per tick: an acknowledgement can take a DDS heartbeat period (seconds). The
         launcher compares the bag's counts with :attr:`published` instead.
         """
-        timeout = rclpy.duration.Duration(seconds=self.config.workcell.watchdog_timeout)
-        for name, pub in self.pubs.items():
-            if not pub.wait_for_all_acked(timeout):
-                raise NodeExit(EXIT_WATCHDOG, f'watchdog: {name} not acknowledged by its '
-                               f'subscribers within {self.config.workcell.watchdog_timeout} s')
+        timeout = self.config.workcell.watchdog_timeout
+        late = flush_publishers(self.node, timeout)
+        if late:
+            raise NodeExit(EXIT_WATCHDOG, f'watchdog: {", ".join(late)} not acknowledged by '
+                           f'their subscribers within {timeout} s')
 
     def run(self) -> int:
         sc = self.config.scenario
@@ -229,12 +229,12 @@ class PlantNode:
             # What was computed goes out before the node ends (watchdog, NaN, Ctrl-C).
             try:
                 self._release_streams()
-                self.streams.close(self.config.workcell.watchdog_timeout)
-            except (NodeExit, RuntimeError, TimeoutError) as exc:
+                self._close_streams()
+            except NodeExit as exc:
                 log.error(str(exc))
-            print(f'completed {self.completed} of {sc.n_ticks} periods', flush=True)
             raise
-        print(f'completed {self.completed} of {sc.n_ticks} periods', flush=True)
+        finally:
+            print(f'completed {self.completed} of {sc.n_ticks} periods', flush=True)
         loop = ', '.join(f'{k} {v:.3f} s' for k, v in spent.items())
         self._close_streams()
         long = self.long_waits
