@@ -164,7 +164,8 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, h0: float, p: np.ndar
     while t < t1:
         if n_acc + n_rej >= max_steps:
             return TOO_MANY_STEPS, t, x, h, n_acc, n_rej, n_rhs
-        if h < 1e-10 * max(abs(t), 1e-12) or h < 1e-22:
+        # A few ulps of t (a slip's arrest needs ~1e-13 s steps at any t), not a fraction.
+        if h < 16.0 * EPS * abs(t) or h < 1e-22 or t + h == t:
             return STEP_TOO_SMALL, t, x, h, n_acc, n_rej, n_rhs
         last = False
         if t + h >= t1 - 1e-9 * h:
