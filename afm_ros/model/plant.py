@@ -6,11 +6,13 @@ The plant: owns the state and advances it one control period at a time (pure Pyt
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
 from afm_ros.model import dynamics, radau
 from afm_ros.model.derived import derive, DerivedConstants
+from afm_ros.model.jacobian import jacobian
 from afm_ros.model.params import PlantParams
 
 #: Typical magnitudes of the states (Jacobian steps; absolute tolerances scale with them).
@@ -68,21 +70,66 @@ class Plant:
         self.atol = STATE_SCALE * (it.length_tolerance / STATE_SCALE[dynamics.YP])
         self.max_steps = it.max_steps
         self._log = np.empty((self.max_steps + 1, radau.LOG_COLUMNS))
-        self.t = t0
-        self.state = np.zeros(dynamics.N_STATES)
-        self.stage_position = 0.0
+        #: The integrator's state from one period to the next (J, LU factors, last step,
+        #: controller memory, collocation values): a new period is not a cold start.
+        self._work = radau.new_workspace(1e-9)
+        self._t = float(t0)
+        self._state = np.zeros(dynamics.N_STATES)
+        self._stage_position = 0.0
         #: Stage velocity of the last period; None until the first: the stage is taken to
         #: be moving at the first commanded velocity already (a steady approach).
         self.stage_velocity: float | None = None
-        self._h = 1e-9
+        #: Totals since construction: Jacobians and pairs of LU factorizations.
+        self.n_jacobians = 0
+        self.n_factorizations = 0
+
+    # Setting t, the state or the stage position from outside (a replay, a test) is a
+    # jump the carried Jacobian and Newton start know nothing of: cold start.
+    @property
+    def t(self) -> float:
+        """Current time [s]."""
+        return self._t
+
+    @t.setter
+    def t(self, value: float) -> None:
+        if value != self._t:
+            radau.invalidate(self._work)
+        self._t = float(value)
+
+    @property
+    def state(self) -> np.ndarray:
+        """Current state, shape (7,) (order of :data:`dynamics.STATE_NAMES`)."""
+        return self._state
+
+    @state.setter
+    def state(self, value: np.ndarray) -> None:
+        value = np.asarray(value, dtype=float)
+        if not np.array_equal(value, self._state):
+            radau.invalidate(self._work)
+        self._state = value
+
+    @property
+    def stage_position(self) -> float:
+        """Stage position y_c [m]."""
+        return self._stage_position
+
+    @stage_position.setter
+    def stage_position(self, value: float) -> None:
+        if value != self._stage_position:
+            radau.invalidate(self._work)
+        self._stage_position = float(value)
 
     def outputs(self) -> np.ndarray:
         """Interaction outputs at the current state (:data:`dynamics.OUTPUT_NAMES`)."""
-        return dynamics.interaction(self.state, self.stage_position, self.packed)
+        return dynamics.interaction(self._state, self._stage_position, self.packed)
 
-    def advance(self, duration: float, force: float, stage_velocity: float) -> PeriodResult:
+    def advance(self, duration: float, force: float, stage_velocity: float,
+                keep_log: bool = True) -> PeriodResult:
         """
         Integrate over [t, t + duration] with ``force`` [N] and ``stage_velocity`` [m/s].
+
+        With ``keep_log`` False, ``log_t``/``log_x`` are empty (0 rows) and the step log is
+        not copied; the extremes still cover every step.
 
         Raises
         ------
@@ -92,50 +139,60 @@ class Plant:
             For a non-finite input or a non-positive duration.
 
         """
-        for name, value in (('force', force), ('stage_velocity', stage_velocity),
-                            ('duration', duration)):
-            if not np.isfinite(value):
-                raise ValueError(f'plant input {name} is not finite: {value!r}')
+        force, stage_velocity, duration = float(force), float(stage_velocity), \
+            float(duration)
+        if not (math.isfinite(force) and math.isfinite(stage_velocity)
+                and math.isfinite(duration)):
+            raise ValueError(f'plant input is not finite: force={force!r}, '
+                             f'stage_velocity={stage_velocity!r}, duration={duration!r}')
         if duration <= 0.0:
             raise ValueError(f'duration must be > 0, got {duration!r} s')
-        t1 = self.t + duration
+        t0, yc0 = self._t, self._stage_position
+        t1 = t0 + duration
+        x0 = self._state
         if self.stage_velocity is not None and stage_velocity != self.stage_velocity:
-            self.state = dynamics.stage_velocity_step(
-                self.state, self.packed, stage_velocity - self.stage_velocity)
-        status, t, x, h, n_acc, n_rej, n_rhs = radau.integrate_period(
-            self.t, t1, self.state, self._h, self.packed, float(force),
-            float(stage_velocity), self.stage_position, self.rtol, self.atol, STATE_SCALE,
-            self.max_steps, self._log)
+            x0 = dynamics.stage_velocity_step(x0, self.packed,
+                                              stage_velocity - self.stage_velocity)
+            radau.invalidate(self._work)  # a state jump
+        status, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu = radau.integrate_period(
+            t0, t1, x0, self.packed, force, stage_velocity, yc0, self.rtol, self.atol,
+            STATE_SCALE, self.max_steps, self._log, *self._work)
+        self.n_jacobians += n_jac
+        self.n_factorizations += n_lu
         if status != radau.OK:
+            radau.invalidate(self._work)
             reason = {radau.TOO_MANY_STEPS: f'more than {self.max_steps} steps',
-                      radau.STEP_TOO_SMALL: f'step size collapsed to {h:.3e} s',
+                      radau.STEP_TOO_SMALL: f'step size collapsed to '
+                                            f'{self._work[0][radau.W_H]:.3e} s',
                       radau.NOT_FINITE: 'non-finite state'}[status]
             state = ', '.join(f'{n}={v:.6e}' for n, v in zip(dynamics.STATE_NAMES, x))
             raise IntegrationError(
-                f'integration failed at t={t:.9e} s in [{self.t:.9e}, {t1:.9e}] s '
+                f'integration failed at t={t:.9e} s in [{t0:.9e}, {t1:.9e}] s '
                 f'({reason}); state: {state}')
-        log = self._log[:n_acc + 1]
-        yc0 = self.stage_position
-        self.t = t1
-        self.state = x
-        self.stage_position = yc0 + stage_velocity * duration
-        self.stage_velocity = float(stage_velocity)
-        self._h = h
-        log_t = log[:, 0].copy()
-        log_x = log[:, 1:].copy()
+        self._t = t1
+        self._state = x
+        self._stage_position = yc0 + stage_velocity * duration
+        self.stage_velocity = stage_velocity
+        if keep_log:
+            log_t = self._log[:n_acc + 1, 0].copy()
+            log_x = self._log[:n_acc + 1, 1:].copy()
+        else:
+            log_t, log_x = _EMPTY_T, _EMPTY_X
+        ext = radau.log_extremes(self._log, n_acc + 1, yc0, stage_velocity, self.packed)
         return PeriodResult(
-            t=t1, state=x.copy(), stage_position=self.stage_position,
+            t=t1, state=x.copy(), stage_position=self._stage_position,
             outputs=self.outputs(), log_t=log_t, log_x=log_x, n_steps=n_acc,
             n_rejected=n_rej, n_rhs=n_rhs,
-            extremes=self._extremes(log, yc0, stage_velocity))
+            extremes={'separation_min': float(ext[0]), 'separation_max': float(ext[1]),
+                      'particle_velocity_max': float(ext[2]),
+                      'normal_force_max': float(ext[3])})
 
-    def _extremes(self, log: np.ndarray, yc0: float, vel: float) -> dict:
-        # Compiled: this runs over every integrator step of every period (a hot path).
-        hf = dynamics.separation_and_force(log, yc0, vel, self.packed)
-        return {'separation_min': float(hf[:, 0].min()),
-                'separation_max': float(hf[:, 0].max()),
-                'particle_velocity_max': float(np.abs(log[:, 1 + dynamics.YP_DOT]).max()),
-                'normal_force_max': float(hf[:, 1].max())}
+
+# Read-only: one pair shared by every period run without a log.
+_EMPTY_T = np.empty(0)
+_EMPTY_X = np.empty((0, dynamics.N_STATES))
+_EMPTY_T.flags.writeable = False
+_EMPTY_X.flags.writeable = False
 
 
 def warm_up(params: PlantParams) -> None:
@@ -150,5 +207,5 @@ def warm_up(params: PlantParams) -> None:
     # The kernels controllers call from Python have dispatchers of their own.
     x, p = plant.state, plant.packed
     dynamics.rhs(0.0, x, p, 0.0, 0.0, 0.0, 0.0)
-    dynamics.jacobian(0.0, x, p, 0.0, 0.0, 0.0, 0.0, STATE_SCALE)
+    jacobian(0.0, x, p, 0.0, 0.0, 0.0, 0.0, STATE_SCALE)
     dynamics.interaction(x, 0.0, p)

@@ -3,14 +3,38 @@ Compiled Radau IIA (order 5) integrator for the stiff plant, one control period 
 
 Why a dedicated integrator: the plant's Jacobian spans 8-9 decades (vertical mode 2.4e4
 rad/s, LuGre bristle 5.6e10 rad/s) and slips last nanoseconds, so an L-stable implicit
-method with a fresh Jacobian is needed, and per-step Python overhead would dominate (see
-benchmarks/plant_speed.py). The method is the 3-stage Radau IIA collocation method (Hairer
-& Wanner, Solving ODEs II, Sec. IV.8) with a simplified Newton iteration on the real
-3n x 3n system, Hairer's embedded error estimate and the standard step-size controller.
+method is needed, and per-step Python overhead would dominate (benchmarks/plant_speed.py).
 
-The period's inputs (control force, stage velocity) are constants of the right-hand side,
-and the last step is cut to end exactly at ``t1``: no part of one period's input leaks
-into the next (zero-order hold).
+Method: the 3-stage Radau IIA collocation method in the form of Hairer & Wanner's RADAU5
+(Solving ODEs II, Sec. IV.8). The simplified-Newton matrix I - h (A x J) (21 x 21) is
+split by T, the eigenvectors of A^-1 (T^-1 A^-1 T = [[gamma, 0, 0], [0, alpha, -beta],
+[0, beta, alpha]]), into one real 7 x 7 system (gamma/h I - J) and one complex one
+((alpha + i beta)/h I - J). Newton starts from the previous step's collocation polynomial,
+extrapolated; the error estimate is Hairer's embedded one (IV.8, eq. 8.20, with the extra
+solve after a first or rejected step); the step size comes from the predictive controller
+of Gustafsson (eq. 8.25), clamped to [h/5, 8 h].
+
+Reuse, with the workspace of :func:`new_workspace` owned by the caller and carried from one
+period to the next. The Jacobian J is kept after every step whose Newton iteration
+contracted by theta <= THETA_KEEP_J, the two factorizations as long as h is unchanged (the
+controller's new h is kept equal to the old when it is within [1, 1.2] h, as in RADAU5).
+This holds across a period boundary: the control force enters the right-hand side
+additively and the stage velocity only through the stage position y_c(t), which is
+continuous at the boundary, so J(t1, x) is the same under the old and the new inputs; only
+f(t1, x) is recomputed. What invalidates the reuse:
+
+- inside the kernel: a Newton iteration that converged slowly (theta > THETA_KEEP_J: new J
+  at the next step), diverged or was predicted to fail, and an error-test rejection (both:
+  new J unless it is fresh at this point; refactor for the new h);
+- from the caller (:func:`invalidate`): any jump of the state, e.g. the stage-velocity
+  impulse of :func:`afm_ros.model.dynamics.stage_velocity_step`, or of t or of the stage
+  position set from outside; new parameters need a new workspace. It discards J, the
+  factors, the polynomial Newton starts from and the controller's memory (a cold start).
+
+The last step of a period is cut to end exactly at ``t1`` (zero-order hold: no part of one
+period's input leaks into the next); steps are shortened to divide the rest of the period
+evenly (no sliver at its end, and the same h from one quiet period to the next), and the
+step the controller wanted is carried into the next period.
 """
 from __future__ import annotations
 
@@ -19,7 +43,8 @@ import math
 from numba import njit
 import numpy as np
 
-from afm_ros.model.dynamics import jacobian, N_STATES, rhs
+from afm_ros.model.dynamics import N_STATES, rhs, separation_and_force, YP_DOT
+from afm_ros.model.jacobian import jacobian
 
 S6 = math.sqrt(6.0)
 C = np.array([(4.0 - S6) / 10.0, (4.0 + S6) / 10.0, 1.0])
@@ -28,21 +53,68 @@ A = np.array([
     [(296.0 + 169.0 * S6) / 1800.0, (88.0 + 7.0 * S6) / 360.0, (-2.0 - 3.0 * S6) / 225.0],
     [(16.0 - S6) / 36.0, (16.0 + S6) / 36.0, 1.0 / 9.0],
 ])
-#: Error estimate (Hairer & Wanner IV.8, eq. 8.20): gamma0 = 1/MU, e = E / MU.
-MU = 3.0 + 3.0 ** (2.0 / 3.0) - 3.0 ** (1.0 / 3.0)
+
+
+def _transformation(a: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """T = [v, Re w, Im w] from A^-1's real eigenvector v and w of alpha - i beta."""
+    lam, vec = np.linalg.eig(np.linalg.inv(a))
+    real = int(np.argmin(np.abs(lam.imag)))
+    cplx = int(np.argmin(lam.imag))  # beta > 0 is the negative imaginary part
+    v = vec[:, real].real / vec[2, real].real
+    w = vec[:, cplx] / vec[2, cplx]  # scale: unit last component (any scale works)
+    return np.column_stack([v, w.real, w.imag]), lam[real].real, lam[cplx].real, \
+        -lam[cplx].imag
+
+
+T, GAMMA, ALPHA, BETA = _transformation(A)
+TI = np.linalg.inv(T)
+#: Error estimate (IV.8, eq. 8.20): err = (gamma/h I - J)^-1 (f0 + sum_i E_i Z_i / h).
 E = np.array([-13.0 - 7.0 * S6, -13.0 + 7.0 * S6, -1.0]) / 3.0
-NEWTON_MAXITER = 6
+NEWTON_MAXITER = 7
+#: Keep J after a step whose Newton contraction rate is at most this (RADAU5's THET).
+THETA_KEEP_J = 0.05
+SAFETY = 0.9
+#: h_new / h within [1/FAC_SHRINK, FAC_GROW]; the factors are kept for a ratio in [1, KEEP_H].
+FAC_SHRINK, FAC_GROW, KEEP_H = 5.0, 8.0, 1.2
 EPS = np.finfo(float).eps
 
 #: Status codes of :func:`integrate_period`.
 OK, TOO_MANY_STEPS, STEP_TOO_SMALL, NOT_FINITE = 0, 1, 2, 3
+#: Newton outcomes (:func:`_newton`).
+CONVERGED, SLOW, DIVERGED = 0, 1, 2
 #: Columns of the step log: t, then the state.
 LOG_COLUMNS = 1 + N_STATES
+#: Scalars of the workspace ``work``: the step wanted next, the last accepted step, the h
+#: the factors are for (0: none), J usable, polynomial usable, Gustafsson's last accepted
+#: h and error, Newton's carried contraction factor, no step accepted since a cold start.
+(W_H, W_HOLD, W_HLU, W_JAC, W_POLY, W_HACC, W_ERRACC, W_FACCON, W_FIRST) = range(9)
+
+
+def new_workspace(h0: float) -> tuple:
+    """
+    Arrays :func:`integrate_period` keeps its state in from one period to the next.
+
+    Returns (work (9,), mats (2, 7, 7) [J, real LU], lu_c (7, 7) complex, piv (2, 7) int,
+    z_prev (3, 7) [stage increments of the last accepted step]); ``h0`` the first step [s].
+    """
+    n = N_STATES
+    ws = (np.zeros(9), np.zeros((2, n, n)), np.zeros((n, n), dtype=np.complex128),
+          np.zeros((2, n), dtype=np.int64), np.zeros((3, n)))
+    ws[0][W_H] = h0
+    invalidate(ws)
+    return ws
+
+
+def invalidate(ws: tuple) -> None:
+    """Cold start at the next period: J, factors, polynomial, controller memory dropped."""
+    work = ws[0]
+    work[W_HLU] = work[W_JAC] = work[W_POLY] = work[W_HACC] = work[W_ERRACC] = 0.0
+    work[W_FACCON] = work[W_FIRST] = 1.0
 
 
 @njit(cache=True)
 def _lu_factor(m: np.ndarray, piv: np.ndarray) -> None:
-    """In-place LU factorization with partial pivoting."""
+    """In-place LU with partial pivoting; compiled for the real and the complex system."""
     n = m.shape[0]
     for k in range(n):
         p = k
@@ -58,7 +130,7 @@ def _lu_factor(m: np.ndarray, piv: np.ndarray) -> None:
                 m[k, j] = m[p, j]
                 m[p, j] = tmp
         if m[k, k] == 0.0:
-            continue
+            continue  # singular: the solve gives non-finite values, Newton then fails
         inv = 1.0 / m[k, k]
         for i in range(k + 1, n):
             m[i, k] *= inv
@@ -70,7 +142,7 @@ def _lu_factor(m: np.ndarray, piv: np.ndarray) -> None:
 
 @njit(cache=True)
 def _lu_solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
-    """Solve in place with the factors of :func:`_lu_factor`."""
+    """Solve in place with the factors of :func:`_lu_factor` (real or complex)."""
     n = m.shape[0]
     for k in range(n):
         p = piv[k]
@@ -91,183 +163,319 @@ def _lu_solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _norm(v: np.ndarray, scale: np.ndarray) -> float:
+def _factor(jac: np.ndarray, h: float, mats: np.ndarray, lu_c: np.ndarray,
+            piv: np.ndarray) -> None:
+    """Factor gamma/h I - J (into mats[1]) and (alpha + i beta)/h I - J (into lu_c)."""
+    n = jac.shape[0]
+    for i in range(n):
+        for j in range(n):
+            mats[1, i, j] = -jac[i, j]
+            lu_c[i, j] = -jac[i, j]
+        mats[1, i, i] += GAMMA / h
+        lu_c[i, i] += complex(ALPHA / h, BETA / h)
+    _lu_factor(mats[1], piv[0])
+    _lu_factor(lu_c, piv[1])
+
+
+@njit(cache=True)
+def _extrapolate(z_prev: np.ndarray, h_old: float, h: float, z: np.ndarray) -> None:
+    """
+    Newton's start: the last step's collocation polynomial at the new stages.
+
+    The polynomial takes the values 0, Z_1, Z_2, Z_3 (increments from the last step's
+    start) at s = 0, c_1, c_2, 1 (s in units of h_old); the new stages sit at
+    s = 1 + c_i h / h_old, and their increments are from the new start, u(1) = Z_3.
+    """
+    r = h / h_old
+    for i in range(3):
+        s = 1.0 + C[i] * r
+        for k in range(z.shape[1]):
+            z[i, k] = -z_prev[2, k]
+        for j in range(3):
+            lj = s / C[j]
+            for m in range(3):
+                if m != j:
+                    lj *= (s - C[m]) / (C[j] - C[m])
+            for k in range(z.shape[1]):
+                z[i, k] += lj * z_prev[j, k]
+
+
+@njit(cache=True)
+def _newton(t, x, h, p, u, vel, yc0, t0, z, mats, lu_c, piv, sc, tol, faccon):
+    """
+    Simplified Newton on the transformed stages W = T^-1 Z (RADAU5's iteration).
+
+    Updates z (3, n) in place. Returns (outcome, iterations, theta, faccon, n_rhs,
+    step factor after a failure).
+    """
+    n = x.shape[0]
+    w = np.empty((3, n))
+    for k in range(3):
+        for i in range(n):
+            w[k, i] = TI[k, 0] * z[0, i] + TI[k, 1] * z[1, i] + TI[k, 2] * z[2, i]
+    f = np.empty((3, n))
+    dr = np.empty(n)
+    dc = np.empty(n, dtype=np.complex128)
+    xs = np.empty(n)
+    theta = THETA_KEEP_J
+    dyno_old = 1.0
+    thq_old = 1.0
+    for it in range(NEWTON_MAXITER):
+        for j in range(3):
+            for i in range(n):
+                xs[i] = x[i] + z[j, i]
+            f[j] = rhs(t + C[j] * h, xs, p, u, vel, yc0, t0)
+        acc = 0.0
+        for i in range(n):
+            g0 = TI[0, 0] * f[0, i] + TI[0, 1] * f[1, i] + TI[0, 2] * f[2, i]
+            g1 = TI[1, 0] * f[0, i] + TI[1, 1] * f[1, i] + TI[1, 2] * f[2, i]
+            g2 = TI[2, 0] * f[0, i] + TI[2, 1] * f[1, i] + TI[2, 2] * f[2, i]
+            dr[i] = g0 - GAMMA / h * w[0, i]
+            dc[i] = complex(g1 - (ALPHA * w[1, i] - BETA * w[2, i]) / h,
+                            g2 - (BETA * w[1, i] + ALPHA * w[2, i]) / h)
+            acc += dr[i] + g1 + g2
+        if not math.isfinite(acc):
+            return DIVERGED, it + 1, 1.0, 1.0, 3 * (it + 1), 0.5
+        _lu_solve(mats[1], piv[0], dr)
+        _lu_solve(lu_c, piv[1], dc)
+        acc = 0.0
+        for i in range(n):
+            acc += (dr[i] / sc[i]) ** 2 + (dc[i].real / sc[i]) ** 2 \
+                + (dc[i].imag / sc[i]) ** 2
+        dyno = math.sqrt(acc / (3 * n))
+        if not math.isfinite(dyno):
+            return DIVERGED, it + 1, 1.0, 1.0, 3 * (it + 1), 0.5
+        if it >= 1:
+            thq = dyno / dyno_old
+            theta = thq if it == 1 else math.sqrt(thq * thq_old)
+            thq_old = thq
+            if theta >= 0.99:
+                return DIVERGED, it + 1, theta, faccon, 3 * (it + 1), 0.5
+            faccon = theta / (1.0 - theta)
+            left = NEWTON_MAXITER - 1 - it
+            dyth = faccon * dyno * theta ** left / tol
+            if dyth >= 1.0:  # predicted not to converge within the iterations left
+                q = max(1e-4, min(20.0, dyth))
+                return SLOW, it + 1, theta, faccon, 3 * (it + 1), 0.8 * q ** (-1.0 / (4.0 + left))
+        dyno_old = max(dyno, EPS)
+        for i in range(n):
+            w[0, i] += dr[i]
+            w[1, i] += dc[i].real
+            w[2, i] += dc[i].imag
+        for k in range(3):
+            for i in range(n):
+                z[k, i] = T[k, 0] * w[0, i] + T[k, 1] * w[1, i] + T[k, 2] * w[2, i]
+        if faccon * dyno <= tol:
+            return CONVERGED, it + 1, theta, faccon, 3 * (it + 1), 1.0
+    return DIVERGED, NEWTON_MAXITER, theta, faccon, 3 * NEWTON_MAXITER, 0.5
+
+
+@njit(cache=True)
+def _error_norm(t, x, h, f0, z, mats, piv, p, u, vel, yc0, t0, sc, extra):
+    """Hairer's scaled error estimate; ``extra``: refine by one solve (first/rejected)."""
+    n = x.shape[0]
+    ze = np.empty(n)
+    e = np.empty(n)
+    for i in range(n):
+        ze[i] = (E[0] * z[0, i] + E[1] * z[1, i] + E[2] * z[2, i]) / h
+        e[i] = f0[i] + ze[i]
+    _lu_solve(mats[1], piv[0], e)
+    err = _rms(e, sc)
+    n_rhs = 0
+    if err >= 1.0 and extra:
+        fe = rhs(t, x + e, p, u, vel, yc0, t0)
+        n_rhs = 1
+        for i in range(n):
+            e[i] = fe[i] + ze[i]
+        _lu_solve(mats[1], piv[0], e)
+        err = _rms(e, sc)
+    return err, n_rhs
+
+
+@njit(cache=True)
+def _rms(v: np.ndarray, sc: np.ndarray) -> float:
     acc = 0.0
     for i in range(v.shape[0]):
-        r = v[i] / scale[i % scale.shape[0]]
-        acc += r * r
+        acc += (v[i] / sc[i]) ** 2
     return math.sqrt(acc / v.shape[0])
+
+
+@njit(cache=True)
+def _step_quotient(h: float, err: float, newt: int, h_acc: float, err_acc: float) -> float:
+    """Return h / h_new from the error: standard, and Gustafsson's after an acceptance."""
+    fac = min(SAFETY, SAFETY * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + newt))
+    quot = max(1.0 / FAC_GROW, min(FAC_SHRINK, err ** 0.25 / fac))
+    if h_acc > 0.0 and err < 1.0:
+        gus = h_acc / h * (err * err / err_acc) ** 0.25 / SAFETY
+        quot = max(quot, max(1.0 / FAC_GROW, min(FAC_SHRINK, gus)))
+    return quot
+
+
+@njit(cache=True)
+def _split(h_want: float, rest: float) -> float:
+    """Return the step: the rest of the period in equal parts no longer than ``h_want``."""
+    if h_want >= rest:
+        return rest
+    return rest / max(1.0, math.ceil(rest / h_want - 1e-6))
 
 
 # nogil: the plant node publishes the previous tick's stream topics from a second thread
 # while this runs (afm_ros/nodes/plant_node.py).
 @njit(cache=True, nogil=True)
-def integrate_period(t0: float, t1: float, x0: np.ndarray, h0: float, p: np.ndarray,
-                     u: float, vel: float, yc0: float, rtol: float, atol: np.ndarray,
-                     scale: np.ndarray, max_steps: int, log: np.ndarray):
+def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: float,
+                     vel: float, yc0: float, rtol: float, atol: np.ndarray,
+                     scale: np.ndarray, max_steps: int, log: np.ndarray, work: np.ndarray,
+                     mats: np.ndarray, lu_c: np.ndarray, piv: np.ndarray,
+                     z_prev: np.ndarray):
     """
     Advance x0 from t0 to exactly t1 with inputs held; log every accepted step.
 
     Parameters
     ----------
-    t0 : float
-        Period start [s].
-    t1 : float
-        Period end [s]; the last step lands on it exactly.
+    t0, t1 : float
+        Period [s]; the last step lands on t1 exactly.
     x0 : ndarray, shape (7,)
-        State at t0.
-    h0 : float
-        First trial step [s].
+        State at t0 (order of :data:`afm_ros.model.dynamics.STATE_NAMES`).
     p : ndarray
         Packed parameters (:func:`afm_ros.model.dynamics.pack`).
-    u : float
-        Control force [N], held.
-    vel : float
-        Stage velocity [m/s], held.
-    yc0 : float
-        Stage position at t0 [m].
+    u, vel, yc0 : float
+        Control force [N] and stage velocity [m/s], held; stage position at t0 [m].
     rtol : float
         Relative tolerance.
-    atol : ndarray, shape (7,)
-        Absolute tolerances.
-    scale : ndarray, shape (7,)
-        Typical state magnitudes (Jacobian steps).
+    atol, scale : ndarray, shape (7,)
+        Absolute tolerances; typical state magnitudes (finite-difference Jacobian steps).
     max_steps : int
-        Step limit.
+        Limit of attempted steps.
     log : ndarray, shape (max_steps + 1, 8)
         Receives (t, x) at t0 and after each accepted step.
+    work, mats, lu_c, piv, z_prev
+        The workspace of :func:`new_workspace`, updated in place; work[W_H] is the next
+        period's first trial step.
 
     Returns
     -------
-    (status, t, x, h_next, n_accepted, n_rejected, n_rhs)
+    (status, t, x, n_accepted, n_rejected, n_rhs, n_jac, n_lu): n_rhs counts the
+    right-hand sides of Newton and the error estimate, n_jac the Jacobians, n_lu the pairs
+    of factorizations (real and complex).
 
     """
-    n = N_STATES
+    n = x0.shape[0]
     x = x0.copy()
     t = t0
-    h = min(h0, t1 - t0)
-    big = np.empty((3 * n, 3 * n))
-    eim = np.empty((n, n))
-    piv = np.empty(3 * n, dtype=np.int64)
-    piv1 = np.empty(n, dtype=np.int64)
-    z = np.empty(3 * n)
-    res = np.empty(3 * n)
-    err = np.empty(n)
+    z = np.empty((3, n))
     sc = np.empty(n)
-    n_acc = 0
-    n_rej = 0
-    n_rhs = 0
+    n_acc = n_rej = n_jac = n_lu = 0
     log[0, 0] = t
     log[0, 1:] = x
     tol = max(10.0 * EPS / rtol, min(0.03, rtol ** 0.5))
+    f0 = rhs(t, x, p, u, vel, yc0, t0)
+    n_rhs = 1
+    h_want = work[W_H]
+    h = _split(h_want, t1 - t)
+    fresh = False  # J evaluated at the current (t, x)
     rejected = False
-    while t < t1:
+    while True:
         if n_acc + n_rej >= max_steps:
-            return TOO_MANY_STEPS, t, x, h, n_acc, n_rej, n_rhs
+            work[W_H] = h
+            return TOO_MANY_STEPS, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
         # A few ulps of t (a slip's arrest needs ~1e-13 s steps at any t), not a fraction.
         if h < 16.0 * EPS * abs(t) or h < 1e-22 or t + h == t:
-            return STEP_TOO_SMALL, t, x, h, n_acc, n_rej, n_rhs
-        last = False
-        if t + h >= t1 - 1e-9 * h:
-            h = t1 - t
-            last = True
-        f0 = rhs(t, x, p, u, vel, yc0, t0)
-        jac = jacobian(t, x, p, u, vel, yc0, t0, scale)
-        n_rhs += 1 + n + 1
+            work[W_H] = h
+            return STEP_TOO_SMALL, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
+        if work[W_JAC] == 0.0:
+            mats[0] = jacobian(t, x, p, u, vel, yc0, t0, scale)
+            n_jac += 1
+            work[W_JAC] = 1.0
+            work[W_HLU] = 0.0
+            fresh = True
+        if abs(h - work[W_HLU]) > 1e-6 * h:
+            _factor(mats[0], h, mats, lu_c, piv)
+            work[W_HLU] = h
+            n_lu += 1
+        if work[W_POLY] != 0.0:
+            _extrapolate(z_prev, work[W_HOLD], h, z)
+        else:
+            z[:] = 0.0
         for i in range(n):
             sc[i] = atol[i] + rtol * abs(x[i])
-        # Newton matrix I - h (A kron J).
-        for bi in range(3):
-            for bj in range(3):
-                a = h * A[bi, bj]
-                for i in range(n):
-                    for j in range(n):
-                        big[bi * n + i, bj * n + j] = -a * jac[i, j]
-        for i in range(3 * n):
-            big[i, i] += 1.0
-        _lu_factor(big, piv)
-        z[:] = 0.0
-        converged = False
-        rate = -1.0
-        old = -1.0
-        for k in range(NEWTON_MAXITER):
-            fs0 = rhs(t + C[0] * h, x + z[0:n], p, u, vel, yc0, t0)
-            fs1 = rhs(t + C[1] * h, x + z[n:2 * n], p, u, vel, yc0, t0)
-            fs2 = rhs(t + C[2] * h, x + z[2 * n:3 * n], p, u, vel, yc0, t0)
-            n_rhs += 3
-            for bi in range(3):
-                for i in range(n):
-                    res[bi * n + i] = -z[bi * n + i] + h * (
-                        A[bi, 0] * fs0[i] + A[bi, 1] * fs1[i] + A[bi, 2] * fs2[i])
-            ok = True
-            for i in range(3 * n):
-                if not math.isfinite(res[i]):
-                    ok = False
-            if not ok:
-                break
-            _lu_solve(big, piv, res)
-            z += res
-            dnorm = _norm(res, sc)
-            if old >= 0.0:
-                rate = dnorm / old
-            if rate >= 0.0 and (rate >= 1.0 or
-                                rate ** (NEWTON_MAXITER - k) / (1.0 - rate) * dnorm > tol):
-                break
-            if dnorm == 0.0 or (rate >= 0.0 and rate / (1.0 - rate) * dnorm < tol):
-                converged = True
-                break
-            old = dnorm
-        if not converged:
-            h *= 0.5
-            rejected = True
-            n_rej += 1
-            continue
-        x_new = x + z[2 * n:3 * n]
-        # Error estimate: (I - h/MU J)^-1 (h/MU f0 + sum_i E_i Z_i / MU).
-        for i in range(n):
-            for j in range(n):
-                eim[i, j] = -h / MU * jac[i, j]
-            eim[i, i] += 1.0
-        _lu_factor(eim, piv1)
-        for i in range(n):
-            err[i] = h / MU * f0[i] + (E[0] * z[i] + E[1] * z[n + i] + E[2] * z[2 * n + i]) / MU
-        _lu_solve(eim, piv1, err)
-        for i in range(n):
-            sc[i] = atol[i] + rtol * max(abs(x[i]), abs(x_new[i]))
-        enorm = _norm(err, sc)
-        if enorm > 1.0 and (rejected or n_acc == 0):
-            fe = rhs(t, x + err, p, u, vel, yc0, t0)
-            n_rhs += 1
+        outcome, newt, theta, faccon, nr, shrink = _newton(
+            t, x, h, p, u, vel, yc0, t0, z, mats, lu_c, piv, sc, tol,
+            max(work[W_FACCON], EPS) ** 0.8)
+        n_rhs += nr
+        if outcome != CONVERGED:
+            work[W_FACCON] = 1.0
+            h_want = h * shrink
+        else:
+            work[W_FACCON] = faccon
             for i in range(n):
-                err[i] = h / MU * fe[i] + (E[0] * z[i] + E[1] * z[n + i]
-                                           + E[2] * z[2 * n + i]) / MU
-            _lu_solve(eim, piv1, err)
-            enorm = _norm(err, sc)
-        if not math.isfinite(enorm):
-            h *= 0.25
-            rejected = True
-            n_rej += 1
-            continue
-        safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + k + 1)
-        if enorm > 1.0:
-            h *= max(0.2, safety * enorm ** -0.25)
-            rejected = True
-            n_rej += 1
-            continue
-        for i in range(n):
-            if not math.isfinite(x_new[i]):
-                return NOT_FINITE, t, x, h, n_acc, n_rej, n_rhs
-        t = t1 if last else t + h
-        x = x_new
-        n_acc += 1
-        log[n_acc, 0] = t
-        log[n_acc, 1:] = x
-        factor = 10.0 if enorm == 0.0 else min(10.0, safety * enorm ** -0.25)
-        if rejected:
-            factor = min(1.0, factor)
-        h_trial = h * factor
-        rejected = False
-        if last:
-            return OK, t, x, h_trial, n_acc, n_rej, n_rhs
-        h = h_trial
-    return OK, t, x, h, n_acc, n_rej, n_rhs
+                sc[i] = atol[i] + rtol * max(abs(x[i]), abs(x[i] + z[2, i]))
+            err, nr = _error_norm(t, x, h, f0, z, mats, piv, p, u, vel, yc0, t0, sc,
+                                  rejected or work[W_FIRST] != 0.0)
+            n_rhs += nr
+            if not math.isfinite(err):
+                err = 1e6
+            quot = _step_quotient(h, err, newt, work[W_HACC], work[W_ERRACC])
+            if err < 1.0:
+                for i in range(n):
+                    x[i] += z[2, i]
+                    if not math.isfinite(x[i]):
+                        return NOT_FINITE, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
+                last = h >= t1 - t
+                t = t1 if last else t + h
+                n_acc += 1
+                log[n_acc, 0] = t
+                log[n_acc, 1:] = x
+                z_prev[:] = z
+                work[W_HOLD] = h
+                work[W_POLY] = 1.0
+                work[W_FIRST] = 0.0
+                work[W_HACC] = h
+                work[W_ERRACC] = max(1e-2, err)
+                if theta > THETA_KEEP_J:
+                    work[W_JAC] = 0.0
+                h_new = h / quot
+                if rejected:
+                    h_new = min(h_new, h)
+                rejected = False
+                fresh = False
+                if theta <= THETA_KEEP_J and 1.0 <= h_new / h <= KEEP_H:
+                    h_new = h  # keep the factors
+                if last:
+                    if h < h_want:
+                        # Cut to land on t1: carry the step wanted before the cut, unless
+                        # this step's own error (unclamped) asks for less.
+                        free = err ** 0.25 / SAFETY
+                        h_new = min(h_want, max(h_new, h / free if free > 0.0 else h_want))
+                    work[W_H] = h_new
+                    return OK, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
+                h_want = h_new
+                f0 = rhs(t, x, p, u, vel, yc0, t0)
+                n_rhs += 1
+                h = _split(h_want, t1 - t)
+                continue
+            h_want = 0.1 * h if work[W_FIRST] != 0.0 else h / quot
+        # Rejected (Newton failed or error test): new J unless it is fresh here.
+        rejected = True
+        n_rej += 1
+        if not fresh:
+            work[W_JAC] = 0.0
+        h = _split(h_want, t1 - t)
+
+
+@njit(cache=True, nogil=True)
+def log_extremes(log: np.ndarray, n_rows: int, yc0: float, vel: float,
+                 p: np.ndarray) -> np.ndarray:
+    """
+    Extremes over the first ``n_rows`` rows of a period's log.
+
+    Returns [separation min, separation max, max |y_p_dot|, max normal force] (m, m, m/s,
+    N); the stage moves as yc0 + vel (t - t_0) over the period.
+    """
+    hf = separation_and_force(log[:n_rows], yc0, vel, p)
+    out = np.array([np.inf, -np.inf, 0.0, -np.inf])
+    for i in range(n_rows):
+        out[0] = min(out[0], hf[i, 0])
+        out[1] = max(out[1], hf[i, 0])
+        out[2] = max(out[2], abs(log[i, 1 + YP_DOT]))
+        out[3] = max(out[3], hf[i, 1])
+    return out
