@@ -10,6 +10,8 @@ an unknown or misspelled key fails every node and the launcher before anything r
 from __future__ import annotations
 
 from dataclasses import dataclass
+import functools
+import math
 import os
 from pathlib import Path
 from typing import Any, Mapping
@@ -24,6 +26,8 @@ from afm_ros.scenario import Scenario
 #: Sections of a parameters file that afm_ros reads (merged in this order).
 SECTIONS = ('/**', 'plant_node', 'trajectory_node', 'controller_node', 'recorder_node')
 GROUPS = ('plant', 'scenario', 'controller', 'workcell')
+#: Values of ``workcell.substeps``.
+SUBSTEP_POLICIES = ('all', 'windows', 'none', 'auto')
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -36,6 +40,77 @@ class WorkcellParams:
                          'message (the launcher sets it when it records)')
     substep_stride: int = param('1', 'positive', 'publish every n-th integrator step on '
                                 '/particle_pose (sub-period detail); 1: every step')
+    substeps: str = param('', 'any', 'which periods keep every integrator step: all, windows '
+                          '(substep_windows), none, or auto (all up to substep_auto_ticks '
+                          'periods, else windows); every period keeps its extremes',
+                          choices=SUBSTEP_POLICIES, default='auto')
+    substep_auto_ticks: int = param('1', 'positive', 'auto keeps every step of scenarios of at '
+                                    'most this many periods', default=20000)
+    substep_windows: tuple[float, ...] = param(
+        's', 'any', 'kept windows, flat [start0, end0, start1, end1, ...]; a negative start or '
+        'an end <= 0 counts from the scenario end ([-1.0e-4, 0.0]: the last 100 us)',
+        default=(0.0, 1.0e-4))
+
+    def validate(self, prefix: str) -> None:
+        """Check the windows come in (start, end) pairs ordered where both are resolved."""
+        key = f'{prefix}.substep_windows' if prefix else 'substep_windows'
+        w = self.substep_windows
+        if len(w) % 2:
+            raise ParameterError(f'{key}: needs an even number of entries (start, end pairs), '
+                                 f'got {len(w)}')
+        for i in range(0, len(w), 2):
+            start, end = w[i], w[i + 1]
+            if (start < 0.0) == (end <= 0.0) and not start < end:
+                raise ParameterError(f'{key}[{i}:{i + 2}]: start {start!r} s must be before '
+                                     f'end {end!r} s')
+
+    def windows(self, scenario: Scenario) -> list[tuple[float, float]]:
+        """
+        Return the kept windows [start, end] [s] resolved on ``scenario`` and clipped to it.
+
+        Raises
+        ------
+        ParameterError
+            If a window is empty once resolved (the message names the key).
+
+        """
+        duration = scenario.duration
+        out = []
+        w = self.substep_windows
+        for i in range(0, len(w), 2):
+            start = w[i] + duration if w[i] < 0.0 else w[i]
+            end = w[i + 1] + duration if w[i + 1] <= 0.0 else w[i + 1]
+            start, end = max(0.0, start), min(duration, end)
+            if not start < end:
+                raise ParameterError(
+                    f'workcell.substep_windows[{i}:{i + 2}]: [{w[i]!r}, {w[i + 1]!r}] s is '
+                    f'empty on a {duration!r} s scenario (resolved [{start!r}, {end!r}])')
+            out.append((start, end))
+        return out
+
+    @functools.lru_cache(maxsize=8)
+    def _kept_periods(self, scenario: Scenario) -> tuple[str, tuple[tuple[int, int], ...]]:
+        # The policy resolved once per scenario: (mode, sorted [k0, k1) period ranges).
+        mode = self.substeps
+        if mode == 'auto':
+            mode = 'all' if scenario.n_ticks <= self.substep_auto_ticks else 'windows'
+        if mode != 'windows':
+            return mode, ()
+        period = scenario.control_period
+        ranges = []
+        for start, end in self.windows(scenario):
+            # Period k = [k T, (k + 1) T] overlaps [start, end] (tolerant of rounding).
+            k0 = max(0, int(math.floor(start / period + 1e-9)))
+            k1 = int(math.ceil(end / period - 1e-9))
+            ranges.append((k0, max(k1, k0 + 1)))
+        return mode, tuple(sorted(ranges))
+
+    def keeps_substeps(self, k: int, scenario: Scenario) -> bool:
+        """Whether period k ([t_k, t_k+1]) of ``scenario`` keeps its integrator steps."""
+        mode, ranges = self._kept_periods(scenario)
+        if mode != 'windows':
+            return mode == 'all'
+        return any(k0 <= k < k1 for k0, k1 in ranges)
 
 
 @dataclass(frozen=True)
@@ -106,15 +181,58 @@ def from_parameters(raw: Mapping[str, Any]) -> WorkcellConfig:
     plant = from_mapping(PlantParams, raw['plant'], 'plant')
     controller = controller_config(raw['controller'])
     controller.model(raw['plant'])  # validate the mismatched model now, not at run time
-    return WorkcellConfig(
-        plant=plant,
-        scenario=from_mapping(Scenario, raw['scenario'], 'scenario'),
-        controller=controller,
-        workcell=from_mapping(WorkcellParams, raw['workcell'], 'workcell'),
-        raw=raw,
-    )
+    scenario = from_mapping(Scenario, raw['scenario'], 'scenario')
+    workcell = from_mapping(WorkcellParams, raw['workcell'], 'workcell')
+    workcell.windows(scenario)  # the windows must be non-empty on this scenario
+    return WorkcellConfig(plant=plant, scenario=scenario, controller=controller,
+                          workcell=workcell, raw=raw)
 
 
-def load_config(path: str | os.PathLike | None = None) -> WorkcellConfig:
-    """Read and validate a parameters file (default: the shipped one)."""
-    return from_parameters(read_parameters_file(path or default_config_path()))
+def _scenario_dirs() -> list[Path]:
+    """Return the folders that may hold the shipped scenarios (source tree first)."""
+    dirs = [Path(__file__).resolve().parent.parent / 'config' / 'scenarios']
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix:
+            dirs.append(Path(prefix) / 'share' / 'afm_ros' / 'config' / 'scenarios')
+    return dirs
+
+
+def available_scenarios() -> list[str]:
+    """Return the names of the shipped scenario overlays (``config/scenarios/NAME.yaml``)."""
+    for folder in _scenario_dirs():
+        names = sorted(p.stem for p in folder.glob('*.yaml'))
+        if names:
+            return names
+    return []
+
+
+def scenario_path(name: str) -> Path:
+    """
+    Return the overlay file of shipped scenario ``name``.
+
+    Raises
+    ------
+    ParameterError
+        For an unknown name; the message lists the available ones.
+
+    """
+    for folder in _scenario_dirs():
+        candidate = folder / f'{name}.yaml'
+        if candidate.is_file():
+            return candidate
+    raise ParameterError(f'unknown scenario {name!r} (available: '
+                         f'{", ".join(available_scenarios()) or "none installed"})')
+
+
+def load_config(path: str | os.PathLike | None = None,
+                scenario: str | None = None) -> WorkcellConfig:
+    """
+    Read and validate a parameters file (default: the shipped one).
+
+    ``scenario``: the name of a shipped overlay (:func:`available_scenarios`), merged over
+    the file key by key as a second ``--params-file`` would be.
+    """
+    raw = read_parameters_file(path or default_config_path())
+    if scenario is not None:
+        _deep_update(raw, read_parameters_file(scenario_path(scenario)))
+    return from_parameters(raw)

@@ -1,10 +1,14 @@
 """
 Summary metrics of a run: tracking, effort, chattering, manipulation outcome (pure).
 
-:func:`summary_metrics` takes a :class:`afm_ros.embedded.RunRecord` (per-tick history plus
-the integrator's sub-period steps) and the :class:`afm_ros.config.WorkcellConfig` it ran.
-Contact and its loss are judged on every integrator step, not only at ticks: a slip lasts
-nanoseconds, a control period a microsecond.
+:func:`summary_metrics` takes a :class:`afm_ros.embedded.RunRecord` (per-tick history,
+per-period extremes, the kept integrator steps) and the
+:class:`afm_ros.config.WorkcellConfig` it ran. Contact and its loss are judged on every
+integrator step, not only at ticks (a slip lasts nanoseconds, a control period a
+microsecond): on the steps themselves where the period kept them, on the period's
+extremes (separation min/max over every step) where it did not. The record is read in
+chunks of :data:`CHUNK` ticks, so a spooled run of 1e6 periods is summarized in bounded
+memory.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from afm_ros.model.derived import derive
 #: The mean velocity ratio is measured from this long after first contact to the end [s]
 #: (skips the snap-in transient).
 VELOCITY_SETTLE = 5e-6
+#: Ticks read at a time.
+CHUNK = 65536
 
 #: Keys of :func:`summary_metrics`, with units, in table order.
 METRICS = (
@@ -30,46 +36,112 @@ METRICS = (
 )
 
 
+def _sign_changes(force: np.ndarray, last: tuple[float, float]) -> tuple[int, tuple]:
+    """Count sign changes of du; ``last`` = (previous command, previous nonzero sign)."""
+    prev_u, prev_sign = last
+    values = np.asarray(force, dtype=float)
+    if math.isfinite(prev_u):
+        values = np.concatenate([[prev_u], values])
+    du = np.diff(values)
+    signs = np.sign(du[du != 0.0])
+    if prev_sign != 0.0:
+        signs = np.concatenate([[prev_sign], signs])
+    changes = int(np.count_nonzero(signs[1:] != signs[:-1]))
+    new_u = float(values[-1]) if len(values) else prev_u
+    return changes, (new_u, float(signs[-1]) if len(signs) else prev_sign)
+
+
 def chattering(force: np.ndarray, period: float) -> float:
     """Sign changes of du/dt per millisecond of the command sequence ``force``."""
-    du = np.diff(np.asarray(force, dtype=float))
-    signs = np.sign(du[du != 0.0])
-    changes = int(np.count_nonzero(signs[1:] != signs[:-1]))
+    changes, _ = _sign_changes(force, (math.nan, 0.0))
     duration = len(force) * period
     return changes / (duration * 1e3) if duration > 0 else 0.0
 
 
-def _timeline(record: Any, packed: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return (t, x, outputs) at every tick and every integrator step in between."""
-    times, states, outs = [], [], []
-    for k in range(len(record.t)):
-        times.append(record.t[k])
-        states.append(np.asarray(record.state[k]))
-        outs.append(np.asarray(record.outputs[k]))
-        if k >= len(record.substep_t):
-            continue
-        yc0, vel, t0 = record.stage_position[k], record.stage_velocity[k], record.t[k]
-        # The last step of a period ends on the next tick, recorded there.
-        for t, x in zip(record.substep_t[k][:-1], record.substep_x[k][:-1]):
-            times.append(t)
-            states.append(np.asarray(x))
-            outs.append(dynamics.interaction(np.asarray(x), yc0 + vel * (t - t0), packed))
-    return np.asarray(times), np.asarray(states), np.asarray(outs)
+class _ContactScan:
+    """
+    First sustained contact, its loss and a jump-over, fed chunk by chunk in time order.
+
+    A point is (t, in contact, lateral gap); a run of contact points that spans a control
+    period is sustained (the particle bounces off the tip for a few ns at snap-in).
+    """
+
+    def __init__(self, duration: float) -> None:
+        self.duration = duration
+        self.run_start: float | None = None
+        self.first: float | None = None
+        self.lost = False
+        self.jumped = False
+
+    def feed(self, t: np.ndarray, flag: np.ndarray, lateral: np.ndarray) -> None:
+        self.jumped = self.jumped or bool(np.any(lateral <= 0.0))
+        if not len(t):
+            return
+        if self.first is not None:
+            self.lost = self.lost or bool(np.any(~flag))
+            return
+        idx = np.arange(len(t))
+        before = np.concatenate([[self.run_start is not None], flag[:-1]])
+        starts = np.maximum.accumulate(np.where(flag & ~before, idx, -1))
+        start_t = np.where(starts >= 0, t[np.maximum(starts, 0)],
+                           np.nan if self.run_start is None else self.run_start)
+        hit = np.flatnonzero(flag & (t - start_t >= self.duration))
+        if len(hit):
+            self.first = float(start_t[hit[0]])
+            self.lost = bool(np.any(~flag[hit[0] + 1:]))
+        else:
+            self.run_start = float(start_t[-1]) if flag[-1] else None
 
 
-def _first_sustained(t: np.ndarray, flag: np.ndarray, duration: float) -> int | None:
-    """Return the index where ``flag`` first holds for at least ``duration``, else None."""
-    start = None
-    for i, on in enumerate(flag):
-        if not on:
-            start = None
-            continue
-        if start is None:
-            start = i
-        if t[i] - t[start] >= duration:
-            return start
-    return None
+def _scan_contact(record: Any, config: Any, scan: _ContactScan) -> None:
+    """Feed ``scan`` every tick and, between ticks, the kept steps or the extremes."""
+    packed = dynamics.pack(config.plant, derive(config.plant))
+    a0 = config.plant.interaction.interatomic_distance
+    d_set = derive(config.plant).d_set
+    n_ticks = len(record.t)
+    extremes = getattr(record, 'extremes', None)
+    log = getattr(record, 'substeps', None)
+    n_sub = 0 if log is None else log.n_periods
+    for a in range(0, n_ticks, CHUNK):
+        z = min(a + CHUNK, n_ticks)
+        t, x, out = record.t.read(a, z), record.state.read(a, z), record.outputs.read(a, z)
+        stage, vel = record.stage_position.read(a, z), record.stage_velocity.read(a, z)
+        sep_max = (extremes.read(a, z)[:, 1] if extremes is not None and len(extremes)
+                   else np.full(z - a, np.nan))
+        sep_max = np.concatenate([sep_max, np.full(z - a - len(sep_max), np.nan)])
+        periods = log.periods(a, min(z, n_sub)) if n_sub > a else iter(())
+        ts, hs, gaps = [], [], []
+        for j in range(z - a):
+            k = a + j
+            ts.append([t[j]])
+            hs.append([out[j, dynamics.O_H]])
+            gaps.append([d_set + x[j, dynamics.YP] - out[j, dynamics.O_YA]])
+            steps = next(periods) if k < n_sub else None
+            if steps is not None and len(steps[0]):
+                # The last step of a period ends on the next tick, recorded there.
+                st, sx = steps[0][:-1], steps[1][:-1]
+                o = np.array([dynamics.interaction(xi, stage[j] + vel[j] * (ti - t[j]),
+                                                   packed) for ti, xi in zip(st, sx)])
+                o = o.reshape(-1, len(dynamics.OUTPUT_NAMES))
+                ts.append(st)
+                hs.append(o[:, dynamics.O_H])
+                gaps.append(d_set + sx[:, dynamics.YP] - o[:, dynamics.O_YA])
+            elif sep_max[j] >= a0:
+                # Not kept: some step of the period was out of contact (its position in
+                # the period unknown), so no contact run spans it.
+                ts.append([t[j]])
+                hs.append([np.inf])
+                gaps.append([np.inf])
+        h = np.concatenate(hs)
+        scan.feed(np.concatenate(ts), h < a0, np.concatenate(gaps))
+
+
+def _searchsorted(column: Any, value: float) -> int:
+    """Return the first index with column[i] >= value (column sorted), read by chunks."""
+    for a, rows in column.blocks(size=CHUNK):
+        if len(rows) and rows[-1] >= value:
+            return a + int(np.searchsorted(rows, value))
+    return len(column)
 
 
 def summary_metrics(record: Any, config: Any) -> dict[str, float | bool]:
@@ -82,50 +154,59 @@ def summary_metrics(record: Any, config: Any) -> dict[str, float | bool]:
     the end (nan without contact). Contact: separation h < a0; first contact
     (``contact_time``) is the start of the first contact that lasts a control period (the
     particle bounces off the tip for a few ns at snap-in, for every controller: making
-    contact, not losing it). ``lost_contact``: h >= a0 at some integrator step after
-    that; ``jumped_over``: the apex centre passes the particle centre laterally;
-    ``success``: contact made, never lost, no jump.
+    contact, not losing it); where a period's steps are not kept, a period whose extremes
+    show a step out of contact ends any contact run (first contact then at a tick, at
+    most a period later). ``lost_contact``: h >= a0 at some integrator step after that;
+    ``jumped_over``: the apex centre passes the particle centre laterally (at the kept
+    steps and the ticks); ``success``: contact made, never lost, no jump.
     """
-    arr = record.arrays()
-    if len(arr['t']) < 2:
-        raise ValueError(f'the run has {len(arr["t"])} complete ticks (at least 2 needed): '
+    n = len(record.t)
+    if n < 2:
+        raise ValueError(f'the run has {n} complete ticks (at least 2 needed): '
                          f'no period was recorded, nothing to summarize')
-    a0 = config.plant.interaction.interatomic_distance
-    derived = derive(config.plant)
-    packed = dynamics.pack(config.plant, derived)
-    out = arr['outputs']
-    err = out[:, dynamics.O_ZA] - arr['set_height']
-    force = arr['force'][:-1]
-    t_all, x_all, out_all = _timeline(record, packed)
-    in_contact = out_all[:, dynamics.O_H] < a0
-    first = _first_sustained(t_all, in_contact, config.scenario.control_period)
-    contact = first is not None
-    contact_time = float(t_all[first]) if contact else math.nan
-    lost = bool(contact and np.any(~in_contact[first:]))
-    # Apex centre beyond the particle centre (y): the tip went over the particle.
-    lateral_gap = derived.d_set + x_all[:, dynamics.YP] - out_all[:, dynamics.O_YA]
-    jumped = bool(np.any(lateral_gap <= 0.0))
-    t = arr['t']
-    yp = arr['state'][:, dynamics.YP]
+    sq_err = sq_force = 0.0
+    err_max = undershoot = force_peak = 0.0
+    n_force = 0
+    changes, last = 0, (math.nan, 0.0)
+    for a in range(0, n, CHUNK):
+        z = min(a + CHUNK, n)
+        out, height = record.outputs.read(a, z), record.set_height.read(a, z)
+        force = record.force.read(a, min(z, n - 1))
+        err = out[:, dynamics.O_ZA] - height
+        sq_err += float(np.sum(err ** 2))
+        err_max = max(err_max, float(np.max(np.abs(err))))
+        undershoot = max(undershoot, -float(err.min()))
+        if len(force):
+            sq_force += float(np.sum(force ** 2))
+            force_peak = max(force_peak, float(np.max(np.abs(force))))
+            n_force += len(force)
+            c, last = _sign_changes(force, last)
+            changes += c
+    period = config.scenario.control_period
+    scan = _ContactScan(period)
+    _scan_contact(record, config, scan)
+    contact = scan.first is not None
+    contact_time = scan.first if contact else math.nan
+    yp0, yp1 = record.state[0][dynamics.YP], record.state[-1][dynamics.YP]
     ratio = math.nan
     if contact:
-        start = int(np.searchsorted(t, contact_time + VELOCITY_SETTLE))
-        if start < len(t) - 1:
-            stage = arr['stage_position']
-            travel_stage = stage[-1] - stage[start]
+        start = _searchsorted(record.t, contact_time + VELOCITY_SETTLE)
+        if start < n - 1:
+            travel_stage = record.stage_position[-1] - record.stage_position[start]
             if travel_stage != 0.0:
-                ratio = float((yp[-1] - yp[start]) / travel_stage)
+                ratio = float((yp1 - record.state[start][dynamics.YP]) / travel_stage)
+    duration = n_force * period
     return {
-        'height_error_rms': float(np.sqrt(np.mean(err ** 2))),
-        'height_error_max': float(np.max(np.abs(err))),
-        'height_undershoot_max': float(max(0.0, -err.min())),
-        'force_peak': float(np.max(np.abs(force))) if len(force) else 0.0,
-        'force_rms': float(np.sqrt(np.mean(force ** 2))) if len(force) else 0.0,
-        'chattering_per_ms': chattering(force, config.scenario.control_period),
-        'particle_travel': float(yp[-1] - yp[0]),
+        'height_error_rms': float(np.sqrt(sq_err / n)),
+        'height_error_max': err_max,
+        'height_undershoot_max': float(max(0.0, undershoot)),
+        'force_peak': force_peak,
+        'force_rms': float(np.sqrt(sq_force / n_force)) if n_force else 0.0,
+        'chattering_per_ms': changes / (duration * 1e3) if duration > 0 else 0.0,
+        'particle_travel': float(yp1 - yp0),
         'mean_velocity_ratio': ratio,
         'contact_time': contact_time,
-        'lost_contact': lost,
-        'jumped_over': jumped,
-        'success': bool(contact and not lost and not jumped),
+        'lost_contact': bool(contact and scan.lost),
+        'jumped_over': scan.jumped,
+        'success': bool(contact and not scan.lost and not scan.jumped),
     }

@@ -96,3 +96,8 @@
       startup_timeout: 60.0         # s (wall clock)
       record: false                 # the launcher sets true when it records
       substep_stride: 1
+      substeps: auto                # all | windows | none | auto: which periods keep every
+                                    # integrator step (all periods keep their extremes)
+      substep_auto_ticks: 20000     # auto: all steps up to this many periods, else windows
+      substep_windows: [0.0, 1.0e-4]  # s, flat [start, end, ...]; negative start or
+                                    # end <= 0 counts from the scenario end

@@ -25,6 +25,7 @@ from afm_ros.report import cli, METRICS_FILE, write_report
 from afm_ros.report.figures import FILES
 from afm_ros.report.stickslip import default_threshold, detect_slips, statistics
 from afm_ros.report.timeline import timeline
+from afm_ros.runrecord import SubstepLog
 
 BAG_GRID = 1e-9        # a bag stamps in whole nanoseconds
 
@@ -74,8 +75,7 @@ def synthetic_record(config, stage_velocity: float = 0.0) -> tuple[RunRecord, fl
         xs = np.zeros((len(ts), dynamics.N_STATES))
         xs[:, dynamics.YP] = staircase(ts)
         xs[:, dynamics.YP_DOT] = np.gradient(xs[:, dynamics.YP], ts)
-        rec.substep_t.append(ts)
-        rec.substep_x.append(xs)
+        rec.substeps.add(ts, xs)
     return rec, y_stage
 
 
@@ -161,11 +161,11 @@ def embedded_smc():
 def bag_like(record: RunRecord) -> RunRecord:
     """Return what a bag keeps: tick data, and between ticks only y_p at nanosecond stamps."""
     rec = copy.copy(record)
-    t = np.concatenate(record.substep_t)
-    x = np.full((len(t), dynamics.N_STATES), np.nan)
-    x[:, dynamics.YP] = np.concatenate(record.substep_x)[:, dynamics.YP]
-    rec.substep_t = [np.round(t * 1e9) * 1e-9]
-    rec.substep_x = [x]
+    t = np.concatenate(list(record.substep_t))
+    y = np.concatenate(list(record.substep_x))[:, dynamics.YP]
+    rec.substeps = SubstepLog(dynamics.N_STATES)
+    rec.path = (np.concatenate([[record.t[0]], np.round(t * 1e9) * 1e-9]),
+                np.concatenate([[record.state[0][dynamics.YP]], y]))
     return rec
 
 

@@ -17,7 +17,7 @@ from afm_ros import topics
 from afm_ros.bag import BagError
 from afm_ros.bag.reader import read_config, read_messages
 from afm_ros.config import from_parameters, WorkcellConfig
-from afm_ros.embedded import RunRecord
+from afm_ros.embedded import EXTREME_KEYS, RunRecord
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
 from afm_ros.nodes.common import NodeExit, stamp_ns, state_from_msgs, substeps_rows
@@ -72,46 +72,47 @@ def record_from_bag(path: str | Path) -> tuple[RunRecord, dict[str, Any]]:
     ticks = sorted(by_tick['/tip_state'])
     rec = RunRecord()
     # Per-period extremes on /interaction after the output channels (topics.CHANNELS);
-    # an attribute beside the RunRecord fields: a dict per tick, empty before the first.
-    rec.extremes = []
+    # the message stamped t_k+1 carries those of period k.
     n_out = len(dynamics.OUTPUT_NAMES)
     extreme_names = [name for name, _ in topics.CHANNELS['/interaction'][n_out:]]
-    for t_ns in ticks:
+    columns = [extreme_names.index(k) if k in extreme_names else None for k in EXTREME_KEYS]
+    extremes = []
+    for i, t_ns in enumerate(ticks):
         tip = by_tick['/tip_state'][t_ns]
         part = by_tick['/particle_state'][t_ns]
         try:
             x, stage_position, _ = state_from_msgs(tip, part)
         except NodeExit as exc:
             raise BagError(f'{path}: {exc}') from None
-        rec.t.append(t_ns * 1e-9)
-        rec.state.append(x)
-        rec.stage_position.append(stage_position)
         inter = by_tick.get('/interaction', {}).get(t_ns)
-        rec.outputs.append(np.array(inter.position[:len(dynamics.OUTPUT_NAMES)])
-                           if inter is not None else np.full(len(dynamics.OUTPUT_NAMES),
-                                                             np.nan))
-        rec.extremes.append(dict(zip(extreme_names, inter.position[n_out:]))
-                            if inter is not None else {})
+        outputs = (np.array(inter.position[:n_out]) if inter is not None
+                   else np.full(n_out, np.nan))
         sp = by_tick.get('/height_setpoint', {}).get(t_ns)
-        rec.set_height.append(sp.point.z if sp is not None else np.nan)
+        rec.add_tick(t_ns * 1e-9, x, stage_position, outputs,
+                     sp.point.z if sp is not None else np.nan)
+        if i > 0:
+            ext = inter.position[n_out:] if inter is not None else []
+            extremes.append(None if len(ext) < len(extreme_names) else
+                            {k: (ext[j] if j is not None else np.nan)
+                             for k, j in zip(EXTREME_KEYS, columns)})
+    for k, t_ns in enumerate(ticks[:-1]):
         force = by_tick.get('/piezo_force', {}).get(t_ns)
-        rec.force.append(force.wrench.force.z if force is not None else np.nan)
         vel = by_tick.get('/stage_velocity', {}).get(t_ns)
-        rec.stage_velocity.append(vel.twist.linear.y if vel is not None else np.nan)
         diag = by_tick.get('/controller/diagnostics', {}).get(t_ns)
-        if diag is not None:
-            rec.diagnostics.append(dict(zip(diag.name, diag.position)))
-    if substeps:
         # The table stamped t_k+1 holds the steps of period k.
-        tables = [substeps.get(t, np.empty((0, 1 + dynamics.N_STATES))) for t in ticks[1:]]
-        rec.substep_t = [table[:, 0].copy() for table in tables]
-        rec.substep_x = [table[:, 1:].copy() for table in tables]
-    elif poses:
+        table = substeps.get(ticks[k + 1])
+        rec.add_period(force.wrench.force.z if force is not None else np.nan,
+                       vel.twist.linear.y if vel is not None else np.nan,
+                       dict(zip(diag.name, diag.position)) if diag is not None else None,
+                       extremes[k],
+                       table[:, 0] if table is not None and len(table) else None,
+                       table[:, 1:] if table is not None and len(table) else None)
+    if ticks:
+        rec.end()
+    if poses and not substeps:
         poses.sort()
-        rec.substep_t = [np.array([p[0] * 1e-9 for p in poses])]
         # Only y_p is on the path: pose y = D_set + y_p (origin below the initial apex).
         d_set = derive(stored_config(stored).plant).d_set
-        sub = np.full((len(poses), dynamics.N_STATES), np.nan)
-        sub[:, dynamics.YP] = [p[1] - d_set for p in poses]
-        rec.substep_x = [sub]
+        rec.path = (np.array([rec.t[0]] + [p[0] * 1e-9 for p in poses]),
+                    np.array([rec.state[0][dynamics.YP]] + [p[1] - d_set for p in poses]))
     return rec, stored

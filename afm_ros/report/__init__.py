@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from afm_ros.metrics import METRICS, summary_metrics
-from afm_ros.report import stickslip
-from afm_ros.report.figures import write_figures
+from afm_ros.report import decimate, longfigures, stickslip
+from afm_ros.report.figures import FILES, stickslip_detail, write_figures
 from afm_ros.report.timeline import full_record, has_full_substeps, recorded_path, timeline
 
 METRICS_FILE = 'metrics.json'
@@ -60,6 +60,8 @@ def write_report(record: Any, config: Any, out_dir: str | Path) -> Report:
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if decimate.is_long(record):
+        return _write_long_report(record, config, out)
     line = timeline(record, config)
     # A bag's sub-steps hold only y_p: judge contact on the re-integrated steps instead.
     summary = summary_metrics(full_record(record, line) if line.source == 'resimulated'
@@ -87,7 +89,17 @@ def write_report(record: Any, config: Any, out_dir: str | Path) -> Report:
                           warning='NOT THE RECORDED RUN: see metrics.json' if warnings
                           else None, part=part)
     threshold = stats['velocity_threshold']
-    doc = {
+    doc = _document(name, summary, stats, source, line, contact, warnings)
+    doc['recorded_path_slip_count'] = (None if path is None or not math.isfinite(contact)
+                                       else _slips_in(*path, threshold, contact))
+    return _finish(out, files, doc, summary, stats, warnings)
+
+
+def _document(name: str, summary: dict, stats: dict, source: str, line: Any,
+              contact: float, warnings: list[str]) -> dict[str, Any]:
+    """Return the body of ``metrics.json``."""
+    threshold = stats['velocity_threshold']
+    return {
         'controller': name,
         'summary': {key: _json_value(summary[key]) for key, _ in METRICS},
         'stick_slip': {key: _json_value(stats[key]) for key, _ in stickslip.STATISTICS},
@@ -97,8 +109,7 @@ def write_report(record: Any, config: Any, out_dir: str | Path) -> Report:
                      'max_resimulation_deviation_m': line.max_deviation,
                      'reproduces_record': line.reproduces_record,
                      'slip_count': _slips_in(line.t, line.x[:, 1], threshold, contact)},
-        'recorded_path_slip_count': (None if path is None or not math.isfinite(contact)
-                                     else _slips_in(*path, threshold, contact)),
+        'recorded_path_slip_count': None,
         'warnings': warnings,
         'notes': {
             'slips_per_nm': 'slips per nm the particle travelled from first contact',
@@ -110,7 +121,49 @@ def write_report(record: Any, config: Any, out_dir: str | Path) -> Report:
                         'and commands (a bag records only y_p between ticks, at ns stamps)',
         },
     }
+
+
+def _finish(out: Path, files: list[Path], doc: dict, summary: dict, stats: dict,
+            warnings: list[str]) -> Report:
     metrics_path = out / METRICS_FILE
     metrics_path.write_text(json.dumps(doc, indent=2) + '\n')
     return Report(files=[*files, metrics_path], summary=summary, stick_slip=stats,
                   warnings=warnings)
+
+
+def _write_long_report(record: Any, config: Any, out: Path) -> Report:
+    """
+    Report a long run: envelopes for Figs. 7-9, the statistics of one detail window.
+
+    The summary metrics cover the whole run (:func:`summary_metrics` reads it by chunks);
+    the stick-slip statistics and detail figure the window of
+    :func:`decimate.detail_range`, at integrator resolution.
+    """
+    summary = summary_metrics(record, config)
+    contact = summary['contact_time']
+    k0, k1, how = decimate.detail_range(record, contact)
+    window = decimate.window_record(record, k0, k1)
+    line = timeline(window, config)
+    stats, slips = stickslip.statistics(line, window, contact,
+                                        threshold=stickslip.default_threshold(window))
+    t0, t1 = window.t[0], window.t[-1]
+    where = (f'{"kept" if how == "kept" else "re-integrated"} window '
+             f'{t0 * 1e3:.4f}-{t1 * 1e3:.4f} ms, periods {k0}-{k1}')
+    note = (f'{record.n_periods} periods drawn as min-max per pixel column; stick-slip '
+            f'statistics from the {where}')
+    env = decimate.envelopes(record)
+    name = config.controller.name
+    figures = [longfigures.fig7(env, summary, stats, note), longfigures.fig8(record, name),
+               longfigures.fig9(env, summary, note),
+               stickslip_detail(line, window, slips, window=where)]
+    files = []
+    for fig, fname in zip(figures, FILES):
+        fig.savefig(out / fname)
+        files.append(out / fname)
+    doc = _document(name, summary, stats, f'detail window ({where})', line, contact, [])
+    doc['detail_window'] = {'first_period': k0, 'end_period': k1, 'start_s': t0,
+                            'end_s': t1, 'steps': 'kept' if how == 'kept' else how}
+    doc['notes']['long_run'] = ('figures 7-9 are min-max envelopes per pixel column over '
+                                'the ticks and the per-period extremes; the stick-slip '
+                                'statistics cover the detail window only')
+    return _finish(out, files, doc, summary, stats, [])

@@ -129,9 +129,10 @@ def fig7(line: Timeline, record: Any, metrics: dict, stats: dict,
     return fig
 
 
-def klq_keys(diagnostics: Sequence[dict]) -> tuple[list[str], list[str]]:
-    """Return the (SI, scaled) K_LQ diagnostic keys, in coefficient order."""
-    keys = sorted({k for d in diagnostics for k in d if k.startswith('K_LQ')},
+def klq_keys(diagnostics: Sequence[dict] | Sequence[str]) -> tuple[list[str], list[str]]:
+    """Return the (SI, scaled) K_LQ keys of per-period dicts or a key tuple, in order."""
+    names = {k for d in diagnostics for k in ([d] if isinstance(d, str) else d)}
+    keys = sorted({k for k in names if k.startswith('K_LQ')},
                   key=lambda k: (k.startswith('K_LQ_scaled'), int(k.rsplit('_', 1)[-1])
                                  if k.rsplit('_', 1)[-1].isdigit() else 0, k))
     return ([k for k in keys if not k.startswith('K_LQ_scaled')],
@@ -140,8 +141,8 @@ def klq_keys(diagnostics: Sequence[dict]) -> tuple[list[str], list[str]]:
 
 def fig8(record: Any, controller: str) -> Figure:
     """Draw Fig. 8: the K_LQ coefficients over time (or say that there are none)."""
-    diags = list(record.diagnostics)
-    si, scaled = klq_keys(diags)
+    diags = record.diagnostics
+    si, scaled = klq_keys(getattr(diags, 'keys', None) or list(diags))
     if not si and not scaled:
         fig = Figure(figsize=(7, 3), dpi=DPI)
         fig.text(0.5, 0.5, f'Fig. 8: controller "{controller}" has no K_LQ coefficients\n'
@@ -158,7 +159,8 @@ def fig8(record: Any, controller: str) -> Figure:
     for j, col in enumerate(columns):
         for i, key in enumerate(col):
             ax = axes[i, j]
-            values = np.array([d.get(key, np.nan) for d in diags], dtype=float)
+            values = (diags.column(key) if hasattr(diags, 'column') else
+                      np.array([d.get(key, np.nan) for d in diags], dtype=float))
             ax.step(t, values, where='post', lw=0.9, color=f'C{i}', label=key)
             ax.set_title(f'{key} (final {values[-1]:.4g})', fontsize=9)
             ax.legend(fontsize=7, loc='best')
@@ -229,12 +231,17 @@ def _detail_column(axes: Sequence[Any], line: Timeline, part: Particle, t0: floa
 
 
 def stickslip_detail(line: Timeline, record: Any, slips: list[Slip],
-                     part: Particle | None = None) -> Figure:
-    """Draw the stick-slip detail: three slips (us) and one slip (ns), forces, velocity."""
+                     part: Particle | None = None, window: str | None = None) -> Figure:
+    """
+    Draw the stick-slip detail: three slips (us) and one slip (ns), forces, velocity.
+
+    ``window``: which part of a long run ``line`` covers (said in the title).
+    """
+    where = f' ({window})' if window else ''
     if not slips:
         fig = Figure(figsize=(7, 3), dpi=DPI)
-        fig.text(0.5, 0.5, 'Stick-slip detail: no slips detected in the pushing window',
-                 ha='center', va='center')
+        fig.text(0.5, 0.5, f'Stick-slip detail: no slips detected in the pushing '
+                 f'window{where}', ha='center', va='center', wrap=True)
         return fig
     part = particle(line) if part is None else part
     i = max(0, min(len(slips) // 2, len(slips) - 3))
@@ -253,7 +260,7 @@ def stickslip_detail(line: Timeline, record: Any, slips: list[Slip],
                    NS, 'ns', ticks)
     axes[0, 1].set_title(f'slip {i + 1}: {one.size * NM * 10:.3f} Å in '
                          f'{one.duration * NS:.2f} ns')
-    fig.suptitle('Stick-slip detail at integrator resolution')
+    fig.suptitle(f'Stick-slip detail at integrator resolution{where}')
     return fig
 
 

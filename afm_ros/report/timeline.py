@@ -21,6 +21,7 @@ import numpy as np
 
 from afm_ros.model import dynamics
 from afm_ros.model.plant import Plant
+from afm_ros.runrecord import SubstepLog
 
 #: A re-integration reproduces the recording when every period ends within this of the
 #: recorded next tick's y_p [m] (the integrator's length tolerance is 1e-15 m).
@@ -65,20 +66,21 @@ def n_periods(record: Any) -> int:
 def has_full_substeps(record: Any) -> bool:
     """Whether ``record`` holds finite full sub-step states for every period."""
     n = n_periods(record)
-    if n == 0 or len(record.substep_x) != n or len(record.substep_t) != n:
+    log = getattr(record, 'substeps', None)
+    if n == 0 or log is None or log.n_periods != n or log.n_kept != n:
         return False
-    return all(np.asarray(x).ndim == 2 and np.isfinite(x).all() for x in record.substep_x)
+    return all(np.isfinite(xs).all() for _, xs in log.x.blocks())
 
 
 def recorded_path(record: Any) -> tuple[np.ndarray, np.ndarray] | None:
-    """Return (t, y_p) of the record's own sub-steps (with tick 0), or None if it has none."""
-    if not record.substep_t:
+    """Return (t, y_p) between the ticks as recorded (with tick 0), or None if none was."""
+    if getattr(record, 'path', None) is not None:
+        return record.path
+    log = getattr(record, 'substeps', None)
+    if log is None or log.n_kept == 0:
         return None
-    t = np.concatenate([[record.t[0]], *[np.asarray(ts, dtype=float)
-                                         for ts in record.substep_t]])
-    y = np.concatenate([[record.state[0][dynamics.YP]],
-                        *[np.asarray(xs, dtype=float)[:, dynamics.YP]
-                          for xs in record.substep_x]])
+    t = np.concatenate([[record.t[0]], log.t.read()])
+    y = np.concatenate([[record.state[0][dynamics.YP]], log.x.read()[:, dynamics.YP]])
     return t, y
 
 
@@ -87,19 +89,20 @@ def _resimulate(record: Any, config: Any) -> tuple[list, list, float]:
     plant = Plant(config.plant)
     times, states = [], []
     deviation = 0.0
+    arr = record.arrays()
+    tick_t, tick_x = arr['t'], arr['state']
     for k in range(n_periods(record)):
-        force, velocity = record.force[k], record.stage_velocity[k]
+        force, velocity = arr['force'][k], arr['stage_velocity'][k]
         if not (np.isfinite(force) and np.isfinite(velocity)):
-            raise ValueError(f'period {k} (t = {record.t[k] * 1e6:.3f} us) has no recorded '
+            raise ValueError(f'period {k} (t = {tick_t[k] * 1e6:.3f} us) has no recorded '
                              f'force or stage velocity; cannot recover its sub-steps')
-        plant.t = float(record.t[k])
-        plant.state = np.asarray(record.state[k], dtype=float).copy()
-        plant.stage_position = float(record.stage_position[k])
-        result = plant.advance(float(record.t[k + 1] - record.t[k]), force, velocity)
+        plant.t = float(tick_t[k])
+        plant.state = tick_x[k].copy()
+        plant.stage_position = float(arr['stage_position'][k])
+        result = plant.advance(float(tick_t[k + 1] - tick_t[k]), force, velocity)
         times.append(result.log_t[1:])
         states.append(result.log_x[1:])
-        deviation = max(deviation, abs(result.state[dynamics.YP]
-                                       - record.state[k + 1][dynamics.YP]))
+        deviation = max(deviation, abs(result.state[dynamics.YP] - tick_x[k + 1, dynamics.YP]))
     return times, states, deviation
 
 
@@ -144,9 +147,10 @@ def full_record(record: Any, line: Timeline) -> Any:
     contact on every integrator step of a bag too, not only at the ticks.
     """
     full = copy.copy(record)
-    n = n_periods(record)
-    full.substep_t = [line.t[line.period == k] for k in range(n)]
-    full.substep_x = [line.x[line.period == k] for k in range(n)]
+    full.substeps = SubstepLog(dynamics.N_STATES)
+    for k in range(n_periods(record)):
+        sel = line.period == k
+        full.substeps.add(line.t[sel], line.x[sel])
     return full
 
 

@@ -1,0 +1,328 @@
+"""
+The history of a run in flat memory: blocked numpy columns, optionally spooled to disk.
+
+Pure (numpy). A run of 1e6 control periods keeps ~36 float64 per tick (state, outputs,
+commands, per-period extremes, controller diagnostics) and, where kept, every integrator
+step (1 + 7 floats per step, ~10-300 steps per period): as Python lists of arrays that is
+gigabytes. Here every per-tick quantity is a :class:`Column`: rows are written into a
+preallocated block of :data:`BLOCK` rows; a full block is either kept (in memory) or, with
+a spool folder, appended to one raw float64 file per column and its buffer reused, so the
+memory of a spooled run does not grow with its length. Readers go block by block
+(:meth:`Column.blocks`) or by index; ``np.asarray(column)`` reads the whole column (fine
+for short runs, what the old list API gave).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+#: Rows per block (a spooled column writes one block at a time).
+BLOCK = 4096
+
+
+class Column:
+    """
+    A growable array of rows of shape ``shape``, kept in blocks.
+
+    Parameters
+    ----------
+    shape : shape of one row (``()``: scalars).
+    dtype : numpy dtype of the rows (float64 for every record quantity, int64 offsets).
+    block : rows per block.
+    path : spool file: full blocks are appended to it (raw, C order) and freed.
+
+    """
+
+    def __init__(self, shape: tuple[int, ...] = (), dtype: Any = np.float64,
+                 block: int = BLOCK, path: str | Path | None = None) -> None:
+        self.shape = tuple(shape)
+        self.dtype = np.dtype(dtype)
+        self.block = int(block)
+        self.path = None if path is None else Path(path)
+        self._done: list[np.ndarray] = []  # full blocks kept in memory (no spool)
+        self._n_done = 0
+        self._buf: np.ndarray | None = None
+        self._i = 0
+        if self.path is not None:
+            self.path.write_bytes(b'')
+
+    @classmethod
+    def from_array(cls, values: Any, dtype: Any = np.float64, **kwargs: Any) -> Column:
+        """Return a column holding the rows of ``values`` (n, *shape)."""
+        values = np.asarray(values, dtype=dtype)
+        col = cls(values.shape[1:], dtype, **kwargs)
+        col.extend(values)
+        return col
+
+    def _new_buffer(self) -> np.ndarray:
+        return np.empty((self.block, *self.shape), self.dtype)
+
+    def append(self, value: Any) -> None:
+        """Append one row."""
+        if self._buf is None:
+            self._buf = self._new_buffer()
+        self._buf[self._i] = value
+        self._i += 1
+        if self._i == self.block:
+            self._flush()
+
+    def extend(self, values: Any) -> None:
+        """Append the rows of ``values`` (m, *shape)."""
+        values = np.asarray(values, dtype=self.dtype).reshape((-1, *self.shape))
+        pos = 0
+        while pos < len(values):
+            if self._buf is None:
+                self._buf = self._new_buffer()
+            take = min(self.block - self._i, len(values) - pos)
+            self._buf[self._i:self._i + take] = values[pos:pos + take]
+            self._i += take
+            pos += take
+            if self._i == self.block:
+                self._flush()
+
+    def _flush(self) -> None:
+        if self.path is not None:
+            with open(self.path, 'ab') as f:
+                f.write(self._buf[:self._i].tobytes())
+        else:
+            self._done.append(self._buf)
+            self._buf = None  # the kept block is the buffer: no copy
+        self._n_done += self._i
+        self._i = 0
+
+    def __len__(self) -> int:
+        return self._n_done + self._i
+
+    @property
+    def spooled(self) -> bool:
+        """Whether full blocks go to a file."""
+        return self.path is not None
+
+    @property
+    def nbytes_memory(self) -> int:
+        """Bytes of the rows held in memory (blocks and the current buffer)."""
+        held = len(self._done) + (self._buf is not None)
+        return held * self.block * self.dtype.itemsize * int(np.prod(self.shape, dtype=int))
+
+    @property
+    def nbytes_disk(self) -> int:
+        """Bytes written to the spool file."""
+        return self.path.stat().st_size if self.path is not None else 0
+
+    def read(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Return a copy of rows [start, stop) (n, *shape)."""
+        n = len(self)
+        stop = n if stop is None else min(stop, n)
+        start = max(0, start)
+        out = np.empty((max(0, stop - start), *self.shape), self.dtype)
+        if stop <= start:
+            return out
+        lo, hi = start, min(stop, self._n_done)
+        if hi > lo:
+            if self.path is not None:
+                mm = np.memmap(self.path, self.dtype, 'r', shape=(self._n_done, *self.shape))
+                out[:hi - lo] = mm[lo:hi]
+                del mm
+            else:
+                for b in range(lo // self.block, (hi - 1) // self.block + 1):
+                    b0 = b * self.block
+                    a, z = max(lo, b0), min(hi, b0 + self.block)
+                    out[a - start:z - start] = self._done[b][a - b0:z - b0]
+        if stop > self._n_done:
+            a = max(start, self._n_done)
+            out[a - start:] = self._buf[a - self._n_done:stop - self._n_done]
+        return out
+
+    def blocks(self, start: int = 0, stop: int | None = None,
+               size: int | None = None) -> Iterator[tuple[int, np.ndarray]]:
+        """Yield (offset, rows) over [start, stop) in pieces of at most ``size`` rows."""
+        stop = len(self) if stop is None else min(stop, len(self))
+        size = self.block if size is None else int(size)
+        for a in range(start, stop, size):
+            yield a, self.read(a, min(a + size, stop))
+
+    def __getitem__(self, key: Any) -> Any:
+        if isinstance(key, (int, np.integer)):
+            n = len(self)
+            k = int(key) + n if key < 0 else int(key)
+            if not 0 <= k < n:
+                raise IndexError(f'index {key} out of range for {n} rows')
+            row = self.read(k, k + 1)[0]
+            return row.item() if row.ndim == 0 else row
+        if isinstance(key, slice):
+            start, stop, step = key.indices(len(self))
+            if step == 1:
+                return self.read(start, stop)
+        return np.asarray(self)[key]
+
+    def __iter__(self) -> Iterator[Any]:
+        for _, rows in self.blocks():
+            yield from (rows.tolist() if rows.ndim == 1 else rows)
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        values = self.read()
+        return values if dtype is None else values.astype(dtype)
+
+    def __bool__(self) -> bool:
+        return len(self) > 0
+
+
+class Diagnostics:
+    """
+    Controller diagnostics per period: a float matrix with a fixed key tuple.
+
+    The keys are those of the first appended dict; a key missing later is nan, a key not
+    in the first dict is dropped (named in :attr:`dropped`). Reads give dicts, as the list
+    of dicts did; :meth:`column` one key's values.
+    """
+
+    def __init__(self, block: int = BLOCK, path: str | Path | None = None) -> None:
+        self.keys: tuple[str, ...] = ()
+        self.dropped: set[str] = set()
+        self._block, self._path = block, path
+        self._col: Column | None = None
+
+    def append(self, diag: Mapping[str, float]) -> None:
+        """Append one period's diagnostics."""
+        if self._col is None:
+            self.keys = tuple(diag)
+            self._col = Column((len(self.keys),), block=self._block, path=self._path)
+        if len(diag) != len(self.keys) or any(k not in diag for k in self.keys):
+            self.dropped.update(set(diag) - set(self.keys))
+        self._col.append([float(diag.get(k, np.nan)) for k in self.keys])
+
+    def __len__(self) -> int:
+        return 0 if self._col is None else len(self._col)
+
+    def _row(self, row: np.ndarray) -> dict[str, float]:
+        return dict(zip(self.keys, row.tolist()))
+
+    def __getitem__(self, key: Any) -> Any:
+        if self._col is None:
+            raise IndexError('no diagnostics recorded')
+        if isinstance(key, slice):
+            return [self._row(r) for r in self._col[key]]
+        return self._row(self._col[key])
+
+    def __iter__(self) -> Iterator[dict[str, float]]:
+        if self._col is not None:
+            for _, rows in self._col.blocks():
+                yield from (self._row(r) for r in rows)
+
+    def matrix(self) -> Column | None:
+        """Return the (n, len(keys)) column (None before the first append)."""
+        return self._col
+
+    def column(self, key: str, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Return the values of ``key`` over periods [start, stop)."""
+        j = self.keys.index(key)
+        n = len(self) if stop is None else min(stop, len(self))
+        out = np.empty(max(0, n - start))
+        for a, rows in self._col.blocks(start, n):
+            out[a - start:a - start + len(rows)] = rows[:, j]
+        return out
+
+
+class SubstepView:
+    """Per-period sequence of one side (times or states) of the kept integrator steps."""
+
+    def __init__(self, log: Any, which: str) -> None:
+        self._log, self._which = log, which
+
+    def __len__(self) -> int:
+        return self._log.n_periods
+
+    def __getitem__(self, k: Any) -> Any:
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        t, x = self._log.period(k)
+        return t if self._which == 't' else x
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        for t, x in self._log.periods():
+            yield t if self._which == 't' else x
+
+    def __bool__(self) -> bool:
+        return len(self) > 0
+
+
+class SubstepLog:
+    """
+    The integrator steps of the kept periods: flat (m,) times, (m, 7) states and offsets.
+
+    ``offset[k]`` is where period k's steps start; a period not kept has none. Each period
+    holds its steps after t_k (the last one ends on t_k+1), as ``Plant.advance``'s log
+    without its first row.
+    """
+
+    def __init__(self, n_states: int, block: int = BLOCK,
+                 spool: Path | None = None) -> None:
+        def path(name: str) -> Path | None:
+            return None if spool is None else spool / f'{name}.bin'
+        self.t = Column(block=block, path=path('substep_t'))
+        self.x = Column((n_states,), block=block, path=path('substep_x'))
+        self.offset = Column(dtype=np.int64, block=block, path=path('substep_offset'))
+        self.n_kept = 0
+
+    @property
+    def n_periods(self) -> int:
+        """Number of periods appended (kept or not)."""
+        return len(self.offset)
+
+    def add(self, t: np.ndarray | None, x: np.ndarray | None) -> None:
+        """Append one period's steps (None or empty: not kept)."""
+        self.offset.append(len(self.t))
+        if t is not None and len(t):
+            self.t.extend(t)
+            self.x.extend(x)
+            self.n_kept += 1
+
+    def bounds(self, k0: int, k1: int) -> np.ndarray:
+        """Return the step offsets of periods k0..k1 (k1 - k0 + 1 entries)."""
+        off = self.offset.read(k0, k1 + 1)
+        if k1 >= self.n_periods:
+            off = np.append(off, len(self.t))
+        return off
+
+    def period(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Return (times, states) of period k (empty if not kept)."""
+        k = k + self.n_periods if k < 0 else k
+        if not 0 <= k < self.n_periods:
+            raise IndexError(f'period {k} out of range for {self.n_periods} periods')
+        a, b = self.bounds(k, k + 1)
+        return self.t.read(a, b), self.x.read(a, b)
+
+    def periods(self, k0: int = 0, k1: int | None = None
+                ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """Yield (times, states) of periods k0..k1-1, reading a block at a time."""
+        k1 = self.n_periods if k1 is None else min(k1, self.n_periods)
+        for a in range(k0, k1, self.offset.block):
+            z = min(a + self.offset.block, k1)
+            off = self.bounds(a, z)
+            ts, xs = self.t.read(off[0], off[-1]), self.x.read(off[0], off[-1])
+            for j in range(z - a):
+                lo, hi = off[j] - off[0], off[j + 1] - off[0]
+                yield ts[lo:hi], xs[lo:hi]
+
+    def counts(self, k0: int = 0, k1: int | None = None) -> np.ndarray:
+        """Return the number of kept steps of periods k0..k1-1."""
+        k1 = self.n_periods if k1 is None else min(k1, self.n_periods)
+        return np.diff(self.bounds(k0, k1)) if k1 > k0 else np.zeros(0, np.int64)
+
+    def kept_ranges(self) -> list[tuple[int, int]]:
+        """Return the maximal runs [k0, k1) of consecutive kept periods."""
+        ranges: list[tuple[int, int]] = []
+        start = None
+        for a in range(0, self.n_periods, self.offset.block):
+            kept = self.counts(a, a + self.offset.block) > 0
+            for j, on in enumerate(kept):
+                if on and start is None:
+                    start = a + j
+                elif not on and start is not None:
+                    ranges.append((start, a + j))
+                    start = None
+        if start is not None:
+            ranges.append((start, self.n_periods))
+        return ranges
