@@ -42,6 +42,20 @@ def dmt_force(h: float, hamaker: float, radius: float, modulus: float, a0: float
 
 
 @njit(cache=True)
+def dmt_force_dh(h: float, hamaker: float, radius: float, modulus: float, a0: float
+                 ) -> float:
+    """
+    Slope dF/dh of :func:`dmt_force` [N/m] (Eq. 13 differentiated; same parameters).
+
+    H R/(3 h^3) for h >= a0, -2 E* sqrt(R) (a0 - h)^(1/2) below. At h = a0 exactly it is
+    the van der Waals side's slope, because :func:`dmt_force` takes that branch there.
+    """
+    if h >= a0:
+        return hamaker * radius / (3.0 * h * h * h)
+    return -2.0 * modulus * math.sqrt(radius) * math.sqrt(a0 - h)
+
+
+@njit(cache=True)
 def jkr_contact_radius(load: float, radius: float, modulus: float, work: float) -> float:
     """
     JKR contact radius a for normal ``load`` (Johnson, Kendall, Roberts 1971).

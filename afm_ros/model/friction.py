@@ -39,6 +39,49 @@ def lugre_force(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
             * bristle_rate(v, b, sigma0, f_c, f_s, v_s) + f_v * v)
 
 
+@njit(cache=True)
+def stribeck_force_dv(v: float, f_c: float, f_s: float, v_s: float) -> float:
+    """Slope d/dv of :func:`stribeck_force`: -2 v/v_s^2 (F_s - F_c) exp(-(v/v_s)^2) [N s/m]."""
+    r = v / v_s
+    return -2.0 * r / v_s * (f_s - f_c) * math.exp(-r * r)
+
+
+@njit(cache=True)
+def bristle_rate_partials(v: float, b: float, sigma0: float, f_c: float, f_s: float,
+                          v_s: float) -> tuple[float, float]:
+    """
+    Partial derivatives (d/dv [1], d/db [1/s]) of :func:`bristle_rate` (Eq. 19).
+
+    With S = sigma_0 g(v): d/dv = 1 - sigma_0 b (sgn(v)/S - |v| S'/S^2),
+    d/db = -sigma_0 |v|/S. The kink of |v| at v = 0 takes the side of v's sign bit
+    (+0.0 the right-hand slope, -0.0 the left), the branch ``abs`` takes for that value.
+    """
+    s = stribeck_force(v, f_c, f_s, v_s)
+    ds = stribeck_force_dv(v, f_c, f_s, v_s)
+    a = abs(v)
+    d_v = 1.0 - sigma0 * b * (math.copysign(1.0, v) / s - a * ds / (s * s))
+    return d_v, -sigma0 * a / s
+
+
+@njit(cache=True)
+def lugre_force_partials(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
+                         f_v: float, f_c: float, f_s: float, v_s: float
+                         ) -> tuple[float, float]:
+    """
+    Partial derivatives (d/dv [N s/m], d/db [N/m]) of :func:`lugre_force` (Eq. 19).
+
+    With E = exp(-(v/v_d)^2) and z' the bristle rate: d/dv = sigma_1 (E' z' + E dz'/dv)
+    + F_v, d/db = sigma_0 + sigma_1 E dz'/db; the kink at v = 0 as in
+    :func:`bristle_rate_partials`.
+    """
+    r = v / v_d
+    e = math.exp(-r * r)
+    rate = bristle_rate(v, b, sigma0, f_c, f_s, v_s)
+    rate_v, rate_b = bristle_rate_partials(v, b, sigma0, f_c, f_s, v_s)
+    d_v = sigma1 * (-2.0 * r / v_d * e * rate + e * rate_v) + f_v
+    return d_v, sigma0 + sigma1 * e * rate_b
+
+
 def steady_state_friction(v: float, f_c: float, f_s: float, v_s: float,
                           f_v: float) -> float:
     """Steady-state LuGre friction at constant v: sign(v) stribeck(v) + F_v v [N]."""
