@@ -361,29 +361,32 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
     """
     n = x0.shape[0]
     x = x0.copy()
-    t = t0
+    # Time since t0 inside: the right-hand side depends on t only through t - t0, and at
+    # t ~ 1e3 s an absolute t resolves 1e-13 s no better than a slip's arrest needs.
+    t = 0.0
+    span = t1 - t0
     z = np.empty((3, n))
     sc = np.empty(n)
     n_acc = n_rej = n_jac = n_lu = 0
-    log[0, 0] = t
+    log[0, 0] = t0
     log[0, 1:] = x
     tol = max(10.0 * EPS / rtol, min(0.03, rtol ** 0.5))
-    f0 = rhs(t, x, p, u, vel, yc0, t0)
+    f0 = rhs(t, x, p, u, vel, yc0, 0.0)
     n_rhs = 1
     h_want = work[W_H]
-    h = _split(h_want, t1 - t)
+    h = _split(h_want, span - t)
     fresh = False  # J evaluated at the current (t, x)
     rejected = False
     while True:
         if n_acc + n_rej >= max_steps:
             work[W_H] = h
-            return TOO_MANY_STEPS, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
-        # A few ulps of t (a slip's arrest needs ~1e-13 s steps at any t), not a fraction.
-        if h < 16.0 * EPS * abs(t) or h < 1e-22 or t + h == t:
+            return TOO_MANY_STEPS, t0 + t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
+        # A few ulps of the time since t0: a slip's arrest needs ~1e-13 s steps at any t.
+        if h < 16.0 * EPS * t or h < 1e-22 or t + h == t:
             work[W_H] = h
-            return STEP_TOO_SMALL, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
+            return STEP_TOO_SMALL, t0 + t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
         if work[W_JAC] == 0.0:
-            mats[0] = jacobian(t, x, p, u, vel, yc0, t0, scale)
+            mats[0] = jacobian(t, x, p, u, vel, yc0, 0.0, scale)
             n_jac += 1
             work[W_JAC] = 1.0
             work[W_HLU] = 0.0
@@ -399,7 +402,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
         for i in range(n):
             sc[i] = atol[i] + rtol * abs(x[i])
         outcome, newt, theta, faccon, nr, shrink = _newton(
-            t, x, h, p, u, vel, yc0, t0, z, mats, lu_c, piv, sc, tol,
+            t, x, h, p, u, vel, yc0, 0.0, z, mats, lu_c, piv, sc, tol,
             max(work[W_FACCON], EPS) ** 0.8)
         n_rhs += nr
         if outcome != CONVERGED:
@@ -409,7 +412,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
             work[W_FACCON] = faccon
             for i in range(n):
                 sc[i] = atol[i] + rtol * max(abs(x[i]), abs(x[i] + z[2, i]))
-            err, nr = _error_norm(t, x, h, f0, z, mats, piv, p, u, vel, yc0, t0, sc,
+            err, nr = _error_norm(t, x, h, f0, z, mats, piv, p, u, vel, yc0, 0.0, sc,
                                   rejected or work[W_FIRST] != 0.0)
             n_rhs += nr
             if not math.isfinite(err):
@@ -419,11 +422,11 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
                 for i in range(n):
                     x[i] += z[2, i]
                     if not math.isfinite(x[i]):
-                        return NOT_FINITE, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
-                last = h >= t1 - t
-                t = t1 if last else t + h
+                        return NOT_FINITE, t0 + t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
+                last = h >= span - t
+                t = span if last else t + h
                 n_acc += 1
-                log[n_acc, 0] = t
+                log[n_acc, 0] = t1 if last else t0 + t
                 log[n_acc, 1:] = x
                 z_prev[:] = z
                 work[W_HOLD] = h
@@ -447,11 +450,11 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
                         free = err ** 0.25 / SAFETY
                         h_new = min(h_want, max(h_new, h / free if free > 0.0 else h_want))
                     work[W_H] = h_new
-                    return OK, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
+                    return OK, t1, x, n_acc, n_rej, n_rhs, n_jac, n_lu
                 h_want = h_new
-                f0 = rhs(t, x, p, u, vel, yc0, t0)
+                f0 = rhs(t, x, p, u, vel, yc0, 0.0)
                 n_rhs += 1
-                h = _split(h_want, t1 - t)
+                h = _split(h_want, span - t)
                 continue
             h_want = 0.1 * h if work[W_FIRST] != 0.0 else h / quot
         # Rejected (Newton failed or error test): new J unless it is fresh here.
@@ -459,7 +462,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
         n_rej += 1
         if not fresh:
             work[W_JAC] = 0.0
-        h = _split(h_want, t1 - t)
+        h = _split(h_want, span - t)
 
 
 @njit(cache=True, nogil=True)
