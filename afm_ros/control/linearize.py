@@ -21,7 +21,9 @@ the apex height error e_z = z_a - h_ref:
 The Riccati equation is solved on scaled coordinates x~ = x / sigma and scaled time
 tau = omega t (:func:`scales`): unscaled, the entries of A span 16 decades.
 :func:`lq_gain` solves it and checks the answer (stabilizability, residual, P > 0,
-closed-loop stability) instead of trusting it.
+closed-loop stability) instead of trusting it: first by the certified Newton-Kleinman of
+:mod:`.care` (warm-started from the previous redesign), and by scipy's solver with every
+check when that fails.
 """
 
 from __future__ import annotations
@@ -32,8 +34,11 @@ import math
 import numpy as np
 import scipy.linalg
 
+from afm_ros.control import care
+from afm_ros.control.regular_form import regular_form
 from afm_ros.model import dynamics
 from afm_ros.model.derived import DerivedConstants
+from afm_ros.model.jacobian import jacobian
 from afm_ros.model.params import PlantParams
 from afm_ros.model.plant import STATE_SCALE
 
@@ -53,7 +58,11 @@ PBH_TOLERANCE = 1e-8
 #: A Riccati solution whose relative residual exceeds this is rejected.
 RESIDUAL_TOLERANCE = 1e-8
 
-_DIFF_STEP = 1e-4  # central-difference step, fraction of the typical state magnitude
+#: Index arrays of each design model, built once (numpy fancy indexing per call is slow).
+_INDEX = {kind: np.array(kept) for kind, kept in KEPT.items()}
+#: (row of e_z, column of theta) of each design model's transform.
+_EZ_THETA = {kind: (COORDINATES[kind].index('e_z'), KEPT[kind].index(dynamics.THETA))
+             for kind in KEPT}
 
 
 @dataclass(frozen=True)
@@ -79,18 +88,17 @@ def drift_and_input(packed: np.ndarray, x: np.ndarray, stage_position: float
 
 def linearize(packed: np.ndarray, t: float, x0: np.ndarray, u0: float,
               stage_position: float) -> Linearization:
-    """Linearize the model about (x0, u0) by central differences (steps: STATE_SCALE)."""
-    x0 = np.asarray(x0, dtype=float)
+    """
+    Linearize the model about (x0, u0) at the stage position ``stage_position`` (Eq. 21).
+
+    A is the plant's own Jacobian (:func:`afm_ros.model.jacobian.jacobian`, the entry point
+    the integrator uses; state scale :data:`STATE_SCALE`), B the exact input vector
+    f(x0, 1) - f(x0, 0): 3 kernel calls in all (central differences took 14).
+    """
+    x0 = np.array(x0, dtype=float)
     f_zero, b = drift_and_input(packed, x0, stage_position)
-    a = np.empty((dynamics.N_STATES, dynamics.N_STATES))
-    for j in range(dynamics.N_STATES):
-        step = _DIFF_STEP * STATE_SCALE[j]
-        xp, xm = x0.copy(), x0.copy()
-        xp[j] += step
-        xm[j] -= step
-        a[:, j] = (dynamics.rhs(0.0, xp, packed, u0, 0.0, stage_position, 0.0)
-                   - dynamics.rhs(0.0, xm, packed, u0, 0.0, stage_position, 0.0)) / (2 * step)
-    return Linearization(t=t, x0=x0.copy(), u0=u0, stage_position=stage_position,
+    a = jacobian(0.0, x0, packed, u0, 0.0, stage_position, 0.0, STATE_SCALE)
+    return Linearization(t=t, x0=x0, u0=u0, stage_position=stage_position,
                          f0=f_zero + b * u0, a=a, b=b)
 
 
@@ -150,28 +158,17 @@ def design_model(lin: Linearization, model: PlantParams, derived: DerivedConstan
     """Return the ``reduced`` or ``full`` regular-form design model of ``lin``."""
     if kind not in COORDINATES:
         raise ValueError(f'unknown design model {kind!r}; choices: {", ".join(COORDINATES)}')
-    kept = KEPT[kind]
-    names = COORDINATES[kind]
-    n = len(kept)
-    # e_z = h_set + z + H'(1 - cos theta) - h_ref, linearized at theta0.
-    t0 = np.eye(n)
-    t0[names.index('e_z'), kept.index(dynamics.THETA)] = \
-        derived.tip_lever * math.sin(lin.x0[dynamics.THETA])
-    a_kept = lin.a[np.ix_(kept, kept)]
-    b_kept = lin.b[list(kept)]
-    b_t0 = t0 @ b_kept
-    # Regular form: shear every x1 coordinate by -beta_i x2 so that B1 = 0.
-    t1 = np.eye(n)
-    t1[:-1, -1] = -b_t0[:-1] / b_t0[-1]
-    transform = t1 @ t0
-    a = transform @ a_kept @ np.linalg.inv(transform)
-    b = transform @ b_kept
+    index = _INDEX[kind]
+    ez, th = _EZ_THETA[kind]
     sigma_all, omega = scales(model, derived)
-    sigma = sigma_all[list(kept)]
-    residue = float(np.max(np.abs(b[:-1] / sigma[:-1])) / abs(b[-1] / sigma[-1]))
-    b[:-1] = 0.0
-    return DesignModel(kind=kind, names=names, kept=kept, transform=transform, a=a, b=b,
-                       sigma=sigma, omega=omega, b1_residue=residue)
+    sigma = sigma_all[index]
+    # e_z = h_set + z + H'(1 - cos theta) - h_ref, linearized at theta0; then the shear
+    # x1 -= beta x2 that makes B1 = 0 (one kernel: :mod:`.regular_form`).
+    c = derived.tip_lever * math.sin(lin.x0[dynamics.THETA])
+    transform, a, b, residue = regular_form(lin.a, lin.b, index, ez, th, c, sigma)
+    return DesignModel(kind=kind, names=COORDINATES[kind], kept=KEPT[kind],
+                       transform=transform, a=a, b=b, sigma=sigma, omega=omega,
+                       b1_residue=residue)
 
 
 def reference(lin: Linearization, kind: str, derived: DerivedConstants, model_set_height: float,
@@ -199,22 +196,34 @@ def _combination(weights: np.ndarray, names: tuple[str, ...]) -> str:
 
 def eigen_range(a: np.ndarray) -> tuple[float, float]:
     """Return the smallest nonzero and the largest eigenvalue magnitude of ``a``."""
-    mags = np.abs(np.linalg.eigvals(a))
-    nonzero = mags[mags > 0.0]
-    return (float(nonzero.min()) if nonzero.size else 0.0), float(mags.max())
+    smallest, largest, _ = care.modes(a, np.zeros((a.shape[0], 1)))
+    return smallest, largest
 
 
 def lq_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
-            names: tuple[str, ...]) -> tuple[np.ndarray | None, np.ndarray | None, list[str]]:
+            names: tuple[str, ...], p0: np.ndarray | None = None, fast: bool = True
+            ) -> tuple[np.ndarray | None, np.ndarray | None, list[str]]:
     """
     Solve the CARE P A + A'P - P B R^-1 B'P + Q = 0 (Eq. 27) and check the answer.
 
     Returns (K = R^-1 B'P, P, problems); K and P are None when ``problems`` is not empty.
-    ``names`` label the states (for the messages). Problems found: modes with
-    Re(lambda) >= 0 that B cannot reach (PBH test; then no stabilizing solution exists),
-    a solver failure, a relative residual above :data:`RESIDUAL_TOLERANCE`, P not
-    positive definite, an unstable closed loop A - B K.
+    ``names`` label the states (for the messages).
+
+    Fast path (``fast``): the PBH margin of the modes with Re(lambda) >= 0 in one kernel
+    (:func:`afm_ros.control.care.modes`), then certified Newton-Kleinman
+    (:func:`afm_ros.control.care.solve`), warm-started from ``p0`` (the previous
+    redesign's P) when given; its certificates (converged, residual, P > 0, closed loop
+    stable) prove a stabilizing solution, so it returns at once. Otherwise, and whenever
+    the fast path fails, the checked path:
+    problems found are modes with Re(lambda) >= 0 that B cannot reach (PBH test; then no
+    stabilizing solution exists), a solver failure (scipy's ``solve_continuous_are``), a
+    relative residual above :data:`RESIDUAL_TOLERANCE`, P not positive definite, an
+    unstable closed loop A - B K.
     """
+    if fast and care.modes(a, b)[2] >= PBH_TOLERANCE:
+        solution = care.solve(a, b, q, r, p0, RESIDUAL_TOLERANCE)
+        if solution.ok:
+            return solution.k, solution.p, []
     problems = []
     n = a.shape[0]
     norm = max(np.linalg.norm(np.hstack([a, b]), 2), 1.0)

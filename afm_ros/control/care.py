@@ -1,0 +1,334 @@
+"""
+Fast solver of the small CARE of a redesign (Eq. 27): Newton-Kleinman with certificates.
+
+The sliding-surface design (3 states, 1 input) and the LQR (4 states) solve
+P A + A'P - P B R^-1 B'P + Q = 0 every redesign, on scaled models whose coefficients
+change little from one redesign to the next. Newton-Kleinman (Kleinman 1968) solves it as
+a sequence of Lyapunov equations: with K_k = R^-1 B'P_k and A_k = A - B K_k,
+
+    A_k' P_k+1 + P_k+1 A_k + Q + K_k' R K_k = 0,
+
+each one a Kronecker linear system of n^2 unknowns (9 or 16 here), solved by Gaussian
+elimination in a numba kernel. If K_0 is stabilizing, every K_k is and P_k decreases
+monotonically to the stabilizing solution, quadratically near it. K_0 comes from the
+previous redesign's P (warm start: 1-3 steps along a run) or, without one or when the warm
+start fails, from Bass's method (the Lyapunov equation of the anti-stable A + beta I, any
+beta > rho(A)), which stabilizes any controllable (A, B).
+
+The answer is certified, not trusted: Newton converged (relative step of P below
+:data:`STEP_TOLERANCE`), its relative Riccati residual is below the caller's tolerance
+(Frobenius norms, which bound the spectral ones), P > 0 (Cholesky pivots), and the closed
+loop A - B K is stable, proven by the Lyapunov inequality (A - B K)'P + P (A - B K) < 0
+(Cholesky again; when Q is singular this inequality is not strict and the caller checks
+the eigenvalues instead). A stabilizing solution implies (A, B) stabilizable, so the PBH
+test is not needed on success. Any failure returns a status; the caller then takes the
+checked path (:func:`afm_ros.control.linearize.lq_gain`), which names the problem.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from numba import njit
+import numpy as np
+
+import afm_ros.model  # noqa: F401  (sets the folder of the compiled-kernel cache first)
+
+#: Newton stops when ||P_k+1 - P_k||_F <= STEP_TOLERANCE ||P_k+1||_F, or when a step below
+#: STAGNATION ||P_k+1||_F is no smaller than the one before (rounding reached).
+STEP_TOLERANCE = 1e-13
+STAGNATION = 1e-9
+#: Newton steps allowed (from Bass's K_0 ~10-20 are typical, warm starts 1-3).
+MAX_ITERATIONS = 60
+
+# Status codes of :func:`care_newton`.
+OK = 0
+SINGULAR = 1        #: a Lyapunov system or Bass's Z was singular (or not finite)
+NOT_CONVERGED = 2   #: no convergence within MAX_ITERATIONS
+RESIDUAL = 3        #: converged but the residual exceeds the tolerance
+NOT_POSITIVE = 4    #: P is not positive definite
+LYAPUNOV = 5        #: P > 0 but (A - BK)'P + P(A - BK) < 0 does not hold (check eigenvalues)
+STATUS = ('ok', 'singular Lyapunov system', 'Newton-Kleinman did not converge',
+          'residual above tolerance', 'P not positive definite',
+          'closed loop not certified by the Lyapunov inequality')
+
+
+@njit(cache=True)
+def _solve(m: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Return (X, ok) of m X = rhs by Gaussian elimination with partial pivoting."""
+    n = m.shape[0]
+    a = m.copy()
+    x = rhs.copy()
+    scale = 0.0
+    for i in range(n):
+        for j in range(n):
+            scale = max(scale, abs(a[i, j]))
+    if not scale > 0.0 or not math.isfinite(scale):
+        return x, False
+    for col in range(n):
+        piv = col
+        for i in range(col + 1, n):
+            if abs(a[i, col]) > abs(a[piv, col]):
+                piv = i
+        if abs(a[piv, col]) <= 1e-14 * scale:
+            return x, False
+        if piv != col:
+            for j in range(n):
+                a[col, j], a[piv, j] = a[piv, j], a[col, j]
+            for j in range(x.shape[1]):
+                x[col, j], x[piv, j] = x[piv, j], x[col, j]
+        for i in range(col + 1, n):
+            f = a[i, col] / a[col, col]
+            if f != 0.0:
+                for j in range(col, n):
+                    a[i, j] -= f * a[col, j]
+                for j in range(x.shape[1]):
+                    x[i, j] -= f * x[col, j]
+    for col in range(n - 1, -1, -1):
+        for j in range(x.shape[1]):
+            acc = x[col, j]
+            for k in range(col + 1, n):
+                acc -= a[col, k] * x[k, j]
+            x[col, j] = acc / a[col, col]
+    for i in range(n):
+        for j in range(x.shape[1]):
+            if not math.isfinite(x[i, j]):
+                return x, False
+    return x, True
+
+
+@njit(cache=True)
+def _lyapunov(ac: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Return (X, ok): the symmetric solution of ac' X + X ac + w = 0 (Kronecker form)."""
+    n = ac.shape[0]
+    m = np.zeros((n * n, n * n))
+    rhs = np.empty((n * n, 1))
+    for i in range(n):
+        for j in range(n):
+            r = i * n + j    # X[i, j], row-major
+            rhs[r, 0] = -w[i, j]
+            for k in range(n):
+                m[r, k * n + j] += ac[k, i]   # (ac' X)[i, j]
+                m[r, i * n + k] += ac[k, j]   # (X ac)[i, j]
+    v, ok = _solve(m, rhs)
+    x = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            x[i, j] = 0.5 * (v[i * n + j, 0] + v[j * n + i, 0])
+    return x, ok
+
+
+@njit(cache=True)
+def _positive_definite(s: np.ndarray) -> bool:
+    """Return whether the symmetric s is positive definite (Cholesky pivots > 0)."""
+    n = s.shape[0]
+    low = np.zeros((n, n))
+    for j in range(n):
+        d = s[j, j]
+        for k in range(j):
+            d -= low[j, k] * low[j, k]
+        if not d > 0.0:
+            return False
+        low[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            acc = s[i, j]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            low[i, j] = acc / low[j, j]
+    return True
+
+
+@njit(cache=True)
+def _bass_start(a: np.ndarray, brb: np.ndarray) -> tuple[np.ndarray, bool]:
+    """
+    Return (P_0, ok) with R^-1 B'P_0 stabilizing (Bass's method; needs (A, B) controllable).
+
+    For beta > rho(A), A + beta I is anti-stable and (A + beta I) Z + Z (A + beta I)' =
+    2 B R^-1 B' has Z > 0; then A - B R^-1 B' Z^-1 satisfies A_c Z + Z A_c' = -2 beta Z.
+    """
+    n = a.shape[0]
+    beta = 1.0 + np.sqrt(np.sum(a * a))   # ||A||_F >= rho(A)
+    ac = -(a + beta * np.eye(n)).T
+    z, ok = _lyapunov(ac, 2.0 * brb)
+    if not ok:
+        return z, False
+    p0, ok = _solve(z, np.eye(n))
+    return 0.5 * (p0 + p0.T), ok
+
+
+@njit(cache=True)
+def _newton(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, r_inv: np.ndarray,
+            p: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """Return (P, status, steps): Newton-Kleinman from P_0 = ``p`` until P stops moving."""
+    previous = math.inf
+    for steps in range(1, MAX_ITERATIONS + 1):
+        k = r_inv @ (b.T @ p)
+        pn, ok = _lyapunov(a - b @ k, q + k.T @ r @ k)
+        if not ok:
+            return pn, SINGULAR, steps
+        step = np.sqrt(np.sum((pn - p) ** 2)) / np.sqrt(np.sum(pn * pn))
+        p = pn
+        # Quadratic convergence ends at the rounding level of the Lyapunov solves: a step
+        # that no longer shrinks there is convergence too (the residual is checked after).
+        if step <= STEP_TOLERANCE or (step <= STAGNATION and step >= previous):
+            return p, OK, steps
+        previous = step
+    return p, NOT_CONVERGED, MAX_ITERATIONS
+
+
+@njit(cache=True)
+def _certify(a: np.ndarray, b: np.ndarray, q: np.ndarray, brb: np.ndarray, p: np.ndarray,
+             k: np.ndarray, tolerance: float) -> tuple[int, float]:
+    """Return (status, relative residual) of a converged Newton iterate P, K = R^-1 B'P."""
+    pa = p @ a
+    res = pa + pa.T - p @ brb @ p + q
+    scale = max(np.sqrt(np.sum(pa * pa)), np.sqrt(np.sum(q * q)), 1e-300)
+    residual = np.sqrt(np.sum(res * res)) / scale
+    if not residual <= tolerance:
+        return RESIDUAL, residual
+    if not _positive_definite(p):
+        return NOT_POSITIVE, residual
+    ac = a - b @ k
+    if not _positive_definite(-(ac.T @ p + p @ ac)):
+        return LYAPUNOV, residual
+    return OK, residual
+
+
+@njit(cache=True)
+def care_newton(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
+                p0: np.ndarray, warm: bool, tolerance: float
+                ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
+    """
+    Solve the CARE P A + A'P - P B R^-1 B'P + Q = 0 by certified Newton-Kleinman.
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, n)
+        State matrix (scaled, dimensionless).
+    b : ndarray, shape (n, m)
+        Input matrix.
+    q : ndarray, shape (n, n)
+        Symmetric state weight, >= 0.
+    r : ndarray, shape (m, m)
+        Symmetric input weight, > 0.
+    p0 : ndarray, shape (n, n)
+        Warm start (the previous solution), used when ``warm``.
+    warm : bool
+        Start from ``p0``; if that does not certify, restart from Bass's method.
+    tolerance : float
+        Largest relative Riccati residual accepted.
+
+    Returns
+    -------
+    (P (n, n), K = R^-1 B'P (m, n), status, Newton steps, relative residual); the status
+    is one of the module's codes: :data:`OK` when every certificate holds,
+    :data:`LYAPUNOV` when all but the closed-loop one do (the caller checks eigenvalues).
+
+    """
+    n = a.shape[0]
+    r_inv, ok = _solve(r, np.eye(r.shape[0]))
+    if not ok:
+        return p0, np.zeros((b.shape[1], n)), SINGULAR, 0, math.inf
+    brb = b @ r_inv @ b.T
+    total = 0
+    p, k = p0, np.zeros((b.shape[1], n))
+    status, residual = SINGULAR, math.inf
+    for attempt in range(2):
+        if attempt == 0:
+            if not warm:
+                continue
+            start = p0.copy()
+        else:
+            start, ok = _bass_start(a, brb)
+            if not ok:
+                return start, k, SINGULAR, total, math.inf
+        p, status, steps = _newton(a, b, q, r, r_inv, start)
+        total += steps
+        k = r_inv @ (b.T @ p)
+        if status == OK:
+            status, residual = _certify(a, b, q, brb, p, k, tolerance)
+            if status == OK or status == LYAPUNOV:
+                break
+    return p, k, status, total, residual
+
+
+@njit(cache=True)
+def _modes(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    """Return (smallest nonzero |lambda|, largest |lambda|, PBH margin) of A, [A, B]."""
+    n, m = b.shape
+    lam = np.linalg.eigvals(a.astype(np.complex128))
+    mags = np.abs(lam)
+    smallest, largest = math.inf, 0.0
+    for v in mags:
+        largest = max(largest, v)
+        if v > 0.0:
+            smallest = min(smallest, v)
+    ab = np.empty((n, n + m))
+    ab[:, :n] = a
+    ab[:, n:] = b
+    norm = max(np.linalg.svd(ab)[1][0], 1.0)
+    margin = math.inf
+    pencil = np.empty((n, n + m), dtype=np.complex128)
+    for lam_i in lam:
+        if lam_i.real < -1e-9 * norm or lam_i.imag < 0.0:
+            continue   # as the checked path: stable modes need no control; a pair once
+        pencil[:, :] = ab
+        for i in range(n):
+            pencil[i, i] -= lam_i
+        margin = min(margin, np.linalg.svd(pencil)[1][n - 1] / norm)
+    return (smallest if smallest < math.inf else 0.0), largest, margin
+
+
+def modes(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    """
+    Return the eigenvalue range of ``a`` and the PBH stabilizability margin of (a, b).
+
+    (smallest nonzero |lambda|, largest |lambda|, min over the modes with Re(lambda) >=
+    -1e-9 ||[A, B]|| of sigma_min([A - lambda I, B]) / ||[A, B]||; inf when there are
+    none): the numbers of :func:`afm_ros.control.linearize.eigen_range` and of the PBH
+    test of the checked path, computed in one kernel call.
+    """
+    return _modes(np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float))
+
+
+class CareSolution(NamedTuple):
+    """What :func:`solve` found: P, K, and how (status code, Newton steps, residual)."""
+
+    p: np.ndarray
+    k: np.ndarray
+    status: int
+    steps: int
+    residual: float
+
+    @property
+    def ok(self) -> bool:
+        """Whether P is the certified stabilizing solution."""
+        return self.status == OK
+
+
+def solve(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
+          p0: np.ndarray | None = None, tolerance: float = 1e-8) -> CareSolution:
+    """
+    Solve the CARE by :func:`care_newton`, warm-started from ``p0`` when it is given.
+
+    ``tolerance`` bounds the relative residual in spectral norm, as the checked path of
+    :func:`afm_ros.control.linearize.lq_gain` does; the kernel's Frobenius residual is held
+    to tolerance / sqrt(n), which implies it. When Q is singular the Lyapunov certificate
+    cannot be strict, and the closed-loop eigenvalues decide instead.
+    """
+    a = np.ascontiguousarray(a, dtype=float)
+    b = np.ascontiguousarray(b, dtype=float)
+    q = np.ascontiguousarray(q, dtype=float)
+    r = np.ascontiguousarray(r, dtype=float)
+    n = a.shape[0]
+    warm = p0 is not None and p0.shape == (n, n) and bool(np.all(np.isfinite(p0)))
+    start = np.ascontiguousarray(p0, dtype=float) if warm else np.zeros((n, n))
+    tol = tolerance / math.sqrt(n)
+    result = CareSolution(*care_newton(a, b, q, r, start, warm, tol))
+    if result.status == LYAPUNOV:
+        if np.linalg.eigvals(a - b @ result.k).real.max() < 0.0:
+            return result._replace(status=OK)
+        if warm:   # the warm start may have found a non-stabilizing solution: start cold
+            return solve(a, b, q, r, None, tolerance)
+    return result
