@@ -1,29 +1,43 @@
 """
-Plant speed: the compiled Radau IIA plant against scipy LSODA restarted every period.
+Plant speed: the compiled plant against the straightforward scipy script, and its cost model.
 
-Runs the default scenario (20 us approach, 40 us push, 1 us control period) with the PID
-height hold, records the commands u_k and stage velocities V_k, and integrates the same
-equations with the same commands three ways:
+Three measurements, each against a baseline run in the same invocation:
 
-- the plant (``Plant.advance``, compiled Radau IIA, the configured tolerances);
-- baseline (a): ``solve_ivp(method='LSODA')`` restarted at every period boundary, calling
-  the pure-Python right-hand side (a subprocess with ``NUMBA_DISABLE_JIT=1``, so every
-  model function is plain Python): the straightforward implementation;
-- baseline (b): the same, calling the compiled right-hand side.
+1. **Default scenario** (20 us approach + 40 us push at 50 um/s, 1 us period): the PID
+   height hold is run closed loop once to record the commands u_k and stage velocities
+   V_k; the same commands are then replayed into
+   - the plant (``Plant.advance``: the compiled Radau IIA at the configured tolerances);
+   - baseline (a), what a user would write: ``solve_ivp(method='LSODA')`` restarted at
+     every period boundary on the numpy right-hand side (a subprocess with
+     ``NUMBA_DISABLE_JIT=1``, so ``dynamics.rhs`` and everything under it is plain
+     Python/numpy), at the plant's tolerances and at a tight reference tolerance;
+   - baseline (b): the same LSODA calling the compiled right-hand side.
+   The final particle displacements must agree within 1 pm (printed).
+2. **Slow-push slice** (1 um/s): the PID pushes at 1 um/s until ``--slice-start`` (past
+   the snap-in), then ``--slice-periods`` periods of commands are recorded and replayed
+   from that state into the plant and baseline (a): quiet periods and slips at the ratio
+   a realistic push has.
+3. **Cost model**: the plant's wall time of every period of both replays, split by the
+   number of slips in the period (counted at integrator resolution with
+   :func:`afm_ros.report.stickslip.detect_slips`); a least-squares fit
+   ``time = a + b * slips`` gives the cost per quiet period (a) and per slip (b).
 
-Replaying u_k and V_k isolates the integrator (the controller is not in the loop). Numba's
-compile time is measured separately, in subprocesses with an empty and a filled cache
-directory, and excluded from the timings (every timed run is preceded by a warm-up).
+Numba compile time is measured in fresh subprocesses (empty, then filled cache) and is
+excluded from the timings (every timed run follows a warm-up). ``--end-to-end`` adds the
+embedded closed-loop run of a shipped scenario (default ``push_100nm_1um_s``) with its
+wall time and peak memory, next to a run of a tenth of its push, so that memory flatness
+shows (each in a fresh subprocess; peak RSS from ``getrusage``).
 
 Usage::
 
-    .venv/bin/python benchmarks/plant_speed.py [--repeats 3] [--rtol 1e-9]
-        [--atol-factor 1e-2] [--config config/default.yaml]
+    .venv/bin/python benchmarks/plant_speed.py [--repeats 3] [--slice-periods 2000]
+        [--end-to-end] [--scenario push_100nm_1um_s]
 """
 import argparse
 import json
 import os
 from pathlib import Path
+import resource
 import subprocess
 import sys
 import tempfile
@@ -35,52 +49,167 @@ REPO = Path(__file__).resolve().parent.parent
 if (REPO / 'afm_ros').is_dir() and str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from afm_ros.config import load_config  # noqa: E402  (needs the path above)
+from afm_ros.config import from_parameters, read_parameters_file  # noqa: E402
 from afm_ros.control.registry import create  # noqa: E402
-from afm_ros.embedded import run_embedded  # noqa: E402
+from afm_ros.embedded import observation, run_embedded  # noqa: E402
 from afm_ros.model import dynamics  # noqa: E402
 from afm_ros.model.plant import Plant  # noqa: E402
+from afm_ros.report.stickslip import detect_slips  # noqa: E402
+
+#: A period counts the slips that start in it; threshold 20 x the stage speed (as the report).
+SLIP_THRESHOLD_FACTOR = 20.0
 
 
-def replay_plant(config, forces, velocities, period):
-    """Integrate with the plant; return (wall [s], final state, rhs evaluations)."""
+def _config(path, velocity=None, durations=None):
+    raw = read_parameters_file(path)
+    sc = raw['scenario']
+    if velocity is not None:
+        sc['segment_velocities'] = [float(velocity)] * len(sc['segment_velocities'])
+    if durations is not None:
+        sc['segment_durations'] = [float(d) for d in durations]
+    return from_parameters(raw)
+
+
+def _plant_at(config, start):
+    """Return a plant at ``start`` = (t, state, stage position, stage velocity) or at rest."""
     plant = Plant(config.plant)
+    if start is not None:
+        plant.t, plant.state = float(start[0]), np.asarray(start[1], dtype=float).copy()
+        plant.stage_position, plant.stage_velocity = float(start[2]), float(start[3])
+    return plant
+
+
+def replay_plant(config, forces, velocities, period, start=None):
+    """Integrate with the plant; return (wall, final state, rhs evals, per-period walls, logs)."""
+    plant = _plant_at(config, start)
     n_rhs = 0
-    start = time.perf_counter()
-    for u, vel in zip(forces, velocities):
-        n_rhs += plant.advance(period, u, vel).n_rhs
-    return time.perf_counter() - start, plant.state.copy(), n_rhs
+    walls = np.empty(len(forces))
+    logs = []
+    begin = time.perf_counter()
+    for k, (u, vel) in enumerate(zip(forces, velocities)):
+        t0 = time.perf_counter()
+        result = plant.advance(period, u, vel)
+        walls[k] = time.perf_counter() - t0
+        n_rhs += result.n_rhs
+        logs.append((result.log_t, result.log_x[:, dynamics.YP]))
+    return time.perf_counter() - begin, plant.state.copy(), n_rhs, walls, logs
 
 
-def replay_lsoda(config, forces, velocities, period, rtol, atol):
+def replay_lsoda(config, forces, velocities, period, rtol, atol, start=None):
     """LSODA restarted every period on ``dynamics.rhs``; (wall, final state, n_rhs)."""
     from scipy.integrate import solve_ivp
-    plant = Plant(config.plant)  # for the packed parameters only
-    x, t, yc, n_rhs = np.zeros(dynamics.N_STATES), 0.0, 0.0, 0
-    start = time.perf_counter()
+    plant = _plant_at(config, start)  # packed parameters and the start state
+    x, t, yc, n_rhs = plant.state.copy(), plant.t, plant.stage_position, 0
+    last = plant.stage_velocity
+    begin = time.perf_counter()
     for u, vel in zip(forces, velocities):
+        if last is not None and vel != last:
+            x = dynamics.stage_velocity_step(x, plant.packed, vel - last)
         sol = solve_ivp(dynamics.rhs, (t, t + period), x, method='LSODA', rtol=rtol,
                         atol=atol, args=(plant.packed, float(u), float(vel), yc, t))
         if not sol.success:
             raise RuntimeError(f'LSODA failed at t={t!r} s: {sol.message}')
         n_rhs += sol.nfev
-        x, t, yc = sol.y[:, -1], t + period, yc + vel * period
-    return time.perf_counter() - start, x, n_rhs
+        x, t, yc, last = sol.y[:, -1], t + period, yc + vel * period, vel
+    return time.perf_counter() - begin, x, n_rhs
+
+
+def closed_loop_commands(config, n_ticks=None, start_after=None):
+    """
+    Run the PID closed loop; return (forces, velocities, start) of the replayed stretch.
+
+    With ``start_after`` periods, the plant's state after them is the replay's start and
+    the next ``n_ticks`` commands are returned.
+    """
+    period = config.scenario.control_period
+    pid = create(config.controller, config.raw['plant'], period, name='pid')
+    plant = Plant(config.plant)
+    skip = start_after or 0
+    total = skip + (config.scenario.n_ticks - skip if n_ticks is None else n_ticks)
+    forces, velocities, start, last = [], [], None, 0.0
+    for k in range(total):
+        t_k = config.scenario.tick_time_ns(k) * 1e-9
+        velocity, height, _ = config.scenario.command(k)
+        if k == skip:
+            start = (plant.t, plant.state.copy(), plant.stage_position, plant.stage_velocity)
+        u = pid.update(observation(t_k, plant, height, last))
+        if k >= skip:
+            forces.append(u)
+            velocities.append(velocity)
+        plant.advance(period, u, velocity)
+        last = velocity
+    return np.asarray(forces), np.asarray(velocities), start
+
+
+def slips_per_period(logs, threshold):
+    """Count the slips starting in each period, from the concatenated integrator logs."""
+    t = np.concatenate([lt for lt, _ in logs])
+    y = np.concatenate([ly for _, ly in logs])
+    keep = np.append(t[1:] != t[:-1], True)
+    slips = detect_slips(t[keep], y[keep], threshold)
+    edges = np.array([lt[0] for lt, _ in logs] + [logs[-1][0][-1]])
+    counts = np.zeros(len(logs), dtype=int)
+    for s in slips:
+        k = int(np.searchsorted(edges, s.start, side='right')) - 1
+        counts[min(max(k, 0), len(logs) - 1)] += 1
+    return counts
+
+
+def cost_model(walls, slips):
+    """Least squares wall = a + b * slips; returns (a, b, quiet median, n_quiet)."""
+    design = np.column_stack([np.ones(len(walls)), slips])
+    (a, b), *_ = np.linalg.lstsq(design, walls, rcond=None)
+    quiet = walls[slips == 0]
+    return a, b, (float(np.median(quiet)) if len(quiet) else float('nan')), len(quiet)
 
 
 def _worker(argv):
-    """Subprocess entry: ``--worker compile`` or ``--worker lsoda INPUTS.npz``."""
+    """Subprocess entry: ``compile CONFIG``, ``lsoda INPUTS.npz`` or ``e2e SCENARIO F``."""
     if argv[0] == 'compile':
-        start = time.perf_counter()
-        plant = Plant(load_config(argv[1] if len(argv) > 1 else None).plant)
+        begin = time.perf_counter()
+        plant = Plant(_config(argv[1]).plant)
         plant.advance(1e-6, 0.0, 5e-5)
-        first = time.perf_counter() - start
-        print(json.dumps({'first_call': first}))
+        print(json.dumps({'first_call': time.perf_counter() - begin}))
         return
-    data = np.load(argv[1])
-    config = load_config(str(data['config']))
+    if argv[0] == 'e2e':
+        from afm_ros.config import load_config
+        from afm_ros.metrics import summary_metrics
+        config = load_config(scenario=argv[1])
+        fraction = float(argv[2])
+        if fraction != 1.0:
+            raw = json.loads(json.dumps(config.raw))
+            sc = raw['scenario']
+            sc['segment_durations'][-1] = float(round(
+                sc['segment_durations'][-1] * fraction / sc['control_period'])
+                * sc['control_period'])
+            config = from_parameters(raw)
+        Plant(config.plant).advance(1e-9, 0.0, 0.0)  # load the compiled kernels
+        rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        with tempfile.TemporaryDirectory() as spool:
+            begin = time.perf_counter()
+            try:
+                rec = run_embedded(config, spool_dir=spool)
+            except TypeError:   # a record without a spool option: in memory
+                rec = run_embedded(config)
+            wall = time.perf_counter() - begin
+            metrics = summary_metrics(rec, config)
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        print(json.dumps({'wall': wall, 'ticks': config.scenario.n_ticks,
+                          'rss_before_kib': rss0, 'rss_peak_kib': rss,
+                          'travel': metrics['particle_travel'],
+                          'ratio': metrics['mean_velocity_ratio'],
+                          'success': metrics['success']}))
+        return
+    data = np.load(argv[1], allow_pickle=False)
+    velocity = float(data['velocity'])
+    config = _config(str(data['config']), velocity=None if np.isnan(velocity) else velocity)
+    start = None
+    if data['start_t'].size:
+        start = (float(data['start_t']), data['start_x'], float(data['start_yc']),
+                 float(data['start_v']))
     wall, x, n_rhs = replay_lsoda(config, data['forces'], data['velocities'],
-                                  float(data['period']), float(data['rtol']), data['atol'])
+                                  float(data['period']), float(data['rtol']), data['atol'],
+                                  start)
     print(json.dumps({'wall': wall, 'state': x.tolist(), 'n_rhs': int(n_rhs),
                       'jit_disabled': os.environ.get('NUMBA_DISABLE_JIT') == '1',
                       'rhs_type': type(dynamics.rhs).__name__}))
@@ -95,6 +224,24 @@ def _subprocess(args, env_extra):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def python_lsoda(config_path, velocity, forces, velocities, period, rtol, atol, start):
+    """Baseline (a) in a subprocess with the JIT disabled; returns its JSON answer."""
+    with tempfile.TemporaryDirectory() as tmp:
+        inputs = Path(tmp) / 'inputs.npz'
+        empty = np.empty(0)
+        np.savez(inputs, forces=forces, velocities=velocities, period=period, rtol=rtol,
+                 atol=atol, config=config_path,
+                 velocity=np.nan if velocity is None else velocity,
+                 start_t=np.asarray(start[0]) if start else empty,
+                 start_x=np.asarray(start[1]) if start else empty,
+                 start_yc=np.asarray(start[2]) if start else empty,
+                 start_v=np.asarray(start[3]) if start else empty)
+        out = _subprocess(['lsoda', str(inputs)], {'NUMBA_DISABLE_JIT': '1'})
+    if not out['jit_disabled'] or out['rhs_type'] != 'function':
+        raise RuntimeError('baseline (a) did not run the pure-Python right-hand side')
+    return out
+
+
 def compile_times(config_path):
     """First-call times in fresh processes: empty numba cache, then the filled one."""
     with tempfile.TemporaryDirectory() as cache:
@@ -103,93 +250,112 @@ def compile_times(config_path):
     return cold['first_call'], warm['first_call']
 
 
+def _table(title, rows, ref_state, plant_wall, sim_us):
+    print(title)
+    header = (f'{"integrator":<40} {"wall [s]":>8} {"ms/sim us":>9} {"rhs evals":>9} '
+              f'{"- plant y_p [pm]":>16} {"time/plant":>10}')
+    print(header)
+    print('-' * len(header))
+    y0 = ref_state[dynamics.YP]
+    for name, wall, n_rhs, state in rows:
+        print(f'{name:<40} {wall:8.3f} {wall / sim_us * 1e3:9.3f} {n_rhs:9d} '
+              f'{(state[dynamics.YP] - y0) * 1e12:16.6f} {wall / plant_wall:9.1f}x')
+    worst = max(abs(r[3][dynamics.YP] - y0) for r in rows[1:])
+    print(f'largest final-displacement difference {worst * 1e12:.3g} pm (target within '
+          f'1 pm: {"ok" if worst <= 1e-12 else "NOT MET"})')
+    print()
+
+
 def main(argv=None):
-    """Run the benchmark and print the table."""
+    """Run the benchmark and print the tables."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--config', default=str(REPO / 'config' / 'default.yaml'))
-    parser.add_argument('--repeats', type=int, default=3, help='timed runs (best is shown)')
-    parser.add_argument('--rtol', type=float, default=1e-9, help='baseline rtol')
+    parser.add_argument('--repeats', type=int, default=3, help='timed plant runs (best shown)')
+    parser.add_argument('--rtol', type=float, default=1e-9, help='reference baseline rtol')
     parser.add_argument('--atol-factor', type=float, default=1e-2,
-                        help="baseline atol = this times the plant's atol (per state)")
+                        help="reference baseline atol = this times the plant's atol")
+    parser.add_argument('--slice-velocity', type=float, default=1e-6, help='m/s')
+    parser.add_argument('--slice-start', type=int, default=2500,
+                        help='periods pushed at the slice velocity before the slice')
+    parser.add_argument('--slice-periods', type=int, default=2000)
+    parser.add_argument('--skip-slice', action='store_true')
+    parser.add_argument('--end-to-end', action='store_true',
+                        help='also run a shipped scenario embedded (wall, peak memory)')
+    parser.add_argument('--scenario', default='push_100nm_1um_s')
     args = parser.parse_args(argv)
 
-    config = load_config(args.config)
-    sc = config.scenario
-    period = sc.control_period
+    config = _config(args.config)
+    period = config.scenario.control_period
     print('numba first call (compile, empty cache) ...', end='', flush=True)
     cold, cached = compile_times(args.config)
     print(f' {cold:.2f} s; from the filled cache: {cached:.2f} s (excluded below)')
-
-    # Closed loop once, in-process (warm-up: loads the compiled functions), to get u_k, V_k.
-    pid = create(config.controller, config.raw['plant'], period, name='pid')
-    rec = run_embedded(config, controller=pid)
-    forces = np.asarray(rec.force[:-1], dtype=float)
-    velocities = np.asarray(rec.stage_velocity[:-1], dtype=float)
-    sim_us = len(forces) * period * 1e6
-    closed_loop = []
-    for _ in range(args.repeats):
-        pid = create(config.controller, config.raw['plant'], period, name='pid')
-        closed_loop.append(run_embedded(config, controller=pid).wall_time)
-
     plant_atol = Plant(config.plant).atol
-    # The baselines at the requested (tight) tolerances, and at the plant's own.
-    tolerances = [(f'rtol {args.rtol:g}', args.rtol, plant_atol * args.atol_factor),
-                  ("plant's tol.", config.plant.integrator.rtol, plant_atol)]
-    replay_lsoda(config, forces[:1], velocities[:1], period, args.rtol, plant_atol)
-    # Timed rounds interleave the plant and the in-process baselines, so that load from
-    # other processes on a shared machine hits them alike; the best of each is shown.
-    plant_runs, compiled = [], {label: [] for label, _, _ in tolerances}
-    for _ in range(args.repeats):
-        plant_runs.append(replay_plant(config, forces, velocities, period))
-        for label, rtol, atol in tolerances:
-            compiled[label].append(replay_lsoda(config, forces, velocities, period, rtol,
-                                                atol))
-    plant_wall = min(r[0] for r in plant_runs)
-    plant_state, plant_rhs = plant_runs[0][1], plant_runs[0][2]
-    if not np.array_equal(plant_state, rec.state[-1]):
-        raise RuntimeError('replaying the commands did not reproduce the closed-loop run')
-    rows = [('plant: compiled Radau IIA', plant_wall, plant_rhs, plant_state)]
-    for label, rtol, atol in tolerances:
-        with tempfile.TemporaryDirectory() as tmp:
-            inputs = Path(tmp) / 'inputs.npz'
-            np.savez(inputs, forces=forces, velocities=velocities, period=period,
-                     rtol=rtol, atol=atol, config=args.config)
-            python = _subprocess(['lsoda', str(inputs)], {'NUMBA_DISABLE_JIT': '1'})
-        if not python['jit_disabled'] or python['rhs_type'] != 'function':
-            raise RuntimeError('baseline (a) did not run the pure-Python right-hand side')
-        rows.append((f'(a) LSODA, Python rhs, {label}', python['wall'], python['n_rhs'],
-                     np.asarray(python['state'])))
-        runs = compiled[label]
-        rows.append((f'(b) LSODA, njit rhs, {label}', min(r[0] for r in runs), runs[0][2],
-                     runs[0][1]))
+    plant_rtol = config.plant.integrator.rtol
+    all_walls, all_slips = [], []
 
-    yp0 = plant_state[dynamics.YP]
-    segments = ' + '.join(f'{d * 1e6:g} us {n}'
-                          for n, d in zip(sc.segment_names, sc.segment_durations))
-    print()
-    print(f'Default scenario: {len(forces)} periods of {period * 1e6:g} us ({segments}), '
-          'PID height hold, commands replayed.')
-    print(f'Plant: rtol {config.plant.integrator.rtol:g}, atol {plant_atol[dynamics.YP]:g} m '
-          'on lengths (other states: the same fraction of their scale).')
-    print(f"Baselines: rtol {args.rtol:g} with {args.atol_factor:g} x the plant's atol "
-          f"({tolerances[0][2][dynamics.YP]:g} m on lengths), and the plant's own "
-          f'tolerances. Best of {args.repeats} timed runs ((a): one run each).')
-    print()
-    header = (f'{"integrator":<36} {"wall [s]":>8} {"ms/sim us":>9} {"rhs evals":>9} '
-              f'{"final y_p [nm]":>14} {"- plant [pm]":>12} {"time/plant":>10}')
-    print(header)
-    print('-' * len(header))
-    for name, wall, n_rhs, state in rows:
-        yp = state[dynamics.YP]
-        print(f'{name:<36} {wall:8.3f} {wall / sim_us * 1e3:9.2f} {n_rhs:9d} '
-              f'{yp * 1e9:14.9f} {(yp - yp0) * 1e12:12.6f} {wall / plant_wall:9.1f}x')
-    print()
-    print(f'Closed loop (run_embedded with the PID, plant + controller): '
-          f'{min(closed_loop):.3f} s = {min(closed_loop) / sim_us * 1e3:.2f} ms per '
-          'simulated us.')
-    worst = max(abs(r[3][dynamics.YP] - yp0) for r in rows[1:])
-    print(f'Largest final-displacement difference: {worst * 1e12:.2e} pm '
-          f'(target: within 1 pm) -> {"ok" if worst <= 1e-12 else "NOT MET"}')
+    # 1. The default scenario.
+    forces, velocities, _ = closed_loop_commands(config)
+    sim_us = len(forces) * period * 1e6
+    runs = [replay_plant(config, forces, velocities, period) for _ in range(args.repeats)]
+    best = min(runs, key=lambda r: r[0])
+    threshold = SLIP_THRESHOLD_FACTOR * float(np.max(np.abs(velocities)))
+    counts = slips_per_period(best[4], threshold)
+    all_walls.append(best[3])
+    all_slips.append(counts)
+    rows = [('plant', best[0], best[2], best[1])]
+    for label, rtol, atol in (("plant's tolerances", plant_rtol, plant_atol),
+                              (f'rtol {args.rtol:g}', args.rtol, plant_atol * args.atol_factor)):
+        a = python_lsoda(args.config, None, forces, velocities, period, rtol, atol, None)
+        rows.append((f'(a) LSODA, numpy rhs, {label}', a['wall'], a['n_rhs'],
+                     np.asarray(a['state'])))
+        b = min((replay_lsoda(config, forces, velocities, period, rtol, atol)
+                 for _ in range(args.repeats)), key=lambda r: r[0])
+        rows.append((f'(b) LSODA, njit rhs, {label}', b[0], b[2], b[1]))
+    _table(f'Default scenario: {len(forces)} periods, {int(counts.sum())} slips, PID '
+           f'commands replayed; plant best of {args.repeats}, (a) one run each',
+           rows, best[1], best[0], sim_us)
+
+    # 2. The slow-push slice.
+    if not args.skip_slice:
+        n_total = args.slice_start + args.slice_periods
+        sconf = _config(args.config, velocity=args.slice_velocity,
+                        durations=[20e-6, n_total * period - 20e-6])
+        f2, v2, start = closed_loop_commands(sconf, n_ticks=args.slice_periods,
+                                             start_after=args.slice_start)
+        runs = [replay_plant(sconf, f2, v2, period, start) for _ in range(args.repeats)]
+        best2 = min(runs, key=lambda r: r[0])
+        counts2 = slips_per_period(best2[4], SLIP_THRESHOLD_FACTOR * args.slice_velocity)
+        all_walls.append(best2[3])
+        all_slips.append(counts2)
+        a = python_lsoda(args.config, args.slice_velocity, f2, v2, period, plant_rtol,
+                         plant_atol, start)
+        rows = [('plant', best2[0], best2[2], best2[1]),
+                ("(a) LSODA, numpy rhs, plant's tolerances", a['wall'], a['n_rhs'],
+                 np.asarray(a['state']))]
+        _table(f'Slow-push slice: {args.slice_periods} periods at '
+               f'{args.slice_velocity * 1e6:g} um/s from t = {start[0] * 1e6:.0f} us, '
+               f'{int(counts2.sum())} slips', rows, best2[1], best2[0],
+               args.slice_periods * period * 1e6)
+
+    # 3. Cost model over every replayed period.
+    walls, slips = np.concatenate(all_walls), np.concatenate(all_slips)
+    a, b, quiet, n_quiet = cost_model(walls, slips)
+    print(f'Cost model over {len(walls)} periods ({n_quiet} quiet, {int(slips.sum())} '
+          f'slips): wall = a + b * slips, a = {a * 1e6:.1f} us per period, '
+          f'b = {b * 1e3:.3f} ms per slip; median quiet period {quiet * 1e6:.1f} us '
+          '(targets: <= 40 us per quiet period, <= 0.5 ms per slip)')
+
+    # 4. End to end.
+    if args.end_to_end:
+        print()
+        for fraction in (0.1, 1.0):
+            out = _subprocess(['e2e', args.scenario, str(fraction)], {})
+            print(f'{args.scenario} x {fraction:g} (embedded, closed loop, default '
+                  f'controller): {out["ticks"]} periods, wall {out["wall"]:.2f} s, peak RSS '
+                  f'{out["rss_peak_kib"] / 1024:.0f} MiB (after start-up '
+                  f'{out["rss_before_kib"] / 1024:.0f} MiB), travel '
+                  f'{out["travel"] * 1e9:.2f} nm, velocity ratio {out["ratio"]:.4f}, '
+                  f'success {out["success"]}')
     return 0
 
 
