@@ -20,6 +20,8 @@ from afm_ros.model import dynamics
 from afm_ros.model.derived import derive, DerivedConstants
 from afm_ros.model.params import PlantParams
 
+_STATE_SHAPE = (dynamics.N_STATES,)
+
 
 class ControllerError(RuntimeError):
     """A controller received a bad observation or produced a non-finite command."""
@@ -82,9 +84,12 @@ class Controller(ABC):
 
     def update(self, obs: Observation) -> float:
         """Return the saturated command for tick ``obs.t``; check input and output."""
-        values = np.append(obs.state, [obs.t, obs.stage_position, obs.stage_velocity,
-                                       obs.set_height])
-        if obs.state.shape != (dynamics.N_STATES,) or not np.all(np.isfinite(values)):
+        finite = math.isfinite
+        state = obs.state
+        # math.isfinite over Python floats: a tenth of the cost of np.isfinite on a new array.
+        if getattr(state, 'shape', None) != _STATE_SHAPE or not (
+                finite(obs.t) and finite(obs.stage_position) and finite(obs.stage_velocity)
+                and finite(obs.set_height) and all(map(finite, state.tolist()))):
             raise ControllerError(f'{self.name}: non-finite or malformed observation at '
                                   f't={obs.t!r}: state={obs.state!r}')
         if self.last_t is not None and obs.t <= self.last_t:

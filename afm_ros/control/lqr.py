@@ -64,6 +64,16 @@ class LqrController(Controller):
         self._last_u = 0.0
         sigma, omega = lz.scales(self.model, self.derived)
         self.force_scale = self.derived.mass_z * omega * sigma[dynamics.Z_DOT]
+        self._p: np.ndarray | None = None    #: last Riccati solution (warm start)
+        # Fixed between redesigns, affine in the set height h (the reference is):
+        # u_ss = _u_ss[0] + _u_ss[1] h, K xi = _kt . x - (_kt_ref[0] + _kt_ref[1] h),
+        # e_z = _t_ez . x - (_ez_ref[0] + _ez_ref[1] h).
+        self._u_ss = (0.0, 0.0)
+        self._kt = np.zeros(dynamics.N_STATES)
+        self._kt_ref = (0.0, 0.0)
+        self._t_ez = np.zeros(dynamics.N_STATES)
+        self._ez_ref = (0.0, 0.0)
+        self._k_new = False
 
     def redesign(self, obs: Observation) -> None:
         """Linearize at ``obs``, solve the LQ problem, set K and u_ss."""
@@ -73,34 +83,59 @@ class LqrController(Controller):
         dm = lz.design_model(lin, self.model, self.derived, 'reduced')
         a, b = dm.scaled()
         b = b[:, None] * self.force_scale
-        k, _, problems = lz.lq_gain(a, b, np.diag(g.q), np.array([[g.r]]), dm.names)
+        k, p, problems = lz.lq_gain(a, b, np.diag(g.q), np.array([[g.r]]), dm.names,
+                                    p0=self._p)
         self.lin = lin
         if k is None:
             self.design_failures += 1
             self.design_report = f't = {obs.t:.6g} s: LQR design failed: {"; ".join(problems)}'
-            if self.dm is not None:
-                return   # keep the previous gain (and its coordinates)
-            raise ControllerError(self.design_report)
-        self.dm = dm
-        self.k = self.force_scale * k.ravel() / dm.sigma
+            if self.dm is None:
+                raise ControllerError(self.design_report)
+            # keep the previous gain (and its coordinates), about the new operating point
+        else:
+            self.dm = dm
+            self._p = p
+            self.k = self.force_scale * k.ravel() / dm.sigma
+            self._k_new = True
+        self._cache()
+
+    def _cache(self) -> None:
+        """Precompute the affine maps of each tick for the current lin, dm and K."""
+        lin, dm = self.lin, self.dm
+        kept = list(dm.kept)
+        ref0 = lz.reference(lin, 'reduced', self.derived, self.model.geometry.set_height, 0.0)
+        dref = np.zeros(len(kept))
+        dref[kept.index(dynamics.Z)] = 1.0      # d ref / d h
+        zd = dynamics.Z_DOT
+        a_zd = lin.a[zd, kept]
+        u0 = lin.u0 - (lin.f0[zd] + a_zd @ (ref0 - lin.x0[kept])) / lin.b[zd]
+        self._u_ss = (float(u0), float(-(a_zd @ dref) / lin.b[zd]))
+        kt = self.k @ dm.transform
+        self._kt = np.zeros(dynamics.N_STATES)
+        self._kt[kept] = kt
+        self._kt_ref = (float(kt @ ref0), float(kt @ dref))
+        t_ez = dm.transform[1]
+        self._t_ez = np.zeros(dynamics.N_STATES)
+        self._t_ez[kept] = t_ez
+        self._ez_ref = (float(t_ez @ ref0), float(t_ez @ dref))
 
     def _compute(self, obs: Observation) -> float:
         g = self.gains
         if self.lin is None or obs.t - self.lin.t >= g.relinearization_period * (1 - 1e-9):
             self.redesign(obs)
-        lin, dm = self.lin, self.dm
-        ref = lz.reference(lin, 'reduced', self.derived, self.model.geometry.set_height,
-                           obs.set_height)
-        target = lin.x0.copy()
-        target[list(dm.kept)] = ref
-        zd = dynamics.Z_DOT
-        u_ss = lin.u0 - (lin.f0[zd] + lin.a[zd] @ (target - lin.x0)) / lin.b[zd]
-        xi = dm.transform @ (obs.state[list(dm.kept)] - ref)
-        feedback = -float(self.k @ xi)
+        h = obs.set_height
+        x = obs.state
+        u_ss = self._u_ss[0] + self._u_ss[1] * h
+        feedback = -(float(self._kt @ x) - (self._kt_ref[0] + self._kt_ref[1] * h))
         self._last_u = u_ss + feedback
-        self._diagnostics.update(u_ss=u_ss, feedback=feedback, e_z=float(xi[1]),
-                                 relinearizations=float(self.relinearizations),
-                                 design_failures=float(self.design_failures))
-        for i, k in enumerate(self.k, 1):
-            self._diagnostics[f'K_{i}'] = float(k)
+        d = self._diagnostics
+        d['u_ss'] = u_ss
+        d['feedback'] = feedback
+        d['e_z'] = float(self._t_ez @ x) - (self._ez_ref[0] + self._ez_ref[1] * h)
+        d['relinearizations'] = float(self.relinearizations)
+        d['design_failures'] = float(self.design_failures)
+        if self._k_new:   # K changes only at a redesign
+            for i, k in enumerate(self.k, 1):
+                d[f'K_{i}'] = float(k)
+            self._k_new = False
         return self._last_u

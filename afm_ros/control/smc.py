@@ -29,6 +29,7 @@ import numpy as np
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Controller, Observation
 from afm_ros.control.registry import register
+from afm_ros.model import dynamics
 from afm_ros.params import param, ParameterError
 
 LOG = logging.getLogger(__name__)
@@ -74,9 +75,13 @@ class Surface:
     gradient: np.ndarray       #: g (7,) over the plant state, zero off ``kept``
     full_ok: bool
 
+    def __post_init__(self) -> None:
+        self._index = np.array(self.design.kept)
+        self._g_kept = self.gradient[self._index]
+
     def value(self, x: np.ndarray, ref: np.ndarray) -> float:
         """Return s for plant state x."""
-        return float(self.gradient[list(self.design.kept)] @ (x[list(self.design.kept)] - ref))
+        return float(self._g_kept @ (x[self._index] - ref))
 
 
 @register
@@ -99,25 +104,39 @@ class OptimalSmcController(Controller):
         self._prev_state: np.ndarray | None = None
         self._logged: set[str] = set()
         self._k_diagnostics: dict[str, float] = {}
+        self._k_new = False
+        self._p_last: dict[str, np.ndarray] = {}     #: last P per design kind (warm start)
+        # Per surface, fixed between redesigns: g . ref = _ref_base + g_z h_ref (ref is
+        # affine in the set height, MODEL_NOTES 16), and for equivalent_control
+        # 'linearized' g . f_lin(x) = _lin_base + (g A) . x, g . B.
+        self._ref_base = 0.0
+        self._g_z = 0.0
+        self._lin_base = 0.0
+        self._g_a = np.zeros(0)
+        self._g_b = 0.0
+        self._prev_gx = 0.0     #: g . x of the previous tick on the current surface
 
     # -- design ---------------------------------------------------------------------
     def _solve(self, lin: lz.Linearization, kind: str, q1: np.ndarray):
         dm = lz.design_model(lin, self.model, self.derived, kind)
         a11, a12 = dm.partition()
         problems = []
-        smallest, largest = (dm.omega * m for m in lz.eigen_range(a11))
         nyquist = math.pi / self.period
-        if largest > nyquist:
-            # A surface that weights modes the sampled controller cannot act on.
-            problems.append(
-                f'ill-conditioned: A11 has modes up to {largest:.2g} rad/s (|lambda| spans '
-                f'{math.log10(largest / smallest):.0f} decades), above the Nyquist rate '
-                f'pi/T = {nyquist:.2g} rad/s of the control period')
+        # rho(A11) <= ||A11||_F: the eigenvalues are needed only when the bound is above.
+        if dm.omega * np.linalg.norm(a11) > nyquist:
+            smallest, largest = (dm.omega * m for m in lz.eigen_range(a11))
+            if largest > nyquist:
+                # A surface that weights modes the sampled controller cannot act on.
+                problems.append(
+                    f'ill-conditioned: A11 has modes up to {largest:.2g} rad/s (|lambda| '
+                    f'spans {math.log10(largest / smallest):.0f} decades), above the Nyquist '
+                    f'rate pi/T = {nyquist:.2g} rad/s of the control period')
         k, p, more = lz.lq_gain(a11, a12, np.diag(q1), np.array([[self.gains.r1]]),
-                                dm.names[:-1])
+                                dm.names[:-1], p0=self._p_last.get(kind))
         problems += more
         if problems:
             return dm, None, None, problems
+        self._p_last[kind] = p
         return dm, k, p, problems
 
     def redesign(self, obs: Observation) -> Surface:
@@ -159,6 +178,7 @@ class OptimalSmcController(Controller):
         surface = Surface(lin=lin, design=dm, k=k_si, k_scaled=k_scaled, p=p,
                           gradient=gradient, full_ok=full_ok)
         self.surface = surface
+        self._cache_surface(surface)
         k_full = self.k_full(surface)
         self.history.append((obs.t, k_full))
         # Published with every tick's diagnostics; they change only here.
@@ -166,6 +186,7 @@ class OptimalSmcController(Controller):
         for i, (k, ks) in enumerate(zip(k_full, self._configured(surface, k_scaled)), 1):
             self._k_diagnostics[f'K_LQ_{i}'] = float(k)
             self._k_diagnostics[f'K_LQ_scaled_{i}'] = float(ks)
+        self._k_new = True
         return surface
 
     def k_full(self, surface: Surface) -> np.ndarray:
@@ -187,6 +208,20 @@ class OptimalSmcController(Controller):
             self._logged.add(key)
             LOG.warning('%s: %s', self.name, self.design_report)
 
+    def _cache_surface(self, sf: Surface) -> None:
+        """Precompute what each tick needs of a new surface (see ``__init__``)."""
+        g = sf.gradient
+        ref0 = lz.reference(sf.lin, sf.design.kind, self.derived,
+                            self.model.geometry.set_height, 0.0)
+        self._ref_base = float(g[list(sf.design.kept)] @ ref0)
+        self._g_z = float(g[dynamics.Z])
+        lin = sf.lin
+        self._g_a = g @ lin.a
+        self._lin_base = float(g @ (lin.f0 - lin.b * lin.u0) - self._g_a @ lin.x0)
+        self._g_b = float(g @ lin.b)
+        if self._prev_state is not None:   # the reaching check compares on one surface
+            self._prev_gx = float(g @ self._prev_state)
+
     # -- control --------------------------------------------------------------------
     def _due(self, t: float) -> bool:
         if self.surface is None:
@@ -198,36 +233,43 @@ class OptimalSmcController(Controller):
         x = obs.state
         if self._due(obs.t):
             self.redesign(obs)
-        sf = self.surface
-        kind = sf.design.kind
-        ref = lz.reference(sf.lin, kind, self.derived, self.model.geometry.set_height,
-                           obs.set_height)
-        s = sf.value(x, ref)
-        f_zero, b_vec = lz.drift_and_input(self.packed, x, obs.stage_position)
+        grad = self.surface.gradient
+        g_ref = self._ref_base + self._g_z * obs.set_height
+        gx = float(grad @ x)
+        s = gx - g_ref
         if g.equivalent_control == 'linearized':
-            lin = sf.lin
-            f_zero = lin.f0 - lin.b * lin.u0 + lin.a @ (x - lin.x0)
-            b_vec = lin.b
-        b_s = float(sf.gradient @ b_vec)
-        u_eq = -float(sf.gradient @ f_zero) / b_s
+            g_f = self._lin_base + float(self._g_a @ x)
+            b_s = self._g_b
+        else:
+            f_zero, b_vec = lz.drift_and_input(self.packed, x, obs.stage_position)
+            g_f = float(grad @ f_zero)
+            b_s = float(grad @ b_vec)
+        u_eq = -g_f / b_s
         sat = max(-1.0, min(1.0, s / g.boundary_layer))
         switching = -g.switching_gain * sat * math.copysign(1.0, b_s)
-        self._check_reaching(x, s, ref)
+        self._check_reaching(s, g_ref)
         self._prev_state = x.copy()
+        self._prev_gx = gx
         self._last_u = u_eq + switching
-        self._diagnostics.update(s=s, u_eq=u_eq, switching=switching, b_s=b_s,
-                                 reaching_violations=float(self.violations),
-                                 reached=float(self.reached),
-                                 relinearizations=float(self.relinearizations),
-                                 design_fallbacks=float(self.design_fallbacks))
-        self._diagnostics.update(self._k_diagnostics)
+        d = self._diagnostics
+        d['s'] = s
+        d['u_eq'] = u_eq
+        d['switching'] = switching
+        d['b_s'] = b_s
+        d['reaching_violations'] = float(self.violations)
+        d['reached'] = float(self.reached)
+        d['relinearizations'] = float(self.relinearizations)
+        d['design_fallbacks'] = float(self.design_fallbacks)
+        if self._k_new:
+            d.update(self._k_diagnostics)   # they change only at a redesign
+            self._k_new = False
         return self._last_u
 
-    def _check_reaching(self, x: np.ndarray, s: float, ref: np.ndarray) -> None:
+    def _check_reaching(self, s: float, g_ref: float) -> None:
         """Count ticks outside the boundary layer where |s| did not decrease (Eq. 30)."""
         phi = self.gains.boundary_layer
         if self._prev_state is not None and self.reached:
-            s_prev = self.surface.value(self._prev_state, ref)  # same surface for both
+            s_prev = self._prev_gx - g_ref   # the previous state on the current surface
             if abs(s_prev) > phi and s_prev * (s - s_prev) >= 0.0:
                 self.violations += 1
         if abs(s) <= phi:
