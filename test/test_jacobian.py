@@ -297,7 +297,8 @@ def test_lugre_and_bristle_partials_match_finite_differences(v, b):
     ref_v = richardson(lambda vv: both(vv, b), v, 1e-3 * c['v_s'], side, 4)
     ref_b = richardson(lambda bb: both(v, bb), b, 1e-14, 0)
     rate = friction.bristle_rate_partials(v, b, *args_rate)
-    force = friction.lugre_force_partials(v, b, *args_force)
+    force = friction.lugre_partials(v, b, *args_force)
+    assert force[2:] == rate
     np.testing.assert_allclose([rate[0], force[0]], ref_v, rtol=1e-7, atol=0.0)
     np.testing.assert_allclose([rate[1], force[1]], ref_b, rtol=1e-7, atol=1e-20)
     ref_s = richardson(lambda vv: np.array([friction.stribeck_force(vv, c['f_c'], c['f_s'],

@@ -56,30 +56,32 @@ def bristle_rate_partials(v: float, b: float, sigma0: float, f_c: float, f_s: fl
     d/db = -sigma_0 |v|/S. The kink of |v| at v = 0 takes the side of v's sign bit
     (+0.0 the right-hand slope, -0.0 the left), the branch ``abs`` takes for that value.
     """
-    s = stribeck_force(v, f_c, f_s, v_s)
-    ds = stribeck_force_dv(v, f_c, f_s, v_s)
+    r = v / v_s
+    e = math.exp(-r * r)  # one exp for S and S' (the Jacobian is on the integrator's path)
+    s = f_c + (f_s - f_c) * e
+    ds = -2.0 * r / v_s * (f_s - f_c) * e
     a = abs(v)
     d_v = 1.0 - sigma0 * b * (math.copysign(1.0, v) / s - a * ds / (s * s))
     return d_v, -sigma0 * a / s
 
 
 @njit(cache=True)
-def lugre_force_partials(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
-                         f_v: float, f_c: float, f_s: float, v_s: float
-                         ) -> tuple[float, float]:
+def lugre_partials(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
+                   f_v: float, f_c: float, f_s: float, v_s: float
+                   ) -> tuple[float, float, float, float]:
     """
-    Partial derivatives (d/dv [N s/m], d/db [N/m]) of :func:`lugre_force` (Eq. 19).
+    Partial derivatives of :func:`lugre_force` and :func:`bristle_rate` (Eq. 19).
 
-    With E = exp(-(v/v_d)^2) and z' the bristle rate: d/dv = sigma_1 (E' z' + E dz'/dv)
-    + F_v, d/db = sigma_0 + sigma_1 E dz'/db; the kink at v = 0 as in
-    :func:`bristle_rate_partials`.
+    Returns (dF/dv [N s/m], dF/db [N/m], dz'/dv [1], dz'/db [1/s]), z' the bristle rate
+    and the last two as :func:`bristle_rate_partials`. With E = exp(-(v/v_d)^2):
+    dF/dv = sigma_1 (E' z' + E dz'/dv) + F_v, dF/db = sigma_0 + sigma_1 E dz'/db.
     """
     r = v / v_d
     e = math.exp(-r * r)
     rate = bristle_rate(v, b, sigma0, f_c, f_s, v_s)
     rate_v, rate_b = bristle_rate_partials(v, b, sigma0, f_c, f_s, v_s)
     d_v = sigma1 * (-2.0 * r / v_d * e * rate + e * rate_v) + f_v
-    return d_v, sigma0 + sigma1 * e * rate_b
+    return d_v, sigma0 + sigma1 * e * rate_b, rate_v, rate_b
 
 
 def steady_state_friction(v: float, f_c: float, f_s: float, v_s: float,

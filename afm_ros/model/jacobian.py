@@ -28,8 +28,7 @@ The mass matrix A(th) = [[I, m12], [m12, M]], m12 = m_t (H'/2) sin th, gives
 (th'', z'') = A^-1 Q, so d(th'', z'') = A^-1 (dQ - dA (th'', z'')), and dA/dth has
 m_t (H'/2) cos th off the diagonal only. The particle (Eq. 15): m_p d y_p'' =
 dF n_y + F dn_y - dF_LuGre, with the LuGre partials of
-:func:`afm_ros.model.friction.lugre_force_partials` and the bristle's of
-:func:`~afm_ros.model.friction.bristle_rate_partials` (Eq. 19). ``friction_sign: paper``
+:func:`afm_ros.model.friction.lugre_partials` (Eq. 19). ``friction_sign: paper``
 multiplies F_LuGre by sign(v), whose derivative is 0 away from v = 0; at v = 0 the product
 is 0 (``np.sign(0) = 0``) and so is its derivative here.
 
@@ -47,7 +46,7 @@ import numpy as np
 
 from afm_ros.model import dynamics as dy
 from afm_ros.model.contact import dmt_force_dh
-from afm_ros.model.friction import bristle_rate_partials, lugre_force_partials
+from afm_ros.model.friction import lugre_partials
 
 
 @njit(cache=True)
@@ -120,15 +119,15 @@ def jacobian_into(jac: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: fl
     jac[dy.THETA_DOT, dy.Z_DOT] = -m12 * dq_z / det
     jac[dy.Z_DOT, dy.Z_DOT] = ith * dq_z / det
     # Columns y_p' and b_p: LuGre (Eq. 19) on the particle (Eq. 15) and the bristle.
-    fr_v, fr_b = lugre_force_partials(v, b, p[dy.P_S0], p[dy.P_S1], p[dy.P_VD], p[dy.P_FV],
-                                      p[dy.P_FC], p[dy.P_FS], p[dy.P_VS])
+    fr_v, fr_b, rate_v, rate_b = lugre_partials(v, b, p[dy.P_S0], p[dy.P_S1], p[dy.P_VD],
+                                                p[dy.P_FV], p[dy.P_FC], p[dy.P_FS],
+                                                p[dy.P_VS])
     if p[dy.P_FRICTION_SIGN] != 0.0:
         sg = np.sign(v)  # item 6; d sign / dv = 0 away from v = 0
         fr_v *= sg
         fr_b *= sg
     jac[dy.YP_DOT, dy.YP_DOT] = -fr_v * inv_mp
     jac[dy.YP_DOT, dy.BP] = -fr_b * inv_mp
-    rate_v, rate_b = bristle_rate_partials(v, b, p[dy.P_S0], p[dy.P_FC], p[dy.P_FS], p[dy.P_VS])
     jac[dy.BP, dy.YP_DOT] = rate_v
     jac[dy.BP, dy.BP] = rate_b
 
