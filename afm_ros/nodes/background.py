@@ -16,6 +16,10 @@ import threading
 import time
 from typing import Any, Callable, Iterable
 
+#: The /proc/self/status fields :func:`memory_line` reports (kB): the peak resident set
+#: (high-water mark) and the current one.
+MEMORY_FIELDS = ('VmHWM', 'VmRSS')
+
 #: A job returns the (topic, message) pairs to publish, built in the worker thread.
 Job = Callable[[], Iterable[tuple[str, Any]]]
 
@@ -79,3 +83,19 @@ class BackgroundPublisher:
                 self._error = exc
                 return
             self.busy += time.perf_counter() - start
+
+
+def memory_line(status: str = '/proc/self/status') -> str:
+    """
+    Return ``memory VmHWM=<kB> VmRSS=<kB>`` for this process (Linux), for the node logs.
+
+    The nodes print it when ready and at exit, so that a test or a user can see that their
+    memory does not grow with the run's length; ``unavailable`` where /proc is missing.
+    """
+    try:
+        with open(status, encoding='ascii') as fh:
+            fields = dict(line.split(':', 1) for line in fh if ':' in line)
+    except OSError:
+        return 'memory unavailable'
+    values = [f'{name}={fields[name].split()[0]}' for name in MEMORY_FIELDS if name in fields]
+    return 'memory ' + ' '.join(values) if values else 'memory unavailable'

@@ -7,7 +7,15 @@ a clear error when an answer does not arrive within ``workcell.watchdog_timeout`
 
 Only the tick (``/particle_state``, ``/tip_state``) is published from the lockstep loop;
 the stream topics of t_k go out from a worker thread (:mod:`afm_ros.nodes.background`)
-while the next period is integrated.
+while the next period is integrated. ``/plant/substeps`` (every integrator step of period
+k, stamped t_k+1) goes out only for the periods ``workcell.keeps_substeps`` keeps (the
+``workcell.substeps`` policy); the per-period extremes on ``/interaction`` and every
+lockstep topic go out every tick.
+
+Memory does not grow with the run's length: per tick, the node holds the answers it waits
+for (at most :data:`MAX_PENDING` per topic), the one held stream job, the worker's bounded
+backlog, the publishers' KEEP_LAST histories (``afm_ros.topics.QOS`` depths) and
+fixed-size counters.
 """
 from __future__ import annotations
 
@@ -24,7 +32,7 @@ from sensor_msgs.msg import JointState, PointCloud2
 
 from afm_ros.model import dynamics
 from afm_ros.model.plant import IntegrationError, PeriodResult, Plant, warm_up
-from afm_ros.nodes.background import BackgroundPublisher
+from afm_ros.nodes.background import BackgroundPublisher, memory_line
 from afm_ros.nodes.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
@@ -64,6 +72,23 @@ LONG_WAIT = 0.005
 #: Wall seconds between ``progress`` lines on stdout (the launcher shows them; a line per
 #: tick cost 0.1 ms of the lockstep thread's time, and as many log lines as ticks).
 PROGRESS_INTERVAL = 0.1
+#: Answers buffered per topic at most: a peer answers the tick it was sent, so more than a
+#: few pending answers means a misbehaving publisher, stopped before it grows the buffer.
+MAX_PENDING = 16
+
+
+class LongWaits:
+    """Count, total and longest of the waits over :data:`LONG_WAIT` (constant memory)."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.total = 0.0
+        self.longest = 0.0
+
+    def add(self, seconds: float) -> None:
+        self.count += 1
+        self.total += seconds
+        self.longest = max(self.longest, seconds)
 
 
 class PlantNode:
@@ -95,8 +120,10 @@ class PlantNode:
         self._held: Callable[[], list[tuple[str, object]]] | None = None
         #: Periods integrated and published so far.
         self.completed = 0
-        #: Wall seconds of each wait for the answers longer than LONG_WAIT.
-        self.long_waits: list[float] = []
+        #: The waits for the answers longer than LONG_WAIT.
+        self.long_waits = LongWaits()
+        #: Stamp of the tick whose answers the loop waits for (older answers are dropped).
+        self.awaiting = 0
 
     def _send(self, name: str, msg) -> None:
         self.pubs[name].publish(msg)
@@ -113,10 +140,17 @@ class PlantNode:
         if not np.isfinite(value):
             self.error = NodeExit(EXIT_BAD_INPUT, f'{topic} at t={t_ns} ns carries a '
                                   f'non-finite value {value!r}; stopping the run')
+        if t_ns < self.awaiting:
+            return  # a repeat of an answered tick (e.g. a transient-local replay)
+        if t_ns not in buf and len(buf) >= MAX_PENDING:
+            self.error = NodeExit(EXIT_BAD_INPUT, f'{topic}: {len(buf)} answers for ticks '
+                                  f'not yet reached (t={min(buf)}..{t_ns} ns, waiting for '
+                                  f't={self.awaiting} ns); stopping the run')
+            return
         buf[t_ns] = float(value)
 
     def _publish_tick(self, t_ns: int, last_velocity: float,
-                      period: PeriodResult | None = None) -> None:
+                      period: PeriodResult | None = None, keep: bool = False) -> None:
         """
         Publish the tick stamped ``t_ns``; hold the job that builds its stream topics.
 
@@ -124,6 +158,7 @@ class PlantNode:
         arrays). :meth:`_release_streams` hands it to the worker when the next integration
         starts, so that it does not compete for the GIL with the wait for the answers, or
         once that wait is long (a slow peer, the watchdog): nothing computed is held back.
+        ``keep``: the period's steps go out on ``/plant/substeps`` (its log was kept).
         """
         p = self.plant
         x = p.state
@@ -133,7 +168,7 @@ class PlantNode:
         # The outputs at t_ns: Plant.advance computed them with the period's result.
         out = period.outputs if period is not None else p.outputs()
         stride = self.config.workcell.substep_stride
-        self._held = lambda: self._streams(t_ns, x, out, stride, period)
+        self._held = lambda: self._streams(t_ns, x, out, stride, period, keep)
 
     def _release_streams(self) -> None:
         if self._held is None:
@@ -145,24 +180,25 @@ class PlantNode:
             raise NodeExit(EXIT_FAILURE, str(exc)) from None
 
     def _streams(self, t_ns: int, x: np.ndarray, out: np.ndarray, stride: int,
-                 period: PeriodResult | None) -> list[tuple[str, object]]:
+                 period: PeriodResult | None, keep: bool) -> list[tuple[str, object]]:
         """Build the stream messages of tick ``t_ns`` (runs in the worker thread)."""
         if period is not None:
-            # Sub-period detail: slips last nanoseconds, a period is a microsecond.
-            rows = np.column_stack([period.log_t[1::stride], period.log_x[1::stride]])
             ext = period.extremes
         else:  # t_0: no period yet; its extremes are the state's own values
-            rows = np.empty((0, 1 + dynamics.N_STATES))
             ext = {'separation_min': out[dynamics.O_H], 'separation_max': out[dynamics.O_H],
                    'particle_velocity_max': abs(x[dynamics.YP_DOT]),
                    'normal_force_max': out[dynamics.O_F]}
         # Channel order = dynamics.OUTPUT_NAMES, then the period's extremes (topics.py).
         values = list(out) + [ext['separation_min'], ext['separation_max'],
                               ext['particle_velocity_max'], ext['normal_force_max']]
-        return [('/clock', Clock(clock=stamp(t_ns))),
-                ('/particle_pose', self._pose(t_ns, x[dynamics.YP])),
-                ('/plant/substeps', substeps_msg(t_ns, rows)),
-                ('/interaction', joint_state('/interaction', t_ns, values))]
+        msgs = [('/clock', Clock(clock=stamp(t_ns))),
+                ('/particle_pose', self._pose(t_ns, x[dynamics.YP]))]
+        if keep and period is not None:
+            # Sub-period detail: slips last nanoseconds, a period is a microsecond.
+            rows = np.column_stack([period.log_t[1::stride], period.log_x[1::stride]])
+            msgs.append(('/plant/substeps', substeps_msg(t_ns, rows)))
+        msgs.append(('/interaction', joint_state('/interaction', t_ns, values)))
+        return msgs
 
     def _pose(self, t_ns: int, y_p: float) -> PoseStamped:
         msg = PoseStamped()
@@ -177,6 +213,7 @@ class PlantNode:
         # The first answers may wait for peers still starting (discovery under load).
         wc = self.config.workcell
         timeout = wc.startup_timeout if t_ns == 0 else wc.watchdog_timeout
+        self.awaiting = t_ns
         start = time.monotonic()
         deadline = start + timeout
         while t_ns not in self.forces or t_ns not in self.velocities:
@@ -223,6 +260,7 @@ class PlantNode:
         wait_for_subscribers(self.node, self.pubs, {
             '/tip_state': 2}, self.config.workcell)
         log.info(f'plant ready: {sc.n_ticks} periods of {self.period:g} s')
+        print(f'ready {memory_line()}', flush=True)
         try:
             spent = self._lockstep()
         except (NodeExit, StopRequested):
@@ -235,12 +273,13 @@ class PlantNode:
             raise
         finally:
             print(f'completed {self.completed} of {sc.n_ticks} periods', flush=True)
+            print(f'exit {memory_line()}', flush=True)
         loop = ', '.join(f'{k} {v:.3f} s' for k, v in spent.items())
         self._close_streams()
         long = self.long_waits
         log.info(f'lockstep loop done: {loop} (stream topics, in parallel: '
-                 f'{self.streams.busy:.3f} s); {len(long)} waits over {LONG_WAIT * 1e3:g} ms, '
-                 f'{sum(long):.3f} s in all, longest {max(long, default=0.0) * 1e3:.1f} ms')
+                 f'{self.streams.busy:.3f} s); {long.count} waits over {LONG_WAIT * 1e3:g} '
+                 f'ms, {long.total:.3f} s in all, longest {long.longest * 1e3:.1f} ms')
         self._flush()
         published = self.published | self.streams.published
         counts = ' '.join(f'{name}={n}' for name, n in sorted(published.items()))
@@ -262,16 +301,18 @@ class PlantNode:
             now = time.perf_counter()
             spent['waiting'] += now - clock
             if now - clock > LONG_WAIT:
-                self.long_waits.append(now - clock)
+                self.long_waits.add(now - clock)
             self._release_streams()  # published while the kernel runs (it releases the GIL)
+            # Period k = [t_k, t_k+1]: its integrator log is kept only when it is published.
+            keep = self.config.workcell.keeps_substeps(k, sc)
             try:
-                result = self.plant.advance(self.period, force, velocity)
+                result = self.plant.advance(self.period, force, velocity, keep_log=keep)
             except IntegrationError as exc:
                 raise NodeExit(EXIT_FAILURE, str(exc)) from None
             last_velocity = velocity
             clock = time.perf_counter()
             spent['physics'] += clock - now
-            self._publish_tick(sc.tick_time_ns(k + 1), last_velocity, result)
+            self._publish_tick(sc.tick_time_ns(k + 1), last_velocity, result, keep)
             self.completed = k + 1
             if k + 1 == sc.n_ticks or clock - shown >= PROGRESS_INTERVAL:
                 print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',

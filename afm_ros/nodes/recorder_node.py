@@ -31,6 +31,7 @@ from rclpy.utilities import remove_ros_args
 
 from afm_ros.bag import BagError
 from afm_ros.bag.writer import BagWriter, parse_config, qos_dict
+from afm_ros.nodes.background import memory_line
 from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
 from afm_ros.nodes.signals import stop_on_signals
 from afm_ros.topics import QOS, TOPICS
@@ -124,6 +125,7 @@ class RecorderNode(Node):
         self._announced = True
         self.get_logger().info(f'recording {len(self._subs)} topics to {self.writer.path}')
         print('recorder ready', flush=True)
+        print(f'ready {memory_line()}', flush=True)
 
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
         self._record(topic, data, info)
@@ -222,6 +224,7 @@ def main(args: list[str] | None = None) -> int:
         writer.close()
         count = node.received if node is not None else 0
         print(f'recorder closed {writer.path} ({count} messages)', flush=True)
+        print(f'exit {memory_line()}', flush=True)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
