@@ -2,14 +2,18 @@
 workcell: start the nodes as separate processes, run one scenario, stop, summarize.
 
 A Python launcher (ROS launch files need ``launch``, which users may lack): validates the
-configuration before anything starts, isolates the run (``--domain-id``, discovery on
-localhost), starts the recorder first and the nodes each in its own process group, shows
-progress in simulated time, stops every node with SIGINT (escalating to SIGKILL), exits
-non-zero naming the node that failed, and prints a summary read back from the bag.
+configuration (a parameters file, optionally a shipped scenario overlay on it:
+``--scenario NAME``) before anything starts, gives every node the files ROS merges in order
+(``--params-file`` base, overlay, then the launcher's own settings), isolates the run
+(``--domain-id``, discovery on localhost), starts the recorder first and the nodes each in
+its own process group, shows progress in simulated time, stops every node with SIGINT
+(escalating to SIGKILL), exits non-zero naming the node that failed, and prints a summary
+read back from the bag.
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import datetime
 import os
 from pathlib import Path
@@ -24,7 +28,14 @@ from typing import Any
 import yaml
 
 import afm_ros
-from afm_ros.config import default_config_path, from_parameters, read_parameters_file
+from afm_ros.config import (
+    available_scenarios,
+    default_config_path,
+    from_parameters,
+    load_config,
+    read_parameters_file,
+    scenario_path,
+)
 from afm_ros.control.registry import available
 from afm_ros.params import ParameterError
 
@@ -139,6 +150,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         prog='workcell', description='Run one afm_ros scenario through the workcell.')
     parser.add_argument('--params', type=Path, default=None,
                         help='ROS parameters file (default: the shipped config/default.yaml)')
+    parser.add_argument('--scenario', default=None, metavar='NAME',
+                        help='shipped scenario overlay on the parameters file (config/'
+                        f'scenarios/NAME.yaml); one of {", ".join(available_scenarios())}')
     parser.add_argument('--controller', default=None,
                         help=f'controller by name (default: controller.name); one of '
                         f'{", ".join(available())}')
@@ -162,11 +176,22 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path]:
-    """Validate the configuration with the launcher's overrides; return it and its path."""
+def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path, list[Path],
+                                               dict[str, Any]]:
+    """
+    Validate the configuration with the launcher's overrides.
+
+    Return the effective (merged) parameters, their source, the parameters files the nodes
+    get in order (base, scenario overlay; empty for a configuration stored in a bag), and
+    the launcher's own settings that follow them.
+    """
     source_bag = opts.from_bag or opts.replay
     if opts.from_bag is not None and opts.replay is not None:
         raise ParameterError('--from-bag and --replay exclude each other')
+    if source_bag is not None and opts.scenario is not None:
+        raise ParameterError('--scenario applies to a parameters file; --from-bag and '
+                             '--replay run the configuration stored in the bag')
+    files: list[Path] = []
     if source_bag is not None:
         from afm_ros.bag import BagError
         from afm_ros.bag.reader import read_config
@@ -179,22 +204,56 @@ def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path]:
         path = source_bag
     else:
         path = opts.params or default_config_path()
-        raw = read_parameters_file(path)
+        files = [Path(path)]
+        if opts.scenario is None:
+            raw = read_parameters_file(path)
+        else:
+            files.append(scenario_path(opts.scenario))  # names the choices if unknown
+            # Merged as ROS merges the files: key by key, the overlay's value wins.
+            raw = copy.deepcopy(dict(load_config(path, opts.scenario).raw))
+    overrides: dict[str, Any] = {'workcell': {'record': not opts.no_record}}
     if opts.controller is not None:
         if opts.controller not in available():
             raise ParameterError(f'unknown controller {opts.controller!r}; available: '
                                  f'{", ".join(available())}')
-        raw.setdefault('controller', {})['name'] = opts.controller
-    raw.setdefault('workcell', {})['record'] = not opts.no_record
+        overrides['controller'] = {'name': opts.controller}
+    for group, values in overrides.items():
+        raw.setdefault(group, {}).update(values)
     from_parameters(raw)
-    return raw, path
+    return raw, path, files, overrides
+
+
+def _params_document(params: dict[str, Any]) -> str:
+    return yaml.safe_dump({'/**': {'ros__parameters': params}}, sort_keys=False)
+
+
+def parameters_args(log_dir: Path, raw: dict[str, Any], files: list[Path],
+                    overrides: dict[str, Any]) -> list[str]:
+    """
+    Write the run's parameters files into ``log_dir``; return the nodes' ``--ros-args``.
+
+    ``params.yaml`` holds the effective (merged) parameters, for the user. The nodes get
+    ``files`` in order, as ``ros2 run ... --params-file A --params-file B`` would pass them
+    (ROS merges them key by key, the later file's value winning, as :func:`prepare` did),
+    then ``launcher_params.yaml`` with the launcher's own settings; a configuration stored
+    in a bag (no ``files``) reaches them as ``params.yaml``.
+    """
+    params_file = log_dir / 'params.yaml'
+    params_file.write_text(_params_document(raw))
+    if files:
+        launcher_file = log_dir / 'launcher_params.yaml'
+        launcher_file.write_text(_params_document(overrides))
+        files = files + [launcher_file]
+    else:
+        files = [params_file]
+    return ['--ros-args'] + [arg for f in files for arg in ('--params-file', str(f))]
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ros2 run afm_ros workcell``; returns the exit code."""
     opts = parse_args(argv)
     try:
-        raw, source = prepare(opts)
+        raw, source, files, overrides = prepare(opts)
     except (ParameterError, FileNotFoundError) as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
@@ -206,10 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     opts.bag_dir.mkdir(parents=True, exist_ok=True)
     log_dir = opts.bag_dir / f'{name}.logs'
     log_dir.mkdir(exist_ok=True)
-    params_file = log_dir / 'params.yaml'
-    params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}, sort_keys=False))
+    ros_args = parameters_args(log_dir, raw, files, overrides)
     env = run_environment(opts.domain_id)
-    ros_args = ['--ros-args', '--params-file', str(params_file)]
     lines: queue.Queue = queue.Queue()
     procs: dict[str, Process] = {}
     start = started = time.monotonic()
@@ -221,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
             run_config = {'afm_ros_version': afm_ros.__version__,
                           'controller': raw['controller']['name'],
                           'source_parameters_file': str(source),
+                          'scenario': opts.scenario,
                           'command': ['workcell'] + (argv if argv is not None else sys.argv[1:]),
                           'parameters': {'/**': {'ros__parameters': raw}}}
             config_file = log_dir / 'run_config.yaml'
@@ -270,6 +328,8 @@ def main(argv: list[str] | None = None) -> int:
     _summary(bag if not opts.no_record else None, log_dir, wall,
              time.monotonic() - started if procs else 0.0, metrics=opts.replay is None,
              report=not opts.no_report)
+    if code == 0 and opts.replay is None and not opts.no_record:
+        code = _check_recorded(bag, procs['plant_node'].log_path)
     if code == 0 and opts.from_bag is not None and not opts.no_record:
         code = _compare_runs(opts.from_bag, bag)
     if code == 0 and opts.replay is not None and not opts.no_record:
@@ -316,6 +376,33 @@ def _compare_commands(original: Path, new: Path) -> int:
     if same and diff != 0.0:
         print('error: the recorded controller, replayed on its own inputs, commanded '
               'differently', file=sys.stderr)
+        return 1
+    return 0
+
+
+def _check_recorded(bag: Path, plant_log: Path) -> int:
+    """
+    Check that the bag holds every message the plant published; 1 (and why) if not.
+
+    A reliable writer keeps only its KEEP_LAST history (``afm_ros.topics.QOS``) for a
+    reader that lags: a recorder starved of CPU for longer than that many ticks loses
+    samples without any node failing.
+    """
+    from afm_ros.bag.reader import bag_info
+    lines = [ln for ln in plant_log.read_text().splitlines() if ln.startswith('published ')]
+    if not lines:
+        print(f'error: {plant_log} has no published counts to check the bag against',
+              file=sys.stderr)
+        return 1
+    published = {k: int(v) for k, v in (item.split('=') for item in lines[-1].split()[1:])}
+    recorded = {name: t.message_count for name, t in bag_info(bag).topics.items()}
+    short = {name: (recorded.get(name, 0), n) for name, n in published.items()
+             if recorded.get(name, 0) < n}
+    if short:
+        detail = ', '.join(f'{name} {have} of {n}' for name, (have, n) in sorted(short.items()))
+        print(f'error: the bag lacks messages the plant published: {detail} (the recorder '
+              f'fell behind the history the publishers keep: afm_ros.topics.QOS)',
+              file=sys.stderr)
         return 1
     return 0
 

@@ -171,9 +171,11 @@ def test_run_stopped_midway_gives_clear_end_and_intact_bag(tmp_path, how, domain
     done = int(re.search(r'completed (\d+) of 60 periods', text).group(1))
     assert 0 < done < 60, text
     assert len(ticks) == done + 1  # t_0 and every completed period: nothing lost
-    # The stream topics of every published tick too (the plant's worker sent them).
-    for topic in ('/interaction', '/particle_pose', '/plant/substeps', '/clock'):
+    # The stream topics of every published tick too (the plant's worker sent them) ...
+    for topic in ('/interaction', '/particle_pose', '/clock'):
         assert len(list(read_messages(bag, [topic]))) == len(ticks), topic
+    # ... and a step table per completed period (a 60-period run keeps every period's).
+    assert len(list(read_messages(bag, ['/plant/substeps']))) == done
 
 
 def test_resimulate_from_bag_matches(default_runs, tmp_path):
@@ -226,3 +228,136 @@ def test_launcher_gives_nodes_the_fast_dds_profile_unless_the_user_set_one(monke
                              'dds:leaseAnnouncement', ns)
     assert (lease.find('dds:sec', ns).text, lease.find('dds:nanosec', ns).text) == \
         ('0', '500000000')
+
+
+def test_help_lists_the_shipped_scenarios():
+    from afm_ros.config import available_scenarios
+    proc = subprocess.run([str(executable('workcell')), '--help'], env=ros_test_env(84),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    names = available_scenarios()
+    assert len(names) >= 3
+    help_text = ' '.join(proc.stdout.split())  # argparse wraps the help lines
+    for name in names:
+        assert name in help_text, (name, proc.stdout)
+
+
+def test_unknown_scenario_is_an_error_listing_the_available_ones(tmp_path):
+    from afm_ros.config import available_scenarios
+    proc = _launch(tmp_path, 84, 'x', '--scenario', 'nope')
+    assert proc.returncode == 2
+    assert "unknown scenario 'nope'" in proc.stderr
+    for name in available_scenarios():
+        assert name in proc.stderr, proc.stderr
+    assert not (tmp_path / 'x').exists() and not (tmp_path / 'x.logs').exists()
+
+
+_DUMP_NODE_CONFIG = """
+import json, sys
+import rclpy
+from afm_ros.nodes.common import make_node, node_config
+rclpy.init(args=sys.argv)
+node = make_node('plant_node')
+print(json.dumps(node_config(node).raw, sort_keys=True))
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_scenario_reaches_every_node_as_the_launcher_merged_it(tmp_path):
+    """`workcell --scenario`: base file, overlay, launcher settings; ROS merges them."""
+    import json
+    import sys
+
+    from afm_ros.config import available_scenarios, scenario_path
+    from afm_ros.launcher import parameters_args, parse_args, prepare
+    for i, name in enumerate(available_scenarios()):
+        raw, _, files, overrides = prepare(parse_args(['--scenario', name,
+                                                       '--controller', 'pid']))
+        assert files == [REPO_ROOT / 'config' / 'default.yaml', scenario_path(name)]
+        log_dir = tmp_path / name
+        log_dir.mkdir()
+        args = parameters_args(log_dir, raw, files, overrides)
+        assert args.count('--params-file') == 3
+        # The effective parameters are written for the user: those the launcher validated.
+        written = yaml.safe_load((log_dir / 'params.yaml').read_text())
+        assert written == {'/**': {'ros__parameters': raw}}
+        overlay = read_parameters_file(scenario_path(name))
+        assert raw['scenario'] == {**read_parameters_file(files[0])['scenario'],
+                                   **overlay['scenario']}
+        assert raw['controller']['name'] == 'pid' and raw['workcell']['record'] is True
+        # What a node receives from those files, merged by ROS itself.
+        proc = subprocess.run([sys.executable, '-c', _DUMP_NODE_CONFIG, *args],
+                              env=ros_test_env(84), capture_output=True, text=True,
+                              timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        got = json.loads(proc.stdout.strip().splitlines()[-1])
+        assert got == json.loads(json.dumps(raw, sort_keys=True)), name
+
+
+def test_scenario_excludes_a_bag_source(tmp_path):
+    proc = _launch(tmp_path, 84, 'x', '--scenario', 'paper_0p5um_s', '--from-bag',
+                   str(tmp_path))
+    assert proc.returncode == 2
+    assert '--scenario' in proc.stderr and 'Traceback' not in proc.stderr
+
+
+def test_plant_answer_buffers_are_bounded():
+    """Answers for ticks already passed are dropped; a flood of future ones stops the run."""
+    from afm_ros.nodes import plant_node
+    node = object.__new__(plant_node.PlantNode)  # the buffers only: no ROS node needed
+    node.error, node.awaiting = None, 5_000
+    buf: dict[int, float] = {}
+    node._store('/piezo_force', buf, 4_000, 1.0)  # a repeat of an answered tick
+    assert buf == {} and node.error is None
+    for i in range(plant_node.MAX_PENDING):
+        node._store('/piezo_force', buf, 5_000 + 1_000 * i, 2.0)
+    assert len(buf) == plant_node.MAX_PENDING and node.error is None
+    node._store('/piezo_force', buf, 5_000, 3.0)  # a repeat of a pending one: replaced
+    assert buf[5_000] == 3.0 and node.error is None
+    node._store('/piezo_force', buf, 10 ** 9, 2.0)
+    assert len(buf) == plant_node.MAX_PENDING
+    assert node.error is not None and 'not yet reached' in str(node.error)
+
+
+def test_long_waits_summary_in_constant_memory():
+    from afm_ros.nodes.plant_node import LongWaits
+    waits = LongWaits()
+    samples = [0.006, 0.02, 0.0075]
+    for w in samples:
+        waits.add(w)
+    assert (waits.count, waits.longest) == (3, 0.02)
+    assert waits.total == pytest.approx(sum(samples), rel=1e-15)
+    assert len(vars(waits)) == 3
+
+
+def test_memory_line_reads_proc_status(tmp_path):
+    from afm_ros.nodes.background import memory_line
+    status = tmp_path / 'status'
+    status.write_text('Name:\tpython\nVmPeak:\t  900 kB\nVmHWM:\t  812 kB\n'
+                      'VmRSS:\t  640 kB\n')
+    assert memory_line(str(status)) == 'memory VmHWM=812 VmRSS=640'
+    assert memory_line(str(tmp_path / 'missing')) == 'memory unavailable'
+    own = re.fullmatch(r'memory VmHWM=(\d+) VmRSS=(\d+)', memory_line())
+    assert own and int(own.group(1)) >= int(own.group(2)) > 0
+
+
+def test_launcher_fails_a_run_whose_bag_lacks_published_messages(tmp_path, capsys):
+    """The recorder starved longer than the writers' history: the run must not pass."""
+    from afm_ros.bag.writer import BagWriter
+    from afm_ros.launcher import _check_recorded
+    bag = tmp_path / 'bag'
+    with BagWriter(bag) as writer:
+        writer.add_topic('/tip_state', 'sensor_msgs/msg/JointState')
+        writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+        for i in range(5):
+            writer.write('/tip_state', b'\0' * 8, i, i)
+            writer.write('/clock', b'\0' * 8, i, i)
+    log = tmp_path / 'plant_node.log'
+    log.write_text('published /clock=5 /tip_state=5\n')
+    assert _check_recorded(bag, log) == 0
+    log.write_text('published /clock=5 /tip_state=7\n')
+    assert _check_recorded(bag, log) == 1
+    assert '/tip_state 5 of 7' in capsys.readouterr().err
+    log.write_text('completed 0 of 7 periods\n')
+    assert _check_recorded(bag, log) == 1
