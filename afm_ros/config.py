@@ -84,7 +84,8 @@ class WorkcellParams:
             if not start < end:
                 raise ParameterError(
                     f'workcell.substep_windows[{i}:{i + 2}]: [{w[i]!r}, {w[i + 1]!r}] s is '
-                    f'empty on a {duration!r} s scenario (resolved [{start!r}, {end!r}])')
+                    f'empty on a {duration:.6g} s scenario (resolved [{start:.6g}, '
+                    f'{end:.6g}] s)')
             out.append((start, end))
         return out
 

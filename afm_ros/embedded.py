@@ -27,6 +27,7 @@ from afm_ros.runrecord import BLOCK, Column, Diagnostics, SubstepLog, SubstepVie
 #: Columns of :attr:`RunRecord.extremes`: ``PeriodResult.extremes`` over every step.
 EXTREME_KEYS = ('separation_min', 'separation_max', 'particle_velocity_max',
                 'normal_force_max')
+_NO_EXTREMES = [np.nan] * len(EXTREME_KEYS)
 _PER_TICK = (('t', ()), ('state', (dynamics.N_STATES,)), ('stage_position', ()),
              ('outputs', (len(dynamics.OUTPUT_NAMES),)), ('set_height', ()), ('force', ()),
              ('stage_velocity', ()), ('extremes', (len(EXTREME_KEYS),)))
@@ -102,8 +103,12 @@ class RunRecord:
         self.stage_velocity.append(stage_velocity)
         if diagnostics is not None:
             self.diagnostics.append(diagnostics)
-        self.extremes.append([np.nan] * len(EXTREME_KEYS) if extremes is None
-                             else [extremes[k] for k in EXTREME_KEYS])
+        if extremes is None:
+            self.extremes.append(_NO_EXTREMES)
+        elif tuple(extremes) == EXTREME_KEYS:  # Plant.advance's order
+            self.extremes.append(list(extremes.values()))
+        else:
+            self.extremes.append([extremes.get(k, np.nan) for k in EXTREME_KEYS])
         self.substeps.add(log_t, log_x)
 
     def end(self) -> None:
@@ -150,14 +155,14 @@ def _has_keep_log(plant: Plant) -> bool:
 
 
 def run_embedded(config: WorkcellConfig, controller: Controller | None = None,
-                 n_ticks: int | None = None, spool_dir: str | Path | None = None
-                 ) -> RunRecord:
+                 n_ticks: int | None = None, spool_dir: str | Path | None = None,
+                 block: int = BLOCK) -> RunRecord:
     """
     Run the scenario of ``config`` in-process and return its history.
 
     Periods keep their integrator steps as ``config.workcell.keeps_substeps`` says (the
-    plant node asks the same); ``spool_dir``: write the record's blocks there (memory flat
-    in run length).
+    plant node asks the same); ``spool_dir``: write the record's blocks (``block`` rows)
+    there, so memory stays flat in run length.
     """
     sc = config.scenario
     policy = config.workcell
@@ -165,7 +170,7 @@ def run_embedded(config: WorkcellConfig, controller: Controller | None = None,
     if controller is None:
         controller = create(config.controller, config.raw['plant'], sc.control_period)
     n_ticks = sc.n_ticks if n_ticks is None else n_ticks
-    rec = RunRecord(spool_dir)
+    rec = RunRecord(spool_dir, block)
     keep_log = _has_keep_log(plant)
     start = time.perf_counter()
     last_velocity = 0.0

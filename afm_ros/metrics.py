@@ -25,7 +25,7 @@ from afm_ros.model.derived import derive
 #: (skips the snap-in transient).
 VELOCITY_SETTLE = 5e-6
 #: Ticks read at a time.
-CHUNK = 65536
+CHUNK = 16384
 
 #: Keys of :func:`summary_metrics`, with units, in table order.
 METRICS = (
@@ -95,45 +95,56 @@ class _ContactScan:
 
 def _scan_contact(record: Any, config: Any, scan: _ContactScan) -> None:
     """Feed ``scan`` every tick and, between ticks, the kept steps or the extremes."""
-    packed = dynamics.pack(config.plant, derive(config.plant))
+    derived = derive(config.plant)
+    packed = dynamics.pack(config.plant, derived)
     a0 = config.plant.interaction.interatomic_distance
-    d_set = derive(config.plant).d_set
     n_ticks = len(record.t)
     extremes = getattr(record, 'extremes', None)
+    n_ext = 0 if extremes is None else len(extremes)
     log = getattr(record, 'substeps', None)
     n_sub = 0 if log is None else log.n_periods
     for a in range(0, n_ticks, CHUNK):
         z = min(a + CHUNK, n_ticks)
         t, x, out = record.t.read(a, z), record.state.read(a, z), record.outputs.read(a, z)
-        stage, vel = record.stage_position.read(a, z), record.stage_velocity.read(a, z)
-        sep_max = (extremes.read(a, z)[:, 1] if extremes is not None and len(extremes)
-                   else np.full(z - a, np.nan))
-        sep_max = np.concatenate([sep_max, np.full(z - a - len(sep_max), np.nan)])
-        periods = log.periods(a, min(z, n_sub)) if n_sub > a else iter(())
-        ts, hs, gaps = [], [], []
-        for j in range(z - a):
-            k = a + j
-            ts.append([t[j]])
-            hs.append([out[j, dynamics.O_H]])
-            gaps.append([d_set + x[j, dynamics.YP] - out[j, dynamics.O_YA]])
-            steps = next(periods) if k < n_sub else None
-            if steps is not None and len(steps[0]):
-                # The last step of a period ends on the next tick, recorded there.
-                st, sx = steps[0][:-1], steps[1][:-1]
-                o = np.array([dynamics.interaction(xi, stage[j] + vel[j] * (ti - t[j]),
-                                                   packed) for ti, xi in zip(st, sx)])
-                o = o.reshape(-1, len(dynamics.OUTPUT_NAMES))
-                ts.append(st)
-                hs.append(o[:, dynamics.O_H])
-                gaps.append(d_set + sx[:, dynamics.YP] - o[:, dynamics.O_YA])
-            elif sep_max[j] >= a0:
-                # Not kept: some step of the period was out of contact (its position in
-                # the period unknown), so no contact run spans it.
-                ts.append([t[j]])
-                hs.append([np.inf])
-                gaps.append([np.inf])
-        h = np.concatenate(hs)
-        scan.feed(np.concatenate(ts), h < a0, np.concatenate(gaps))
+        h = out[:, dynamics.O_H]
+        gap = derived.d_set + x[:, dynamics.YP] - out[:, dynamics.O_YA]
+        sep_max = np.full(z - a, np.nan)
+        if n_ext > a:
+            got = extremes.read(a, z)[:, 1]
+            sep_max[:len(got)] = got
+        z_sub = min(z, n_sub)
+        off = log.bounds(a, z_sub) if z_sub > a else np.zeros(1, np.int64)
+        counts = np.zeros(z - a, np.int64)
+        counts[:len(off) - 1] = np.diff(off)
+        # Not kept: a step of the period was out of contact (where in the period is not
+        # known), so no contact run spans it: an out-of-contact point after its tick.
+        out_point = (counts == 0) & (sep_max >= a0)
+        kept = np.flatnonzero(counts)
+        steps_t = log.t.read(off[0], off[-1]) if len(kept) else None
+        steps_x = log.x.read(off[0], off[-1]) if len(kept) else None
+        j = 0
+        for k in [*kept.tolist(), z - a]:
+            if k > j:  # ticks j..k-1 keep no steps: one vectorized piece
+                rep = 1 + out_point[j:k]
+                first = np.cumsum(rep) - rep
+                ts = np.repeat(t[j:k], rep)
+                hs = np.full(len(ts), np.inf)
+                gs = np.full(len(ts), np.inf)
+                hs[first], gs[first] = h[j:k], gap[j:k]
+                scan.feed(ts, hs < a0, gs)
+            if k == z - a:
+                break
+            # The last step of a period ends on the next tick, recorded there.
+            lo, hi = off[k] - off[0], off[k + 1] - off[0] - 1
+            st, sx = steps_t[lo:hi], steps_x[lo:hi]
+            yc0, vel = record.stage_position[a + k], record.stage_velocity[a + k]
+            o = np.array([dynamics.interaction(xi, yc0 + vel * (ti - t[k]), packed)
+                          for ti, xi in zip(st, sx)]).reshape(-1, len(dynamics.OUTPUT_NAMES))
+            scan.feed(np.concatenate([[t[k]], st]),
+                      np.concatenate([[h[k]], o[:, dynamics.O_H]]) < a0,
+                      np.concatenate([[gap[k]], derived.d_set + sx[:, dynamics.YP]
+                                      - o[:, dynamics.O_YA]]))
+            j = k + 1
 
 
 def _searchsorted(column: Any, value: float) -> int:

@@ -13,6 +13,7 @@ for short runs, what the old list API gave).
 """
 from __future__ import annotations
 
+import array
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -39,12 +40,17 @@ class Column:
                  block: int = BLOCK, path: str | Path | None = None) -> None:
         self.shape = tuple(shape)
         self.dtype = np.dtype(dtype)
+        if self.dtype not in (np.float64, np.int64):
+            raise ValueError(f'a column holds float64 or int64, not {self.dtype}')
         self.block = int(block)
         self.path = None if path is None else Path(path)
         self._done: list[np.ndarray] = []  # full blocks kept in memory (no spool)
         self._n_done = 0
         self._buf: np.ndarray | None = None
         self._i = 0
+        self._width = int(np.prod(self.shape, dtype=int))
+        self._pending = array.array('q' if self.dtype.kind in 'iu' else 'd')
+        self._room = self.block * self._width
         if self.path is not None:
             self.path.write_bytes(b'')
 
@@ -60,17 +66,37 @@ class Column:
         return np.empty((self.block, *self.shape), self.dtype)
 
     def append(self, value: Any) -> None:
-        """Append one row."""
-        if self._buf is None:
-            self._buf = self._new_buffer()
-        self._buf[self._i] = value
-        self._i += 1
-        if self._i == self.block:
-            self._flush()
+        """Append one row (a scalar, an array of the row shape or a sequence of numbers)."""
+        # Rows wait as raw bytes and enter the block in one conversion: a numpy item
+        # assignment per row costs ~1 us, this ~0.1-0.2 us (a run appends ~10 per tick).
+        pending = self._pending
+        if isinstance(value, np.ndarray):
+            pending.frombytes(np.ascontiguousarray(value, self.dtype).tobytes())
+        elif isinstance(value, (float, int, np.generic)):
+            pending.append(value)
+        else:
+            pending.extend(value)
+        if len(pending) >= self._room:
+            self._settle()
+
+    def _settle(self) -> None:
+        """Move the pending rows into the block buffer (flushing it when full)."""
+        pending = self._pending
+        if len(pending) % self._width:
+            del pending[:]
+            raise ValueError(f'a row of {self.shape} needs {self._width} values')
+        if pending:
+            rows = np.frombuffer(pending, self.dtype).reshape((-1, *self.shape))
+            self._pending = array.array(pending.typecode)
+            self._put(rows)
+        self._room = (self.block - self._i) * self._width
 
     def extend(self, values: Any) -> None:
         """Append the rows of ``values`` (m, *shape)."""
-        values = np.asarray(values, dtype=self.dtype).reshape((-1, *self.shape))
+        self._settle()
+        self._put(np.asarray(values, dtype=self.dtype).reshape((-1, *self.shape)))
+
+    def _put(self, values: np.ndarray) -> None:
         pos = 0
         while pos < len(values):
             if self._buf is None:
@@ -81,6 +107,7 @@ class Column:
             pos += take
             if self._i == self.block:
                 self._flush()
+        self._room = (self.block - self._i) * self._width
 
     def _flush(self) -> None:
         if self.path is not None:
@@ -93,7 +120,7 @@ class Column:
         self._i = 0
 
     def __len__(self) -> int:
-        return self._n_done + self._i
+        return self._n_done + self._i + len(self._pending) // self._width
 
     @property
     def spooled(self) -> bool:
@@ -104,7 +131,8 @@ class Column:
     def nbytes_memory(self) -> int:
         """Bytes of the rows held in memory (blocks and the current buffer)."""
         held = len(self._done) + (self._buf is not None)
-        return held * self.block * self.dtype.itemsize * int(np.prod(self.shape, dtype=int))
+        row = self.dtype.itemsize * int(np.prod(self.shape, dtype=int))
+        return held * self.block * row + len(self._pending) * self.dtype.itemsize
 
     @property
     def nbytes_disk(self) -> int:
@@ -113,6 +141,7 @@ class Column:
 
     def read(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Return a copy of rows [start, stop) (n, *shape)."""
+        self._settle()
         n = len(self)
         stop = n if stop is None else min(stop, n)
         start = max(0, start)
@@ -189,8 +218,10 @@ class Diagnostics:
         if self._col is None:
             self.keys = tuple(diag)
             self._col = Column((len(self.keys),), block=self._block, path=self._path)
-        if len(diag) != len(self.keys) or any(k not in diag for k in self.keys):
-            self.dropped.update(set(diag) - set(self.keys))
+        if tuple(diag) == self.keys:  # the usual case: the same keys in the same order
+            self._col.append(diag.values())
+            return
+        self.dropped.update(set(diag) - set(self.keys))
         self._col.append([float(diag.get(k, np.nan)) for k in self.keys])
 
     def __len__(self) -> int:

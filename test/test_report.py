@@ -347,3 +347,70 @@ def test_report_measures_a_synthetic_bag(config, tmp_path, capsys):
     assert s['motion_onset_time'] == pytest.approx(CONTACT + 0.1e-6, abs=1e-15)
     assert s['motion_onset_separation'] == pytest.approx(H_REST, abs=1e-18)
     assert s['mean_separation_contact'] == pytest.approx(H_REST, abs=1e-18)
+
+
+def long_record(config, spool_dir, n_quiet: int = 25_000) -> RunRecord:
+    """
+    Return a spooled run of ``n_quiet`` quiet periods then the staircase's N_TICKS.
+
+    Only the staircase periods keep their steps; every period has extremes; contact (h =
+    H_REST at the ticks, extremes in contact) from tick 10 on.
+    """
+    short, y_stage = synthetic_record(config)
+    rec = RunRecord(spool_dir, block=2048)
+    shift = n_quiet * PERIOD
+    x = np.zeros(dynamics.N_STATES)
+    out = np.zeros(len(dynamics.OUTPUT_NAMES))
+    out[dynamics.O_ZA] = config.plant.geometry.set_height
+    ext = {'separation_min': H_REST, 'separation_max': H_REST, 'particle_velocity_max': 0.0,
+           'normal_force_max': 0.0}
+    for k in range(n_quiet + N_TICKS + 1):
+        out[dynamics.O_H] = 1e-9 if k < 10 else H_REST
+        j = k - n_quiet
+        if j >= 0:
+            x = np.asarray(short.state[j]).copy()
+        rec.add_tick(k * PERIOD, x, y_stage, out, config.plant.geometry.set_height)
+        if j == N_TICKS:
+            rec.end()
+            break
+        steps = (None, None) if j < 0 else (short.substep_t[j] + shift, short.substep_x[j])
+        rec.add_period(0.0, 0.0, {'K_LQ_1': float(k % 7)}, ext, *steps)
+    return rec
+
+
+def test_report_of_a_long_spooled_run_draws_envelopes_and_a_kept_window(config, tmp_path):
+    rec = long_record(config, tmp_path / 'spool')
+    assert rec.spooled and rec.nbytes_disk > 25_000 * 250
+    report = write_report(rec, config, tmp_path / 'out')
+    assert sorted(p.name for p in report.files) == sorted([*FILES, METRICS_FILE])
+    for name in FILES:
+        data = (tmp_path / 'out' / name).read_bytes()
+        assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10_000, name
+    doc = json.loads((tmp_path / 'out' / METRICS_FILE).read_text())
+    assert doc['detail_window']['first_period'] == 25_000
+    assert doc['detail_window']['end_period'] == 25_000 + N_TICKS
+    assert doc['statistics_from'].startswith('detail window (kept window')
+    assert doc['summary']['contact_time'] == pytest.approx(10 * PERIOD)
+    # The staircase moves the particle 1 nm away from the tip standing still: h > a0 on
+    # the kept steps.
+    assert doc['summary']['lost_contact'] is True
+    s = doc['stick_slip']
+    # The staircase in the kept window: its known slips.
+    assert s['slip_count'] == N_SLIPS
+    assert s['mean_slip_size'] == pytest.approx(STEP, rel=1e-6)
+    assert s['mean_slip_duration'] == pytest.approx(RAMP, rel=1e-6)
+
+
+def test_envelopes_keep_every_extreme(config, tmp_path):
+    from afm_ros.report.decimate import envelopes
+    rec = long_record(config, None, n_quiet=5000)
+    env = envelopes(rec, ('separation', 'y_p'), columns=100)
+    sep = np.asarray(rec.outputs)[:, dynamics.O_H]
+    assert len(env['separation'].t) == 100
+    assert np.nanmin(env['separation'].lo) == pytest.approx(min(sep.min(), H_REST))
+    assert np.nanmax(env['separation'].hi) == pytest.approx(sep.max())
+    y = np.asarray(rec.state)[:, dynamics.YP]
+    assert np.nanmax(env['y_p'].hi) == y.max() and np.nanmin(env['y_p'].lo) == y.min()
+    # Column c covers ticks [c n / 100, (c + 1) n / 100).
+    edges = np.linspace(0, len(y), 101).astype(int)
+    assert np.array_equal(env['y_p'].hi, [y[a:b].max() for a, b in zip(edges, edges[1:])])
