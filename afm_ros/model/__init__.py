@@ -1,11 +1,11 @@
 """
 Pure plant model: parameters, derived constants, equations of motion, integrator.
 
-The numba kernels (``contact``, ``friction``, ``dynamics``, ``radau``) are cached on disk.
-numba invalidates a cache per source file only, so a kernel of ``radau.py`` compiled
-against an older ``dynamics.py`` would be loaded stale (seen here: wrong code, or a crash
-in ``NRT_adapt_ndarray_to_python``). The cache therefore lives in a folder named by a
-hash of all kernel sources: any edit recompiles every kernel together.
+The numba kernels (``contact``, ``friction``, ``dynamics``, ``jacobian``, ``radau``) are
+cached on disk. numba invalidates a cache per source file only, so a kernel of
+``radau.py`` compiled against an older ``dynamics.py`` would be loaded stale (seen here:
+wrong code, or a crash in ``NRT_adapt_ndarray_to_python``). The cache therefore lives in
+a folder named by a hash of all kernel sources: any edit recompiles every kernel together.
 """
 import hashlib
 import os
@@ -15,7 +15,7 @@ import tempfile
 import numba
 
 _HERE = Path(__file__).resolve().parent
-KERNEL_SOURCES = ('contact.py', 'friction.py', 'dynamics.py', 'radau.py')
+KERNEL_SOURCES = ('contact.py', 'friction.py', 'dynamics.py', 'jacobian.py', 'radau.py')
 
 
 def _writable(folder: Path) -> bool:
