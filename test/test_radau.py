@@ -1,0 +1,250 @@
+"""
+The RADAU5-form integrator (``afm_ros.model.radau``) against independent references.
+
+- Its tableau is Radau IIA's (simplifying assumptions B(5), C(3)); T turns A^-1 into the
+  real/complex block form with Hairer & Wanner's eigenvalues (IV.8, eq. 8.15).
+- The real and complex LU kernels equal ``numpy.linalg.solve``; the Newton start
+  reproduces a cubic collocation polynomial exactly.
+- Fixed steps on the free cantilever converge at order 5 (DOP853 at rtol 1e-13 reference).
+- Through the snap-in and the first slips it agrees with scipy's Radau at rtol 1e-12, and
+  its error falls with its tolerance.
+- Steps of 1e-13 s resolve at t ~ 1 s and 1e3 s (the same periods as at t ~ 20 us).
+- Reusing J, factors and the Newton start across period boundaries gives the trajectory
+  of a cold start at every boundary, with fewer Jacobians; a stage-velocity step, or a
+  state set from outside, forces a cold start.
+- ``advance(keep_log=False)`` gives empty logs and the same state and extremes.
+"""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from afm_ros.config import load_config
+from afm_ros.control.registry import create
+from afm_ros.embedded import run_embedded
+from afm_ros.model import dynamics, radau
+from afm_ros.model.jacobian import jacobian
+from afm_ros.model.plant import Plant, STATE_SCALE
+
+PERIOD = 1e-6
+
+
+def test_tableau_is_radau_iia_and_t_gives_the_block_form():
+    c, a = radau.C, radau.A
+    assert np.allclose(c, np.sort(np.roots([10, -18, 9, -1]).real))  # (10c^2 - 8c + 1)(c - 1)
+    for k in range(1, 4):  # C(3): sum_j a_ij c_j^(k-1) = c_i^k / k
+        assert np.allclose(a @ c ** (k - 1), c ** k / k, rtol=0, atol=1e-15)
+    for k in range(1, 6):  # B(5) with b = last row (stiffly accurate)
+        assert a[2] @ c ** (k - 1) == pytest.approx(1.0 / k, abs=1e-15)
+    lam = radau.TI @ np.linalg.inv(a) @ radau.T
+    gamma = 3.0 + 3.0 ** (2 / 3) - 3.0 ** (1 / 3)
+    alpha = 3.0 + 0.5 * (3.0 ** (1 / 3) - 3.0 ** (2 / 3))
+    beta = 0.5 * (3.0 ** (5 / 6) + 3.0 ** (7 / 6))
+    expected = np.array([[gamma, 0, 0], [0, alpha, -beta], [0, beta, alpha]])
+    np.testing.assert_allclose(lam, expected, rtol=0, atol=1e-12)
+    assert (radau.GAMMA, radau.ALPHA, radau.BETA) == pytest.approx((gamma, alpha, beta))
+
+
+@pytest.mark.parametrize('dtype', [np.float64, np.complex128])
+def test_lu_kernels_solve_like_numpy(dtype):
+    rng = np.random.default_rng(3)
+    m = rng.standard_normal((7, 7)).astype(dtype)
+    if dtype is np.complex128:
+        m += 1j * rng.standard_normal((7, 7))
+    m[0, 0] = 0.0  # needs a pivot
+    b = rng.standard_normal(7).astype(dtype)
+    lu, piv, x = m.copy(), np.zeros(7, dtype=np.int64), b.copy()
+    radau._lu_factor(lu, piv)
+    radau._lu_solve(lu, piv, x)
+    np.testing.assert_allclose(x, np.linalg.solve(m, b), rtol=1e-12, atol=1e-12)
+
+
+def test_newton_start_reproduces_a_cubic_collocation_polynomial():
+    rng = np.random.default_rng(5)
+    coef = rng.standard_normal((4, 7))
+    h_old, h = 2e-9, 3e-9
+
+    def poly(tau):  # the solution, tau since the last step's start
+        s = tau / h_old
+        return coef[0] + coef[1] * s + coef[2] * s ** 2 + coef[3] * s ** 3
+
+    z_prev = np.array([poly(ci * h_old) - poly(0.0) for ci in radau.C])
+    z = np.empty((3, 7))
+    radau._extrapolate(z_prev, h_old, h, z)
+    expected = np.array([poly(h_old + ci * h) - poly(h_old) for ci in radau.C])
+    np.testing.assert_allclose(z, expected, rtol=1e-12, atol=1e-12)
+
+
+def _free_cantilever():
+    plant = Plant(load_config().plant)
+    # The stage 10 um back and the base 10 um up: no interaction to speak of; theta and z
+    # swing (their coupling and the centripetal term keep it nonlinear).
+    x0 = np.zeros(dynamics.N_STATES)
+    x0[dynamics.THETA], x0[dynamics.THETA_DOT] = 2e-3, 1e3
+    x0[dynamics.Z], x0[dynamics.Z_DOT] = 1e-5, 0.1
+    return plant, x0, -1e-5  # stage 10 um back
+
+
+def _fixed_steps(packed, x0, yc0, h, n):
+    """Radau IIA with n steps h: fresh J and factors each step, Newton to 1e-13 (scaled)."""
+    x = x0.copy()
+    _, mats, lu_c, piv, _ = radau.new_workspace(h)
+    sc = 1e-10 * STATE_SCALE
+    for k in range(n):
+        t = k * h
+        mats[0] = jacobian(t, x, packed, 0.0, 0.0, yc0, 0.0, STATE_SCALE)
+        radau._factor(mats[0], h, mats, lu_c, piv)
+        z = np.zeros((3, dynamics.N_STATES))
+        outcome = radau._newton(t, x, h, packed, 0.0, 0.0, yc0, 0.0, z, mats, lu_c, piv,
+                                sc, 1e-3, 1.0)[0]
+        assert outcome == radau.CONVERGED
+        x = x + z[2]
+    return x
+
+
+def test_fixed_steps_converge_at_order_5():
+    plant, x0, yc0 = _free_cantilever()
+    span = 2e-6  # a third of the torsion period
+    ref = solve_ivp(dynamics.rhs, (0.0, span), x0, method='DOP853', rtol=1e-13,
+                    atol=1e-14 * STATE_SCALE, first_step=1e-9,
+                    args=(plant.packed, 0.0, 0.0, yc0, 0.0)).y[:, -1]
+    cantilever = [dynamics.THETA, dynamics.Z, dynamics.THETA_DOT, dynamics.Z_DOT]
+    errors = []
+    for n in (10, 20, 40):
+        x = _fixed_steps(plant.packed, x0, yc0, span / n, n)
+        errors.append(np.max(np.abs(x - ref)[cantilever] / np.abs(x0)[cantilever]))
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all((4.5 < orders) & (orders < 5.5)), (errors, orders)
+
+
+@pytest.fixture(scope='module')
+def approach():
+    """Run the default scenario's first 36 ticks (PID): snap-in at tick 20, then slips."""
+    config = load_config()
+    pid = create(config.controller, config.raw['plant'], PERIOD, name='pid')
+    return config, run_embedded(config, controller=pid, n_ticks=36)
+
+
+def _start(config, rec, k, t_shift=0.0, rtol=None, length_tolerance=None):
+    params = config.plant
+    if rtol is not None:
+        params = dataclasses.replace(params, integrator=dataclasses.replace(
+            params.integrator, rtol=rtol, length_tolerance=length_tolerance))
+    plant = Plant(params, t0=rec.t[k] + t_shift)
+    plant.state = np.asarray(rec.state[k]).copy()
+    plant.stage_position = rec.stage_position[k]
+    plant.stage_velocity = rec.stage_velocity[k]
+    return plant
+
+
+def _scaled(plant, x, ref):
+    return np.max(np.abs(x - ref) / (plant.atol + plant.rtol * np.abs(ref)))
+
+
+def test_snap_in_and_slips_agree_with_scipy_radau_at_rtol_1e_12(approach):
+    config, rec = approach
+    k0, k1 = 19, 24  # the break-away, the snap (0.5 m/s, six slips) and the first slips
+    ref_plant = _start(config, rec, k0)
+    x, t, yc = ref_plant.state.copy(), ref_plant.t, ref_plant.stage_position
+    reference = []
+    for k in range(k0, k1):
+        u, vel = rec.force[k], rec.stage_velocity[k]
+        sol = solve_ivp(dynamics.rhs, (t, t + PERIOD), x, method='Radau', rtol=1e-12,
+                        atol=ref_plant.atol * 1e-2, args=(ref_plant.packed, u, vel, yc, t))
+        assert sol.success, sol.message
+        x, t, yc = sol.y[:, -1], t + PERIOD, yc + vel * PERIOD
+        reference.append(x)
+    errors = {}
+    for rtol, lt in ((1e-7, 1e-15), (1e-9, 1e-16)):
+        plant = _start(config, rec, k0, rtol=rtol, length_tolerance=lt)
+        states = [plant.advance(PERIOD, rec.force[k], rec.stage_velocity[k]).state
+                  for k in range(k0, k1)]
+        # In units of each plant's own tolerance, and of the default one.
+        errors[rtol] = (max(_scaled(plant, s, r) for s, r in zip(states, reference)),
+                        max(_scaled(ref_plant, s, r) for s, r in zip(states, reference)))
+    assert errors[1e-7][0] < 5.0, errors
+    assert errors[1e-9][0] < 5.0, errors
+    # The error falls with the tolerance (measured: by 4x for 10x on lengths, 100x on
+    # rtol; the reference is itself only 10x tighter than the second run).
+    assert errors[1e-9][1] < errors[1e-7][1] / 3.0, errors
+
+
+@pytest.mark.parametrize('t_shift', [1.0, 1e3])
+def test_slips_resolve_at_large_t(approach, t_shift):
+    config, rec = approach
+    near, far = _start(config, rec, 19), _start(config, rec, 19, t_shift)
+    for k in (19, 20):  # the snap: steps of ~1e-13 s; the old floor 1e-10 |t| stopped it
+        a = near.advance(PERIOD, rec.force[k], rec.stage_velocity[k])
+        b = far.advance(PERIOD, rec.force[k], rec.stage_velocity[k])
+    assert a.extremes['particle_velocity_max'] > 0.1
+    assert b.t == pytest.approx(t_shift + rec.t[21], rel=1e-15)
+    assert _scaled(near, b.state, a.state) < 1.0
+
+
+def _run(plant, rec, k0, k1, cold):
+    states, n_jac = [], []
+    for k in range(k0, k1):
+        if cold:
+            radau.invalidate(plant._work)
+        before = plant.n_jacobians
+        states.append(plant.advance(PERIOD, rec.force[k], rec.stage_velocity[k]).state)
+        n_jac.append(plant.n_jacobians - before)
+    return np.array(states), np.array(n_jac)
+
+
+def test_reuse_across_periods_gives_the_cold_start_trajectory(approach):
+    config, rec = approach
+    warm, warm_jac = _run(_start(config, rec, 5), rec, 5, 36, cold=False)
+    cold, cold_jac = _run(_start(config, rec, 5), rec, 5, 36, cold=True)
+    plant = _start(config, rec, 5)
+    # Different step sequences through slips: the global errors of two runs at rtol 1e-7.
+    for w, c in zip(warm, cold):
+        assert _scaled(plant, w, c) < 10.0
+    assert np.all(cold_jac >= 1)
+    assert np.sum(warm_jac[:10] == 0) >= 8  # quiet approach: J kept from period to period
+    assert warm_jac.sum() < cold_jac.sum()
+
+
+def test_a_stage_velocity_step_or_a_set_state_forces_a_cold_start(approach):
+    config, rec = approach
+    plant = _start(config, rec, 5)
+    for k in range(5, 8):
+        plant.advance(PERIOD, rec.force[k], rec.stage_velocity[k])
+    before = plant.n_jacobians
+    plant.advance(PERIOD, rec.force[8], rec.stage_velocity[8])
+    assert plant.n_jacobians == before  # quiet: reused
+    for change in ('velocity', 'state'):
+        reference = Plant(config.plant, t0=plant.t)
+        reference.state, reference.stage_position = plant.state.copy(), plant.stage_position
+        reference.stage_velocity = plant.stage_velocity
+        velocity = rec.stage_velocity[9]
+        if change == 'velocity':
+            velocity = -velocity  # a reversal: an impulsive kick of theta_dot
+        else:
+            x = plant.state.copy()
+            x[dynamics.Z] += 1e-12
+            plant.state, reference.state = x, x.copy()
+        before = plant.n_jacobians
+        a = plant.advance(PERIOD, rec.force[9], velocity)
+        assert plant.n_jacobians > before, change
+        b = reference.advance(PERIOD, rec.force[9], velocity)
+        assert _scaled(plant, a.state, b.state) < 3.0, change
+
+
+def test_advance_without_log_keeps_extremes_and_state(approach):
+    config, rec = approach
+    a, b = _start(config, rec, 19), _start(config, rec, 19)
+    for k in (19, 20):
+        ra = a.advance(PERIOD, rec.force[k], rec.stage_velocity[k])
+        rb = b.advance(PERIOD, rec.force[k], rec.stage_velocity[k], keep_log=False)
+    assert ra.log_t.shape == (ra.n_steps + 1,) and ra.n_steps > 100
+    assert rb.log_t.shape == (0,) and rb.log_x.shape == (0, dynamics.N_STATES)
+    np.testing.assert_array_equal(ra.state, rb.state)
+    assert ra.extremes == rb.extremes
+    # The extremes cover every step: the snap's speed is far above the tick values.
+    assert ra.extremes['particle_velocity_max'] == pytest.approx(
+        np.abs(ra.log_x[:, dynamics.YP_DOT]).max(), rel=1e-15)
+    assert ra.extremes['particle_velocity_max'] > 100 * abs(ra.state[dynamics.YP_DOT])
+    assert math.isfinite(rb.extremes['normal_force_max'])
