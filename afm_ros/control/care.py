@@ -322,7 +322,7 @@ def solve(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
     q = np.ascontiguousarray(q, dtype=float)
     r = np.ascontiguousarray(r, dtype=float)
     n = a.shape[0]
-    warm = p0 is not None and p0.shape == (n, n) and bool(np.all(np.isfinite(p0)))
+    warm = p0 is not None and p0.shape == (n, n)   # a non-finite one fails, then Bass
     start = np.ascontiguousarray(p0, dtype=float) if warm else np.zeros((n, n))
     tol = tolerance / math.sqrt(n)
     result = CareSolution(*care_newton(a, b, q, r, start, warm, tol))

@@ -58,8 +58,10 @@ PBH_TOLERANCE = 1e-8
 #: A Riccati solution whose relative residual exceeds this is rejected.
 RESIDUAL_TOLERANCE = 1e-8
 
-#: Index arrays of each design model, built once (numpy fancy indexing per call is slow).
-_INDEX = {kind: np.array(kept) for kind, kept in KEPT.items()}
+#: KEPT as index arrays, built once (numpy indexing by a list converts it at every call).
+INDEX = {kind: np.array(kept) for kind, kept in KEPT.items()}
+for _index in INDEX.values():
+    _index.flags.writeable = False
 #: (row of e_z, column of theta) of each design model's transform.
 _EZ_THETA = {kind: (COORDINATES[kind].index('e_z'), KEPT[kind].index(dynamics.THETA))
              for kind in KEPT}
@@ -158,7 +160,7 @@ def design_model(lin: Linearization, model: PlantParams, derived: DerivedConstan
     """Return the ``reduced`` or ``full`` regular-form design model of ``lin``."""
     if kind not in COORDINATES:
         raise ValueError(f'unknown design model {kind!r}; choices: {", ".join(COORDINATES)}')
-    index = _INDEX[kind]
+    index = INDEX[kind]
     ez, th = _EZ_THETA[kind]
     sigma_all, omega = scales(model, derived)
     sigma = sigma_all[index]
@@ -209,18 +211,18 @@ def lq_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
     Returns (K = R^-1 B'P, P, problems); K and P are None when ``problems`` is not empty.
     ``names`` label the states (for the messages).
 
-    Fast path (``fast``): the PBH margin of the modes with Re(lambda) >= 0 in one kernel
-    (:func:`afm_ros.control.care.modes`), then certified Newton-Kleinman
-    (:func:`afm_ros.control.care.solve`), warm-started from ``p0`` (the previous
-    redesign's P) when given; its certificates (converged, residual, P > 0, closed loop
-    stable) prove a stabilizing solution, so it returns at once. Otherwise, and whenever
-    the fast path fails, the checked path:
-    problems found are modes with Re(lambda) >= 0 that B cannot reach (PBH test; then no
-    stabilizing solution exists), a solver failure (scipy's ``solve_continuous_are``), a
-    relative residual above :data:`RESIDUAL_TOLERANCE`, P not positive definite, an
-    unstable closed loop A - B K.
+    Fast path (``fast``): certified Newton-Kleinman (:func:`afm_ros.control.care.solve`),
+    warm-started from ``p0`` (the previous redesign's P) when given. Its certificates
+    (converged, residual, P > 0, closed loop stable) prove a stabilizing solution, hence
+    stabilizability, so it returns at once without the PBH test: a mode that is nearly
+    uncontrollable (margin below :data:`PBH_TOLERANCE`) yet certified stabilized is
+    accepted with its LQ-optimal gain. Otherwise, and whenever the fast path fails, the
+    checked path: problems found are modes with Re(lambda) >= 0 that B cannot reach (PBH
+    test; then no stabilizing solution exists), a solver failure (scipy's
+    ``solve_continuous_are``), a relative residual above :data:`RESIDUAL_TOLERANCE`, P not
+    positive definite, an unstable closed loop A - B K.
     """
-    if fast and care.modes(a, b)[2] >= PBH_TOLERANCE:
+    if fast:
         solution = care.solve(a, b, q, r, p0, RESIDUAL_TOLERANCE)
         if solution.ok:
             return solution.k, solution.p, []

@@ -76,7 +76,7 @@ class Surface:
     full_ok: bool
 
     def __post_init__(self) -> None:
-        self._index = np.array(self.design.kept)
+        self._index = lz.INDEX[self.design.kind]
         self._g_kept = self.gradient[self._index]
 
     def value(self, x: np.ndarray, ref: np.ndarray) -> float:
@@ -105,6 +105,13 @@ class OptimalSmcController(Controller):
         self._logged: set[str] = set()
         self._k_diagnostics: dict[str, float] = {}
         self._k_new = False
+        coords = lz.COORDINATES[self.gains.design][:-1]
+        #: Slots of each design kind's x1 coordinates among the configured design's.
+        self._slots = {kind: np.array([coords.index(c) for c in names[:-1]])
+                       for kind, names in lz.COORDINATES.items()
+                       if set(names[:-1]) <= set(coords)}
+        self._k_keys = [f'K_LQ{kind}_{i}' for i in range(1, len(coords) + 1)
+                        for kind in ('', '_scaled')]
         self._p_last: dict[str, np.ndarray] = {}     #: last P per design kind (warm start)
         # Per surface, fixed between redesigns: g . ref = _ref_base + g_z h_ref (ref is
         # affine in the set height, MODEL_NOTES 16), and for equivalent_control
@@ -131,8 +138,11 @@ class OptimalSmcController(Controller):
                     f'ill-conditioned: A11 has modes up to {largest:.2g} rad/s (|lambda| '
                     f'spans {math.log10(largest / smallest):.0f} decades), above the Nyquist '
                     f'rate pi/T = {nyquist:.2g} rad/s of the control period')
+        # The paper's full design keeps the checked path: its PBH test is what names the
+        # numerically uncontrollable particle/bristle modes (margin 1e-10, docs/CONTROL.md).
         k, p, more = lz.lq_gain(a11, a12, np.diag(q1), np.array([[self.gains.r1]]),
-                                dm.names[:-1], p0=self._p_last.get(kind))
+                                dm.names[:-1], p0=self._p_last.get(kind),
+                                fast=kind == 'reduced')
         problems += more
         if problems:
             return dm, None, None, problems
@@ -174,7 +184,7 @@ class OptimalSmcController(Controller):
         k_scaled = np.asarray(k).ravel()
         k_si = dm.to_physical(k_scaled)
         gradient = np.zeros(len(obs.state))
-        gradient[list(dm.kept)] = np.append(k_si, 1.0) @ dm.transform
+        gradient[lz.INDEX[dm.kind]] = np.append(k_si, 1.0) @ dm.transform
         surface = Surface(lin=lin, design=dm, k=k_si, k_scaled=k_scaled, p=p,
                           gradient=gradient, full_ok=full_ok)
         self.surface = surface
@@ -182,10 +192,10 @@ class OptimalSmcController(Controller):
         k_full = self.k_full(surface)
         self.history.append((obs.t, k_full))
         # Published with every tick's diagnostics; they change only here.
-        self._k_diagnostics = {}
-        for i, (k, ks) in enumerate(zip(k_full, self._configured(surface, k_scaled)), 1):
-            self._k_diagnostics[f'K_LQ_{i}'] = float(k)
-            self._k_diagnostics[f'K_LQ_scaled_{i}'] = float(ks)
+        values = np.empty(2 * len(k_full))     # K_LQ_1, K_LQ_scaled_1, K_LQ_2, ...
+        values[0::2] = k_full
+        values[1::2] = self._configured(surface, k_scaled)
+        self._k_diagnostics = dict(zip(self._k_keys, values.tolist()))
         self._k_new = True
         return surface
 
@@ -195,10 +205,8 @@ class OptimalSmcController(Controller):
 
     def _configured(self, surface: Surface, values: np.ndarray) -> np.ndarray:
         """``values`` over the surface's design coordinates, in the configured design's."""
-        coords = lz.COORDINATES[self.gains.design][:-1]
-        out = np.zeros(len(coords))
-        for name, value in zip(surface.design.names[:-1], values):
-            out[coords.index(name)] = value
+        out = np.zeros(len(lz.COORDINATES[self.gains.design]) - 1)
+        out[self._slots[surface.design.kind]] = values
         return out
 
     def _report(self, t: float, message: str) -> None:
@@ -213,7 +221,7 @@ class OptimalSmcController(Controller):
         g = sf.gradient
         ref0 = lz.reference(sf.lin, sf.design.kind, self.derived,
                             self.model.geometry.set_height, 0.0)
-        self._ref_base = float(g[list(sf.design.kept)] @ ref0)
+        self._ref_base = float(sf._g_kept @ ref0)
         self._g_z = float(g[dynamics.Z])
         lin = sf.lin
         self._g_a = g @ lin.a
