@@ -39,10 +39,11 @@ def height_surface(controller: Controller, obs: Observation, slope: float
     th, thd = x[dynamics.THETA], x[dynamics.THETA_DOT]
     e = controller.apex_height(obs) - obs.set_height
     e_dot = x[dynamics.Z_DOT] + hl * math.sin(th) * thd
+    sin = math.sin(th)
     grad = np.zeros(dynamics.N_STATES)
-    grad[dynamics.THETA] = hl * math.cos(th) * thd + slope * hl * math.sin(th)
+    grad[dynamics.THETA] = hl * math.cos(th) * thd + slope * hl * sin
     grad[dynamics.Z] = slope
-    grad[dynamics.THETA_DOT] = hl * math.sin(th)
+    grad[dynamics.THETA_DOT] = hl * sin
     grad[dynamics.Z_DOT] = 1.0
     return e_dot + slope * e, grad
 
@@ -51,8 +52,8 @@ def equivalent_control(controller: Controller, obs: Observation, grad: np.ndarra
                        ) -> tuple[float, float]:
     """Return (u_eq, b_s): s_dot(u_eq) = 0 for the model, b_s = ds_dot/du."""
     f_zero, b_vec = drift_and_input(controller.packed, obs.state, obs.stage_position)
-    b_s = float(grad @ b_vec)
-    return -float(grad @ f_zero) / b_s, b_s
+    b_s = float(grad.dot(b_vec))
+    return -float(grad.dot(f_zero)) / b_s, b_s
 
 
 @register
@@ -68,5 +69,8 @@ class ClassicalSmcController(Controller):
         u_eq, b_s = equivalent_control(self, obs, grad)
         sat = max(-1.0, min(1.0, s / g.boundary_layer))
         switching = -g.switching_gain * sat * math.copysign(1.0, b_s)
-        self._diagnostics.update(s=s, u_eq=u_eq, switching=switching)
+        d = self._diagnostics   # written in place: no dict built per tick
+        d['s'] = s
+        d['u_eq'] = u_eq
+        d['switching'] = switching
         return u_eq + switching

@@ -42,5 +42,7 @@ class PidController(Controller):
         u = -(g.kp * e + g.ki * self.integral + g.kd * e_dot)
         if g.feedforward:
             u += self.derived.k_z * (obs.set_height - self.model.geometry.set_height)
-        self._diagnostics.update(error=e, integral=self.integral)
+        d = self._diagnostics   # written in place: no dict built per tick
+        d['error'] = e
+        d['integral'] = self.integral
         return u

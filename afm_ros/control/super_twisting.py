@@ -48,6 +48,10 @@ class SuperTwistingController(Controller):
         sign_s = math.copysign(1.0, s) if s != 0.0 else 0.0
         direction = math.copysign(1.0, b_s)
         twisting = direction * (-g.k1 * math.sqrt(abs(s)) * sign_s + self.v)
-        self._diagnostics.update(s=s, u_eq=u_eq, switching=twisting, v=self.v)
+        d = self._diagnostics   # written in place: no dict built per tick
+        d['s'] = s
+        d['u_eq'] = u_eq
+        d['switching'] = twisting
+        d['v'] = self.v
         self.v -= g.k2 * sign_s * self.period
         return u_eq + twisting
