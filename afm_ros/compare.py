@@ -3,9 +3,10 @@ Compare controllers: run each registered controller embedded on one scenario, pr
 
 Usage::
 
-    python -m afm_ros.compare [--config FILE] [--controllers a,b]
+    python -m afm_ros.compare [--config FILE] [--scenario NAME] [--controllers a,b]
 
-Every controller runs the same scenario of the parameters file (default: the shipped one)
+Every controller runs the same scenario of the parameters file (default: the shipped one;
+``--scenario``: a shipped overlay of :func:`afm_ros.config.available_scenarios` over it)
 with its own gain group ``controller.<name>``, in-process (:func:`afm_ros.embedded.
 run_embedded`, the reference the ROS workcell must equal). Metrics:
 :func:`afm_ros.metrics.summary_metrics`. A controller whose run fails (the plant cannot
@@ -19,7 +20,7 @@ import math
 import sys
 from typing import Any, Sequence
 
-from afm_ros.config import load_config, WorkcellConfig
+from afm_ros.config import available_scenarios, load_config, WorkcellConfig
 from afm_ros.control.base import ControllerError
 from afm_ros.control.registry import available, create
 from afm_ros.embedded import run_embedded
@@ -96,9 +97,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--config', help='ROS parameters file (default: the shipped one)')
     parser.add_argument('--controllers', help='comma-separated names (default: all '
                         'registered)')
+    parser.add_argument('--scenario', help='a shipped scenario merged over the file (one of '
+                        f'{", ".join(available_scenarios())})')
     args = parser.parse_args(argv)
     try:
-        config = load_config(args.config)
+        config = load_config(args.config, scenario=args.scenario)
         names = available()
         if args.controllers:
             chosen = [n.strip() for n in args.controllers.split(',') if n.strip()]

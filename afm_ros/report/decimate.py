@@ -21,8 +21,8 @@ from afm_ros.model import dynamics
 
 #: Envelope columns (about the figures' width in pixels).
 COLUMNS = 1500
-#: Ticks read at a time.
-CHUNK = 65536
+#: Ticks read at a time (~15 floats x 8 bytes x CHUNK held, plus temporaries).
+CHUNK = 16384
 #: Most periods in the detail window (its timeline is held in memory).
 DETAIL_PERIODS = 2000
 #: Periods re-integrated for the detail when no period kept its steps.
