@@ -85,12 +85,28 @@ class BackgroundPublisher:
             self.busy += time.perf_counter() - start
 
 
+def reset_peak_memory(clear_refs: str = '/proc/self/clear_refs') -> bool:
+    """
+    Reset this process's VmHWM to its current resident set (Linux >= 4.0); return success.
+
+    The nodes call it when ready, so that the VmHWM they print at exit is the run's own
+    peak, not that of start-up (a numba compile after a kernel change costs ~120 MB).
+    """
+    try:
+        with open(clear_refs, 'w', encoding='ascii') as fh:
+            fh.write('5')
+    except OSError:
+        return False
+    return True
+
+
 def memory_line(status: str = '/proc/self/status') -> str:
     """
     Return ``memory VmHWM=<kB> VmRSS=<kB>`` for this process (Linux), for the node logs.
 
-    The nodes print it when ready and at exit, so that a test or a user can see that their
-    memory does not grow with the run's length; ``unavailable`` where /proc is missing.
+    The nodes print it when ready (just after :func:`reset_peak_memory`) and at exit, so
+    that a test or a user can see that their memory does not grow with the run's length;
+    ``unavailable`` where /proc is missing.
     """
     try:
         with open(status, encoding='ascii') as fh:

@@ -32,7 +32,7 @@ from sensor_msgs.msg import JointState, PointCloud2
 
 from afm_ros.model import dynamics
 from afm_ros.model.plant import IntegrationError, PeriodResult, Plant, warm_up
-from afm_ros.nodes.background import BackgroundPublisher, memory_line
+from afm_ros.nodes.background import BackgroundPublisher, memory_line, reset_peak_memory
 from afm_ros.nodes.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
@@ -260,6 +260,7 @@ class PlantNode:
         wait_for_subscribers(self.node, self.pubs, {
             '/tip_state': 2}, self.config.workcell)
         log.info(f'plant ready: {sc.n_ticks} periods of {self.period:g} s')
+        reset_peak_memory()  # the exit figure is then the run's own peak
         print(f'ready {memory_line()}', flush=True)
         try:
             spent = self._lockstep()

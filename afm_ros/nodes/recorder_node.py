@@ -31,7 +31,7 @@ from rclpy.utilities import remove_ros_args
 
 from afm_ros.bag import BagError
 from afm_ros.bag.writer import BagWriter, parse_config, qos_dict
-from afm_ros.nodes.background import memory_line
+from afm_ros.nodes.background import memory_line, reset_peak_memory
 from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
 from afm_ros.nodes.signals import stop_on_signals
 from afm_ros.topics import QOS, TOPICS
@@ -125,6 +125,7 @@ class RecorderNode(Node):
         self._announced = True
         self.get_logger().info(f'recording {len(self._subs)} topics to {self.writer.path}')
         print('recorder ready', flush=True)
+        reset_peak_memory()  # the exit figure is then the run's own peak
         print(f'ready {memory_line()}', flush=True)
 
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
