@@ -44,9 +44,11 @@ NODES = ('trajectory_node', 'controller_node', 'plant_node')
 REPLAYED = ('/tip_state', '/particle_state', '/height_setpoint')
 REPLAY_OUTPUTS = ('/piezo_force', '/controller/diagnostics')
 REPLAY_GRACE = 1.0
-#: The recorder only has to keep up on average (deep, transient-local queues), so it runs
-#: at a lower priority than the lockstep chain it would otherwise slow down (2 cores).
-RECORDER_NICENESS = 5
+#: The recorder's priority. It must keep up within the lockstep writers' history
+#: (afm_ros.topics.QOS: 100 samples, ~0.3 s of ticks): at nice 5, on 2 cores loaded by other
+#: work (load average ~4), it lost 38 of 6001 and 198 of 3001 /tip_state samples in 2 of 9
+#: runs; a lower priority than the nodes it records is not safe.
+RECORDER_NICENESS = 0
 #: The Fast DDS profile next to the shipped parameters file.
 FASTDDS_PROFILE = 'fastdds.xml'
 STOP_TIMEOUT = 10.0
