@@ -361,3 +361,16 @@ def test_launcher_fails_a_run_whose_bag_lacks_published_messages(tmp_path, capsy
     assert '/tip_state 5 of 7' in capsys.readouterr().err
     log.write_text('completed 0 of 7 periods\n')
     assert _check_recorded(bag, log) == 1
+
+
+def test_reset_peak_memory_makes_vmhwm_the_peak_since(tmp_path):
+    from afm_ros.nodes.background import memory_line, reset_peak_memory
+
+    def hwm() -> int:
+        return int(re.match(r'memory VmHWM=(\d+)', memory_line()).group(1))
+    block = np.ones(40_000_000 // 8)  # 40 MB resident, then freed
+    peak = hwm()
+    del block
+    assert reset_peak_memory()
+    assert hwm() < peak - 30_000  # kB: the freed block no longer counts
+    assert not reset_peak_memory(str(tmp_path / 'no' / 'clear_refs'))
