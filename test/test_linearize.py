@@ -179,7 +179,6 @@ def test_unstabilizable_model_fails_fast_and_the_checked_path_names_the_mode():
     assert not sol.ok
     warm = care.solve(a, b, q, r, np.eye(2))   # a warm start does not rescue it
     assert not warm.ok
-    assert care.modes(a, b)[2] < lz.PBH_TOLERANCE
     k, p, problems = lz.lq_gain(a, b, q, r, ('x1', 'x2'))
     assert k is None and p is None
     assert len(problems) == 1 and 'lambda = 1+0j' in problems[0]

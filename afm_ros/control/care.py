@@ -253,45 +253,6 @@ def care_newton(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
     return p, k, status, total, residual
 
 
-@njit(cache=True)
-def _modes(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
-    """Return (smallest nonzero |lambda|, largest |lambda|, PBH margin) of A, [A, B]."""
-    n, m = b.shape
-    lam = np.linalg.eigvals(a.astype(np.complex128))
-    mags = np.abs(lam)
-    smallest, largest = math.inf, 0.0
-    for v in mags:
-        largest = max(largest, v)
-        if v > 0.0:
-            smallest = min(smallest, v)
-    ab = np.empty((n, n + m))
-    ab[:, :n] = a
-    ab[:, n:] = b
-    norm = max(np.linalg.svd(ab)[1][0], 1.0)
-    margin = math.inf
-    pencil = np.empty((n, n + m), dtype=np.complex128)
-    for lam_i in lam:
-        if lam_i.real < -1e-9 * norm or lam_i.imag < 0.0:
-            continue   # as the checked path: stable modes need no control; a pair once
-        pencil[:, :] = ab
-        for i in range(n):
-            pencil[i, i] -= lam_i
-        margin = min(margin, np.linalg.svd(pencil)[1][n - 1] / norm)
-    return (smallest if smallest < math.inf else 0.0), largest, margin
-
-
-def modes(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
-    """
-    Return the eigenvalue range of ``a`` and the PBH stabilizability margin of (a, b).
-
-    (smallest nonzero |lambda|, largest |lambda|, min over the modes with Re(lambda) >=
-    -1e-9 ||[A, B]|| of sigma_min([A - lambda I, B]) / ||[A, B]||; inf when there are
-    none): the numbers of :func:`afm_ros.control.linearize.eigen_range` and of the PBH
-    test of the checked path, computed in one kernel call.
-    """
-    return _modes(np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float))
-
-
 class CareSolution(NamedTuple):
     """What :func:`solve` found: P, K, and how (status code, Newton steps, residual)."""
 

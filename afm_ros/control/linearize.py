@@ -198,8 +198,9 @@ def _combination(weights: np.ndarray, names: tuple[str, ...]) -> str:
 
 def eigen_range(a: np.ndarray) -> tuple[float, float]:
     """Return the smallest nonzero and the largest eigenvalue magnitude of ``a``."""
-    smallest, largest, _ = care.modes(a, np.zeros((a.shape[0], 1)))
-    return smallest, largest
+    mags = np.abs(np.linalg.eigvals(a))
+    nonzero = mags[mags > 0.0]
+    return (float(nonzero.min()) if nonzero.size else 0.0), float(mags.max())
 
 
 def lq_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,

@@ -113,6 +113,7 @@ class OptimalSmcController(Controller):
         self._k_keys = [f'K_LQ{kind}_{i}' for i in range(1, len(coords) + 1)
                         for kind in ('', '_scaled')]
         self._p_last: dict[str, np.ndarray] = {}     #: last P per design kind (warm start)
+        self._weights: dict[str, tuple[np.ndarray, np.ndarray]] = {}   #: (Q1, R1) per kind
         # Per surface, fixed between redesigns: g . ref = _ref_base + g_z h_ref (ref is
         # affine in the set height, MODEL_NOTES 16), and for equivalent_control
         # 'linearized' g . f_lin(x) = _lin_base + (g A) . x, g . B.
@@ -140,9 +141,11 @@ class OptimalSmcController(Controller):
                     f'rate pi/T = {nyquist:.2g} rad/s of the control period')
         # The paper's full design keeps the checked path: its PBH test is what names the
         # numerically uncontrollable particle/bristle modes (margin 1e-10, docs/CONTROL.md).
-        k, p, more = lz.lq_gain(a11, a12, np.diag(q1), np.array([[self.gains.r1]]),
-                                dm.names[:-1], p0=self._p_last.get(kind),
-                                fast=kind == 'reduced')
+        weights = self._weights.get(kind)
+        if weights is None:   # q1 of a design kind is fixed by the gains (see redesign)
+            weights = self._weights[kind] = (np.diag(q1), np.array([[self.gains.r1]]))
+        k, p, more = lz.lq_gain(a11, a12, weights[0], weights[1], dm.names[:-1],
+                                p0=self._p_last.get(kind), fast=kind == 'reduced')
         problems += more
         if problems:
             return dm, None, None, problems
@@ -184,7 +187,7 @@ class OptimalSmcController(Controller):
         k_scaled = np.asarray(k).ravel()
         k_si = dm.to_physical(k_scaled)
         gradient = np.zeros(len(obs.state))
-        gradient[lz.INDEX[dm.kind]] = np.append(k_si, 1.0) @ dm.transform
+        gradient[lz.INDEX[dm.kind]] = k_si @ dm.transform[:-1] + dm.transform[-1]  # [K, 1] T
         surface = Surface(lin=lin, design=dm, k=k_si, k_scaled=k_scaled, p=p,
                           gradient=gradient, full_ok=full_ok)
         self.surface = surface
@@ -223,10 +226,11 @@ class OptimalSmcController(Controller):
                             self.model.geometry.set_height, 0.0)
         self._ref_base = float(sf._g_kept @ ref0)
         self._g_z = float(g[dynamics.Z])
-        lin = sf.lin
-        self._g_a = g @ lin.a
-        self._lin_base = float(g @ (lin.f0 - lin.b * lin.u0) - self._g_a @ lin.x0)
-        self._g_b = float(g @ lin.b)
+        if self.gains.equivalent_control == 'linearized':
+            lin = sf.lin
+            self._g_a = g @ lin.a
+            self._lin_base = float(g @ (lin.f0 - lin.b * lin.u0) - self._g_a @ lin.x0)
+            self._g_b = float(g @ lin.b)
         if self._prev_state is not None:   # the reaching check compares on one surface
             self._prev_gx = float(g @ self._prev_state)
 
