@@ -25,6 +25,7 @@ EXECUTABLES = {
     'afm_bag': 'afm_ros.bag.cli:main',
     'afm_report': 'afm_ros.nodes.report_cli:main',
     'afm_compare': 'afm_ros.compare:main',
+    'afm_study': 'afm_ros.study.__main__:main',
 }
 
 setup(
@@ -36,6 +37,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml') + glob('config/*.xml')),
         ('share/' + PACKAGE + '/config/scenarios', glob('config/scenarios/*.yaml')),
+        ('share/' + PACKAGE + '/config/studies', glob('config/studies/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -1,0 +1,406 @@
+"""
+The study file: base configuration, controllers, sweeps and uncertainty, resolved to runs.
+
+A study file (YAML) holds::
+
+    name: velocity_sweep            # results go to <out>/<name>/
+    base:
+      parameters: ../default.yaml   # optional; relative to the study file (default: shipped)
+      scenario: paper_0p5um_s       # optional shipped overlay (afm_ros.config)
+      overrides:                    # optional dotted path -> value, for every run
+        scenario.segment_durations: [20.0e-6, 40.0e-6]
+    controllers: [pid, smc]         # default: every controller with a gain group
+    seed: 1                         # one seed for the whole study
+    samples: 30                     # Monte Carlo samples per sweep point and controller
+    sweep:                          # cartesian product, first entry slowest
+      - path: scenario.segment_velocities[1]     # [i]: one element of a list
+        values: [1.0e-6, 5.0e-5]
+      - path: plant.friction.static_force
+        start: 0.5e-9
+        stop: 2.0e-9
+        num: 4
+        spacing: linear               # or log
+    uncertainty:
+      plant:                          # the true plant differs; the controller keeps nominal
+        cantilever.tip_mass: {distribution: normal, sigma: 0.1}
+      controller_model:               # the controller's model differs from nominal
+        interaction.hamaker_tp: {distribution: uniform, low: -0.2, high: 0.2}
+
+An uncertainty entry draws d ~ U(low, high) or N(0, sigma) and gives x0 (1 + d) when
+``relative`` (the default) or x0 + d (in the parameter's SI unit) otherwise, around the
+nominal x0 of the swept configuration. A plant entry leaves the controller's model at x0
+(``controller.model.<path>``, unless the base sets it), so the study measures robustness
+to a plant the controller does not know; a sweep changes plant and model together.
+
+Sample s draws from ``numpy.random.default_rng([seed, s])``, the entries in file order
+(plant first), so every controller and sweep point sees the same plants (paired
+comparisons) and a run's configuration depends on (seed, s) only, never on the order runs
+are executed in. Pure: numpy, yaml and :mod:`afm_ros.config`.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+import hashlib
+import itertools
+import json
+import math
+from pathlib import Path
+import re
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from afm_ros.config import (
+    default_config_path,
+    from_parameters,
+    read_parameters_file,
+    scenario_path,
+)
+from afm_ros.control.registry import available
+from afm_ros.params import ParameterError
+
+TOP_KEYS = ('name', 'base', 'controllers', 'seed', 'samples', 'sweep', 'uncertainty')
+DISTRIBUTIONS = {'uniform': ('low', 'high'), 'normal': ('sigma',)}
+_INDEX = re.compile(r'^(.*)\[(\d+)\]$')
+
+
+class StudyError(ValueError):
+    """The study file is invalid; the message names the file and the entry."""
+
+
+@dataclass(frozen=True)
+class Uncertain:
+    """One uncertainty entry: ``target`` is ``plant`` or ``controller_model``."""
+
+    target: str
+    path: str           #: dotted path inside the plant group
+    distribution: str
+    args: tuple[float, ...]
+    relative: bool
+
+    @property
+    def column(self) -> str:
+        """Table column of the drawn value (the full parameter path)."""
+        return ('plant.' if self.target == 'plant' else 'controller.model.') + self.path
+
+    def draw(self, rng: np.random.Generator) -> float:
+        """Draw the deviation d (relative fraction or absolute SI offset)."""
+        if self.distribution == 'uniform':
+            return float(rng.uniform(self.args[0], self.args[1]))
+        return float(self.args[0] * rng.standard_normal())
+
+
+@dataclass(frozen=True)
+class Run:
+    """One resolved run: index, identity, and its full parameter mapping."""
+
+    index: int
+    point: int                   #: sweep point index
+    sample: int
+    controller: str
+    swept: Mapping[str, Any]     #: sweep path -> value
+    drawn: Mapping[str, float]   #: uncertainty column -> resolved value
+    raw: Mapping[str, Any]
+    key: str
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parsed, fully resolved and validated study."""
+
+    name: str
+    path: Path
+    seed: int
+    samples: int
+    controllers: tuple[str, ...]
+    sweep_paths: tuple[str, ...]
+    uncertain: tuple[Uncertain, ...]
+    base: Mapping[str, Any]
+    runs: tuple[Run, ...]
+
+
+def run_key(raw: Mapping[str, Any], controller: str) -> str:
+    """Return the hash of a full configuration (canonical JSON of ``raw`` + controller)."""
+    text = json.dumps({'controller': controller, 'raw': raw}, sort_keys=True,
+                      separators=(',', ':'), allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def _split(path: str) -> tuple[list[str], int | None]:
+    match = _INDEX.match(path)
+    index = int(match.group(2)) if match else None
+    return (match.group(1) if match else path).split('.'), index
+
+
+def get_path(raw: Mapping[str, Any], path: str) -> Any:
+    """Return the value at dotted ``path`` (``a.b[i]`` indexes a list); KeyError if none."""
+    parts, index = _split(path)
+    node: Any = raw
+    for part in parts:
+        if not isinstance(node, Mapping) or part not in node:
+            raise KeyError(path)
+        node = node[part]
+    if index is not None:
+        if not isinstance(node, list) or index >= len(node):
+            raise KeyError(path)
+        node = node[index]
+    return node
+
+
+def set_path(raw: dict, path: str, value: Any) -> None:
+    """Set dotted ``path``; a scalar on a list path sets every element (every segment)."""
+    parts, index = _split(path)
+    node = raw
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    leaf = parts[-1]
+    if index is not None:
+        node[leaf] = list(node[leaf])
+        node[leaf][index] = value
+    elif isinstance(node.get(leaf), list) and not isinstance(value, list):
+        node[leaf] = [value] * len(node[leaf])
+    else:
+        node[leaf] = value
+
+
+def _plain(value: Any) -> Any:
+    # YAML and numpy scalars to plain JSON-able Python (the hash and validation need it).
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _number(where: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            not math.isfinite(value):
+        raise StudyError(f'{where}: expected a finite number, got {value!r}')
+    return float(value)
+
+
+def _sweep_values(where: str, entry: Any) -> tuple[str, list[Any]]:
+    if not isinstance(entry, Mapping) or 'path' not in entry:
+        raise StudyError(f'{where}: expected a mapping with "path" and "values" or '
+                         f'"start", "stop", "num"')
+    path = entry['path']
+    keys = set(entry) - {'path'}
+    if keys == {'values'}:
+        values = entry['values']
+        if not isinstance(values, list) or not values:
+            raise StudyError(f'{where} ({path}): values must be a non-empty list')
+        return path, [_plain(v) for v in values]
+    if keys - {'spacing'} != {'start', 'stop', 'num'}:
+        raise StudyError(f'{where} ({path}): give "values", or "start", "stop", "num" '
+                         f'(and "spacing"); got {", ".join(sorted(keys))}')
+    start, stop = _number(f'{where}.start', entry['start']), _number(f'{where}.stop',
+                                                                     entry['stop'])
+    num = entry['num']
+    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+        raise StudyError(f'{where}.num: expected an integer >= 1, got {num!r}')
+    spacing = entry.get('spacing', 'linear')
+    if spacing == 'linear':
+        grid = np.linspace(start, stop, num)
+    elif spacing == 'log':
+        if not (start > 0 and stop > 0):
+            raise StudyError(f'{where} ({path}): log spacing needs start, stop > 0')
+        grid = np.geomspace(start, stop, num)
+    else:
+        raise StudyError(f'{where}.spacing: {spacing!r} is not linear or log')
+    return path, [float(v) for v in grid]
+
+
+def _uncertain(target: str, path: str, spec: Any) -> Uncertain:
+    where = f'uncertainty.{target}.{path}'
+    if not isinstance(spec, Mapping):
+        raise StudyError(f'{where}: expected a mapping with "distribution"')
+    dist = spec.get('distribution')
+    if dist not in DISTRIBUTIONS:
+        raise StudyError(f'{where}: unknown distribution {dist!r} (known: '
+                         f'{", ".join(sorted(DISTRIBUTIONS))})')
+    wanted = DISTRIBUTIONS[dist]
+    extra = sorted(set(spec) - {'distribution', 'relative', *wanted})
+    missing = [k for k in wanted if k not in spec]
+    if extra or missing:
+        raise StudyError(f'{where}: {dist} takes {", ".join(wanted)} (and relative); '
+                         f'{"unknown " + extra[0] if extra else "missing " + missing[0]}')
+    args = tuple(_number(f'{where}.{k}', spec[k]) for k in wanted)
+    if dist == 'uniform' and not args[0] < args[1]:
+        raise StudyError(f'{where}: low {args[0]!r} must be below high {args[1]!r}')
+    if dist == 'normal' and not args[0] > 0:
+        raise StudyError(f'{where}: sigma must be > 0, got {args[0]!r}')
+    relative = spec.get('relative', True)
+    if not isinstance(relative, bool):
+        raise StudyError(f'{where}.relative: expected true or false, got {relative!r}')
+    return Uncertain(target, path, dist, args, relative)
+
+
+def _base(study_dir: Path, spec: Any) -> dict[str, Any]:
+    spec = spec or {}
+    if not isinstance(spec, Mapping) or set(spec) - {'parameters', 'scenario', 'overrides'}:
+        raise StudyError('base: expected a mapping of parameters, scenario, overrides')
+    path = spec.get('parameters')
+    raw = read_parameters_file(study_dir / path if path else default_config_path())
+    if spec.get('scenario') is not None:
+        overlay = read_parameters_file(scenario_path(spec['scenario']))
+        for dotted, value in _flat(overlay).items():
+            set_path(raw, dotted, value)
+    for dotted, value in (spec.get('overrides') or {}).items():
+        _check_path(raw, f'base.overrides.{dotted}', dotted)
+        set_path(raw, dotted, _plain(value))
+    return raw
+
+
+def _flat(data: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        dotted = f'{prefix}.{key}' if prefix else key
+        if isinstance(value, Mapping):
+            out.update(_flat(value, dotted))
+        else:
+            out[dotted] = value
+    return out
+
+
+def _check_path(raw: Mapping[str, Any], where: str, path: str) -> None:
+    probe = path
+    if path.startswith('controller.model.'):  # a model override: its plant path must exist
+        probe = 'plant.' + path[len('controller.model.'):]
+    try:
+        get_path(raw, probe)
+    except KeyError:
+        raise StudyError(f'{where}: unknown parameter path {path!r}') from None
+
+
+def load_study(path: str | Path) -> Study:
+    """
+    Read, resolve and validate every run of a study file.
+
+    Raises
+    ------
+    StudyError
+        For an unknown key or parameter path, a bad distribution or grid, or a run whose
+        configuration fails validation; the message names the file and the entry.
+
+    """
+    path = Path(path)
+    try:
+        return _load(path)
+    except (StudyError, ParameterError) as exc:
+        raise StudyError(f'{path}: {exc}') from None
+
+
+def _load(path: Path) -> Study:
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise StudyError(f'cannot read the study file: {exc}') from None
+    if not isinstance(doc, Mapping):
+        raise StudyError('expected a mapping (name, base, controllers, ...)')
+    unknown = sorted(set(doc) - set(TOP_KEYS))
+    if unknown:
+        raise StudyError(f'unknown key {unknown[0]!r} (known: {", ".join(TOP_KEYS)})')
+    base = _base(path.parent, doc.get('base'))
+    nominal = from_parameters(copy.deepcopy(base))
+    names = doc.get('controllers') or sorted(nominal.controller.gains)
+    for name in names:
+        if name not in available():
+            raise StudyError(f'controllers: unknown controller {name!r} (available: '
+                             f'{", ".join(available())})')
+        if name not in nominal.controller.gains:
+            raise StudyError(f'controllers: {name!r} has no gain group controller.{name}')
+    seed, samples = doc.get('seed', 0), doc.get('samples', 1)
+    for key, value, low in (('seed', seed, 0), ('samples', samples, 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise StudyError(f'{key}: expected an integer >= {low}, got {value!r}')
+    sweeps = doc.get('sweep') or []
+    if not isinstance(sweeps, list):
+        raise StudyError('sweep: expected a list of entries')
+    grid = [_sweep_values(f'sweep[{i}]', e) for i, e in enumerate(sweeps)]
+    for i, (sweep_path, _) in enumerate(grid):
+        _check_path(base, f'sweep[{i}]', sweep_path)
+    uncertain = []
+    unc = doc.get('uncertainty') or {}
+    if not isinstance(unc, Mapping) or set(unc) - {'plant', 'controller_model'}:
+        raise StudyError('uncertainty: expected groups plant and controller_model')
+    for target in ('plant', 'controller_model'):
+        for entry_path, spec in (unc.get(target) or {}).items():
+            where = f'uncertainty.{target}.{entry_path}'
+            _check_path(base, where, f'plant.{entry_path}')
+            if isinstance(get_path(base, f'plant.{entry_path}'), (bool, str, list)):
+                raise StudyError(f'{where}: not a number in the base configuration')
+            uncertain.append(_uncertain(target, entry_path, spec))
+    study = Study(name=str(doc.get('name') or path.stem), path=path, seed=seed,
+                  samples=samples, controllers=tuple(names),
+                  sweep_paths=tuple(p for p, _ in grid), uncertain=tuple(uncertain),
+                  base=base, runs=())
+    runs = _resolve(study, [v for _, v in grid])
+    return Study(**{**study.__dict__, 'runs': tuple(runs)})
+
+
+def _resolve(study: Study, grid: list[list[Any]]) -> list[Run]:
+    draws = []
+    for s in range(study.samples):
+        rng = np.random.default_rng([study.seed, s])
+        draws.append([u.draw(rng) for u in study.uncertain])
+    runs = []
+    for point, values in enumerate(itertools.product(*grid)):
+        swept = dict(zip(study.sweep_paths, values))
+        nominal = copy.deepcopy(study.base)
+        for sweep_path, value in swept.items():
+            set_path(nominal, sweep_path, value)
+        for name in study.controllers:
+            for s in range(study.samples):
+                raw, drawn = _sample(nominal, study.uncertain, draws[s])
+                raw['controller']['name'] = name
+                where = (f'run {len(runs)} (sweep point {point} {swept or ""}, controller '
+                         f'{name}, sample {s}{", drawn " + str(drawn) if drawn else ""})')
+                try:
+                    from_parameters(copy.deepcopy(raw))
+                except ParameterError as exc:
+                    culprit = [u.column for u in study.uncertain if u.column in str(exc)]
+                    culprit += [p for p in study.sweep_paths if p.split('[')[0] in str(exc)]
+                    entry = f'entry {culprit[0]}: ' if culprit else ''
+                    raise StudyError(f'{entry}{where}: {exc}') from None
+                runs.append(Run(index=len(runs), point=point, sample=s, controller=name,
+                                swept=swept, drawn=drawn, raw=raw,
+                                key=run_key(raw, name)))
+    return runs
+
+
+def _sample(nominal: Mapping[str, Any], uncertain: tuple[Uncertain, ...],
+            deviations: list[float]) -> tuple[dict[str, Any], dict[str, float]]:
+    raw = copy.deepcopy(nominal)
+    had_model = 'model' in raw['controller']
+    model = raw['controller'].setdefault('model', {})
+    drawn = {}
+    for u, d in zip(uncertain, deviations):
+        plant_x0 = float(get_path(nominal, f'plant.{u.path}'))
+        if u.target == 'plant':
+            x0 = plant_x0
+            _pin_model(model, u.path, plant_x0)  # the controller keeps the nominal plant
+            set_path(raw, f'plant.{u.path}', _deviate(x0, d, u.relative))
+        else:
+            try:
+                x0 = float(get_path(nominal, f'controller.model.{u.path}'))
+            except KeyError:
+                x0 = plant_x0
+            set_path(raw, f'controller.model.{u.path}', _deviate(x0, d, u.relative))
+        drawn[u.column] = get_path(raw, u.column)
+    if not model and not had_model:
+        del raw['controller']['model']
+    return raw, drawn
+
+
+def _pin_model(model: dict, path: str, value: float) -> None:
+    parts = path.split('.')
+    node = model
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node.setdefault(parts[-1], value)
+
+
+def _deviate(x0: float, d: float, relative: bool) -> float:
+    return x0 * (1.0 + d) if relative else x0 + d
