@@ -106,7 +106,7 @@ class RunRecord:
         if extremes is None:
             self.extremes.append(_NO_EXTREMES)
         elif tuple(extremes) == EXTREME_KEYS:  # Plant.advance's order
-            self.extremes.append(list(extremes.values()))
+            self.extremes.append(extremes.values())
         else:
             self.extremes.append([extremes.get(k, np.nan) for k in EXTREME_KEYS])
         self.substeps.add(log_t, log_x)

@@ -71,7 +71,9 @@ class Column:
         # assignment per row costs ~1 us, this ~0.1-0.2 us (a run appends ~10 per tick).
         pending = self._pending
         if isinstance(value, np.ndarray):
-            pending.frombytes(np.ascontiguousarray(value, self.dtype).tobytes())
+            if value.dtype is not self.dtype:
+                value = value.astype(self.dtype)
+            pending.frombytes(value.tobytes())  # C order, whatever the strides
         elif isinstance(value, (float, int, np.generic)):
             pending.append(value)
         else:

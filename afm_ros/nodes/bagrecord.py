@@ -53,63 +53,103 @@ def stored_config(stored: dict[str, Any]) -> WorkcellConfig:
     return from_parameters(raw)
 
 
-def record_from_bag(path: str | Path) -> tuple[RunRecord, dict[str, Any]]:
-    """Rebuild the per-tick history (and return the stored configuration) of a bag."""
+#: Ticks a message may arrive after (in log time) those of later stamps: the stream
+#: topics of tick k leave the plant from a worker thread, ticks later at most.
+REORDER_WINDOW = 256
+
+
+class _Assembler:
+    """Append ticks to a record in stamp order from messages in log-time order."""
+
+    def __init__(self, path: Path, rec: RunRecord) -> None:
+        self.path, self.rec = path, rec
+        n_out = len(dynamics.OUTPUT_NAMES)
+        names = [name for name, _ in topics.CHANNELS['/interaction'][n_out:]]
+        self.n_out = n_out
+        self.n_extremes = len(names)
+        self.columns = [names.index(k) if k in names else None for k in EXTREME_KEYS]
+        self.pending: dict[int, dict[str, Any]] = {}
+        self.last: int | None = None          # stamp of the last tick appended
+        self.previous: dict[str, Any] = {}   # its messages (the commands of its period)
+
+    def add(self, topic: str, t_ns: int, msg: Any) -> None:
+        if self.last is not None and t_ns <= self.last:
+            raise BagError(f'{self.path}: {topic} stamped {t_ns} ns was logged more than '
+                           f'{REORDER_WINDOW} ticks after later ticks; cannot assemble')
+        self.pending.setdefault(t_ns, {})[topic] = msg
+        while len(self.pending) > REORDER_WINDOW:
+            self._emit(min(self.pending))
+
+    def finish(self) -> None:
+        for t_ns in sorted(self.pending):
+            self._emit(t_ns)
+        if self.last is not None:
+            self.rec.end()
+
+    def _extremes(self, inter: Any) -> dict[str, float] | None:
+        ext = inter.position[self.n_out:] if inter is not None else []
+        if len(ext) < self.n_extremes:
+            return None
+        return {k: (ext[j] if j is not None else np.nan)
+                for k, j in zip(EXTREME_KEYS, self.columns)}
+
+    def _emit(self, t_ns: int) -> None:
+        entry = self.pending.pop(t_ns)
+        if '/tip_state' not in entry:
+            return  # not a tick of the plant (as before: ticks are the /tip_state stamps)
+        if '/particle_state' not in entry:
+            raise BagError(f'{self.path}: tick {t_ns} ns has /tip_state but no '
+                           f'/particle_state')
+        try:
+            x, stage_position, _ = state_from_msgs(entry['/tip_state'],
+                                                   entry['/particle_state'])
+        except NodeExit as exc:
+            raise BagError(f'{self.path}: {exc}') from None
+        inter = entry.get('/interaction')
+        if self.last is not None:
+            # Period k-1: commands stamped t_k-1, steps and extremes stamped t_k.
+            prev = self.previous
+            force, vel = prev.get('/piezo_force'), prev.get('/stage_velocity')
+            diag = prev.get('/controller/diagnostics')
+            table = entry.get('/plant/substeps')
+            kept = table is not None and len(table) > 0
+            self.rec.add_period(
+                force.wrench.force.z if force is not None else np.nan,
+                vel.twist.linear.y if vel is not None else np.nan,
+                dict(zip(diag.name, diag.position)) if diag is not None else None,
+                self._extremes(inter), table[:, 0] if kept else None,
+                table[:, 1:] if kept else None)
+        outputs = (np.array(inter.position[:self.n_out]) if inter is not None
+                   else np.full(self.n_out, np.nan))
+        sp = entry.get('/height_setpoint')
+        self.rec.add_tick(t_ns * 1e-9, x, stage_position, outputs,
+                          sp.point.z if sp is not None else np.nan)
+        self.last, self.previous = t_ns, entry
+
+
+def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
+                    ) -> tuple[RunRecord, dict[str, Any]]:
+    """
+    Rebuild the per-tick history (and return the stored configuration) of a bag.
+
+    Messages are read once, in log-time order, and ticks appended as they complete
+    (:data:`REORDER_WINDOW` ticks held at most); ``spool_dir``: the record spools its
+    blocks there, so a bag of 1e6 periods is read in bounded memory.
+    """
     from afm_ros.bag.reader import topics as bag_topics
     stored = read_config(path)
     present = tuple(t for t in _TOPICS if t in bag_topics(path))
-    by_tick: dict[str, dict[int, Any]] = {t: {} for t in present}
+    rec = RunRecord(spool_dir)
+    assembler = _Assembler(Path(path), rec)
     poses: list[tuple[int, float]] = []
-    substeps: dict[int, np.ndarray] = {}
     for topic, msg, _ in decode(path, present):
-        t_ns = stamp_ns(msg.header.stamp)
-        if topic == '/plant/substeps':
-            substeps[t_ns] = substeps_rows(msg)
-        elif topic == '/particle_path':  # bags of afm_ros before /plant/substeps
+        if topic == '/particle_path':  # bags of afm_ros before /plant/substeps
             poses.extend((stamp_ns(p.header.stamp), p.pose.position.y) for p in msg.poses)
-        else:
-            by_tick[topic][t_ns] = msg
-    ticks = sorted(by_tick['/tip_state'])
-    rec = RunRecord()
-    # Per-period extremes on /interaction after the output channels (topics.CHANNELS);
-    # the message stamped t_k+1 carries those of period k.
-    n_out = len(dynamics.OUTPUT_NAMES)
-    extreme_names = [name for name, _ in topics.CHANNELS['/interaction'][n_out:]]
-    columns = [extreme_names.index(k) if k in extreme_names else None for k in EXTREME_KEYS]
-    extremes = []
-    for i, t_ns in enumerate(ticks):
-        tip = by_tick['/tip_state'][t_ns]
-        part = by_tick['/particle_state'][t_ns]
-        try:
-            x, stage_position, _ = state_from_msgs(tip, part)
-        except NodeExit as exc:
-            raise BagError(f'{path}: {exc}') from None
-        inter = by_tick.get('/interaction', {}).get(t_ns)
-        outputs = (np.array(inter.position[:n_out]) if inter is not None
-                   else np.full(n_out, np.nan))
-        sp = by_tick.get('/height_setpoint', {}).get(t_ns)
-        rec.add_tick(t_ns * 1e-9, x, stage_position, outputs,
-                     sp.point.z if sp is not None else np.nan)
-        if i > 0:
-            ext = inter.position[n_out:] if inter is not None else []
-            extremes.append(None if len(ext) < len(extreme_names) else
-                            {k: (ext[j] if j is not None else np.nan)
-                             for k, j in zip(EXTREME_KEYS, columns)})
-    for k, t_ns in enumerate(ticks[:-1]):
-        force = by_tick.get('/piezo_force', {}).get(t_ns)
-        vel = by_tick.get('/stage_velocity', {}).get(t_ns)
-        diag = by_tick.get('/controller/diagnostics', {}).get(t_ns)
-        # The table stamped t_k+1 holds the steps of period k.
-        table = substeps.get(ticks[k + 1])
-        rec.add_period(force.wrench.force.z if force is not None else np.nan,
-                       vel.twist.linear.y if vel is not None else np.nan,
-                       dict(zip(diag.name, diag.position)) if diag is not None else None,
-                       extremes[k],
-                       table[:, 0] if table is not None and len(table) else None,
-                       table[:, 1:] if table is not None and len(table) else None)
-    if ticks:
-        rec.end()
-    if poses and not substeps:
+            continue
+        value = substeps_rows(msg) if topic == '/plant/substeps' else msg
+        assembler.add(topic, stamp_ns(msg.header.stamp), value)
+    assembler.finish()
+    if poses and rec.substeps.n_kept == 0:
         poses.sort()
         # Only y_p is on the path: pose y = D_set + y_p (origin below the initial apex).
         d_set = derive(stored_config(stored).plant).d_set
