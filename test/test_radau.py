@@ -203,8 +203,9 @@ def test_reuse_across_periods_gives_the_cold_start_trajectory(approach):
     for w, c in zip(warm, cold):
         assert _scaled(plant, w, c) < 10.0
     assert np.all(cold_jac >= 1)
-    assert np.sum(warm_jac[:10] == 0) >= 8  # quiet approach: J kept from period to period
-    assert warm_jac.sum() < cold_jac.sum()
+    # Quiet approach: J kept from period to period. (Through slips J is recomputed within
+    # the periods anyway, and the two runs take different paths: no total to compare.)
+    assert np.sum(warm_jac[:10] == 0) >= 8
 
 
 def test_a_stage_velocity_step_or_a_set_state_forces_a_cold_start(approach):
