@@ -16,6 +16,7 @@ import yaml
 
 from afm_ros import compare
 from afm_ros.config import default_config_path, from_parameters, load_config, read_parameters_file
+from afm_ros.control.base import ControllerError, Observation
 from afm_ros.control.registry import available, controller_config, create
 from afm_ros.embedded import run_embedded, RunRecord
 from afm_ros.metrics import chattering, summary_metrics
@@ -234,3 +235,35 @@ def test_bad_model_override_is_rejected(override, message):
     raw['controller']['model'] = override
     with pytest.raises(ParameterError, match=message.replace('.', r'\.')):
         from_parameters(raw)
+
+
+@pytest.mark.parametrize('field, value', [
+    ('state', np.array([0.0, 0.0, math.nan, 0.0, 0.0, 0.0, 0.0])),
+    ('state', np.array([0.0, 0.0, 0.0, -math.inf, 0.0, 0.0, 0.0])),
+    ('state', np.zeros(6)),
+    ('state', np.zeros((7, 1))),
+    ('t', math.nan),
+    ('stage_position', math.inf),
+    ('stage_velocity', -math.inf),
+    ('set_height', math.nan),
+])
+def test_update_rejects_a_non_finite_or_malformed_observation(config, field, value):
+    good = {'t': 1e-6, 'state': np.zeros(dynamics.N_STATES), 'stage_position': 0.0,
+            'stage_velocity': 0.0, 'set_height': 7.68e-8}
+    for name in BUILTIN:
+        ctrl = create(config.controller, config.raw['plant'], config.scenario.control_period,
+                      name)
+        with pytest.raises(ControllerError, match='non-finite or malformed observation'):
+            ctrl.update(Observation(**dict(good, **{field: value})))
+        assert ctrl.n_updates == 0 and ctrl.last_t is None
+
+
+def test_update_accepts_a_finite_observation_once_per_tick(config):
+    obs = Observation(t=1e-6, state=np.zeros(dynamics.N_STATES), stage_position=0.0,
+                      stage_velocity=0.0, set_height=7.68e-8)
+    for name in BUILTIN:
+        ctrl = create(config.controller, config.raw['plant'], config.scenario.control_period,
+                      name)
+        assert math.isfinite(ctrl.update(obs)) and ctrl.n_updates == 1
+        with pytest.raises(ControllerError, match='does not advance'):
+            ctrl.update(obs)
