@@ -31,8 +31,10 @@ class PeriodResult:
     ``state`` is x at the period's end (order of :data:`dynamics.STATE_NAMES`);
     ``outputs`` the interaction outputs there (:data:`dynamics.OUTPUT_NAMES`);
     ``log_t``/``log_x`` every accepted integrator step of the period (sub-period detail:
-    slips last nanoseconds); ``extremes`` min/max of separation, max particle speed and
-    max normal force over those steps.
+    slips last nanoseconds; 0 rows when ``advance(keep_log=False)``); ``extremes``
+    min/max of separation, max particle speed and max normal force over those steps
+    (always every step); ``n_rhs`` the integrator's right-hand sides (Newton and error
+    estimate; Jacobians are counted in :attr:`Plant.n_jacobians`).
     """
 
     t: float

@@ -12,7 +12,8 @@ split by T, the eigenvectors of A^-1 (T^-1 A^-1 T = [[gamma, 0, 0], [0, alpha, -
 ((alpha + i beta)/h I - J). Newton starts from the previous step's collocation polynomial,
 extrapolated; the error estimate is Hairer's embedded one (IV.8, eq. 8.20, with the extra
 solve after a first or rejected step); the step size comes from the predictive controller
-of Gustafsson (eq. 8.25), clamped to [h/5, 8 h].
+of Gustafsson (eq. 8.25), clamped to [h/5, 8 h], and after a Newton failure to the step
+that failed (relaxed 1.5x per accepted step).
 
 Reuse, with the workspace of :func:`new_workspace` owned by the caller and carried from one
 period to the next. The Jacobian J is kept after every step whose Newton iteration
@@ -31,10 +32,21 @@ f(t1, x) is recomputed. What invalidates the reuse:
   position set from outside; new parameters need a new workspace. It discards J, the
   factors, the polynomial Newton starts from and the controller's memory (a cold start).
 
+Reuse changes only the cost: Newton converges to the same collocation solution from any
+start and with any usable J, and f(t0, x0) and the error estimate are always fresh.
+
 The last step of a period is cut to end exactly at ``t1`` (zero-order hold: no part of one
 period's input leaks into the next); steps are shortened to divide the rest of the period
 evenly (no sliver at its end, and the same h from one quiet period to the next), and the
-step the controller wanted is carried into the next period.
+step the controller wanted is carried into the next period. Inside, time runs from t0
+(the right-hand side depends on t - t0 only), so the step floor is a few ulps of that.
+
+Event location was measured and left out (1 um/s slice, 2000 periods, 62 slips): stopping
+a step where y_p_dot changes sign (LuGre's |v| kink, located on the collocation
+polynomial, fresh J after it) gave 238 accepted + 56 rejected steps per slip against 239 +
+48 without, and 1.6 % fewer rhs overall: the kinks do not set a slip's step count. The
+DMT kink (h = a0) is crossed at the snap-in only: no period after it reaches h >= a0
+(default run and slice).
 """
 from __future__ import annotations
 
