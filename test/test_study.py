@@ -20,7 +20,7 @@ import pytest
 from scipy.stats import binomtest
 
 from afm_ros.study import __main__ as cli
-from afm_ros.study.engine import execute_run, run_study
+from afm_ros.study.engine import code_fingerprint, execute_run, run_study
 from afm_ros.study.results import read_table, TIMING_COLUMNS, wilson_interval
 from afm_ros.study.spec import get_path, load_study, run_key, StudyError
 
@@ -177,6 +177,14 @@ def test_failed_run_is_a_row_and_the_command_writes_everything(tmp_path, capsys)
                  'max_steps.png'):
         assert (out / 'fails' / name).stat().st_size > 0
     assert 'study fails: 2 runs (2 run now, 0 reused), 1 failed' in capsys.readouterr().out
+    assert {r['code'] for r in rows} == {code_fingerprint()}
+    # A stored run computed by other code is reused, and said so.
+    stored = out / 'fails' / 'runs' / f'{rows[1]["key"]}.json'
+    stored.write_text(stored.read_text().replace(code_fingerprint(), 'other'))
+    assert cli.main([str(path), '--out', str(out), '--workers', '0', '--quiet']) == 1
+    captured = capsys.readouterr()
+    assert '1 reused runs were computed by other afm_ros code' in captured.err
+    assert '(0 run now, 2 reused)' in captured.out
 
 
 @pytest.mark.slow

@@ -21,7 +21,7 @@ import sys
 from typing import Sequence
 
 from afm_ros.params import ParameterError
-from afm_ros.study.engine import run_study
+from afm_ros.study.engine import code_fingerprint, run_study
 from afm_ros.study.figures import write_figures
 from afm_ros.study.results import summary_line, table_rows, write_results
 from afm_ros.study.spec import load_study, StudyError
@@ -88,6 +88,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'\ninterrupted: finished runs are kept in {out_dir / "runs"}; run the same '
               f'command again to resume', file=sys.stderr)
         return 130
+    if outcome.n_stale:
+        print(f'warning: {outcome.n_stale} reused runs were computed by other afm_ros code '
+              f'than this ({code_fingerprint()}; see the code column of the table); --fresh '
+              f'runs them again', file=sys.stderr)
     total = write_results(study, outcome.rows, out_dir)
     if not args.no_figures:
         write_figures(study, table_rows(study, outcome.rows), out_dir)

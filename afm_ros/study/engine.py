@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+import functools
+import hashlib
 import json
 import math
 import os
@@ -38,7 +40,26 @@ from afm_ros.model.plant import warm_up
 from afm_ros.study.spec import Run, Study
 
 #: Columns every run returns besides the metrics.
-RUN_FIELDS = ('physics_time', 'wall_time', 'error')
+RUN_FIELDS = ('physics_time', 'wall_time', 'error', 'code')
+#: Parts of the package that cannot change a run's result (ROS edge, output, this package).
+_NOT_PHYSICS = ('study', 'nodes', 'report', 'bag', 'launcher.py', 'compare.py')
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """
+    Return a hash of the afm_ros sources a run executes (model, control, embedded, ...).
+
+    Stored with every row: the configuration hash keys a run, and this tells which code
+    computed it (a run stored before an edit of the integrator is not today's result).
+    """
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob('*.py')):
+        rel = path.relative_to(root)
+        if rel.parts[0] not in _NOT_PHYSICS:
+            digest.update(str(rel).encode() + b'\0' + path.read_bytes())
+    return digest.hexdigest()[:12]
 
 
 def execute_run(raw: Mapping[str, Any], controller: str) -> dict[str, Any]:
@@ -67,13 +88,14 @@ def execute_run(raw: Mapping[str, Any], controller: str) -> dict[str, Any]:
         row = failure_row(exc)
     row['physics_time'] = physics
     row['wall_time'] = time.perf_counter() - start
+    row['code'] = code_fingerprint()
     return row
 
 
 def empty_run(raw: Mapping[str, Any], controller: str) -> dict[str, Any]:
     """Return a metrics row of nothing: the task that measures the engine's own cost."""
     row = failure_row(None)
-    row.update(physics_time=0.0, wall_time=0.0, error='')
+    row.update(physics_time=0.0, wall_time=0.0, error='', code='')
     return row
 
 
@@ -81,7 +103,7 @@ def failure_row(exc: BaseException | None) -> dict[str, Any]:
     """Return the row of a failed run: every metric None and the error message."""
     row: dict[str, Any] = {key: None for key, _ in METRICS}
     row.update(physics_time=math.nan, wall_time=math.nan,
-               error='' if exc is None else f'{type(exc).__name__}: {exc}')
+               error='' if exc is None else f'{type(exc).__name__}: {exc}', code='')
     return row
 
 
@@ -139,6 +161,7 @@ class Outcome:
 
     rows: list[dict[str, Any]]
     n_reused: int
+    n_stale: int         #: reused runs computed by other code (see code_fingerprint)
     n_run: int
     n_failed: int
     elapsed: float
@@ -225,8 +248,11 @@ def run_study(study: Study, out_dir: str | Path, workers: int | None = None,
     elif todo:
         _run_on_dask(study, todo, workers, scheduler, task, finished, on_client)
     rows = [results[run.key] for run in study.runs]
-    return Outcome(rows=rows, n_reused=n_reused, n_run=len(todo), n_failed=n_failed,
-                   elapsed=time.perf_counter() - start)
+    here = code_fingerprint()
+    reused = {r.key for r in study.runs if r.key not in todo}
+    n_stale = sum(results[key].get('code') not in ('', here) for key in reused)
+    return Outcome(rows=rows, n_reused=n_reused, n_stale=n_stale, n_run=len(todo),
+                   n_failed=n_failed, elapsed=time.perf_counter() - start)
 
 
 def _run_on_dask(study: Study, todo: Mapping[str, Run], workers: int | None,

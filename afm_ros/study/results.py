@@ -8,7 +8,8 @@ Files written to the study's folder (Parquet via pyarrow, and the same tables as
   one column per swept path (a list value as JSON text), one per uncertain parameter (its
   drawn value), every metric of :data:`afm_ros.metrics.METRICS` (None for a failed run),
   ``physics_time`` and ``wall_time`` [s] (the only columns that differ between two
-  invocations), ``error`` (empty when the run finished).
+  invocations), ``error`` (empty when the run finished), ``code`` (the hash of the
+  afm_ros sources that computed it, :func:`afm_ros.study.engine.code_fingerprint`).
 - ``summary_controller.*`` and ``summary_point.*`` (per sweep point and controller):
   ``n`` runs, ``failed``, ``success`` with ``success_rate`` over all n (a failed run is
   not a success) and its 95 % Wilson interval ``success_low`` / ``success_high``,
