@@ -15,12 +15,13 @@ import numpy as np
 import pytest
 
 from afm_ros import metrics
+from afm_ros.columns import Column, Diagnostics
 from afm_ros.config import from_parameters, load_config
 from afm_ros.embedded import EXTREME_KEYS, run_embedded, RunRecord
 from afm_ros.metrics import summary_metrics
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
-from afm_ros.runrecord import Column, Diagnostics, SubstepLog
+from afm_ros.runrecord import SubstepLog
 
 
 @pytest.mark.parametrize('spool', [False, True])

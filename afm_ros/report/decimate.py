@@ -18,6 +18,7 @@ from typing import Any, Callable
 import numpy as np
 
 from afm_ros.model import dynamics
+from afm_ros.runrecord import EXTREME_KEYS, RunRecord
 
 #: Envelope columns (about the figures' width in pixels).
 COLUMNS = 1500
@@ -158,7 +159,6 @@ def detail_range(record: Any, contact_time: float) -> tuple[int, int, str]:
 
 def window_record(record: Any, k0: int, k1: int) -> Any:
     """Return an in-memory record of ticks k0..k1 and the steps of periods k0..k1-1."""
-    from afm_ros.embedded import RunRecord  # the report reads records, embedded writes them
     sub = RunRecord()
     cols = {name: getattr(record, name).read(k0, k1 + 1) for name in
             ('t', 'state', 'stage_position', 'outputs', 'set_height', 'force',
@@ -173,8 +173,7 @@ def window_record(record: Any, k0: int, k1: int) -> Any:
             break
         steps = next(periods) if periods is not None else (None, None)
         sub.add_period(cols['force'][j], cols['stage_velocity'][j], None,
-                       dict(zip(('separation_min', 'separation_max', 'particle_velocity_max',
-                                 'normal_force_max'), ext[j])) if j < len(ext) else None,
+                       dict(zip(EXTREME_KEYS, ext[j])) if j < len(ext) else None,
                        *steps)
     sub.end()
     return sub
