@@ -201,3 +201,14 @@ def test_file_errors_name_the_file(tmp_path):
     bad = _write(tmp_path, 'plant: [unclosed\n')
     with pytest.raises(ParameterError, match=rf'{bad}: not valid YAML'):
         read_parameters_file(bad)
+
+
+def test_substep_policy_keys_default_for_files_without_them(shipped):
+    # Bags recorded before the policy store parameter sets without these keys.
+    raw = copy.deepcopy(shipped)
+    for key in ('substeps', 'substep_auto_ticks', 'substep_windows'):
+        del raw['workcell'][key]
+    workcell = from_parameters(raw).workcell
+    assert (workcell.substeps, workcell.substep_auto_ticks, workcell.substep_windows) == \
+        ('auto', 20000, (0.0, 1.0e-4))
+    assert workcell == from_parameters(copy.deepcopy(shipped)).workcell  # = the shipped file
