@@ -92,13 +92,15 @@ def _fixed_steps(packed, x0, yc0, h, n):
     x = x0.copy()
     _, mats, lu_c, piv, _ = radau.new_workspace(h)
     sc = 1e-10 * STATE_SCALE
+    scratch = np.empty((10, dynamics.N_STATES))
+    scratch_c = np.empty(dynamics.N_STATES, dtype=np.complex128)
     for k in range(n):
         t = k * h
         mats[0] = jacobian(t, x, packed, 0.0, 0.0, yc0, 0.0, STATE_SCALE)
         radau._factor(mats[0], h, mats, lu_c, piv)
         z = np.zeros((3, dynamics.N_STATES))
         outcome = radau._newton(t, x, h, packed, 0.0, 0.0, yc0, 0.0, z, mats, lu_c, piv,
-                                sc, 1e-3, 1.0)[0]
+                                sc, 1e-3, 1.0, scratch, scratch_c)[0]
         assert outcome == radau.CONVERGED
         x = x + z[2]
     return x

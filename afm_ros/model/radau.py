@@ -214,22 +214,21 @@ def _extrapolate(z_prev: np.ndarray, h_old: float, h: float, z: np.ndarray) -> N
 
 
 @njit(cache=True)
-def _newton(t, x, h, p, u, vel, yc0, t0, z, mats, lu_c, piv, sc, tol, faccon):
+def _newton(t, x, h, p, u, vel, yc0, t0, z, mats, lu_c, piv, sc, tol, faccon, scr, dc):
     """
     Simplified Newton on the transformed stages W = T^-1 Z (RADAU5's iteration).
 
-    Updates z (3, n) in place. Returns (outcome, iterations, theta, faccon, n_rhs,
-    step factor after a failure).
+    Updates z (3, n) in place; scr (10, n) and dc (n,) complex are scratch. Returns
+    (outcome, iterations, theta, faccon, n_rhs, step factor after a failure).
     """
     n = x.shape[0]
-    w = np.empty((3, n))
+    w = scr[0:3]
     for k in range(3):
         for i in range(n):
             w[k, i] = TI[k, 0] * z[0, i] + TI[k, 1] * z[1, i] + TI[k, 2] * z[2, i]
-    f = np.empty((3, n))
-    dr = np.empty(n)
-    dc = np.empty(n, dtype=np.complex128)
-    xs = np.empty(n)
+    f = scr[3:6]
+    dr = scr[6]
+    xs = scr[7]
     theta = THETA_KEEP_J
     dyno_old = 1.0
     thq_old = 1.0
@@ -284,11 +283,10 @@ def _newton(t, x, h, p, u, vel, yc0, t0, z, mats, lu_c, piv, sc, tol, faccon):
 
 
 @njit(cache=True)
-def _error_norm(t, x, h, f0, z, mats, piv, p, u, vel, yc0, t0, sc, extra):
+def _error_norm(t, x, h, f0, z, mats, piv, p, u, vel, yc0, t0, sc, extra, scr):
     """Hairer's scaled error estimate; ``extra``: refine by one solve (first/rejected)."""
     n = x.shape[0]
-    ze = np.empty(n)
-    e = np.empty(n)
+    xs, e, ze = scr[7], scr[8], scr[9]
     for i in range(n):
         ze[i] = (E[0] * z[0, i] + E[1] * z[1, i] + E[2] * z[2, i]) / h
         e[i] = f0[i] + ze[i]
@@ -296,7 +294,9 @@ def _error_norm(t, x, h, f0, z, mats, piv, p, u, vel, yc0, t0, sc, extra):
     err = _rms(e, sc)
     n_rhs = 0
     if err >= 1.0 and extra:
-        fe = rhs(t, x + e, p, u, vel, yc0, t0)
+        for i in range(n):
+            xs[i] = x[i] + e[i]
+        fe = rhs(t, xs, p, u, vel, yc0, t0)
         n_rhs = 1
         for i in range(n):
             e[i] = fe[i] + ze[i]
@@ -380,6 +380,8 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
     span = t1 - t0
     z = np.empty((3, n))
     sc = np.empty(n)
+    scr = np.empty((10, n))  # scratch of the Newton iteration and the error estimate
+    dc = np.empty(n, dtype=np.complex128)
     n_acc = n_rej = n_jac = n_lu = 0
     log[0, 0] = t0
     log[0, 1:] = x
@@ -417,7 +419,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
             sc[i] = atol[i] + rtol * abs(x[i])
         outcome, newt, theta, faccon, nr, shrink = _newton(
             t, x, h, p, u, vel, yc0, 0.0, z, mats, lu_c, piv, sc, tol,
-            max(work[W_FACCON], EPS) ** 0.8)
+            max(work[W_FACCON], EPS) ** 0.8, scr, dc)
         n_rhs += nr
         if outcome != CONVERGED:
             h_fail = 0.9 * h
@@ -428,7 +430,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
             for i in range(n):
                 sc[i] = atol[i] + rtol * max(abs(x[i]), abs(x[i] + z[2, i]))
             err, nr = _error_norm(t, x, h, f0, z, mats, piv, p, u, vel, yc0, 0.0, sc,
-                                  rejected or work[W_FIRST] != 0.0)
+                                  rejected or work[W_FIRST] != 0.0, scr)
             n_rhs += nr
             if not math.isfinite(err):
                 err = 1e6
