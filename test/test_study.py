@@ -20,9 +20,10 @@ import pytest
 from scipy.stats import binomtest
 
 from afm_ros.study import __main__ as cli
-from afm_ros.study.engine import code_fingerprint, execute_run, run_study
-from afm_ros.study.results import read_table, TIMING_COLUMNS, wilson_interval
-from afm_ros.study.spec import get_path, load_study, run_key, StudyError
+from afm_ros.study.engine import code_fingerprint, execute_run, failure_row, run_study
+from afm_ros.study.paths import get_path, run_key
+from afm_ros.study.results import read_table, table_rows, TIMING_COLUMNS, wilson_interval
+from afm_ros.study.spec import load_study, StudyError
 
 TINY = """\
 name: tiny
@@ -66,7 +67,6 @@ def assert_same_table(a: list, b: list) -> None:
 
 
 def table_of(study, outcome) -> list:
-    from afm_ros.study.results import table_rows
     return table_rows(study, outcome.rows)
 
 
@@ -121,6 +121,25 @@ def test_samples_drawn_from_the_seed_and_shared_across_runs(tiny):
         assert run.key == run_key(run.raw, run.controller)
     assert len({r.key for r in study.runs}) == len(study.runs)
     assert [r.index for r in study.runs] == list(range(12))
+
+
+def test_swept_and_uncertain_parameter_keeps_both_columns(tmp_path):
+    path = write(tmp_path, """\
+        controllers: [pid]
+        samples: 2
+        sweep: [{path: plant.cantilever.tip_mass, values: [2.0e-10, 4.0e-10]}]
+        uncertainty:
+          plant: {cantilever.tip_mass: {distribution: uniform, low: -1.0e-11, high: 1.0e-11,
+                                        relative: false}}
+        """)
+    study = load_study(path)
+    rows = table_rows(study, [failure_row(None)] * len(study.runs))
+    for run, row in zip(study.runs, rows):
+        nominal = row['plant.cantilever.tip_mass (nominal)']
+        assert nominal == [2.0e-10, 4.0e-10][run.point]
+        d = np.random.default_rng([0, run.sample]).uniform(-1.0e-11, 1.0e-11)
+        assert row['plant.cantilever.tip_mass'] == nominal + d
+        assert run.raw['controller']['model'] == {'cantilever': {'tip_mass': nominal}}
 
 
 @pytest.mark.parametrize('body, message', [
@@ -202,25 +221,32 @@ def test_local_cluster_equals_in_process(tiny, tmp_path):
 
 
 @pytest.mark.slow
-def test_killed_worker_still_yields_every_row(tiny, tmp_path):
-    study, reference = tiny
-    pids: dict = {}
-    killed = []
+def test_killed_worker_still_yields_every_row(tmp_path):
+    # Runs of 20 periods (~50 ms), so the killed worker is in the middle of one.
+    path = write(tmp_path, TINY.replace('[3.0e-6, 2.0e-6]', '[10.0e-6, 10.0e-6]'))
+    study = load_study(path)
+    reference = table_of(study, run_study(study, tmp_path / 'ref', workers=0,
+                                          progress=False))
+    state: dict = {}
 
     def note(client):
-        pids.update(client.run(os.getpid))
+        state.update(client=client, pids=client.run(os.getpid))
 
     def kill_one(run, row):
-        if not killed:  # mid-study: the first result is in, the rest are queued or running
-            victim = sorted(pids.values())[0]
-            os.kill(victim, signal.SIGKILL)
-            killed.append(victim)
+        if 'killed' in state:
+            return
+        busy = {addr: keys for addr, keys in state['client'].processing().items() if keys}
+        assert busy, 'no worker is running a task: nothing to kill mid-study'
+        addr, keys = sorted(busy.items())[0]
+        os.kill(state['pids'][addr], signal.SIGKILL)
+        state.update(killed=state['pids'][addr], lost=set(keys))
 
-    outcome = run_study(study, tmp_path, workers=2, progress=False, on_client=note,
+    outcome = run_study(study, tmp_path / 'dask', workers=2, progress=False, on_client=note,
                         on_result=kill_one)
-    assert killed
-    assert not psutil.pid_exists(killed[0]) or \
-        psutil.Process(killed[0]).status() == psutil.STATUS_ZOMBIE
+    assert state['lost'] <= {f'afm-run-{r.key}' for r in study.runs}
+    assert not psutil.pid_exists(state['killed']) or \
+        psutil.Process(state['killed']).status() == psutil.STATUS_ZOMBIE
+    # Every run, the killed worker's too, finished elsewhere: the same table.
     assert outcome.n_failed == 0 and outcome.n_run == 12
     assert_same_table(table_of(study, outcome), reference)
     assert not worker_processes()

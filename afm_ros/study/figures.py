@@ -98,7 +98,8 @@ def write_figures(study: Study, rows: Sequence[Mapping[str, Any]],
     for path in study.sweep_paths:
         name = re.sub(r'[^A-Za-z0-9_.-]+', '_', path)
         target = folder / f'sweep_{name}.png'
-        sweep_figure(rows, path, study.controllers).savefig(target, dpi=100)
+        fig = sweep_figure(rows, study.sweep_column(path), study.controllers)
+        fig.savefig(target, dpi=100)
         written.append(target)
     if study.uncertain:
         target = folder / 'histograms.png'

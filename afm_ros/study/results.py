@@ -5,7 +5,8 @@ Files written to the study's folder (Parquet via pyarrow, and the same tables as
 
 - ``table.parquet`` / ``table.csv``: one row per run, in study order: ``run``, ``key``
   (configuration hash), ``point`` (sweep point), ``controller``, ``sample``, ``seed``,
-  one column per swept path (a list value as JSON text), one per uncertain parameter (its
+  one column per swept path (a list value as JSON text; ``<path> (nominal)``
+  when the path is also uncertain), one per uncertain parameter (its
   drawn value), every metric of :data:`afm_ros.metrics.METRICS` (None for a failed run),
   ``physics_time`` and ``wall_time`` [s] (the only columns that differ between two
   invocations), ``error`` (empty when the run finished), ``code`` (the hash of the
@@ -69,7 +70,8 @@ def table_rows(study: Study, rows: Sequence[Mapping[str, Any]]) -> list[dict[str
         cells: dict[str, Any] = {'run': run.index, 'key': run.key, 'point': run.point,
                                  'controller': run.controller, 'sample': run.sample,
                                  'seed': study.seed}
-        cells.update({path: _cell(run.swept[path]) for path in study.sweep_paths})
+        cells.update({study.sweep_column(path): _cell(run.swept[path])
+                      for path in study.sweep_paths})
         cells.update({u.column: run.drawn[u.column] for u in study.uncertain})
         cells.update({key: row.get(key) for key, _ in METRICS})
         cells.update({key: row.get(key) for key in RUN_FIELDS})
@@ -127,7 +129,8 @@ def write_results(study: Study, runs_rows: Sequence[Mapping[str, Any]],
     rows = table_rows(study, runs_rows)
     write_table(rows, out_dir / 'table')
     write_table(summarize(rows, ['controller']), out_dir / 'summary_controller')
-    write_table(summarize(rows, ['point', *study.sweep_paths, 'controller']),
+    write_table(summarize(rows, ['point', *map(study.sweep_column, study.sweep_paths),
+                                'controller']),
                 out_dir / 'summary_point')
     for row in rows:
         row['all'] = 'all'

@@ -40,13 +40,10 @@ are executed in. Pure: numpy, yaml and :mod:`afm_ros.config`.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass
-import hashlib
 import itertools
-import json
-import math
 from pathlib import Path
-import re
 from typing import Any, Mapping
 
 import numpy as np
@@ -60,36 +57,18 @@ from afm_ros.config import (
 )
 from afm_ros.control.registry import available
 from afm_ros.params import ParameterError
+from afm_ros.study.paths import flat, get_path, plain, run_key, set_path
+from afm_ros.study.sampling import (
+    apply_sample,
+    number,
+    parse_uncertain,
+    StudyError,
+    Uncertain,
+)
+
+__all__ = ['load_study', 'Run', 'Study', 'StudyError', 'run_key']
 
 TOP_KEYS = ('name', 'base', 'controllers', 'seed', 'samples', 'sweep', 'uncertainty')
-DISTRIBUTIONS = {'uniform': ('low', 'high'), 'normal': ('sigma',)}
-_INDEX = re.compile(r'^(.*)\[(\d+)\]$')
-
-
-class StudyError(ValueError):
-    """The study file is invalid; the message names the file and the entry."""
-
-
-@dataclass(frozen=True)
-class Uncertain:
-    """One uncertainty entry: ``target`` is ``plant`` or ``controller_model``."""
-
-    target: str
-    path: str           #: dotted path inside the plant group
-    distribution: str
-    args: tuple[float, ...]
-    relative: bool
-
-    @property
-    def column(self) -> str:
-        """Table column of the drawn value (the full parameter path)."""
-        return ('plant.' if self.target == 'plant' else 'controller.model.') + self.path
-
-    def draw(self, rng: np.random.Generator) -> float:
-        """Draw the deviation d (relative fraction or absolute SI offset)."""
-        if self.distribution == 'uniform':
-            return float(rng.uniform(self.args[0], self.args[1]))
-        return float(self.args[0] * rng.standard_normal())
 
 
 @dataclass(frozen=True)
@@ -120,65 +99,10 @@ class Study:
     base: Mapping[str, Any]
     runs: tuple[Run, ...]
 
-
-def run_key(raw: Mapping[str, Any], controller: str) -> str:
-    """Return the hash of a full configuration (canonical JSON of ``raw`` + controller)."""
-    text = json.dumps({'controller': controller, 'raw': raw}, sort_keys=True,
-                      separators=(',', ':'), allow_nan=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:24]
-
-
-def _split(path: str) -> tuple[list[str], int | None]:
-    match = _INDEX.match(path)
-    index = int(match.group(2)) if match else None
-    return (match.group(1) if match else path).split('.'), index
-
-
-def get_path(raw: Mapping[str, Any], path: str) -> Any:
-    """Return the value at dotted ``path`` (``a.b[i]`` indexes a list); KeyError if none."""
-    parts, index = _split(path)
-    node: Any = raw
-    for part in parts:
-        if not isinstance(node, Mapping) or part not in node:
-            raise KeyError(path)
-        node = node[part]
-    if index is not None:
-        if not isinstance(node, list) or index >= len(node):
-            raise KeyError(path)
-        node = node[index]
-    return node
-
-
-def set_path(raw: dict, path: str, value: Any) -> None:
-    """Set dotted ``path``; a scalar on a list path sets every element (every segment)."""
-    parts, index = _split(path)
-    node = raw
-    for part in parts[:-1]:
-        node = node.setdefault(part, {})
-    leaf = parts[-1]
-    if index is not None:
-        node[leaf] = list(node[leaf])
-        node[leaf][index] = value
-    elif isinstance(node.get(leaf), list) and not isinstance(value, list):
-        node[leaf] = [value] * len(node[leaf])
-    else:
-        node[leaf] = value
-
-
-def _plain(value: Any) -> Any:
-    # YAML and numpy scalars to plain JSON-able Python (the hash and validation need it).
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
-def _number(where: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-            not math.isfinite(value):
-        raise StudyError(f'{where}: expected a finite number, got {value!r}')
-    return float(value)
+    def sweep_column(self, path: str) -> str:
+        """Return the table column of swept ``path`` (apart from a drawn one of that name)."""
+        drawn = {u.column for u in self.uncertain}
+        return f'{path} (nominal)' if path in drawn else path
 
 
 def _sweep_values(where: str, entry: Any) -> tuple[str, list[Any]]:
@@ -191,11 +115,11 @@ def _sweep_values(where: str, entry: Any) -> tuple[str, list[Any]]:
         values = entry['values']
         if not isinstance(values, list) or not values:
             raise StudyError(f'{where} ({path}): values must be a non-empty list')
-        return path, [_plain(v) for v in values]
+        return path, [plain(v) for v in values]
     if keys - {'spacing'} != {'start', 'stop', 'num'}:
         raise StudyError(f'{where} ({path}): give "values", or "start", "stop", "num" '
                          f'(and "spacing"); got {", ".join(sorted(keys))}')
-    start, stop = _number(f'{where}.start', entry['start']), _number(f'{where}.stop',
+    start, stop = number(f'{where}.start', entry['start']), number(f'{where}.stop',
                                                                      entry['stop'])
     num = entry['num']
     if isinstance(num, bool) or not isinstance(num, int) or num < 1:
@@ -212,31 +136,6 @@ def _sweep_values(where: str, entry: Any) -> tuple[str, list[Any]]:
     return path, [float(v) for v in grid]
 
 
-def _uncertain(target: str, path: str, spec: Any) -> Uncertain:
-    where = f'uncertainty.{target}.{path}'
-    if not isinstance(spec, Mapping):
-        raise StudyError(f'{where}: expected a mapping with "distribution"')
-    dist = spec.get('distribution')
-    if dist not in DISTRIBUTIONS:
-        raise StudyError(f'{where}: unknown distribution {dist!r} (known: '
-                         f'{", ".join(sorted(DISTRIBUTIONS))})')
-    wanted = DISTRIBUTIONS[dist]
-    extra = sorted(set(spec) - {'distribution', 'relative', *wanted})
-    missing = [k for k in wanted if k not in spec]
-    if extra or missing:
-        raise StudyError(f'{where}: {dist} takes {", ".join(wanted)} (and relative); '
-                         f'{"unknown " + extra[0] if extra else "missing " + missing[0]}')
-    args = tuple(_number(f'{where}.{k}', spec[k]) for k in wanted)
-    if dist == 'uniform' and not args[0] < args[1]:
-        raise StudyError(f'{where}: low {args[0]!r} must be below high {args[1]!r}')
-    if dist == 'normal' and not args[0] > 0:
-        raise StudyError(f'{where}: sigma must be > 0, got {args[0]!r}')
-    relative = spec.get('relative', True)
-    if not isinstance(relative, bool):
-        raise StudyError(f'{where}.relative: expected true or false, got {relative!r}')
-    return Uncertain(target, path, dist, args, relative)
-
-
 def _base(study_dir: Path, spec: Any) -> dict[str, Any]:
     spec = spec or {}
     if not isinstance(spec, Mapping) or set(spec) - {'parameters', 'scenario', 'overrides'}:
@@ -245,23 +144,12 @@ def _base(study_dir: Path, spec: Any) -> dict[str, Any]:
     raw = read_parameters_file(study_dir / path if path else default_config_path())
     if spec.get('scenario') is not None:
         overlay = read_parameters_file(scenario_path(spec['scenario']))
-        for dotted, value in _flat(overlay).items():
+        for dotted, value in flat(overlay).items():
             set_path(raw, dotted, value)
     for dotted, value in (spec.get('overrides') or {}).items():
         _check_path(raw, f'base.overrides.{dotted}', dotted)
-        set_path(raw, dotted, _plain(value))
+        set_path(raw, dotted, plain(value))
     return raw
-
-
-def _flat(data: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in data.items():
-        dotted = f'{prefix}.{key}' if prefix else key
-        if isinstance(value, Mapping):
-            out.update(_flat(value, dotted))
-        else:
-            out[dotted] = value
-    return out
 
 
 def _check_path(raw: Mapping[str, Any], where: str, path: str) -> None:
@@ -331,13 +219,13 @@ def _load(path: Path) -> Study:
             _check_path(base, where, f'plant.{entry_path}')
             if isinstance(get_path(base, f'plant.{entry_path}'), (bool, str, list)):
                 raise StudyError(f'{where}: not a number in the base configuration')
-            uncertain.append(_uncertain(target, entry_path, spec))
+            uncertain.append(parse_uncertain(target, entry_path, spec))
     study = Study(name=str(doc.get('name') or path.stem), path=path, seed=seed,
                   samples=samples, controllers=tuple(names),
                   sweep_paths=tuple(p for p, _ in grid), uncertain=tuple(uncertain),
                   base=base, runs=())
     runs = _resolve(study, [v for _, v in grid])
-    return Study(**{**study.__dict__, 'runs': tuple(runs)})
+    return dataclasses.replace(study, runs=tuple(runs))
 
 
 def _resolve(study: Study, grid: list[list[Any]]) -> list[Run]:
@@ -353,7 +241,7 @@ def _resolve(study: Study, grid: list[list[Any]]) -> list[Run]:
             set_path(nominal, sweep_path, value)
         for name in study.controllers:
             for s in range(study.samples):
-                raw, drawn = _sample(nominal, study.uncertain, draws[s])
+                raw, drawn = apply_sample(nominal, study.uncertain, draws[s])
                 raw['controller']['name'] = name
                 where = (f'run {len(runs)} (sweep point {point} {swept or ""}, controller '
                          f'{name}, sample {s}{", drawn " + str(drawn) if drawn else ""})')
@@ -368,39 +256,3 @@ def _resolve(study: Study, grid: list[list[Any]]) -> list[Run]:
                                 swept=swept, drawn=drawn, raw=raw,
                                 key=run_key(raw, name)))
     return runs
-
-
-def _sample(nominal: Mapping[str, Any], uncertain: tuple[Uncertain, ...],
-            deviations: list[float]) -> tuple[dict[str, Any], dict[str, float]]:
-    raw = copy.deepcopy(nominal)
-    had_model = 'model' in raw['controller']
-    model = raw['controller'].setdefault('model', {})
-    drawn = {}
-    for u, d in zip(uncertain, deviations):
-        plant_x0 = float(get_path(nominal, f'plant.{u.path}'))
-        if u.target == 'plant':
-            x0 = plant_x0
-            _pin_model(model, u.path, plant_x0)  # the controller keeps the nominal plant
-            set_path(raw, f'plant.{u.path}', _deviate(x0, d, u.relative))
-        else:
-            try:
-                x0 = float(get_path(nominal, f'controller.model.{u.path}'))
-            except KeyError:
-                x0 = plant_x0
-            set_path(raw, f'controller.model.{u.path}', _deviate(x0, d, u.relative))
-        drawn[u.column] = get_path(raw, u.column)
-    if not model and not had_model:
-        del raw['controller']['model']
-    return raw, drawn
-
-
-def _pin_model(model: dict, path: str, value: float) -> None:
-    parts = path.split('.')
-    node = model
-    for part in parts[:-1]:
-        node = node.setdefault(part, {})
-    node.setdefault(parts[-1], value)
-
-
-def _deviate(x0: float, d: float, relative: bool) -> float:
-    return x0 * (1.0 + d) if relative else x0 + d
