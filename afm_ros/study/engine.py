@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import functools
 import hashlib
 import json
+import logging
 import math
 import os
 from pathlib import Path
@@ -128,7 +129,11 @@ def _worker_plugin(base: Mapping[str, Any], controllers: tuple[str, ...]) -> Any
         idempotent = True
 
         def setup(self, worker: Any) -> None:
-            warm_up_worker(base, controllers)
+            try:
+                warm_up_worker(base, controllers)
+            except Exception:  # noqa: BLE001 - each run then reports its own error row
+                logging.getLogger(__name__).exception('afm_ros warm-up failed on %s',
+                                                      worker.address)
 
     return WarmUp()
 
