@@ -22,9 +22,12 @@ from dataclasses import dataclass
 #: serves best-effort readers (rclpy's use_sim_time subscription) as well as a recorder.
 #: ``lockstep``: reliable and transient-local, so that a node that joins late (a controller
 #: swapped in with ``ros2 run`` while the plant waits) still receives the state the plant
-#: is waiting on; the depth keeps a slow recorder from losing a tick.
+#: is waiting on; the depth keeps a slow recorder from losing a tick: the lockstep does not
+#: wait for the recorder, so the writer's history is all that covers a recorder starved of
+#: CPU (depth 100 lost 18-198 samples in 3 of ~20 long recorded runs at load 5-10 on 2
+#: cores; 1000: none in the runs since; the plant's memory grew by ~1 MB).
 QOS = {
-    'lockstep': ('reliable', 'transient_local', 100),
+    'lockstep': ('reliable', 'transient_local', 1000),
     'stream': ('reliable', 'transient_local', 1000),
     'clock': ('reliable', 'transient_local', 1000),
 }
