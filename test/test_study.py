@@ -11,6 +11,7 @@ table. Every test that starts a cluster checks that no worker process outlives i
 import math
 import os
 from pathlib import Path
+import re
 import signal
 import textwrap
 
@@ -157,12 +158,14 @@ def test_swept_and_uncertain_parameter_keeps_both_columns(tmp_path):
     ('samples: 20\nuncertainty: {plant: {cantilever.tip_mass: {distribution: normal, '
      'sigma: 1.0}}}', 'entry plant.cantilever.tip_mass: run '),
     ('controllers: [pid, pidd]', "controllers: unknown controller 'pidd'"),
+    ('sweep: [{path: plant.tip.radius, start: 1.0e-8, stop: 3.0e-8}]',
+     'sweep[0] (plant.tip.radius): give "values", or "start", "stop", "num"'),
     ('sweeps: []', "unknown key 'sweeps'"),
 ])
 def test_bad_study_file_names_the_entry_and_starts_nothing(tmp_path, monkeypatch, capsys,
                                                            body, message):
     path = write(tmp_path, f'name: bad\ncontrollers: [pid]\n{body}\n')
-    with pytest.raises(StudyError, match=message.replace('[', r'\[').replace(']', r'\]')):
+    with pytest.raises(StudyError, match=re.escape(message)):
         load_study(path)
 
     def never(*args, **kwargs):

@@ -193,6 +193,8 @@ def _load(path: Path) -> Study:
     base = _base(path.parent, doc.get('base'))
     nominal = from_parameters(copy.deepcopy(base))
     names = doc.get('controllers') or sorted(nominal.controller.gains)
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise StudyError(f'controllers: expected a list of names, got {names!r}')
     for name in names:
         if name not in available():
             raise StudyError(f'controllers: unknown controller {name!r} (available: '
@@ -208,6 +210,8 @@ def _load(path: Path) -> Study:
         raise StudyError('sweep: expected a list of entries')
     grid = [_sweep_values(f'sweep[{i}]', e) for i, e in enumerate(sweeps)]
     for i, (sweep_path, _) in enumerate(grid):
+        if sweep_path == 'controller.name':
+            raise StudyError(f'sweep[{i}]: list the controllers in "controllers" instead')
         _check_path(base, f'sweep[{i}]', sweep_path)
     uncertain = []
     unc = doc.get('uncertainty') or {}
