@@ -24,6 +24,7 @@ BUILTIN_MODULES = (
     'afm_ros.control.lqr',
     'afm_ros.control.classical_smc',
     'afm_ros.control.super_twisting',
+    'afm_ros.control.discrete_smc',
 )
 
 _REGISTRY: dict[str, type[Controller]] = {}

@@ -1,0 +1,166 @@
+"""
+Discrete-time optimal sliding mode with a lumped-disturbance estimate (issue 13).
+
+The surface is the paper's (Eqs. 23-27, :mod:`.smc`): every ``relinearization_period``
+the controller's model is linearized at the observed state (Eq. 21), and the LQ problem of
+Eqs. 24-27 on the reduced regular form gives s = g . (x[kept] - ref). What changes is the
+reaching law: it is designed for the sampled system the controller actually drives (a
+zero-order hold of period T), not for the continuous one (docs/CONTROL.md section 6).
+
+Sampled prediction. About the observed state x_k the linearized kept dynamics are
+x_dot = f(x_k, 0) + A (x - x_k) + B u (A = df/dx on the kept states at the redesign point,
+f and B of the model at x_k: the successive linearization of Eq. 21 refreshed each tick),
+whose exact ZOH step is::
+
+    x_k+1 = x_k + Gamma (f(x_k, 0) + B u_k),   Gamma = int_0^T exp(A tau) dtau
+
+so s_k+1 = s_k + h . (f_k + B u_k) + d_k with h = g Gamma and d_k what the model misses
+(model error, the fast particle/bristle states left out, unmodelled forces). The command
+puts s_k+1 on the reaching law s_k+1 = rho s_k - M |h . B| sat(s_k / phi), with the
+previous tick's estimate of d::
+
+    u_k = (rho s_k - s_k - h . f_k - d^_k) / (h . B) - M sat(s_k / phi) sign(h . B)
+    d^_k+1 = d^_k + L (g . (x_k+1 - x^_k+1) - d^_k)     x^_k+1: the prediction above
+
+On the nominal linear model, s_k+1 = (rho - M |h . B| / phi) s_k + (d - d^_k) inside the
+boundary layer, and d - d^ decays as (1 - L)^k: the closed loop of the sampled system has
+the eigenvalues rho - M |h . B| / phi, 1 - L and the sampled sliding dynamics
+(:func:`sampled_poles`). A constant d is cancelled exactly; a slowly varying one leaves
+s = O(T^2) (Su, Drakunov and Ozguner, IEEE TAC 45(3), 2000).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+import scipy.linalg
+
+from afm_ros.control import linearize as lz
+from afm_ros.control.base import Observation
+from afm_ros.control.registry import register
+from afm_ros.control.smc import OptimalSmcController, Surface
+from afm_ros.model import dynamics
+from afm_ros.params import param, ParameterError
+
+
+@dataclass(frozen=True, kw_only=True)
+class DiscreteSmcParams:
+    """Gains of the discrete-time optimal sliding mode (docs/CONTROL.md section 6)."""
+
+    design: str = param('', 'any', 'reduced: x1 = [theta, e_z, theta_dot] (default); full: '
+                        "the paper's whole-state design, reported and replaced when "
+                        'ill-posed', choices=('reduced', 'full'))
+    q1: tuple[float, ...] = param('1', 'nonnegative', 'Q1 diagonal on the scaled x1 (3 '
+                                  'entries, reduced; 6, full), Eq. 25')
+    r1: float = param('1', 'positive', 'R1 on the scaled x2 = z_dot, Eq. 25')
+    reaching_ratio: float = param('1', 'unit_interval', 'rho: s_k+1 = rho s_k on the '
+                                  'nominal sampled model outside the switching term')
+    switching_gain: float = param('N', 'nonnegative', 'M of Eq. 29 (the sampled law keeps '
+                                  'it as a force)')
+    boundary_layer: float = param('m/s', 'positive', 'phi of Eq. 29 (s is in m/s)')
+    estimator_gain: float = param('1', 'unit_interval', 'L: d^ += L (innovation); 1 is '
+                                  'the one-step-delayed estimate, 0 switches it off')
+    relinearization_period: float = param('s', 'positive', 'time between redesigns')
+
+    def validate(self, prefix: str) -> None:
+        """Check Q1 has one weight per x1 coordinate and weights e_z."""
+        coords = lz.COORDINATES[self.design][:-1]
+        if len(self.q1) != len(coords):
+            raise ParameterError(
+                f'{prefix}.q1: has {len(self.q1)} entries; design {self.design!r} needs '
+                f'{len(coords)}, one per x1 = [{", ".join(coords)}]')
+        if self.q1[coords.index('e_z')] <= 0.0:
+            raise ParameterError(f'{prefix}.q1: the e_z weight must be > 0 (the height error '
+                                 f'is what the surface regulates), got {self.q1!r}')
+
+
+def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
+    """
+    Return Gamma = int_0^T exp(A tau) dtau (n, n) [s] of x_dot = A x, for a ZOH of ``period``.
+
+    Computed as a block of expm([[A, I], [0, 0]] T) (Van Loan 1978) on the states scaled by
+    ``sigma`` (n,): the entries of A span many decades in SI, not once scaled.
+    """
+    n = a.shape[0]
+    scaled = a * sigma[None, :] / sigma[:, None]
+    block = np.zeros((2 * n, 2 * n))
+    block[:n, :n] = scaled * period
+    block[:n, n:] = np.eye(n) * period
+    gamma = scipy.linalg.expm(block)[:n, n:]
+    return gamma * sigma[:, None] / sigma[None, :]
+
+
+@register
+class DiscreteSmcController(OptimalSmcController):
+    """Sampled reaching law and disturbance estimate on the paper's surface; see the module."""
+
+    name = 'discrete_smc'
+    Params = DiscreteSmcParams
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.disturbance = 0.0              #: d^ [m/s]: lumped disturbance of s per period
+        self.gamma = np.zeros((0, 0))       #: ZOH Gamma of the current surface (kept states)
+        self._h = np.zeros(0)               #: g Gamma over the kept states
+        self._predicted: np.ndarray | None = None   #: x^_k+1 on the kept states
+        self._sigma_all = lz.scales(self.model, self.derived)[0]
+
+    def _cache_surface(self, sf: Surface) -> None:
+        """Precompute what each tick needs of a new surface: reference terms, ZOH step."""
+        ref0 = lz.reference(sf.lin, sf.design.kind, self.derived,
+                            self.model.geometry.set_height, 0.0)
+        self._ref_base = float(sf._g_kept @ ref0)
+        self._g_z = float(sf.gradient[dynamics.Z])
+        if self._prev_state is not None:   # the reaching check compares on one surface
+            self._prev_gx = float(sf.gradient @ self._prev_state)
+        index = lz.INDEX[sf.design.kind]
+        a = sf.lin.a[np.ix_(index, index)]
+        self.gamma = zoh_gamma(a, self._sigma_all[index], self.period)
+        self._h = sf._g_kept @ self.gamma
+
+    def _compute(self, obs: Observation) -> float:
+        g = self.gains
+        x = obs.state
+        if self._due(obs.t):
+            self.redesign(obs)
+        sf = self.surface
+        index = lz.INDEX[sf.design.kind]
+        x_kept = x[index]
+        g_kept = sf._g_kept
+        if self._predicted is not None:
+            # The innovation on the current surface (a redesign changes g, not the state).
+            innovation = float(g_kept @ (x_kept - self._predicted)) - self.disturbance
+            self.disturbance += g.estimator_gain * innovation
+        g_ref = self._ref_base + self._g_z * obs.set_height
+        gx = float(sf.gradient @ x)
+        s = gx - g_ref
+        f_zero, b_vec = lz.drift_and_input(self.packed, x, obs.stage_position)
+        f_kept, b_kept = f_zero[index], b_vec[index]
+        h_b = float(self._h @ b_kept)
+        h_f = float(self._h @ f_kept)
+        u_eq = ((g.reaching_ratio - 1.0) * s - h_f - self.disturbance) / h_b
+        sat = max(-1.0, min(1.0, s / g.boundary_layer))
+        switching = -g.switching_gain * sat * math.copysign(1.0, h_b)
+        u = u_eq + switching
+        applied = max(-self.saturation, min(self.saturation, u))   # what the base class holds
+        self._predicted = x_kept + self.gamma @ (f_kept + b_kept * applied)
+        self._check_reaching(s, g_ref)
+        self._prev_state = x.copy()
+        self._prev_gx = gx
+        self._last_u = u
+        d = self._diagnostics
+        d['s'] = s
+        d['u_eq'] = u_eq
+        d['switching'] = switching
+        d['b_s'] = h_b
+        d['disturbance'] = self.disturbance
+        d['reaching_violations'] = float(self.violations)
+        d['reached'] = float(self.reached)
+        d['relinearizations'] = float(self.relinearizations)
+        d['design_fallbacks'] = float(self.design_fallbacks)
+        if self._k_new:
+            d.update(self._k_diagnostics)
+            self._k_new = False
+        return u
