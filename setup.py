@@ -26,6 +26,7 @@ EXECUTABLES = {
     'afm_report': 'afm_ros.nodes.report_cli:main',
     'afm_compare': 'afm_ros.compare:main',
     'afm_study': 'afm_ros.study.__main__:main',
+    'afm_robustness': 'afm_ros.robustness:main',
 }
 
 setup(
