@@ -21,6 +21,7 @@ import queue
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from typing import Any
@@ -477,18 +478,27 @@ def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
     print(f'bag: {bag}')
     if not metrics:
         return
+    # A long run's record, read back from the bag, spools its blocks to a temporary
+    # folder: a run of 1e6 periods is summarized and reported in bounded memory.
+    with tempfile.TemporaryDirectory(prefix='afm_summary_') as spool:
+        _summarize(bag, Path(spool), report)
+
+
+def _summarize(bag: Path, spool: Path, report: bool) -> None:
     try:
+        from afm_ros.bag.reader import read_config
         from afm_ros.metrics import summary_metrics
-        from afm_ros.nodes.bagrecord import record_from_bag, stored_config
-        record, stored = record_from_bag(bag)
-        config = stored_config(stored)
-        metrics = summary_metrics(record, config)
+        from afm_ros.nodes.bagrecord import is_long_bag, record_from_bag, stored_config
+        config = stored_config(read_config(bag))
+        record, _ = record_from_bag(
+            bag, spool_dir=spool if is_long_bag(bag, config) else None)
+        values = summary_metrics(record, config)
     except Exception as exc:  # the run is over; a summary failure must not hide the bag
         print(f'summary unavailable: {exc}')
         return
     from afm_ros.metrics import METRICS
     for key, unit in METRICS:
-        print(f'  {key:24s} {_human(metrics[key], unit)}')
+        print(f'  {key:24s} {_human(values[key], unit)}')
     if not report:
         return
     try:

@@ -414,3 +414,17 @@ def test_envelopes_keep_every_extreme(config, tmp_path):
     # Column c covers ticks [c n / 100, (c + 1) n / 100).
     edges = np.linspace(0, len(y), 101).astype(int)
     assert np.array_equal(env['y_p'].hi, [y[a:b].max() for a, b in zip(edges, edges[1:])])
+
+
+def test_long_bags_are_spooled_short_ones_are_not(config, tmp_path, monkeypatch):
+    from afm_ros.nodes import bagrecord
+    from afm_ros.report import decimate
+
+    bag = tmp_path / 'synthetic'
+    write_synthetic_bag(bag, config)
+    assert not bagrecord.is_long_bag(bag, config)
+    # N_TICKS periods: long once the threshold is at or below the bag's length.
+    monkeypatch.setattr(decimate, 'LONG_PERIODS', N_TICKS)
+    assert bagrecord.is_long_bag(bag, config)
+    monkeypatch.setattr(decimate, 'LONG_PERIODS', N_TICKS + 1)
+    assert not bagrecord.is_long_bag(bag, config)

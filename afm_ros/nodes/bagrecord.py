@@ -53,6 +53,19 @@ def stored_config(stored: dict[str, Any]) -> WorkcellConfig:
     return from_parameters(raw)
 
 
+def is_long_bag(path: str | Path, config: WorkcellConfig) -> bool:
+    """
+    Whether the bag's run is long enough that its record should be spooled to disk.
+
+    Long as :func:`afm_ros.report.decimate.is_long` means it (at least ``LONG_PERIODS``
+    ticks), judged from the bag's time range without reading its messages.
+    """
+    from afm_ros.bag.reader import time_range
+    from afm_ros.report.decimate import LONG_PERIODS
+    start, end = time_range(path)
+    return (end - start) * 1e-9 / config.scenario.control_period >= LONG_PERIODS
+
+
 #: Ticks a message may arrive after (in log time) those of later stamps: the stream
 #: topics of tick k leave the plant from a worker thread, ticks later at most.
 REORDER_WINDOW = 256
