@@ -24,6 +24,11 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Pure CDR decoding of bags (afm_ros.bag.decode). mcap-ros2-support has no rosdep
+       key: rosdep users run `rosdep install ... \-\-skip-keys mcap-ros2-support` and get
+       it from PyPI with `pip install -r requirements.txt` (scripts/setup.sh does it,
+       under constraints.txt), as mcap below. -->
+  <exec_depend>mcap-ros2-support</exec_depend>
   <!-- Also needed, installed from PyPI by scripts/setup.sh (no rosdep key on every
        platform): mcap (bag writing/reading). -->
 
