@@ -129,6 +129,8 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             'mc_worst_rms': max((r['height_error_rms'] for r in mc), default=math.nan),
             'mc_worst_max': max((r['height_error_max'] for r in mc), default=math.nan),
             'mc_success': (sum(bool(r['success']) for r in mc) / len(mc)) if mc else math.nan,
+            'mc_mean_tv': float(np.mean([r['u_tv_per_ms'] for r in mc])) if mc else math.nan,
+            'worst_tv': max(r['u_tv_per_ms'] for r in mine),
         })
     return out
 
@@ -137,8 +139,8 @@ def format_summary(summary: list[dict[str, Any]]) -> str:
     """Return the summary as a Markdown table (pm, nN/ms)."""
     head = ('| controller | nominal e RMS / max [pm] | TV of u [nN/ms] | H_tp +-20 % worst '
             'e RMS [pm] | worst one-at-a-time (e RMS [pm]) | MC mean e RMS [pm] | '
-            'MC worst e RMS / max [pm] | MC success |')
-    lines = [head, '|' + '---|' * 8]
+            'MC worst e RMS / max [pm] | MC success | MC mean / worst-case TV of u [nN/ms] |')
+    lines = [head, '|' + '---|' * 9]
     for s in summary:
         lines.append(
             f'| {s["controller"]} | {s["nominal_rms"] * 1e12:.2f} / '
@@ -146,7 +148,8 @@ def format_summary(summary: list[dict[str, Any]]) -> str:
             f'{s["htp_rms"] * 1e12:.2f} | {s["worst_single"]} '
             f'({s["worst_single_rms"] * 1e12:.2f}) | {s["mc_mean_rms"] * 1e12:.2f} | '
             f'{s["mc_worst_rms"] * 1e12:.2f} / {s["mc_worst_max"] * 1e12:.2f} | '
-            f'{s["mc_success"]:.0%} ({s["mc_n"]}) |')
+            f'{s["mc_success"]:.0%} ({s["mc_n"]}) | {s["mc_mean_tv"] * 1e9:.0f} / '
+            f'{s["worst_tv"] * 1e9:.0f} |')
     return '\n'.join(lines)
 
 

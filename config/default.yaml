@@ -83,10 +83,10 @@
         design: reduced
         q1: [1.0e-4, 1.0, 1.0e-4]   # Q1 on the scaled x1 = [theta, e_z, theta_dot]
         r1: 25.0                    # R1 on the scaled x2 = z_dot
-        reaching_ratio: 0.5         # rho: s_k+1 = rho s_k on the nominal sampled model
+        reaching_ratio: 0.85        # rho: s_k+1 = rho s_k on the nominal sampled model
         switching_gain: 2.0e-9      # N, M
         boundary_layer: 1.0e-5      # m/s, phi
-        estimator_gain: 0.5         # L: d^ += L (innovation); 1: one-step-delayed estimate
+        estimator_gain: 0.7         # L: d^ += L (innovation); 1: one-step-delayed estimate
         relinearization_period: 10.0e-6  # s
       lqr:
         q: [1.0e-4, 1.0, 1.0e-4, 1.0e-4]  # on the scaled [theta, e_z, theta_dot, z_dot]

@@ -102,7 +102,7 @@ def test_disturbance_estimate_converges_on_a_constant_disturbance():
         ctrl.offset, ctrl.seen = offset, []
         run_embedded(config, ctrl, n_ticks=18)     # approach only (contact at ~20 us)
         estimates[offset] = ctrl.seen
-    # Ticks 11-17: the surface of the redesign at 10 us, the estimate settled (L = 0.5).
+    # Ticks 11-17: the surface of the redesign at 10 us, the estimate settled (L = 0.7).
     for k in range(12, 18):
         d0, _ = estimates[0.0][k]
         d1, h_b = estimates[force][k]
