@@ -170,10 +170,12 @@ def figure(rows: list[dict[str, Any]]) -> Figure:
         if mc:
             right.boxplot(mc, positions=[i], widths=0.6)
     left.set_xticks(np.arange(len(single)), single, rotation=45, ha='right')
+    left.set_yscale('log')     # 0.5 to 50 pm: the robust and the fragile on one axis
     left.set_ylabel('height error RMS [pm]')
     left.set_title("one model error at a time (controller's model)")
-    left.legend()
-    right.set_xticks(range(len(names)), names, rotation=30)
+    left.legend(ncols=3, fontsize='small')
+    right.set_xticks(range(len(names)), names, rotation=45, ha='right')
+    right.set_yscale('log')
     right.set_title('Monte Carlo (plants)')
     right.set_ylabel('height error RMS [pm]')
     return fig

@@ -79,7 +79,7 @@
         boundary_layer: 1.0e-5      # m/s, phi
         relinearization_period: 10.0e-6  # s
         equivalent_control: model   # or: linearized
-      discrete_smc:                 # the same surface, sampled reaching law (CONTROL.md sec. 6)
+      discrete_smc:                 # the same surface, sampled reaching law (CONTROL.md sec. 4)
         design: reduced
         q1: [1.0e-4, 1.0, 1.0e-4]   # Q1 on the scaled x1 = [theta, e_z, theta_dot]
         r1: 25.0                    # R1 on the scaled x2 = z_dot

@@ -5,7 +5,7 @@ The surface is the paper's (Eqs. 23-27, :mod:`.smc`): every ``relinearization_pe
 the controller's model is linearized at the observed state (Eq. 21), and the LQ problem of
 Eqs. 24-27 on the reduced regular form gives s = g . (x[kept] - ref). What changes is the
 reaching law: it is designed for the sampled system the controller actually drives (a
-zero-order hold of period T), not for the continuous one (docs/CONTROL.md section 6).
+zero-order hold of period T), not for the continuous one (docs/CONTROL.md section 4).
 
 Sampled prediction. About the observed state x_k the linearized kept dynamics are
 x_dot = f(x_k, 0) + A (x - x_k) + B u (A = df/dx on the kept states at the redesign point,
@@ -47,7 +47,7 @@ from afm_ros.params import param, ParameterError
 
 @dataclass(frozen=True, kw_only=True)
 class DiscreteSmcParams:
-    """Gains of the discrete-time optimal sliding mode (docs/CONTROL.md section 6)."""
+    """Gains of the discrete-time optimal sliding mode (docs/CONTROL.md section 4)."""
 
     design: str = param('', 'any', 'reduced: x1 = [theta, e_z, theta_dot] (default); full: '
                         "the paper's whole-state design, reported and replaced when "
