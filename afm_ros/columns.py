@@ -15,12 +15,27 @@ from __future__ import annotations
 
 import array
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
 #: Rows per block (a spooled column writes one block at a time).
 BLOCK = 4096
+_F64 = np.dtype(np.float64)
+_SMALL = 1 << 16   # bytes: Column.extend buffers arrays up to this size like rows
+
+
+def put_floats(pending: array.array, values: Any) -> None:
+    """
+    Append the float64 values of ``values`` (an array or a sequence of numbers) to ``pending``.
+
+    A float64 array goes in by ``tobytes`` (C order whatever the strides; ~0.1 us for a
+    state), anything else through numpy.
+    """
+    if getattr(values, 'dtype', None) is _F64:
+        pending.frombytes(values.tobytes())
+    else:
+        pending.frombytes(np.asarray(values, dtype=np.float64).tobytes())
 
 
 class Column:
@@ -51,6 +66,8 @@ class Column:
         self._width = int(np.prod(self.shape, dtype=int))
         self._pending = array.array('q' if self.dtype.kind in 'iu' else 'd')
         self._room = self.block * self._width
+        #: The :class:`Rows` this column is written through (None: on its own).
+        self._rows: Rows | None = None
         if self.path is not None:
             self.path.write_bytes(b'')
 
@@ -69,6 +86,8 @@ class Column:
         """Append one row (a scalar, an array of the row shape or a sequence of numbers)."""
         # Rows wait as raw bytes and enter the block in one conversion: a numpy item
         # assignment per row costs ~1 us, this ~0.1-0.2 us (a run appends ~10 per tick).
+        if self._rows is not None:
+            self._rows.settle()   # the rows written through the group come first
         pending = self._pending
         if isinstance(value, np.ndarray):
             if value.dtype is not self.dtype:
@@ -95,6 +114,18 @@ class Column:
 
     def extend(self, values: Any) -> None:
         """Append the rows of ``values`` (m, *shape)."""
+        if self._rows is not None:
+            self._rows.settle()
+        if getattr(values, 'dtype', None) is self.dtype and values.nbytes <= _SMALL:
+            # A period's kept steps (~10-300 rows): as raw bytes, like append (~0.2 us);
+            # a larger array goes to the blocks directly (no second copy of it).
+            if values.size % self._width:
+                raise ValueError(f'rows of {self.shape} need a multiple of {self._width} '
+                                 f'values, got {values.size}')
+            self._pending.frombytes(values.tobytes())
+            if len(self._pending) >= self._room:
+                self._settle()
+            return
         self._settle()
         self._put(np.asarray(values, dtype=self.dtype).reshape((-1, *self.shape)))
 
@@ -122,7 +153,8 @@ class Column:
         self._i = 0
 
     def __len__(self) -> int:
-        return self._n_done + self._i + len(self._pending) // self._width
+        n = self._n_done + self._i + len(self._pending) // self._width
+        return n if self._rows is None else n + self._rows.n_pending
 
     @property
     def spooled(self) -> bool:
@@ -143,6 +175,8 @@ class Column:
 
     def read(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Return a copy of rows [start, stop) (n, *shape)."""
+        if self._rows is not None:
+            self._rows.settle()
         self._settle()
         n = len(self)
         stop = n if stop is None else min(stop, n)
@@ -200,6 +234,58 @@ class Column:
         return len(self) > 0
 
 
+class Rows:
+    """
+    Float64 columns written together, one row of all of them at a time.
+
+    A record's tick is 5 columns (t, state, stage position, outputs, set height): a
+    :meth:`Column.append` each is ~0.4 us of Python. Here the writer appends the row's
+    values, every member's in order, to :attr:`pending` (``array.append`` for a scalar,
+    :func:`put_floats` for an array: C calls) and calls :meth:`commit` once; every
+    ``chunk`` rows the pending values are split into the members' blocks by one slice
+    assignment per member. Members stay ordinary columns for readers (their length
+    counts the pending rows; a read or a direct append settles them first).
+    """
+
+    def __init__(self, columns: Sequence[Column], chunk: int = 256) -> None:
+        if any(c.dtype != _F64 for c in columns):
+            raise ValueError('rows hold float64 columns')
+        self.columns = tuple(columns)
+        self.width = sum(c._width for c in self.columns)
+        self.pending = array.array('d')
+        self.n_pending = 0   # complete rows in ``pending``
+        self._chunk = max(1, int(chunk))
+        self._slices = []
+        a = 0
+        for c in self.columns:
+            self._slices.append((c, slice(a, a + c._width)))
+            a += c._width
+            c._rows = self
+
+    def commit(self) -> None:
+        """Close the row just written to :attr:`pending`; reject it if its length is wrong."""
+        n = self.n_pending + 1
+        if len(self.pending) != n * self.width:
+            got = len(self.pending) - self.n_pending * self.width
+            del self.pending[self.n_pending * self.width:]
+            raise ValueError(f'a row of {[c.shape for c in self.columns]} needs '
+                             f'{self.width} values, got {got}')
+        self.n_pending = n
+        if n >= self._chunk:
+            self.settle()
+
+    def settle(self) -> None:
+        """Move the pending rows into the member columns."""
+        if not self.n_pending:
+            return
+        rows = np.frombuffer(self.pending, _F64).reshape(self.n_pending, self.width)
+        self.pending = array.array('d')
+        self.n_pending = 0
+        for col, sl in self._slices:
+            col._settle()   # its own appends came before these rows
+            col._put(rows[:, sl].reshape((-1, *col.shape)))
+
+
 class Diagnostics:
     """
     Controller diagnostics per period: a float matrix with a fixed key tuple.
@@ -214,6 +300,7 @@ class Diagnostics:
         self.dropped: set[str] = set()
         self._block, self._path = block, path
         self._col: Column | None = None
+        self._head: tuple[str, ...] | None = None   # keys before the tail of append_with
 
     def append(self, diag: Mapping[str, float]) -> None:
         """Append one period's diagnostics."""
@@ -225,6 +312,28 @@ class Diagnostics:
             return
         self.dropped.update(set(diag) - set(self.keys))
         self._col.append([float(diag.get(k, np.nan)) for k in self.keys])
+
+    def append_with(self, diag: Mapping[str, float], key: str, value: float) -> None:
+        """
+        Append ``dict(diag, **{key: value})`` without building it.
+
+        For a controller's live diagnostics and its one extra entry
+        (``Controller.diagnostics_parts``): while ``diag`` has the keys it had at the
+        first period, in the same order, its values go in as they are.
+        """
+        if self._head is not None and tuple(diag) == self._head:
+            col = self._col
+            pending = col._pending
+            pending.extend(diag.values())
+            pending.append(value)
+            if len(pending) >= col._room:
+                col._settle()
+            return
+        full = dict(diag)
+        full[key] = value
+        self.append(full)
+        if self.keys == (*diag, key) and key not in diag:
+            self._head = tuple(diag)
 
     def __len__(self) -> int:
         return 0 if self._col is None else len(self._col)

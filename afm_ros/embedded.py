@@ -15,7 +15,7 @@ from pathlib import Path
 import time
 
 from afm_ros.config import WorkcellConfig
-from afm_ros.control.base import Controller, Observation
+from afm_ros.control.base import Controller, Observation, observe
 from afm_ros.control.registry import create
 from afm_ros.model.plant import Plant
 from afm_ros.runrecord import BLOCK, EXTREME_KEYS, RunRecord
@@ -26,8 +26,7 @@ __all__ = ['EXTREME_KEYS', 'observation', 'run_embedded', 'RunRecord']
 def observation(t: float, plant: Plant, set_height: float, last_velocity: float
                 ) -> Observation:
     """Return what the controller sees at t_k (the same fields the ROS messages carry)."""
-    return Observation(t=t, state=plant.state.copy(), stage_position=plant.stage_position,
-                       stage_velocity=last_velocity, set_height=set_height)
+    return observe(t, plant.state.copy(), plant.stage_position, last_velocity, set_height)
 
 
 def _has_keep_log(plant: Plant) -> bool:
@@ -53,23 +52,37 @@ def run_embedded(config: WorkcellConfig, controller: Controller | None = None,
     n_ticks = sc.n_ticks if n_ticks is None else n_ticks
     rec = RunRecord(spool_dir, block)
     keep_log = _has_keep_log(plant)
+    parts = getattr(controller, 'diagnostics_parts', None)
+    period = sc.control_period
     start = time.perf_counter()
     last_velocity = 0.0
+    # The tick's state and outputs: the last period's result (its state a copy the plant
+    # does not hold, so the controller may keep it; its outputs computed once, there).
+    state, outputs = plant.state.copy(), plant.outputs()
     for k in range(n_ticks + 1):
         t_k = sc.tick_time_ns(k) * 1e-9  # exactly what the nodes see in a stamp
         velocity, height, _ = sc.command(k)
-        rec.add_tick(t_k, plant.state, plant.stage_position, plant.outputs(), height)
+        stage_position = plant.stage_position
+        rec.add_tick(t_k, state, stage_position, outputs, height)
         if k == n_ticks:
             rec.end()
             break
-        u = controller.update(observation(t_k, plant, height, last_velocity))
+        u = controller.update(observe(t_k, state, stage_position, last_velocity, height))
         keep = policy.keeps_substeps(k, sc)
         if keep_log:
-            result = plant.advance(sc.control_period, u, velocity, keep_log=keep)
+            result = plant.advance(period, u, velocity, keep_log=keep)
         else:
-            result = plant.advance(sc.control_period, u, velocity)
-        rec.add_period(u, velocity, controller.diagnostics(), result.extremes,
-                       result.log_t[1:] if keep else None, result.log_x[1:] if keep else None)
+            result = plant.advance(period, u, velocity)
+        view = None if parts is None else parts()
+        if view is None:
+            rec.add_period(u, velocity, controller.diagnostics(), result.extremes,
+                           result.log_t[1:] if keep else None,
+                           result.log_x[1:] if keep else None)
+        else:
+            rec.add_period(u, velocity, view[0], result.extremes,
+                           result.log_t[1:] if keep else None,
+                           result.log_x[1:] if keep else None, diagnostics_tail=view[1:])
+        state, outputs = result.state, result.outputs
         last_velocity = velocity
     rec.wall_time = time.perf_counter() - start
     return rec

@@ -16,7 +16,7 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from afm_ros.columns import BLOCK, Column, Diagnostics
+from afm_ros.columns import BLOCK, Column, Diagnostics, put_floats, Rows
 from afm_ros.model import dynamics
 
 
@@ -60,6 +60,7 @@ class SubstepLog:
         self.x = Column((n_states,), block=block, path=path('substep_x'))
         self.offset = Column(dtype=np.int64, block=block, path=path('substep_offset'))
         self.n_kept = 0
+        self._n_steps = 0   # len(self.t), without asking it every period
 
     @property
     def n_periods(self) -> int:
@@ -68,10 +69,11 @@ class SubstepLog:
 
     def add(self, t: np.ndarray | None, x: np.ndarray | None) -> None:
         """Append one period's steps (None or empty: not kept)."""
-        self.offset.append(len(self.t))
+        self.offset.append(self._n_steps)
         if t is not None and len(t):
             self.t.extend(t)
             self.x.extend(x)
+            self._n_steps = len(self.t)
             self.n_kept += 1
 
     def bounds(self, k0: int, k1: int) -> np.ndarray:
@@ -126,7 +128,7 @@ class SubstepLog:
 #: Columns of :attr:`RunRecord.extremes`: ``PeriodResult.extremes`` over every step.
 EXTREME_KEYS = ('separation_min', 'separation_max', 'particle_velocity_max',
                 'normal_force_max')
-_NO_EXTREMES = [np.nan] * len(EXTREME_KEYS)
+_NO_EXTREMES = (np.nan,) * len(EXTREME_KEYS)
 _PER_TICK = (('t', ()), ('state', (dynamics.N_STATES,)), ('stage_position', ()),
              ('outputs', (len(dynamics.OUTPUT_NAMES),)), ('set_height', ()), ('force', ()),
              ('stage_velocity', ()), ('extremes', (len(EXTREME_KEYS),)))
@@ -156,6 +158,11 @@ class RunRecord:
             self.spool_dir.mkdir(parents=True, exist_ok=True)
         for name, shape in _PER_TICK:
             setattr(self, name, Column(shape, block=block, path=self._file(name)))
+        # One row per tick and one per period, each through one buffer (see Rows); end()
+        # appends the last tick's nan commands to force and stage_velocity directly.
+        self._tick = Rows([self.t, self.state, self.stage_position, self.outputs,
+                           self.set_height])
+        self._period = Rows([self.force, self.stage_velocity, self.extremes])
         self.diagnostics = Diagnostics(block, self._file('diagnostics'))
         self.substeps = SubstepLog(dynamics.N_STATES, block, self.spool_dir)
         self.path: tuple[np.ndarray, np.ndarray] | None = None
@@ -187,27 +194,50 @@ class RunRecord:
     def add_tick(self, t: float, state: np.ndarray, stage_position: float,
                  outputs: np.ndarray, set_height: float) -> None:
         """Append tick k: its time, state, stage position, outputs and set height."""
-        self.t.append(t)
-        self.state.append(state)
-        self.stage_position.append(stage_position)
-        self.outputs.append(outputs)
-        self.set_height.append(set_height)
+        rows = self._tick
+        p = rows.pending
+        try:
+            p.append(t)
+            put_floats(p, state)
+            p.append(stage_position)
+            put_floats(p, outputs)
+            p.append(set_height)
+        except BaseException:
+            del p[rows.n_pending * rows.width:]   # no partial row
+            raise
+        rows.commit()
 
     def add_period(self, force: float, stage_velocity: float,
                    diagnostics: Mapping[str, float] | None = None,
                    extremes: Mapping[str, float] | None = None,
-                   log_t: np.ndarray | None = None, log_x: np.ndarray | None = None) -> None:
-        """Append period k: its commands, diagnostics, extremes and kept steps (or None)."""
-        self.force.append(force)
-        self.stage_velocity.append(stage_velocity)
+                   log_t: np.ndarray | None = None, log_x: np.ndarray | None = None,
+                   diagnostics_tail: tuple[str, float] | None = None) -> None:
+        """
+        Append period k: its commands, diagnostics, extremes and kept steps (or None).
+
+        ``diagnostics_tail`` (key, value): the diagnostics are ``diagnostics`` with that
+        entry added (``Controller.diagnostics_parts``: no dict built per period).
+        """
+        rows = self._period
+        p = rows.pending
+        try:
+            p.append(force)
+            p.append(stage_velocity)
+            if extremes is None:
+                p.extend(_NO_EXTREMES)
+            elif tuple(extremes) == EXTREME_KEYS:  # Plant.advance's order
+                p.extend(extremes.values())
+            else:
+                p.extend([extremes.get(k, np.nan) for k in EXTREME_KEYS])
+        except BaseException:
+            del p[rows.n_pending * rows.width:]
+            raise
+        rows.commit()
         if diagnostics is not None:
-            self.diagnostics.append(diagnostics)
-        if extremes is None:
-            self.extremes.append(_NO_EXTREMES)
-        elif tuple(extremes) == EXTREME_KEYS:  # Plant.advance's order
-            self.extremes.append(extremes.values())
-        else:
-            self.extremes.append([extremes.get(k, np.nan) for k in EXTREME_KEYS])
+            if diagnostics_tail is None:
+                self.diagnostics.append(diagnostics)
+            else:
+                self.diagnostics.append_with(diagnostics, *diagnostics_tail)
         self.substeps.add(log_t, log_x)
 
     def end(self) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from afm_ros import metrics
-from afm_ros.columns import Column, Diagnostics
+from afm_ros.columns import Column, Diagnostics, put_floats, Rows
 from afm_ros.config import from_parameters, load_config
 from afm_ros.embedded import EXTREME_KEYS, run_embedded, RunRecord
 from afm_ros.metrics import summary_metrics
@@ -197,3 +197,89 @@ def test_contact_lost_between_ticks_is_seen_in_the_extremes(config):
     assert m_every == m_window
     # Without the extremes the ticks (all in contact after the snap-in) miss it.
     assert not summary_metrics(ticks_only, config)['lost_contact']
+
+
+@pytest.mark.parametrize('spool', [False, True])
+def test_rows_write_their_columns_as_appends_would(tmp_path, spool):
+    """Rows through one buffer == each column appended; direct appends keep their place."""
+    rng = np.random.default_rng(2)
+    a, b = rng.normal(size=(41,)), rng.normal(size=(41, 3))
+    path = (lambda n: tmp_path / n) if spool else (lambda n: None)
+    ca, cb = Column(block=8, path=path('a.bin')), Column((3,), block=8, path=path('b.bin'))
+    rows = Rows([ca, cb], chunk=5)
+    for i in range(40):
+        rows.pending.append(a[i])
+        put_floats(rows.pending, b[i] if i % 3 else list(b[i]))   # array or sequence
+        rows.commit()
+        assert len(ca) == len(cb) == i + 1   # pending rows count
+    ca.append(a[40])   # a direct append after pending rows: after them
+    cb.extend(b[40:])
+    assert np.array_equal(np.asarray(ca), a) and np.array_equal(np.asarray(cb), b)
+    strided = np.arange(6.0)[::2]
+    rows.pending.append(1.0)
+    put_floats(rows.pending, strided)
+    rows.commit()
+    assert np.array_equal(cb[-1], strided)
+    rows.pending.append(1.0)
+    put_floats(rows.pending, [1.0, 2.0])   # a short row is rejected, nothing kept of it
+    with pytest.raises(ValueError, match='needs 4 values, got 3'):
+        rows.commit()
+    assert len(ca) == len(cb) == 42 and len(rows.pending) == 0
+    small = Column((3,), block=4)
+    small.extend(b[:10])   # the buffered path of a small extend, across blocks
+    with pytest.raises(ValueError, match='multiple of 3'):
+        small.extend(np.zeros(4))
+    assert np.array_equal(np.asarray(small), b[:10])
+
+
+def test_record_rejects_a_malformed_tick_whole():
+    rec = RunRecord()
+    rec.add_tick(0.0, np.zeros(dynamics.N_STATES), 0.0, np.zeros(10), 1.0)
+    with pytest.raises(ValueError):
+        rec.add_tick(1.0, np.zeros(dynamics.N_STATES - 1), 0.0, np.zeros(10), 1.0)
+    with pytest.raises(TypeError):
+        rec.add_tick(1.0, np.zeros(dynamics.N_STATES), 'x', np.zeros(10), 1.0)
+    rec.add_tick(2.0, np.ones(dynamics.N_STATES, np.float32), 0.0, np.zeros(10), 1.0)
+    assert np.array_equal(np.asarray(rec.t), [0.0, 2.0])
+    assert np.array_equal(rec.state[1], np.ones(dynamics.N_STATES))
+
+
+def test_diagnostics_append_with_equals_the_built_dict():
+    built, parts = Diagnostics(block=2), Diagnostics(block=2)
+    live = {'a': 1.0, 'b': 2.0}
+    for k in range(5):
+        live['a'] = float(k)
+        if k == 3:
+            live['c'] = 7.0   # a key added later: dropped, as from a dict
+        built.append(dict(live, n=float(k)))
+        parts.append_with(live, 'n', float(k))
+    assert parts.keys == built.keys == ('a', 'b', 'n') and parts.dropped == {'c'}
+    assert list(parts) == list(built)
+    assert parts[4] == {'a': 4.0, 'b': 2.0, 'n': 4.0}
+
+
+def test_embedded_fast_paths_match_the_controller_api(config):
+    """diagnostics_parts rebuilds diagnostics(); the record equals the dict path's."""
+    from afm_ros.control.registry import create
+    from afm_ros.embedded import observation
+    from afm_ros.model.plant import Plant
+    for name in ('smc', 'pid', 'lqr'):
+        ctrl = create(config.controller, config.raw['plant'], config.scenario.control_period,
+                      name)
+        plant = Plant(config.plant)
+        obs = observation(0.0, plant, config.plant.geometry.set_height, 0.0)
+        assert obs.state is not plant.state and np.array_equal(obs.state, plant.state)
+        ctrl.update(obs)
+        live, key, value = ctrl.diagnostics_parts()
+        assert dict(live, **{key: value}) == ctrl.diagnostics()
+        fast = run_embedded(config, ctrl.__class__(ctrl.gains, ctrl.model, ctrl.period,
+                                                   ctrl.saturation), n_ticks=25)
+        slow_ctrl = ctrl.__class__(ctrl.gains, ctrl.model, ctrl.period, ctrl.saturation)
+        slow_ctrl.diagnostics_parts = lambda: None   # the dict path
+        slow = run_embedded(config, slow_ctrl, n_ticks=25)
+        assert list(fast.diagnostics) == list(slow.diagnostics), name
+        # The tick outputs are the last period's (computed once): those of the tick state.
+        packed = dynamics.pack(config.plant, derive(config.plant))
+        want = [dynamics.interaction(x, yc, packed)
+                for x, yc in zip(np.asarray(fast.state), np.asarray(fast.stage_position))]
+        assert np.array_equal(np.asarray(fast.outputs), want), name

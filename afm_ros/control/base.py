@@ -45,6 +45,27 @@ class Observation:
     set_height: float
 
 
+def observe(t: float, state: np.ndarray, stage_position: float, stage_velocity: float,
+            set_height: float) -> Observation:
+    """
+    Return ``Observation(t, state, stage_position, stage_velocity, set_height)``, faster.
+
+    The frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``
+    (~0.9 us for five); an embedded run builds one per tick, so this fills the instance's
+    ``__dict__`` (~0.2 us, the same object: Observation has no ``__post_init__``).
+    """
+    obs = _new(Observation)
+    obs.__dict__.update(t=t, state=state, stage_position=stage_position,
+                        stage_velocity=stage_velocity, set_height=set_height)
+    return obs
+
+
+_new = object.__new__
+if hasattr(Observation, '__post_init__') or hasattr(Observation, '__slots__'):
+    raise TypeError('observe() fills Observation.__dict__: it must have no __post_init__ '
+                    'and no slots')
+
+
 class Controller(ABC):
     """
     Base class of every controller; see the module docstring for the contract.
@@ -111,6 +132,19 @@ class Controller(ABC):
     def diagnostics(self) -> dict[str, float]:
         """Named internal values of the last update (published on /controller/diagnostics)."""
         return dict(self._diagnostics, saturated_count=float(self.n_saturated))
+
+    def diagnostics_parts(self) -> tuple[dict[str, float], str, float] | None:
+        """
+        Return :meth:`diagnostics` in parts, without building it: (live, key, value).
+
+        ``diagnostics() == dict(live, **{key: value})``; ``live`` is the controller's own
+        dict of the last update: read it before the next one, never modify it (a record
+        appends its values per tick: :meth:`afm_ros.columns.Diagnostics.append_with`).
+        None when a subclass overrides :meth:`diagnostics` (then call that).
+        """
+        if type(self).diagnostics is not Controller.diagnostics:
+            return None
+        return self._diagnostics, 'saturated_count', float(self.n_saturated)
 
     @abstractmethod
     def _compute(self, obs: Observation) -> float:

@@ -143,8 +143,8 @@ class Plant:
         """
         force, stage_velocity, duration = float(force), float(stage_velocity), \
             float(duration)
-        if not (math.isfinite(force) and math.isfinite(stage_velocity)
-                and math.isfinite(duration)):
+        isfinite = math.isfinite
+        if not (isfinite(force) and isfinite(stage_velocity) and isfinite(duration)):
             raise ValueError(f'plant input is not finite: force={force!r}, '
                              f'stage_velocity={stage_velocity!r}, duration={duration!r}')
         if duration <= 0.0:
@@ -156,38 +156,55 @@ class Plant:
             x0 = dynamics.stage_velocity_step(x0, self.packed,
                                               stage_velocity - self.stage_velocity)
             radau.invalidate(self._work)  # a state jump
+        log = self._log
         status, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu = radau.integrate_period(
             t0, t1, x0, self.packed, force, stage_velocity, yc0, self.rtol, self.atol,
-            STATE_SCALE, self.max_steps, self._log, *self._work)
+            STATE_SCALE, self.max_steps, log, *self._work)
         self.n_jacobians += n_jac
         self.n_factorizations += n_lu
         if status != radau.OK:
-            radau.invalidate(self._work)
-            reason = {radau.TOO_MANY_STEPS: f'more than {self.max_steps} steps',
-                      radau.STEP_TOO_SMALL: f'step size collapsed to '
-                                            f'{self._work[0][radau.W_H]:.3e} s',
-                      radau.NOT_FINITE: 'non-finite state'}[status]
-            state = ', '.join(f'{n}={v:.6e}' for n, v in zip(dynamics.STATE_NAMES, x))
-            raise IntegrationError(
-                f'integration failed at t={t:.9e} s in [{t0:.9e}, {t1:.9e}] s '
-                f'({reason}); state: {state}')
+            self._fail(status, t, x, t0, t1)
+        # x is the kernel's own new array: the plant keeps it, the result gets a copy.
         self._t = t1
         self._state = x
-        self._stage_position = yc0 + stage_velocity * duration
+        yc1 = self._stage_position = yc0 + stage_velocity * duration
         self.stage_velocity = stage_velocity
         if keep_log:
-            log_t = self._log[:n_acc + 1, 0].copy()
-            log_x = self._log[:n_acc + 1, 1:].copy()
+            log_t = log[:n_acc + 1, 0].copy()
+            log_x = log[:n_acc + 1, 1:].copy()
         else:
             log_t, log_x = _EMPTY_T, _EMPTY_X
-        ext = radau.log_extremes(self._log, n_acc + 1, yc0, stage_velocity, self.packed)
-        return PeriodResult(
-            t=t1, state=x.copy(), stage_position=self._stage_position,
-            outputs=self.outputs(), log_t=log_t, log_x=log_x, n_steps=n_acc,
-            n_rejected=n_rej, n_rhs=n_rhs,
-            extremes={'separation_min': float(ext[0]), 'separation_max': float(ext[1]),
-                      'particle_velocity_max': float(ext[2]),
-                      'normal_force_max': float(ext[3])})
+        s_min, s_max, v_max, f_max = radau.log_extremes(log, n_acc + 1, yc0, stage_velocity,
+                                                        self.packed).tolist()
+        # The frozen dataclass's __init__ sets each field through object.__setattr__
+        # (~1.2 us for these ten); filling the instance's __dict__ makes the same object
+        # in ~0.2 us (PeriodResult has no __post_init__ and no slots: checked below).
+        result = _new(PeriodResult)
+        result.__dict__.update(
+            t=t1, state=x.copy(), stage_position=yc1,
+            outputs=dynamics.interaction(x, yc1, self.packed), log_t=log_t, log_x=log_x,
+            n_steps=n_acc, n_rejected=n_rej, n_rhs=n_rhs,
+            extremes={'separation_min': s_min, 'separation_max': s_max,
+                      'particle_velocity_max': v_max, 'normal_force_max': f_max})
+        return result
+
+    def _fail(self, status: int, t: float, x: np.ndarray, t0: float, t1: float) -> None:
+        """Raise the :class:`IntegrationError` of a failed period (cold start next)."""
+        radau.invalidate(self._work)
+        reason = {radau.TOO_MANY_STEPS: f'more than {self.max_steps} steps',
+                  radau.STEP_TOO_SMALL: f'step size collapsed to '
+                                        f'{self._work[0][radau.W_H]:.3e} s',
+                  radau.NOT_FINITE: 'non-finite state'}[status]
+        state = ', '.join(f'{n}={v:.6e}' for n, v in zip(dynamics.STATE_NAMES, x))
+        raise IntegrationError(
+            f'integration failed at t={t:.9e} s in [{t0:.9e}, {t1:.9e}] s '
+            f'({reason}); state: {state}')
+
+
+_new = object.__new__
+if hasattr(PeriodResult, '__post_init__') or hasattr(PeriodResult, '__slots__'):
+    raise TypeError('Plant.advance fills PeriodResult.__dict__: it must have no '
+                    '__post_init__ and no slots')
 
 
 # Read-only: one pair shared by every period run without a log.
