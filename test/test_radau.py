@@ -23,7 +23,7 @@ from scipy.integrate import solve_ivp
 
 from afm_ros.config import load_config
 from afm_ros.control.registry import create
-from afm_ros.embedded import run_embedded
+from afm_ros.embedded import observation, run_embedded
 from afm_ros.model import dynamics, radau
 from afm_ros.model.jacobian import jacobian
 from afm_ros.model.plant import Plant, STATE_SCALE
@@ -251,3 +251,106 @@ def test_advance_without_log_keeps_extremes_and_state(approach):
         np.abs(ra.log_x[:, dynamics.YP_DOT]).max(), rel=1e-15)
     assert ra.extremes['particle_velocity_max'] > 100 * abs(ra.state[dynamics.YP_DOT])
     assert math.isfinite(rb.extremes['normal_force_max'])
+
+
+@pytest.fixture(scope='module')
+def slow_push():
+    """
+    200 periods of the 1 um/s push after the snap-in: (config, commands, reference).
+
+    The PID closed loop runs 3.5 ms (the snap-in is at ~3 ms) and records the next 200
+    periods' force and stage velocity: six slips (one per ~33 periods), and between them
+    the stuck particle's velocity rings through zero (torsion ringing, height control)
+    about once per two periods. The reference replays them at rtol 1e-10 and lengths to
+    1e-18 m (1000x tighter).
+    """
+    config = load_config(scenario='push_100nm_1um_s')
+    sc = config.scenario
+    pid = create(config.controller, config.raw['plant'], sc.control_period, name='pid')
+    plant = Plant(config.plant)
+    start, commands, last = None, [], 0.0
+    for k in range(3700):
+        velocity, height, _ = sc.command(k)
+        if k == 3500:
+            start = (plant.t, plant.state.copy(), plant.stage_position, plant.stage_velocity)
+        u = pid.update(observation(k * sc.control_period, plant, height, last))
+        if k >= 3500:
+            commands.append((u, velocity))
+        plant.advance(sc.control_period, u, velocity, keep_log=False)
+        last = velocity
+    _, ref = _replay(config, start, commands, rtol=1e-10, length_tolerance=1e-18)
+    return config, commands, [start] + [(r.t, r.state, r.stage_position, vel)
+                                        for r, (_, vel) in zip(ref, commands)], ref
+
+
+def _replay(config, start, commands, locate=True, rtol=None, length_tolerance=None):
+    params = config.plant
+    if rtol is not None:
+        params = dataclasses.replace(params, integrator=dataclasses.replace(
+            params.integrator, rtol=rtol, length_tolerance=length_tolerance))
+    plant = Plant(params, t0=start[0])
+    plant.state, plant.stage_position, plant.stage_velocity = start[1].copy(), *start[2:]
+    plant._work[0][radau.W_LOCATE] = float(locate)
+    return plant, [plant.advance(PERIOD, u, vel) for u, vel in commands]
+
+
+def _quiet_gaps(ref):
+    """Return the runs [k0, k1) of 10+ stuck periods (max |y_p_dot| < 1 um/s) after slips."""
+    stuck = np.array([r.extremes['particle_velocity_max'] < 1e-6 for r in ref] + [False])
+    gaps, k0 = [], None
+    for k, s in enumerate(stuck):
+        if s and k0 is None and k > 0:
+            k0 = k + 1
+        if not s and k0 is not None:
+            if k - k0 >= 10:
+                gaps.append((k0, k))
+            k0 = None
+    return gaps
+
+
+def _velocity_crossings(results):
+    v = np.concatenate([r.log_x[1:, dynamics.YP_DOT] for r in results])
+    return int(np.sum(np.diff(np.sign(v)) != 0))
+
+
+def test_stuck_stretches_with_velocity_crossings_match_a_tight_reference(slow_push):
+    config, commands, starts, ref = slow_push
+    gaps = _quiet_gaps(ref)
+    assert sum(k1 - k0 for k0, k1 in gaps) >= 120
+    assert sum(_velocity_crossings(ref[k0:k1]) for k0, k1 in gaps) >= 50  # the kinks
+    errors = {}
+    for locate in (True, False):
+        errors[locate] = 0.0
+        for k0, k1 in gaps:  # each from the reference's state at its start
+            plant, out = _replay(config, starts[k0], commands[k0:k1], locate=locate)
+            errors[locate] = max(errors[locate], *(_scaled(plant, a.state, b.state)
+                                                   for a, b in zip(out, ref[k0:k1])))
+    # Every period end, in units of the plant's tolerance. Measured: 0.39 located, 0.88
+    # crawling through the kinks on error control alone (up to 3.9 from other starts;
+    # scipy's Radau at rtol 1e-11 restarted every period agrees with the reference).
+    assert errors[True] < 1.0, errors
+    assert errors[True] < errors[False], errors
+
+
+def test_located_kinks_cost_about_one_step_each(slow_push):
+    config, commands, starts, ref = slow_push
+    totals = {}
+    for locate in (True, False):
+        kinks = crossings = attempts = n_jac = 0
+        counts = []
+        for k0, k1 in _quiet_gaps(ref):
+            plant, out = _replay(config, starts[k0], commands[k0:k1], locate=locate)
+            kinks += plant._work[0][radau.W_KINKS]
+            crossings += _velocity_crossings(out)
+            counts += [r.n_steps + r.n_rejected for r in out]
+            n_jac += plant.n_jacobians
+        totals[locate] = (kinks, crossings, np.array(counts), n_jac)
+    kinks, crossings, attempts, n_jac = totals[True]
+    assert totals[False][0] == 0
+    assert 0.9 * crossings <= kinks <= crossings + 5  # (one at a period end is not logged)
+    # Measured (deterministic): the median stuck period takes 8 attempts; each of the 81
+    # located kinks adds 1.9; unlocated, the stretches take 2.5x the attempts (1599
+    # against 4022) and 3x the Jacobians (221 against 677).
+    assert (attempts.sum() - np.median(attempts) * len(attempts)) / kinks < 3.0
+    assert attempts.sum() < 0.6 * totals[False][2].sum()
+    assert n_jac < 0.6 * totals[False][3]

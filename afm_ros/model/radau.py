@@ -41,12 +41,33 @@ evenly (no sliver at its end, and the same h from one quiet period to the next),
 step the controller wanted is carried into the next period. Inside, time runs from t0
 (the right-hand side depends on t - t0 only), so the step floor is a few ulps of that.
 
-Event location was measured and left out (1 um/s slice, 2000 periods, 62 slips): stopping
-a step where y_p_dot changes sign (LuGre's |v| kink, located on the collocation
-polynomial, fresh J after it) gave 238 accepted + 56 rejected steps per slip against 239 +
-48 without, and 1.6 % fewer rhs overall: the kinks do not set a slip's step count. The
-DMT kink (h = a0) is crossed at the snap-in only: no period after it reaches h >= a0
-(default run and slice).
+Event location at LuGre's |v| kink (v = y_p_dot = 0; Eq. 19: db/dt = v - |v| b sigma0/g(v),
+so d(db/dt)/dv = 1 - sign(v) b sigma0/g jumps, and with it the stiff bristle eigenvalue
+sigma1 (1 -+ b sigma0/g)/m_p ~ 5e10 1/s). A step across it with the J of one side makes
+the simplified Newton diverge unless h is ~1/(that eigenvalue): without location each of
+the stuck particle's velocity crossings (micro-oscillations of 1e-9..5e-8 m/s driven by
+the torsion ringing and the height control, ~0.7 per period at 1 um/s) collapsed the
+step from ~100 ns to 0.005-0.04 ns and cost ~20 attempts. With it:
+
+- before a step, the extrapolated collocation polynomial's first root of v in the step
+  (:func:`_crossing`) cuts the step to end there; after Newton, the step's own
+  polynomial is checked the same way, and a crossing inside it (not predicted, or a
+  prediction off by more than KINK_DELTA of the step) is redone to end on it;
+- a step that lands on the crossing (:func:`_lands_on_crossing`) is a located kink: the
+  side flips (J is evaluated with v = +0.0 or -0.0, the side of the motion after it:
+  the slope of |v| the sign bit selects, :mod:`afm_ros.model.jacobian`), the next step is
+  the one wanted before the cut, and Gustafsson's memory, the Newton-failure growth cap
+  and the polynomial (extrapolating a cut step ~100x is no start) are dropped;
+- Zeno guard: no location within KINK_GAP of the last located kink or for a crossing
+  nearer than KINK_MIN_STEP or KINK_DELTA of the step to the step's start (there the
+  side just flips); a crossing within KINK_SLIVER of the step before the period's end is
+  taken at the end.
+
+Measured (1 um/s slice after the snap-in, 2000 periods, same inputs): quiet periods 8.3
+accepted + 0.4 rejected steps, 68 rhs, 1.2 J, 3.4 LU (was 16.1 + 5.4, 144, 3.5, 14.4);
+slips 239 + 38 steps, 2518 rhs (was 255 + 46, 2759); stuck stretches are more accurate
+(test_radau). The DMT kink (h = a0) is not located: it is crossed at the snap-in only, no
+period after it reaches h >= a0 (default run and slice).
 """
 from __future__ import annotations
 
@@ -98,21 +119,33 @@ CONVERGED, SLOW, DIVERGED = 0, 1, 2
 LOG_COLUMNS = 1 + N_STATES
 #: Scalars of the workspace ``work``: the step wanted next, the last accepted step, the h
 #: the factors are for (0: none), J usable, polynomial usable, Gustafsson's last accepted
-#: h and error, Newton's carried contraction factor, no step accepted since a cold start.
-(W_H, W_HOLD, W_HLU, W_JAC, W_POLY, W_HACC, W_ERRACC, W_FACCON, W_FIRST) = range(9)
+#: h and error, Newton's carried contraction factor, no step accepted since a cold start;
+#: the side of the |v| kink the state is on (+-1; 0: v's sign), the located kinks (a
+#: running count, never reset), and two switches (1.0 on): locate kinks, cap the growth
+#: after a Newton failure.
+(W_H, W_HOLD, W_HLU, W_JAC, W_POLY, W_HACC, W_ERRACC, W_FACCON, W_FIRST, W_SIDE, W_KINKS,
+ W_LOCATE, W_CAP) = range(13)
+N_WORK = 13
+#: Event location at y_p_dot = 0: a crossing closer than KINK_MIN_STEP [s] to the step's
+#: start (or to the last located kink) is left to the error control (Zeno guard); one
+#: within KINK_SLIVER of the step before the period's end is taken at the end; a step cut
+#: to the crossing lands on it when the crossing of its own polynomial is within
+#: KINK_DELTA of its end (fraction of the step); KINK_REFINE redos at most per crossing.
+KINK_MIN_STEP, KINK_SLIVER, KINK_DELTA, KINK_REFINE, KINK_GAP = 1e-13, 1e-3, 1e-2, 3, 1e-10
 
 
 def new_workspace(h0: float) -> tuple:
     """
     Arrays :func:`integrate_period` keeps its state in from one period to the next.
 
-    Returns (work (9,), mats (2, 7, 7) [J, real LU], lu_c (7, 7) complex, piv (2, 7) int,
+    Returns (work (13,), mats (2, 7, 7) [J, real LU], lu_c (7, 7) complex, piv (2, 7) int,
     z_prev (3, 7) [stage increments of the last accepted step]); ``h0`` the first step [s].
     """
     n = N_STATES
-    ws = (np.zeros(9), np.zeros((2, n, n)), np.zeros((n, n), dtype=np.complex128),
+    ws = (np.zeros(N_WORK), np.zeros((2, n, n)), np.zeros((n, n), dtype=np.complex128),
           np.zeros((2, n), dtype=np.int64), np.zeros((3, n)))
     ws[0][W_H] = h0
+    ws[0][W_LOCATE] = ws[0][W_CAP] = 1.0
     invalidate(ws)
     return ws
 
@@ -121,6 +154,7 @@ def invalidate(ws: tuple) -> None:
     """Cold start at the next period: J, factors, polynomial, controller memory dropped."""
     work = ws[0]
     work[W_HLU] = work[W_JAC] = work[W_POLY] = work[W_HACC] = work[W_ERRACC] = 0.0
+    work[W_SIDE] = 0.0
     work[W_FACCON] = work[W_FIRST] = 1.0
 
 
@@ -211,6 +245,54 @@ def _extrapolate(z_prev: np.ndarray, h_old: float, h: float, z: np.ndarray) -> N
                     lj *= (s - C[m]) / (C[j] - C[m])
             for k in range(z.shape[1]):
                 z[i, k] += lj * z_prev[j, k]
+
+
+@njit(cache=True)
+def _poly(v0: float, zv: np.ndarray, s: float) -> float:
+    """Evaluate the collocation cubic through (0, v0), (c_i, v0 + zv[i]) at s [h]."""
+    out = v0
+    for j in range(3):
+        lj = s / C[j]
+        for m in range(3):
+            if m != j:
+                lj *= (s - C[m]) / (C[j] - C[m])
+        out += lj * zv[j]
+    return out
+
+
+@njit(cache=True)
+def _crossing(v0: float, zv: np.ndarray, side: float) -> float:
+    """
+    First s in (0, 1] where the cubic of :func:`_poly` leaves ``side`` (side * v < 0).
+
+    Sampled at s = k/8 (the first sign change), then bisected to 1e-13; -1.0 if none.
+    """
+    lo = 0.0
+    for k in range(1, 9):
+        hi = k / 8.0
+        if side * _poly(v0, zv, hi) < 0.0:
+            for _ in range(44):
+                mid = 0.5 * (lo + hi)
+                if side * _poly(v0, zv, mid) < 0.0:
+                    hi = mid
+                else:
+                    lo = mid
+            return hi
+        lo = hi
+    return -1.0
+
+
+@njit(cache=True)
+def _lands_on_crossing(v0: float, zv: np.ndarray, side: float) -> bool:
+    """Whether the cubic's crossing is within KINK_DELTA of s = 1 (either side of it)."""
+    s = _crossing(v0, zv, side)
+    if s >= 0.0:
+        return s >= 1.0 - KINK_DELTA
+    # Not crossed yet: the distance to the crossing from the slope at s = 1.
+    d = 1e-6
+    slope = (_poly(v0, zv, 1.0) - _poly(v0, zv, 1.0 - d)) / d
+    end = _poly(v0, zv, 1.0)
+    return side * slope < 0.0 and abs(end) <= KINK_DELTA * abs(slope)
 
 
 @njit(cache=True)
@@ -382,6 +464,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
     sc = np.empty(n)
     scr = np.empty((10, n))  # scratch of the Newton iteration and the error estimate
     dc = np.empty(n, dtype=np.complex128)
+    xj = np.empty(n)
     n_acc = n_rej = n_jac = n_lu = 0
     log[0, 0] = t0
     log[0, 1:] = x
@@ -393,16 +476,59 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
     fresh = False  # J evaluated at the current (t, x)
     rejected = False
     h_fail = 0.0  # a step at which Newton failed: caps the growth after it
+    # Event location at the |v| kink (module docstring): the side of v = 0 the solution is
+    # on (J is evaluated on it), the step wanted before a cut to a crossing (0: none
+    # pending), whether this attempt ends at a crossing, redos towards it, last kink.
+    locate = work[W_LOCATE] != 0.0
+    side = work[W_SIDE] if work[W_SIDE] != 0.0 else math.copysign(1.0, x[YP_DOT])
+    h_pre = 0.0
+    cut = False
+    n_cut = 0
+    t_kink = -1.0
     while True:
         if n_acc + n_rej >= max_steps:
             work[W_H] = h
+            work[W_SIDE] = side
             return TOO_MANY_STEPS, t0 + t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
         # A few ulps of the time since t0: a slip's arrest needs ~1e-13 s steps at any t.
         if h < 16.0 * EPS * t or h < 1e-22 or t + h == t:
             work[W_H] = h
+            work[W_SIDE] = side
             return STEP_TOO_SMALL, t0 + t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
+        end_kink = False  # the crossing is at this (last) step's end: taken there
+        if work[W_POLY] != 0.0:
+            _extrapolate(z_prev, work[W_HOLD], h, z)
+            # The crossing the extrapolated polynomial predicts: end the step there.
+            if locate and not cut and n_cut < KINK_REFINE and t - t_kink >= KINK_GAP:
+                s_c = _crossing(x[YP_DOT], z[:, YP_DOT], side)
+                if s_c > 0.0:
+                    h_c = s_c * h
+                    if h_c < KINK_DELTA * h or h_c < KINK_MIN_STEP:
+                        # At the start already: continue on the other side.
+                        side = -side
+                        work[W_JAC] = 0.0
+                        work[W_HACC] = 0.0
+                        h_fail = 0.0
+                        t_kink = t
+                        work[W_KINKS] += 1.0
+                    elif t + h_c >= span - KINK_SLIVER * h and h >= span - t:
+                        end_kink = True
+                    else:
+                        if h_pre == 0.0:
+                            h_pre = h_want
+                        h = h_c
+                        cut = True
+                        _extrapolate(z_prev, work[W_HOLD], h, z)
+        else:
+            z[:] = 0.0
         if work[W_JAC] == 0.0:
-            mats[0] = jacobian(t, x, p, u, vel, yc0, 0.0, scale)
+            # Just past a kink v is ~0 on either side: J of the side the motion goes to
+            # (the sign bit of a zero picks the slope of |v|, afm_ros.model.jacobian).
+            for i in range(n):
+                xj[i] = x[i]
+            if side * x[YP_DOT] <= 0.0:
+                xj[YP_DOT] = math.copysign(0.0, side)
+            mats[0] = jacobian(t, xj, p, u, vel, yc0, 0.0, scale)
             n_jac += 1
             work[W_JAC] = 1.0
             work[W_HLU] = 0.0
@@ -411,16 +537,33 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
             _factor(mats[0], h, mats, lu_c, piv)
             work[W_HLU] = h
             n_lu += 1
-        if work[W_POLY] != 0.0:
-            _extrapolate(z_prev, work[W_HOLD], h, z)
-        else:
-            z[:] = 0.0
         for i in range(n):
             sc[i] = atol[i] + rtol * abs(x[i])
         outcome, newt, theta, faccon, nr, shrink = _newton(
             t, x, h, p, u, vel, yc0, 0.0, z, mats, lu_c, piv, sc, tol,
             max(work[W_FACCON], EPS) ** 0.8, scr, dc)
         n_rhs += nr
+        landed = False
+        if outcome == CONVERGED and locate and not end_kink:
+            # The step's own polynomial: a crossing inside is redone to end on it.
+            s_r = _crossing(x[YP_DOT], z[:, YP_DOT], side)
+            if cut:
+                landed = _lands_on_crossing(x[YP_DOT], z[:, YP_DOT], side)
+            redo = (not landed and s_r > 0.0 and s_r < 1.0 - KINK_DELTA
+                    and s_r * h >= KINK_MIN_STEP and n_cut < KINK_REFINE
+                    and t - t_kink >= KINK_GAP)
+            if redo and not cut and t + s_r * h >= span - KINK_SLIVER * h \
+                    and h >= span - t:
+                redo = False
+                end_kink = True
+            if redo:
+                if h_pre == 0.0:
+                    h_pre = h_want
+                h *= s_r
+                cut = True
+                n_cut += 1
+                n_rej += 1
+                continue
         if outcome != CONVERGED:
             h_fail = 0.9 * h
             work[W_FACCON] = 1.0
@@ -439,6 +582,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
                 for i in range(n):
                     x[i] += z[2, i]
                     if not math.isfinite(x[i]):
+                        work[W_SIDE] = side
                         return NOT_FINITE, t0 + t, x, n_acc, n_rej, n_rhs, n_jac, n_lu
                 last = h >= span - t
                 t = span if last else t + h
@@ -456,7 +600,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
                 h_new = h / quot
                 if rejected:
                     h_new = min(h_new, h)
-                if h_fail > 0.0:
+                if h_fail > 0.0 and work[W_CAP] != 0.0:
                     # Where |v| kinks (a particle coming to rest) Newton fails at steps far
                     # below the error's: regrowing 8x per step fails again (measured, 1 um/s
                     # slice: 15 % fewer rhs + Jacobians per quiet period with this cap).
@@ -466,6 +610,26 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
                 fresh = False
                 if theta <= THETA_KEEP_J and 1.0 <= h_new / h <= KEEP_H:
                     h_new = h  # keep the factors
+                if landed or end_kink:
+                    # A located kink: the other side from here, with its own J, the step
+                    # the smooth solution took before the cut, no controller memory and no
+                    # growth cap (neither describes the solution past the kink).
+                    side = -side
+                    work[W_JAC] = 0.0
+                    work[W_HACC] = 0.0
+                    if h_pre > 0.0:
+                        work[W_POLY] = 0.0
+                    h_fail = 0.0
+                    h_new = max(h_new, h_pre)
+                    t_kink = t
+                    work[W_KINKS] += 1.0
+                    h_pre = 0.0
+                    n_cut = 0
+                elif not cut:
+                    side = math.copysign(1.0, x[YP_DOT]) if x[YP_DOT] != 0.0 else side
+                    h_pre = 0.0
+                    n_cut = 0
+                cut = False
                 if last:
                     if h < h_want:
                         # Cut to land on t1: carry the step wanted before the cut, unless
@@ -473,6 +637,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
                         free = err ** 0.25 / SAFETY
                         h_new = min(h_want, max(h_new, h / free if free > 0.0 else h_want))
                     work[W_H] = h_new
+                    work[W_SIDE] = side
                     return OK, t1, x, n_acc, n_rej, n_rhs, n_jac, n_lu
                 h_want = h_new
                 f0 = rhs(t, x, p, u, vel, yc0, 0.0)
@@ -482,6 +647,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
             h_want = 0.1 * h if work[W_FIRST] != 0.0 else h / quot
         # Rejected (Newton failed or error test): new J unless it is fresh here.
         rejected = True
+        cut = False
         n_rej += 1
         if not fresh:
             work[W_JAC] = 0.0
