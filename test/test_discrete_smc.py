@@ -21,6 +21,7 @@ import scipy.signal
 from afm_ros.config import default_config_path, from_parameters, read_parameters_file
 from afm_ros.control import linearize as lz
 from afm_ros.control.discrete_smc import DiscreteSmcController, zoh_gamma
+from afm_ros.control.poles import main as poles_main
 from afm_ros.control.poles import regime_poles
 from afm_ros.embedded import run_embedded
 from afm_ros.metrics import summary_metrics
@@ -129,3 +130,10 @@ def test_hamaker_error_keeps_the_height_error_small(factor):
 def test_bad_gains_are_rejected(key, value, message):
     with pytest.raises(ParameterError, match=message):
         config_with({key: value})
+
+
+def test_poles_command_prints_both_regimes(capsys):
+    assert poles_main([]) == 0
+    out = capsys.readouterr().out
+    assert 'approach (design at t = 10.0 us)' in out and 'contact (design at t = 40.0 us)' in out
+    assert out.count('discrete SMC, sampled closed loop') == 2

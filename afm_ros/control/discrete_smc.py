@@ -35,7 +35,6 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-import scipy.linalg
 
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
@@ -43,6 +42,9 @@ from afm_ros.control.registry import register
 from afm_ros.control.smc import OptimalSmcController, Surface
 from afm_ros.model import dynamics
 from afm_ros.params import param, ParameterError
+
+#: Taylor terms of :func:`zoh_gamma` at ||A t|| <= 1/2: 0.5^17 / 17! ~ 2e-20.
+TAYLOR_ORDER = 16
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -80,15 +82,30 @@ def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
     """
     Return Gamma = int_0^T exp(A tau) dtau (n, n) [s] of x_dot = A x, for a ZOH of ``period``.
 
-    Computed as a block of expm([[A, I], [0, 0]] T) (Van Loan 1978) on the states scaled by
-    ``sigma`` (n,): the entries of A span many decades in SI, not once scaled.
+    Scaling and squaring on the states scaled by ``sigma`` (n,) (the entries of A span many
+    decades in SI, not once scaled): Taylor series of Phi = exp(A t) and Gamma(t) at
+    t = T / 2^j with ||A t||_1 <= 1/2 (terms to order :data:`TAYLOR_ORDER`, truncation
+    below 1e-15 relative), then j doublings Gamma(2t) = (I + Phi(t)) Gamma(t),
+    Phi(2t) = Phi(t)^2. (scipy's expm of the Van Loan block gives the same to rounding
+    but costs ~8 ms per 8 x 8 call here, against ~0.1 ms.)
     """
     n = a.shape[0]
     scaled = a * sigma[None, :] / sigma[:, None]
-    block = np.zeros((2 * n, 2 * n))
-    block[:n, :n] = scaled * period
-    block[:n, n:] = np.eye(n) * period
-    gamma = scipy.linalg.expm(block)[:n, n:]
+    norm = float(np.abs(scaled).sum(axis=0).max()) * period
+    j = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    t = period / 2 ** j
+    at = scaled * t
+    term = np.eye(n)
+    phi = np.eye(n)
+    gamma = np.eye(n)           # sum of (A t)^k / (k + 1)!, times t below
+    for k in range(1, TAYLOR_ORDER + 1):
+        term = term @ at / k
+        phi += term
+        gamma += term / (k + 1)
+    gamma *= t
+    for _ in range(j):
+        gamma = gamma + phi @ gamma
+        phi = phi @ phi
     return gamma * sigma[:, None] / sigma[None, :]
 
 
