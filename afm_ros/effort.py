@@ -17,8 +17,12 @@ duration of a regime is its number of periods times the control period. Pure num
 from __future__ import annotations
 
 import math
+from typing import Any, Iterable, Iterator
 
 import numpy as np
+
+#: Periods read at a time by :func:`record_effort` (bounded memory on spooled runs).
+CHUNK = 16384
 
 #: Keys of :func:`effort_metrics`, with their units.
 EFFORT_METRICS = {
@@ -40,43 +44,87 @@ def du_rms(du: np.ndarray) -> float:
     return float(np.sqrt(np.mean(du ** 2))) if len(du) else 0.0
 
 
-def command_steps(force: np.ndarray) -> np.ndarray:
-    """Return du_k = u_k - u_k-1 (n,) of commands u (n,), u_-1 = u_0 (the first is 0)."""
-    force = np.asarray(force, dtype=float)
-    return np.diff(force, prepend=force[:1])
-
-
-def effort_metrics(t: np.ndarray, force: np.ndarray, period: float,
-                   contact_time: float = math.nan) -> dict[str, float]:
+def command_steps(force: np.ndarray, previous: float | None = None) -> np.ndarray:
     """
-    Return :data:`EFFORT_METRICS` of one run.
+    Return du_k = u_k - u_k-1 (n,) of commands u (n,).
+
+    ``previous``: u_-1, the last command of the chunk before; None for the first chunk of
+    a run, whose first du is 0 (u_-1 = u_0).
+    """
+    force = np.asarray(force, dtype=float)
+    first = force[:1] if previous is None else np.array([previous])
+    return np.diff(force, prepend=first)
+
+
+def effort_from_chunks(chunks: Iterable[tuple[np.ndarray, np.ndarray]], period: float,
+                       contact_time: float = math.nan) -> dict[str, float]:
+    """
+    Return :data:`EFFORT_METRICS` of a run read as consecutive chunks (bounded memory).
 
     Parameters
     ----------
-    t : ndarray, shape (n,)
-        Tick times t_k [s] of the commands.
-    force : ndarray, shape (n,)
-        Commands u_k [N], held over [t_k, t_k + period).
+    chunks : iterable of (t, force)
+        Consecutive pieces of the run in order: tick times t_k [s] (m,) and commands u_k
+        [N] (m,), held over [t_k, t_k + period).
     period : float
         Control period [s].
     contact_time : float
         First contact [s] (``summary_metrics``' ``contact_time``); nan: no contact.
 
     """
-    t = np.asarray(t, dtype=float)
-    du = command_steps(force)
-    if len(t) != len(du):
-        raise ValueError(f'{len(t)} tick times for {len(du)} commands')
-    contact = t >= contact_time if not math.isnan(contact_time) else np.zeros(len(t), bool)
-    out = {'u_tv_per_ms': total_variation_per_ms(du, period), 'du_rms': du_rms(du)}
-    for name, mask in (('approach', ~contact), ('contact', contact)):
-        out[f'u_tv_per_ms_{name}'] = total_variation_per_ms(du[mask], period)
-        out[f'du_rms_{name}'] = du_rms(du[mask])
+    sums = {name: [0, 0.0, 0.0] for name in ('approach', 'contact')}   # n, sum |du|, du^2
+    previous = None
+    for t, force in chunks:
+        t = np.asarray(t, dtype=float)
+        if len(t) != len(force):
+            raise ValueError(f'{len(t)} tick times for {len(force)} commands')
+        if not len(t):
+            continue
+        du = command_steps(force, previous)
+        previous = float(force[-1])
+        contact = (t >= contact_time) if not math.isnan(contact_time) else \
+            np.zeros(len(t), bool)
+        for name, mask in (('approach', ~contact), ('contact', contact)):
+            part = du[mask]
+            acc = sums[name]
+            acc[0] += len(part)
+            acc[1] += float(np.sum(np.abs(part)))
+            acc[2] += float(np.sum(part ** 2))
+
+    def figures(n: int, total: float, squares: float) -> tuple[float, float]:
+        if not n:
+            return 0.0, 0.0
+        return total / (n * period * 1e3), math.sqrt(squares / n)
+
+    out = {}
+    both = [sum(sums[k][i] for k in sums) for i in range(3)]
+    out['u_tv_per_ms'], out['du_rms'] = figures(*both)
+    for name, acc in sums.items():
+        out[f'u_tv_per_ms_{name}'], out[f'du_rms_{name}'] = figures(*acc)
     return out
 
 
-def record_effort(record, config, contact_time: float = math.nan) -> dict[str, float]:
-    """Return :func:`effort_metrics` of a :class:`RunRecord` (commands of every period)."""
+def effort_metrics(t: np.ndarray, force: np.ndarray, period: float,
+                   contact_time: float = math.nan) -> dict[str, float]:
+    """
+    Return :data:`EFFORT_METRICS` of one run held in memory (see :func:`effort_from_chunks`).
+
+    ``t`` (n,) tick times [s], ``force`` (n,) commands [N], ``period`` [s],
+    ``contact_time`` [s] (nan: no contact).
+    """
+    force = np.asarray(force, dtype=float)
+    if len(t) != len(force):
+        raise ValueError(f'{len(t)} tick times for {len(force)} commands')
+    return effort_from_chunks([(t, force)], period, contact_time)
+
+
+def record_effort(record: Any, config: Any, contact_time: float = math.nan,
+                  chunk: int = CHUNK) -> dict[str, float]:
+    """Return the effort of a :class:`RunRecord`, read ``chunk`` periods at a time."""
     n = len(record.t) - 1    # the record holds a tick more than it has periods
-    return effort_metrics(np.asarray(record.t.read(0, n)), np.asarray(record.force.read(0, n)),
-                          config.scenario.control_period, contact_time)
+
+    def chunks() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        for a in range(0, n, chunk):
+            z = min(a + chunk, n)
+            yield np.asarray(record.t.read(a, z)), np.asarray(record.force.read(a, z))
+    return effort_from_chunks(chunks(), config.scenario.control_period, contact_time)

@@ -18,7 +18,7 @@ import pytest
 
 from afm_ros import robustness
 from afm_ros.config import default_config_path, read_parameters_file
-from afm_ros.effort import effort_metrics, total_variation_per_ms
+from afm_ros.effort import effort_from_chunks, effort_metrics, total_variation_per_ms
 
 
 def test_effort_of_a_sampled_sinusoid_matches_the_analytic_values():
@@ -44,6 +44,21 @@ def test_effort_split_at_the_contact_time():
     assert total_variation_per_ms(np.zeros(0), period) == 0.0
     with pytest.raises(ValueError):
         effort_metrics(t[:-1], u, period)
+
+
+def test_effort_read_by_chunks_equals_the_whole_run():
+    rng = np.random.default_rng(2)
+    period = 1e-6
+    t = np.arange(1000) * period
+    u = rng.normal(size=1000) * 1e-9
+    whole = effort_metrics(t, u, period, contact_time=400.5e-6)
+    cuts = [0, 1, 7, 400, 401, 999, 1000]
+    chunks = [(t[a:z], u[a:z]) for a, z in zip(cuts[:-1], cuts[1:])]
+    parts = effort_from_chunks(chunks, period, contact_time=400.5e-6)
+    assert parts.keys() == whole.keys()
+    for key, value in whole.items():
+        assert parts[key] == pytest.approx(value, rel=1e-12), key
+    assert whole['u_tv_per_ms_approach'] != whole['u_tv_per_ms_contact']
 
 
 def test_cases_are_seeded_and_bounded():
