@@ -19,13 +19,14 @@ model. Both runs must give the same record (compared bit for bit, printed).
 
 Parts come from instrumented runs (a timer around the kernel, ``Plant.advance``,
 ``Controller.update`` and the record's methods: ~0.1 us of timer per wrapped call,
-counted in its part); *total* from runs without instruments, and *loop* is the total less
-the instrumented parts. Per-period medians over the repeats, the spread their min-max.
-The machine is shared: read the ratios, measured in the same run.
+counted in its part); *loop* is the instrumented run's wall time less the parts and the
+wrappers' own cost (calibrated on a no-op), *total* from runs without instruments.
+Per period: the minimum over the repeats (the least contended: the machine is shared) and
+the median; read the ratios, measured in the same run.
 
 Usage::
 
-    .venv/bin/python benchmarks/period_overhead.py [--periods 5000] [--repeats 3]
+    .venv/bin/python benchmarks/period_overhead.py [--periods 5000] [--repeats 5]
         [--base <commit>] [--scenario push_100nm_1um_s] [--controller smc]
 """
 import argparse
@@ -87,18 +88,35 @@ class Timers:
 
     def __init__(self) -> None:
         self.seconds = dict.fromkeys(PARTS, 0.0)
+        self.calls = 0
 
     def wrap(self, part: str, fn):
         """Return ``fn`` timed into ``part``."""
         clock, acc = time.perf_counter, self.seconds
 
         def timed(*args, **kwargs):
+            self.calls += 1
             start = clock()
             try:
                 return fn(*args, **kwargs)
             finally:
                 acc[part] += clock() - start
         return timed
+
+
+def wrapper_cost(n: int = 20000) -> float:
+    """Seconds a wrapped call adds outside its own timer (min of 5 rounds of n no-ops)."""
+    timed = Timers().wrap('loop', lambda *a, **k: None)
+    best = float('inf')
+    for _ in range(5):
+        start = time.perf_counter()
+        for _ in range(n):
+            timed(1, 2, a=3)
+        bare = time.perf_counter()
+        for _ in range(n):
+            (lambda *a, **k: None)(1, 2, a=3)
+        best = min(best, ((bare - start) - (time.perf_counter() - bare)) / n)
+    return max(best, 0.0)
 
 
 class _Radau(types.ModuleType):
@@ -171,7 +189,7 @@ def same(a: dict, b: dict) -> bool:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--periods', type=int, default=5000)
-    parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--repeats', type=int, default=5)
     parser.add_argument('--base', default=BASE)
     parser.add_argument('--scenario', default='push_100nm_1um_s')
     parser.add_argument('--controller', default='smc')
@@ -189,15 +207,18 @@ def main() -> None:
     for emb, plant_mod, ctrl_mod in versions.values():
         run(config, small, emb, plant_mod, ctrl_mod, None)
     parts = {v: {p: [] for p in PARTS + ('total',)} for v in versions}
+    overhead = wrapper_cost()
     records = {}
     for _ in range(args.repeats):
         for v, (emb, plant_mod, ctrl_mod) in versions.items():
             timers = Timers()
-            run(config, args, emb, plant_mod, ctrl_mod, timers)
+            wall, _ = run(config, args, emb, plant_mod, ctrl_mod, timers)
             total, records[v] = run(config, args, emb, plant_mod, ctrl_mod, None)
             sec = timers.seconds
-            # advance's timer holds the kernel's: its own is the difference.
-            sec['loop'] = total - sec['advance'] - sec['controller'] - sec['record']
+            # advance's timer holds the kernel's: its own is the difference. The loop: the
+            # same run's wall time less the parts and the wrappers' own cost.
+            sec['loop'] = (wall - sec['advance'] - sec['controller'] - sec['record']
+                           - timers.calls * overhead)
             sec['advance'] -= sec['kernel']
             sec['total'] = total
             for p, s in sec.items():
@@ -205,19 +226,36 @@ def main() -> None:
     print(f'{args.scenario}, {args.controller}, first {args.periods} periods, spooled record, '
           f'{args.repeats} repeats interleaved; old = {args.base}')
     print(f'same record old/new (bit for bit): {same(records["old"], records["new"])}')
-    print(f'{"us/period":<12}{"old":>16}{"new":>16}{"old/new":>9}')
-    for p in PARTS + ('total',):
-        cells = []
-        for v in versions:
-            xs = parts[v][p]
-            cells.append(f'{statistics.median(xs):7.2f} ({min(xs):.1f}-{max(xs):.1f})')
-        ratio = statistics.median(parts['old'][p]) / max(statistics.median(parts['new'][p]),
-                                                          1e-9)
-        print(f'{p:<12}{cells[0]:>16}{cells[1]:>16}{ratio:>9.2f}')
-    python = {v: statistics.median(parts[v]['total']) - statistics.median(parts[v]['kernel'])
-              for v in versions}
-    print(f'{"python":<12}{python["old"]:>16.2f}{python["new"]:>16.2f}'
-          f'{python["old"] / python["new"]:>9.2f}   (total less kernel)')
+    print('us per period: min over repeats (the least contended), [median]')
+    print(f'{"part":<12}{"old":>18}{"new":>18}{"old/new (min)":>15}')
+    for p in PARTS + ('python', 'total'):
+        if p == 'python':   # everything but the kernel, in the instrumented runs
+            for v in versions:
+                parts[v][p] = [sum(xs) for xs in zip(*(parts[v][q] for q in PARTS[1:]))]
+        cells = [f'{min(parts[v][p]):7.2f} [{statistics.median(parts[v][p]):7.2f}]'
+                 for v in versions]
+        ratio = min(parts['old'][p]) / max(min(parts['new'][p]), 1e-9)
+        print(f'{p:<12}{cells[0]:>18}{cells[1]:>18}{ratio:>15.2f}')
+    print(f'total: runs without instruments; python: advance + controller + record + loop; '
+          f'advance: its own (the kernel excluded); loop: the instrumented run less its parts '
+          f'and {overhead * 1e6:.2f} us per wrapped call')
+    # Deterministic: the Python-level calls (functions and C calls) of each period.
+    calls = {}
+    for v, (emb, plant_mod, ctrl_mod) in versions.items():
+        counts = {'call': 0, 'c_call': 0}
+
+        def profile(frame, event, arg, counts=counts):
+            if event in counts:
+                counts[event] += 1
+        sys.setprofile(profile)
+        try:
+            run(config, args, emb, plant_mod, ctrl_mod, None)
+        finally:
+            sys.setprofile(None)
+        calls[v] = {k: n / args.periods for k, n in counts.items()}
+    print('calls per period (sys.setprofile, the whole run): '
+          + '; '.join(f'{v} {c["call"]:.1f} Python + {c["c_call"]:.1f} C'
+                      for v, c in calls.items()))
 
 
 if __name__ == '__main__':

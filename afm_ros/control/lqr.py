@@ -126,12 +126,13 @@ class LqrController(Controller):
         h = obs.set_height
         x = obs.state
         u_ss = self._u_ss[0] + self._u_ss[1] * h
-        feedback = -(float(self._kt @ x) - (self._kt_ref[0] + self._kt_ref[1] * h))
+        # ndarray.dot, not @: the same inner product without the matmul dispatch.
+        feedback = -(float(self._kt.dot(x)) - (self._kt_ref[0] + self._kt_ref[1] * h))
         self._last_u = u_ss + feedback
         d = self._diagnostics
         d['u_ss'] = u_ss
         d['feedback'] = feedback
-        d['e_z'] = float(self._t_ez @ x) - (self._ez_ref[0] + self._ez_ref[1] * h)
+        d['e_z'] = float(self._t_ez.dot(x)) - (self._ez_ref[0] + self._ez_ref[1] * h)
         d['relinearizations'] = float(self.relinearizations)
         d['design_failures'] = float(self.design_failures)
         if self._k_new:   # K changes only at a redesign

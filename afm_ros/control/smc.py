@@ -245,17 +245,19 @@ class OptimalSmcController(Controller):
         x = obs.state
         if self._due(obs.t):
             self.redesign(obs)
-        grad = self.surface.gradient
+        # ndarray.dot, not @: the same inner product (BLAS ddot) without the matmul
+        # dispatch (~0.15 us less each; three per tick).
+        dot = self.surface.gradient.dot
         g_ref = self._ref_base + self._g_z * obs.set_height
-        gx = float(grad @ x)
+        gx = float(dot(x))
         s = gx - g_ref
         if g.equivalent_control == 'linearized':
-            g_f = self._lin_base + float(self._g_a @ x)
+            g_f = self._lin_base + float(self._g_a.dot(x))
             b_s = self._g_b
         else:
             f_zero, b_vec = lz.drift_and_input(self.packed, x, obs.stage_position)
-            g_f = float(grad @ f_zero)
-            b_s = float(grad @ b_vec)
+            g_f = float(dot(f_zero))
+            b_s = float(dot(b_vec))
         u_eq = -g_f / b_s
         sat = max(-1.0, min(1.0, s / g.boundary_layer))
         switching = -g.switching_gain * sat * math.copysign(1.0, b_s)
