@@ -65,9 +65,11 @@ step from ~100 ns to 0.005-0.04 ns and cost ~20 attempts. With it:
 
 Measured (1 um/s slice after the snap-in, 2000 periods, same inputs): quiet periods 8.3
 accepted + 0.4 rejected steps, 68 rhs, 1.2 J, 3.4 LU (was 16.1 + 5.4, 144, 3.5, 14.4);
-slips 239 + 38 steps, 2518 rhs (was 255 + 46, 2759); stuck stretches are more accurate
-(test_radau). The DMT kink (h = a0) is not located: it is crossed at the snap-in only, no
-period after it reaches h >= a0 (default run and slice).
+slips 239 + 38 steps, 2518 rhs (was 255 + 46, 2759). Default run (60 periods): quiet
+8.0 + 0.5 steps, 79 rhs (was 12.4 + 3.5, 122); slip periods 5852 rhs (was 6290).
+Stuck stretches are also more accurate (test_radau). The DMT kink (h = a0) is not
+located: it is crossed at the snap-in only, no period after it reaches h >= a0 (default
+run and slice).
 """
 from __future__ import annotations
 
@@ -601,9 +603,10 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
                 if rejected:
                     h_new = min(h_new, h)
                 if h_fail > 0.0 and work[W_CAP] != 0.0:
-                    # Where |v| kinks (a particle coming to rest) Newton fails at steps far
-                    # below the error's: regrowing 8x per step fails again (measured, 1 um/s
-                    # slice: 15 % fewer rhs + Jacobians per quiet period with this cap).
+                    # Where a slip arrests Newton fails at steps far below the error's:
+                    # regrowing 8x per step fails again. Measured with kinks located (same
+                    # inputs): per slip period 2518 rhs against 2546 without the cap (1 um/s
+                    # slice), 5852 against 5913 (default run); quiet periods equal.
                     h_new = min(h_new, max(h, h_fail))
                     h_fail *= 1.5
                 rejected = False
@@ -625,10 +628,13 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
                     work[W_KINKS] += 1.0
                     h_pre = 0.0
                     n_cut = 0
-                elif not cut:
+                else:
+                    # The side v ended on (a step cut short of the crossing keeps it; one
+                    # past it, left to the error control, takes the new one).
                     side = math.copysign(1.0, x[YP_DOT]) if x[YP_DOT] != 0.0 else side
-                    h_pre = 0.0
-                    n_cut = 0
+                    if not cut:
+                        h_pre = 0.0
+                        n_cut = 0
                 cut = False
                 if last:
                     if h < h_want:
