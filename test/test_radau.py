@@ -13,6 +13,10 @@ The RADAU5-form integrator (``afm_ros.model.radau``) against independent referen
   of a cold start at every boundary, with fewer Jacobians; a stage-velocity step, or a
   state set from outside, forces a cold start.
 - ``advance(keep_log=False)`` gives empty logs and the same state and extremes.
+- Event location at y_p_dot = 0: the crossing is the collocation cubic's first root; on
+  the stuck stretches of a 1 um/s push (velocity ringing through zero) the located run
+  matches a 1000x tighter one within its tolerance, more closely than error control
+  alone, and each located kink costs about two attempts (deterministic counts).
 """
 import dataclasses
 import math
@@ -75,6 +79,26 @@ def test_newton_start_reproduces_a_cubic_collocation_polynomial():
     radau._extrapolate(z_prev, h_old, h, z)
     expected = np.array([poly(h_old + ci * h) - poly(h_old) for ci in radau.C])
     np.testing.assert_allclose(z, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_crossing_is_the_first_root_of_the_collocation_cubic():
+    # v(s) = 2e-8 (s - 0.3)(s - 0.7)(s + 2) (roots 0.3, 0.7 in the step), from its values.
+    def v(s):
+        return 2e-8 * (s - 0.3) * (s - 0.7) * (s + 2.0)
+
+    zv = np.array([v(ci) - v(0.0) for ci in radau.C])
+    assert radau._poly(v(0.0), zv, 0.55) == pytest.approx(v(0.55), rel=1e-12)
+    assert radau._crossing(v(0.0), zv, 1.0) == pytest.approx(0.3, abs=1e-12)
+    assert radau._crossing(-v(0.0), -zv, -1.0) == pytest.approx(0.3, abs=1e-12)
+    assert radau._crossing(v(0.0), zv, -1.0) > 0.0  # on the wrong side already: at ~0
+    assert radau._crossing(v(0.0), zv, -1.0) < 1e-12
+    shifted = np.array([v(ci) + 1e-8 for ci in radau.C]) - (v(0.0) + 1e-8)
+    assert radau._crossing(v(0.0) + 1e-8, shifted, 1.0) == -1.0  # stays positive
+    # Landing: a cubic whose root is at s = 1 + d lands for |d| <= KINK_DELTA.
+    for d, lands in ((0.5 * radau.KINK_DELTA, True), (-0.5 * radau.KINK_DELTA, True),
+                     (3.0 * radau.KINK_DELTA, False), (-3.0 * radau.KINK_DELTA, False)):
+        zv = np.array([(1.0 + d - ci) - (1.0 + d) for ci in radau.C])  # v = 1 + d - s
+        assert radau._lands_on_crossing(1.0 + d, zv, 1.0) == lands, d
 
 
 def _free_cantilever():
