@@ -144,8 +144,9 @@ class Column:
 
     def _flush(self) -> None:
         if self.path is not None:
-            with open(self.path, 'ab') as f:
-                f.write(self._buf[:self._i].tobytes())
+            # The block's own buffer (C-contiguous rows), unbuffered: no copy of it.
+            with open(self.path, 'ab', buffering=0) as f:
+                f.write(self._buf[:self._i].data)
         else:
             self._done.append(self._buf)
             self._buf = None  # the kept block is the buffer: no copy
