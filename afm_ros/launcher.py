@@ -26,9 +26,14 @@ import threading
 import time
 from typing import Any
 
+import numpy as np
 import yaml
 
 import afm_ros
+from afm_ros.bag import BagError
+from afm_ros.bag.decode import decode
+from afm_ros.bag.reader import bag_info, read_config
+from afm_ros.bag.record import is_long_bag, record_from_bag, stored_config, stored_parameters
 from afm_ros.config import (
     available_scenarios,
     default_config_path,
@@ -38,6 +43,8 @@ from afm_ros.config import (
     scenario_path,
 )
 from afm_ros.control.registry import available
+from afm_ros.messages import stamp_ns
+from afm_ros.metrics import METRICS, summary_metrics
 from afm_ros.params import ParameterError
 
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
@@ -62,8 +69,7 @@ def executable(name: str) -> list[str]:
         candidate = folder / name
         if candidate.is_file() and os.access(candidate, os.X_OK) and folder.name == 'afm_ros':
             return [str(candidate)]
-    module = {'recorder_node': 'recorder_node', 'player_node': 'player_node'}.get(name, name)
-    return [sys.executable, '-m', f'afm_ros.nodes.{module}']
+    return [sys.executable, '-m', f'afm_ros.nodes.{name}']
 
 
 def run_environment(domain_id: int | None) -> dict[str, str]:
@@ -196,12 +202,9 @@ def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path, list[Path],
                              '--replay run the configuration stored in the bag')
     files: list[Path] = []
     if source_bag is not None:
-        from afm_ros.bag import BagError
-        from afm_ros.bag.reader import read_config
         try:
-            stored = read_config(source_bag)
-            raw = stored['parameters']['/**']['ros__parameters']
-        except (BagError, KeyError, TypeError) as exc:
+            raw = stored_parameters(read_config(source_bag))
+        except BagError as exc:
             raise ParameterError(f'{source_bag}: no afm_ros run configuration stored '
                                  f'({exc})') from None
         path = source_bag
@@ -353,10 +356,6 @@ def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, lis
 
 def _compare_commands(original: Path, new: Path) -> int:
     """Check one command per replayed tick; report whether they equal the recorded ones."""
-    from afm_ros.bag.reader import read_config
-    from afm_ros.nodes.bagrecord import decode, stored_config
-    from afm_ros.nodes.common import stamp_ns
-
     def forces(bag: Path) -> dict[int, float]:
         return {stamp_ns(m.header.stamp): m.wrench.force.z
                 for _, m, _ in decode(bag, ('/piezo_force',))}
@@ -391,7 +390,6 @@ def _check_recorded(bag: Path, plant_log: Path) -> int:
     reader that lags: a recorder starved of CPU for longer than that many ticks loses
     samples without any node failing.
     """
-    from afm_ros.bag.reader import bag_info
     lines = [ln for ln in plant_log.read_text().splitlines() if ln.startswith('published ')]
     if not lines:
         print(f'error: {plant_log} has no published counts to check the bag against',
@@ -412,9 +410,6 @@ def _check_recorded(bag: Path, plant_log: Path) -> int:
 
 def _compare_runs(original: Path, new: Path) -> int:
     """Compare the per-tick states of two bags; 0 when identical."""
-    import numpy as np
-
-    from afm_ros.nodes.bagrecord import record_from_bag
     a = np.asarray(record_from_bag(original)[0].state)
     b = np.asarray(record_from_bag(new)[0].state)
     if a.shape != b.shape:
@@ -486,9 +481,6 @@ def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
 
 def _summarize(bag: Path, spool: Path, report: bool) -> None:
     try:
-        from afm_ros.bag.reader import read_config
-        from afm_ros.metrics import summary_metrics
-        from afm_ros.nodes.bagrecord import is_long_bag, record_from_bag, stored_config
         config = stored_config(read_config(bag))
         record, _ = record_from_bag(
             bag, spool_dir=spool if is_long_bag(bag, config) else None)
@@ -496,12 +488,12 @@ def _summarize(bag: Path, spool: Path, report: bool) -> None:
     except Exception as exc:  # the run is over; a summary failure must not hide the bag
         print(f'summary unavailable: {exc}')
         return
-    from afm_ros.metrics import METRICS
     for key, unit in METRICS:
         print(f'  {key:24s} {_human(values[key], unit)}')
     if not report:
         return
     try:
+        # Here, not at the top: the report loads matplotlib, which most runs never need.
         from afm_ros.report import write_report
         from afm_ros.report.cli import default_out_dir
         out = default_out_dir(bag)

@@ -18,6 +18,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from afm_ros.model import dynamics
+from afm_ros.runrecord import EXTREME_KEYS
+
 #: QoS profiles by name: (reliability, durability, depth). ``clock``: a reliable writer
 #: serves best-effort readers (rclpy's use_sim_time subscription) as well as a recorder.
 #: ``lockstep``: reliable and transient-local, so that a node that joins late (a controller
@@ -85,23 +88,29 @@ TOPICS: tuple[Topic, ...] = (
           'Controller internals at t_k (sliding variable, equivalent control, gains...).'),
 )
 
-#: Channel names of the JointState-typed topics, in order, with units.
+#: Units of the interaction outputs and of the per-period extremes, by name.
+_INTERACTION_UNITS = {
+    'separation': 'm', 'normal_force': 'N', 'friction_force': 'N', 'jkr_depth_tp': 'm',
+    'jkr_depth_ps': 'm', 'apex_height': 'm', 'apex_y': 'm', 'substrate_load': 'N',
+    'push_force_y': 'N', 'push_force_z': 'N', 'separation_min': 'm', 'separation_max': 'm',
+    'particle_velocity_max': 'm/s', 'normal_force_max': 'N',
+}
+
+#: Channel names of the JointState-typed topics, in order, with units. ``/interaction``
+#: is the model's outputs (:data:`afm_ros.model.dynamics.OUTPUT_NAMES`), then the extremes
+#: of the period that ended at the stamp (:data:`afm_ros.runrecord.EXTREME_KEYS`): one
+#: source for those names (a new output without a unit here fails at import).
 CHANNELS: dict[str, tuple[tuple[str, str], ...]] = {
     '/tip_state': (('torsion', 'rad'), ('deflection', 'm'), ('stage', 'm')),
     '/particle_state': (('particle', 'm'), ('bristle', 'm')),
-    '/interaction': (
-        ('separation', 'm'), ('normal_force', 'N'), ('friction_force', 'N'),
-        ('jkr_depth_tp', 'm'), ('jkr_depth_ps', 'm'), ('apex_height', 'm'),
-        ('apex_y', 'm'), ('substrate_load', 'N'), ('push_force_y', 'N'),
-        ('push_force_z', 'N'), ('separation_min', 'm'), ('separation_max', 'm'),
-        ('particle_velocity_max', 'm/s'), ('normal_force_max', 'N'),
-    ),
+    '/interaction': tuple((name, _INTERACTION_UNITS[name])
+                          for name in dynamics.OUTPUT_NAMES + EXTREME_KEYS),
 }
 
-#: Columns of /plant/substeps (PointCloud2 fields, float64): time, then the plant state.
-SUBSTEP_COLUMNS: tuple[tuple[str, str], ...] = (
-    ('t', 's'), ('theta', 'rad'), ('y_p', 'm'), ('z', 'm'), ('theta_dot', 'rad/s'),
-    ('y_p_dot', 'm/s'), ('b_p', 'm'), ('z_dot', 'm/s'))
+#: Columns of /plant/substeps (PointCloud2 fields, float64): time, then the plant state
+#: (:data:`afm_ros.model.dynamics.STATE_NAMES`, in the state vector's order).
+SUBSTEP_COLUMNS: tuple[tuple[str, str], ...] = (('t', 's'),) + tuple(
+    zip(dynamics.STATE_NAMES, dynamics.STATE_UNITS))
 
 FRAME_ID = 'substrate'
 
@@ -113,6 +122,11 @@ def topic(name: str) -> Topic:
             return entry
     known = ', '.join(t.name for t in TOPICS)
     raise ValueError(f'unknown topic {name!r}; the contract has: {known}')
+
+
+def channel_names(topic: str) -> tuple[str, ...]:
+    """Return the channel names of the JointState topic ``topic``, in order."""
+    return tuple(name for name, _ in CHANNELS[topic])
 
 
 def markdown_table() -> str:

@@ -185,6 +185,18 @@ def test_other_pure_modules_import_no_ros():
     assert not problems, 'pure modules must not use ROS:\n' + '\n'.join(problems)
 
 
+#: Modules that read bags for the report, --from-bag and --replay: once ROS code (rclpy
+#: deserialization), now pure; they must stay so.
+BAG_READERS = ('afm_ros.bag.decode', 'afm_ros.bag.record', 'afm_ros.messages',
+               'afm_ros.report.cli')
+
+
+def test_bag_readers_import_no_ros():
+    assert set(BAG_READERS) <= set(pure_modules())
+    problems = _import_problems(import_report(list(BAG_READERS)))
+    assert not problems, 'the bag readers must not use ROS:\n' + '\n'.join(problems)
+
+
 def test_import_check_catches_violations():
     # The same probe on a message package: it must see what that pulls in.
     report = import_report(['std_msgs.msg', 'afm_ros.no_such_module'])

@@ -83,8 +83,8 @@ def runs(tmp_path_factory):
 
 
 def _stamps(bag: Path) -> dict[str, list[int]]:
-    from afm_ros.nodes.bagrecord import decode
-    from afm_ros.nodes.common import stamp_ns
+    from afm_ros.bag.decode import decode
+    from afm_ros.messages import stamp_ns
     stamps: dict[str, list[int]] = {}
     for topic, msg, _ in decode(bag, tuple(t for t in _LOCKSTEP + _STREAMS)):
         stamps.setdefault(topic, []).append(stamp_ns(msg.header.stamp))
@@ -123,8 +123,8 @@ def test_every_tick_in_the_bag(runs, n):
 
 @pytest.mark.parametrize('n', [N_SHORT, N_LONG])
 def test_substeps_only_for_the_kept_periods(runs, n):
-    from afm_ros.nodes.bagrecord import decode
-    from afm_ros.nodes.common import stamp_ns, state_from_msgs, substeps_rows
+    from afm_ros.bag.decode import decode
+    from afm_ros.messages import stamp_ns, state_from_msgs, substeps_rows
     bag, _, config = runs[n]
     sc = config.scenario
     kept = [k for k in range(n) if config.workcell.keeps_substeps(k, sc)]

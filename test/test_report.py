@@ -80,7 +80,7 @@ def synthetic_record(config, stage_velocity: float = 0.0) -> tuple[RunRecord, fl
 
 
 def separation(config, y_p: np.ndarray, y_stage: float) -> np.ndarray:
-    """Return h from the geometry (MODEL_NOTES items 2-4) with theta = z = 0: the reference."""
+    """Return h from the geometry (docs/MODEL.md, Geometry) with theta = z = 0: the reference."""
     p, d = config.plant, derive(config.plant)
     dy = d.d_set + y_p - y_stage
     dz = p.particle.radius - p.geometry.set_height
@@ -200,7 +200,8 @@ def test_report_on_an_embedded_run_writes_every_file(embedded_smc, tmp_path):
     assert doc['controller'] == 'smc' and doc['timeline']['source'] == 'record'
     assert doc['summary']['success'] is True
     s = doc['stick_slip']
-    # The paper's story in numbers (MODEL_NOTES: ~30 slips per nm; contact below a0).
+    # The paper's story in numbers (docs/MODEL.md, The default scenario: ~30 slips per nm;
+    # contact below a0).
     assert 20 < s['slips_per_nm'] < 45 and 0.9 < s['stuck_fraction'] < 1.0
     assert s['mean_separation_contact'] < 3.75e-10
     assert s['motion_onset_separation'] > 3.75e-10  # snap-in from the attractive branch
@@ -256,7 +257,7 @@ def test_report_command_on_a_launcher_bag(tmp_path):
     assert got['stuck_fraction'] == pytest.approx(ref['stuck_fraction'], rel=1e-12)
     assert got['mean_slip_size'] == pytest.approx(ref['mean_slip_size'], rel=1e-12)
     # From a source tree too; errors are one line.
-    bad = subprocess.run([sys.executable, '-m', 'afm_ros.nodes.report_cli',
+    bad = subprocess.run([sys.executable, '-m', 'afm_ros.report.cli',
                           str(tmp_path / 'nope')], env=env, cwd=REPO_ROOT,
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 1 and bad.stderr.startswith('error: ')
@@ -265,22 +266,23 @@ def test_report_command_on_a_launcher_bag(tmp_path):
 
 def write_synthetic_bag(path: Path, config) -> None:
     """
-    Write a bag as the launcher would, with the staircase on /particle_path.
+    Write a bag as the launcher would, with the staircase on /plant/substeps.
 
-    Ticks every 1 us; recorded separation 1 nm before CONTACT and H_REST from then on;
-    the particle path at every nanosecond. Not a run of the plant: re-integrating its
-    ticks cannot reproduce it, so the report must measure what was recorded.
+    The run of :func:`synthetic_record` (the tip still at the stage position Y, the
+    particle on the staircase, every period's steps kept); recorded separation 1 nm
+    before CONTACT and H_REST from then on. Not a run of the plant, so the report must
+    measure what was recorded.
     """
-    from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped, WrenchStamped
-    from nav_msgs.msg import Path as PathMsg
+    from geometry_msgs.msg import PointStamped, TwistStamped, WrenchStamped
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
     from afm_ros.bag.writer import BagWriter
-    from afm_ros.nodes.common import stamp
+    from afm_ros.nodes.common import stamp, substeps_msg
+    from afm_ros.topics import channel_names
 
-    d_set = derive(config.plant).d_set
     h_set = config.plant.geometry.set_height
+    rec, y_stage = synthetic_record(config)
     raw = json.loads(json.dumps(dict(config.raw)))  # plain containers for YAML
     run_config = {'parameters': {'/**': {'ros__parameters': raw}}}
     types = {'/tip_state': 'sensor_msgs/msg/JointState',
@@ -289,7 +291,7 @@ def write_synthetic_bag(path: Path, config) -> None:
              '/piezo_force': 'geometry_msgs/msg/WrenchStamped',
              '/stage_velocity': 'geometry_msgs/msg/TwistStamped',
              '/height_setpoint': 'geometry_msgs/msg/PointStamped',
-             '/particle_path': 'nav_msgs/msg/Path'}
+             '/plant/substeps': 'sensor_msgs/msg/PointCloud2'}
     with BagWriter(path, config=run_config) as bag:
         for name, kind in types.items():
             bag.add_topic(name, kind)
@@ -298,11 +300,12 @@ def write_synthetic_bag(path: Path, config) -> None:
             y_k = float(staircase(np.array([k * PERIOD]))[0])
             msgs = {}
             tip = JointState(name=['torsion', 'deflection', 'stage'],
-                             position=[0.0, 0.0, 0.0], velocity=[0.0, 0.0, 0.0])
+                             position=[0.0, 0.0, y_stage], velocity=[0.0, 0.0, 0.0])
             part = JointState(name=['particle', 'bristle'], position=[y_k, 0.0],
                               velocity=[0.0, 0.0])
             h = 1e-9 if k * PERIOD < CONTACT else H_REST
-            inter = JointState(position=[h, 0.0, 0.0, 0.0, 0.0, h_set, 0.0, 0.0, 0.0, 0.0,
+            inter = JointState(name=list(channel_names('/interaction')),
+                               position=[h, 0.0, 0.0, 0.0, 0.0, h_set, 0.0, 0.0, 0.0, 0.0,
                                          h, h, 0.0, 0.0])
             msgs['/tip_state'], msgs['/particle_state'], msgs['/interaction'] = \
                 tip, part, inter
@@ -312,41 +315,42 @@ def write_synthetic_bag(path: Path, config) -> None:
             if k < N_TICKS:
                 msgs['/piezo_force'] = WrenchStamped()
                 msgs['/stage_velocity'] = TwistStamped()
-            if k > 0:
-                path_msg = PathMsg()
-                times = (k - 1) * PERIOD + BAG_GRID * np.arange(1, round(PERIOD / BAG_GRID) + 1)
-                for t_i, y_i in zip(times, staircase(times)):
-                    pose = PoseStamped()
-                    pose.header.stamp = stamp(int(round(t_i * 1e9)))
-                    pose.pose.position.y = d_set + float(y_i)
-                    path_msg.poses.append(pose)
-                msgs['/particle_path'] = path_msg
+            if k > 0:  # period k-1's steps, stamped t_k
+                ts, xs = rec.substeps.period(k - 1)
+                msgs['/plant/substeps'] = substeps_msg(t_ns, np.column_stack([ts, xs]))
             for name, msg in msgs.items():
                 msg.header.stamp = stamp(t_ns)
                 bag.write(name, serialize_message(msg), t_ns, t_ns)
 
 
 def test_report_measures_a_synthetic_bag(config, tmp_path, capsys):
-    from afm_ros.nodes import report_cli
-
     bag = tmp_path / 'synthetic'
     write_synthetic_bag(bag, config)
-    assert report_cli.main([str(bag)]) == 0
+    assert cli.main([str(bag)]) == 0
     captured = capsys.readouterr()
-    assert 'warning: re-integrating the recorded ticks does not reproduce them' in captured.err
+    assert 'warning' not in captured.err  # every step is in the bag: nothing re-integrated
     doc = json.loads((tmp_path / 'synthetic.report' / METRICS_FILE).read_text())
-    assert doc['statistics_from'] == 'recorded path'
-    assert doc['summary']['contact_time'] == pytest.approx(CONTACT)
+    assert doc['timeline']['source'] == 'record'
+    assert doc['recorded_path_slip_count'] is None
     s = doc['stick_slip']
-    assert s['slip_count'] == N_SLIPS == doc['recorded_path_slip_count']
+    # The staircase's known answers (as test_staircase_statistics_have_the_known_answers
+    # has them in memory), now through the bag and its pure decoding.
+    assert s['slip_count'] == N_SLIPS
     assert s['mean_slip_size'] == pytest.approx(STEP, rel=1e-6)
     assert s['slips_per_nm'] == pytest.approx(1.0 / (STEP * 1e9), rel=1e-6)
     assert s['mean_slip_duration'] == pytest.approx(RAMP, rel=1e-6)
-    window = N_TICKS * PERIOD - CONTACT
+    # The steps' geometry is in contact from the start (h = H_REST at rest): contact is
+    # the first that lasts a period (metrics.summary_metrics), within period 1.
+    contact = doc['summary']['contact_time']
+    assert PERIOD <= contact < 2 * PERIOD
+    window = N_TICKS * PERIOD - contact
     assert s['stuck_fraction'] == pytest.approx(1.0 - N_SLIPS * RAMP / window, rel=1e-9)
     assert s['motion_onset_time'] == pytest.approx(CONTACT + 0.1e-6, abs=1e-15)
-    assert s['motion_onset_separation'] == pytest.approx(H_REST, abs=1e-18)
-    assert s['mean_separation_contact'] == pytest.approx(H_REST, abs=1e-18)
+    assert s['motion_onset_separation'] == pytest.approx(H_REST, abs=1e-15)
+    _, y_stage = synthetic_record(config)
+    dense = np.linspace(contact, N_TICKS * PERIOD, 2_000_001)
+    reference = separation(config, staircase(dense), y_stage)
+    assert s['mean_separation_contact'] == pytest.approx(reference.mean(), rel=1e-4)
 
 
 def long_record(config, spool_dir, n_quiet: int = 25_000) -> RunRecord:
@@ -417,7 +421,7 @@ def test_envelopes_keep_every_extreme(config, tmp_path):
 
 
 def test_long_bags_are_spooled_short_ones_are_not(config, tmp_path, monkeypatch):
-    from afm_ros.nodes import bagrecord
+    from afm_ros.bag import record as bagrecord
     from afm_ros.report import decimate
 
     bag = tmp_path / 'synthetic'

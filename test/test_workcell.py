@@ -23,7 +23,7 @@ def _launch(tmp_path: Path, domain: int, name: str, *extra: str) -> subprocess.C
 
 
 def _states(bag: Path) -> np.ndarray:
-    from afm_ros.nodes.bagrecord import record_from_bag
+    from afm_ros.bag.record import record_from_bag
     record, _ = record_from_bag(bag)
     return np.asarray(record.state)
 

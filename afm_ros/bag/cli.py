@@ -12,7 +12,7 @@ import argparse
 import sys
 
 from afm_ros.bag import BagError
-from afm_ros.bag.reader import bag_info, BagInfo
+from afm_ros.bag.reader import bag_info, BagInfo, check_topics
 from afm_ros.bag.recover import recover
 
 
@@ -64,10 +64,7 @@ def format_info(info: BagInfo, show_config: bool = True,
 
 def _info(args: argparse.Namespace) -> int:
     info = bag_info(args.path)
-    unknown = [t for t in args.topics or [] if t not in info.topics]
-    if unknown:
-        raise BagError(f'unknown topic {", ".join(unknown)} in {args.path}; the bag has: '
-                       f'{", ".join(sorted(info.topics)) or "no topics"}')
+    check_topics(args.topics, info.topics, args.path)
     print(format_info(info, show_config=not args.no_config, topics=args.topics))
     return 0
 

@@ -184,6 +184,12 @@ class _McapFile:
     def close(self) -> None:
         self.stream.close()
 
+    def __enter__(self) -> _McapFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def topics(self) -> dict[str, str]:
         return {ch.topic: _type_name(self.summary.schemas.get(ch.schema_id))
                 for ch in self.summary.channels.values()}
@@ -197,9 +203,18 @@ def topics(path: str | Path) -> dict[str, str]:
     """Return ``{topic: type}`` of a bag."""
     result: dict[str, str] = {}
     for file in mcap_files(path):
-        mcap = _McapFile(file)
-        result.update(mcap.topics())
-        mcap.close()
+        with _McapFile(file) as mcap:
+            result.update(mcap.topics())
+    return result
+
+
+def schemas(path: str | Path) -> dict[str, Schema]:
+    """Return ``{type: schema record}`` of a bag (the first file's, per type)."""
+    result: dict[str, Schema] = {}
+    for file in mcap_files(path):
+        with _McapFile(file) as mcap:
+            for schema in mcap.summary.schemas.values():
+                result.setdefault(schema.name, schema)
     return result
 
 
@@ -207,21 +222,22 @@ def time_range(path: str | Path) -> tuple[int, int]:
     """Return ``(first, last)`` message ``log_time`` of a bag in ns (``(0, 0)`` if empty)."""
     firsts, lasts = [], []
     for file in mcap_files(path):
-        mcap = _McapFile(file)
-        for index in mcap.summary.chunk_indexes:
-            firsts.append(index.message_start_time)
-            lasts.append(index.message_end_time)
-        mcap.close()
+        with _McapFile(file) as mcap:
+            for index in mcap.summary.chunk_indexes:
+                firsts.append(index.message_start_time)
+                lasts.append(index.message_end_time)
     return (min(firsts), max(lasts)) if firsts else (0, 0)
 
 
-def _check_topics(wanted: Iterable[str] | None, known: dict[str, str], path: Path) -> None:
+def check_topics(wanted: Iterable[str] | None, known: Iterable[str], path: str | Path) -> None:
+    """Raise BagError naming every topic of ``wanted`` the bag (``known``) lacks."""
     if wanted is None:
         return
+    known = sorted(known)
     unknown = [t for t in wanted if t not in known]
     if unknown:
         raise BagError(f'unknown topic {", ".join(unknown)} in {path}; the bag has: '
-                       f'{", ".join(sorted(known)) or "no topics"}')
+                       f'{", ".join(known) or "no topics"}')
 
 
 def read_messages(path: str | Path,
@@ -238,7 +254,7 @@ def read_messages(path: str | Path,
         known: dict[str, str] = {}
         for mcap in opened:
             known.update(mcap.topics())
-        _check_topics(wanted, known, Path(path))
+        check_topics(wanted, known, path)
     except BagError:
         for mcap in opened:
             mcap.close()
@@ -271,13 +287,11 @@ def _config_from_records(records: Iterable[Metadata]) -> str | None:
 def read_config_text(path: str | Path) -> str | None:
     """Return the run configuration stored in the bag, as YAML text, or None."""
     for file in mcap_files(path):
-        mcap = _McapFile(file)
-        try:
-            text = _config_from_records(mcap.reader.iter_metadata())
-        except Exception as exc:  # see _McapFile
-            raise BagError(f'{file} is corrupt: {exc}') from None
-        finally:
-            mcap.close()
+        with _McapFile(file) as mcap:
+            try:
+                text = _config_from_records(mcap.reader.iter_metadata())
+            except Exception as exc:  # see _McapFile
+                raise BagError(f'{file} is corrupt: {exc}') from None
         if text is not None:
             return text
     folder = Path(path)
@@ -307,10 +321,9 @@ def bag_info(path: str | Path) -> BagInfo:
     start, end, size = None, None, 0
     config, distro, kinds = None, '', set()
     for file in files:
-        mcap = _McapFile(file)  # completeness and summary checks first
-        size += mcap.size
-        kinds |= {c.compression or 'none' for c in mcap.summary.chunk_indexes}
-        mcap.close()
+        with _McapFile(file) as mcap:  # completeness and summary checks first
+            size += mcap.size
+            kinds |= {c.compression or 'none' for c in mcap.summary.chunk_indexes}
         channels: dict[int, Channel] = {}
         schemas: dict[int, Schema] = {}
         try:
@@ -343,7 +356,7 @@ def bag_info(path: str | Path) -> BagInfo:
     topics_info = {
         name: TopicInfo(name, _type_name(sch), counts[name],
                         ch.metadata.get('topic_type_hash', ''),
-                        _qos_list(ch.metadata.get('offered_qos_profiles', '')))
+                        qos_profiles(ch))
         for name, (ch, sch) in by_topic.items()}
     folder = Path(path)
     meta = _metadata_yaml(folder) if folder.is_dir() else None
@@ -355,7 +368,9 @@ def bag_info(path: str | Path) -> BagInfo:
                    topics_info, sum(counts.values()), start or 0, end or 0, config)
 
 
-def _qos_list(text: str) -> list[dict[str, Any]]:
+def qos_profiles(channel: Channel) -> list[dict[str, Any]]:
+    """Return a channel's ``offered_qos_profiles`` (``[]`` if absent or unreadable)."""
+    text = channel.metadata.get('offered_qos_profiles', '')
     try:
         profiles = yaml.safe_load(text) if text else []
     except yaml.YAMLError:

@@ -14,15 +14,14 @@ from dataclasses import dataclass, field
 import io
 from pathlib import Path
 import struct
-from typing import Any, BinaryIO
+from typing import BinaryIO
 
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk, StreamReader
-import yaml
 
 from afm_ros.bag import BagError
-from afm_ros.bag.reader import MAGIC, mcap_files
+from afm_ros.bag.reader import MAGIC, mcap_files, qos_profiles
 from afm_ros.bag.writer import BagWriter, CONFIG_KEY, CONFIG_RECORD
 
 _RECORD_HEADER = 1 + 8
@@ -95,15 +94,6 @@ def _opcode_name(opcode: int) -> str:
         return f'opcode {opcode:#x}'
 
 
-def _qos(channel: Channel) -> list[dict[str, Any]]:
-    text = channel.metadata.get('offered_qos_profiles', '')
-    try:
-        profiles = yaml.safe_load(text) if text else []
-    except yaml.YAMLError:
-        return []
-    return profiles if isinstance(profiles, list) else []
-
-
 def _find_config(files: list[Path]) -> str | None:
     """Return the configuration record of the first file that has one (a first pass)."""
     for file in files:
@@ -170,7 +160,7 @@ def _copy(writer: BagWriter, message: Message, channels: dict[int, Channel],
         if schema is None:
             report.problems.append(f'{channel.topic}: no schema, messages dropped')
             return
-        writer.add_topic(channel.topic, schema.name, _qos(channel),
+        writer.add_topic(channel.topic, schema.name, qos_profiles(channel),
                          definition=schema.data.decode('utf-8'),
                          type_hash=channel.metadata.get('topic_type_hash', ''))
     writer.write(channel.topic, message.data, message.log_time, message.publish_time)

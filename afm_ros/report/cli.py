@@ -6,11 +6,8 @@ Writes the PNG figures of :data:`afm_ros.report.figures.FILES` and ``metrics.jso
 ``error: ...`` to stderr and exit with status 1 (2 for bad usage), never a traceback; the
 bag is only read.
 
-This module is pure: decoding a bag's CDR messages needs rclpy, so the bag is read by a
-loader handed to :func:`main` (the installed entry point,
-:func:`afm_ros.nodes.report_cli.main`, passes
-:func:`afm_ros.nodes.bagrecord.record_from_bag`). ``python -m afm_ros.nodes.report_cli``
-runs it from a source tree.
+This module is pure: the bag is decoded in plain Python (:func:`afm_ros.bag.record.load_run`,
+the default loader); ``python -m afm_ros.report.cli BAG`` runs it from a source tree.
 """
 from __future__ import annotations
 
@@ -20,6 +17,7 @@ import sys
 from typing import Any, Callable
 
 from afm_ros.bag import BagError
+from afm_ros.bag.record import load_run
 from afm_ros.model.plant import IntegrationError
 from afm_ros.params import ParameterError
 from afm_ros.report import write_report
@@ -53,13 +51,9 @@ def _fmt(value: Any, scale: float, unit: str, digits: int = 3) -> str:
     return f'{value * scale:.{digits}g} {unit}'
 
 
-def main(argv: list[str] | None = None, load: Loader | None = None) -> int:
-    """Run the report command with the bag loader ``load``; return the exit status."""
-    opts = parse_args(argv)
-    if load is None:
-        print('error: no bag loader; run the installed afm_report (afm_ros.nodes.report_cli)',
-              file=sys.stderr)
-        return 1
+def main(argv: list[str] | None = None, load: Loader = load_run) -> int:
+    """Run the report command (``argv`` without the program name); return the exit status."""
+    opts = parse_args(sys.argv[1:] if argv is None else argv)
     bag = opts.bag
     if not bag.exists():
         print(f'error: bag not found: {bag}', file=sys.stderr)
@@ -87,3 +81,7 @@ def main(argv: list[str] | None = None, load: Loader | None = None) -> int:
           f'mean in contact {_fmt(s["mean_separation_contact"], 1e10, "Å")}; '
           f'mean velocity ratio {_fmt(m["mean_velocity_ratio"], 1, "")}')
     return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

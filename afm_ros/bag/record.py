@@ -1,56 +1,52 @@
 """
-Decode a recorded workcell bag back into a :class:`~afm_ros.embedded.RunRecord`.
+A recorded workcell bag read back as a :class:`~afm_ros.runrecord.RunRecord` (pure).
 
-ROS layer (it deserializes CDR with rclpy and the message packages); used by the
-launcher's summary, the re-simulation check and the report.
+Messages are decoded in plain Python (:mod:`afm_ros.bag.decode`) and read by channel name
+(:mod:`afm_ros.messages`); used by the launcher's summary, the re-simulation and replay
+checks and the report.
 """
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
+import tempfile
 from typing import Any
 
 import numpy as np
-from rclpy.serialization import deserialize_message
 
-from afm_ros import topics
 from afm_ros.bag import BagError
-from afm_ros.bag.reader import read_config, read_messages
+from afm_ros.bag.decode import decode
+from afm_ros.bag.reader import read_config, time_range
+from afm_ros.bag.reader import topics as bag_topics
 from afm_ros.config import from_parameters, WorkcellConfig
-from afm_ros.embedded import EXTREME_KEYS, RunRecord
+from afm_ros.messages import MessageError, named, stamp_ns, state_from_msgs, substeps_rows
 from afm_ros.model import dynamics
-from afm_ros.model.derived import derive
-from afm_ros.nodes.common import NodeExit, stamp_ns, state_from_msgs, substeps_rows
+from afm_ros.runrecord import EXTREME_KEYS, RunRecord
 
-_TOPICS = ('/tip_state', '/particle_state', '/interaction', '/piezo_force',
-           '/stage_velocity', '/height_setpoint', '/plant/substeps', '/particle_path',
-           '/controller/diagnostics')
+#: The topics a record is built from (those the bag has).
+RECORD_TOPICS = ('/tip_state', '/particle_state', '/interaction', '/piezo_force',
+                 '/stage_velocity', '/height_setpoint', '/plant/substeps',
+                 '/controller/diagnostics')
 
-
-def message_class(type_name: str) -> type:
-    """Return the Python class of rosidl type ``pkg/msg/Type``."""
-    pkg, kind, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+#: Ticks a message may arrive after (in log time) those of later stamps: the stream
+#: topics of tick k leave the plant from a worker thread, ticks later at most.
+REORDER_WINDOW = 256
 
 
-def decode(path: str | Path, topics: tuple[str, ...] | None = None):
-    """Yield (topic, message, log_time_ns) for the bag's messages, deserialized."""
-    types: dict[str, Any] = {}
-    for msg in read_messages(path, topics):
-        cls = types.get(msg.type)
-        if cls is None:
-            cls = types[msg.type] = message_class(msg.type)
-        yield msg.topic, deserialize_message(msg.data, cls), msg.log_time_ns
-
-
-def stored_config(stored: dict[str, Any]) -> WorkcellConfig:
-    """Return the validated workcell configuration stored in a bag by the launcher."""
+def stored_parameters(stored: dict[str, Any]) -> dict[str, Any]:
+    """Return the ROS parameters (nested) of a run configuration stored by the launcher."""
     try:
         raw = stored['parameters']['/**']['ros__parameters']
     except (KeyError, TypeError):
         raise BagError('the stored configuration has no parameters/"/**"/ros__parameters; '
                        'was the bag recorded by the afm_ros launcher?') from None
-    return from_parameters(raw)
+    if not isinstance(raw, dict):
+        raise BagError('the stored ros__parameters are not a mapping')
+    return raw
+
+
+def stored_config(stored: dict[str, Any]) -> WorkcellConfig:
+    """Return the validated workcell configuration stored in a bag by the launcher."""
+    return from_parameters(stored_parameters(stored))
 
 
 def is_long_bag(path: str | Path, config: WorkcellConfig) -> bool:
@@ -60,15 +56,10 @@ def is_long_bag(path: str | Path, config: WorkcellConfig) -> bool:
     Long as :func:`afm_ros.report.decimate.is_long` means it (at least ``LONG_PERIODS``
     ticks), judged from the bag's time range without reading its messages.
     """
-    from afm_ros.bag.reader import time_range
+    # Here, not at the top: afm_ros.report loads matplotlib, which reading a bag needs not.
     from afm_ros.report.decimate import LONG_PERIODS
     start, end = time_range(path)
     return (end - start) * 1e-9 / config.scenario.control_period >= LONG_PERIODS
-
-
-#: Ticks a message may arrive after (in log time) those of later stamps: the stream
-#: topics of tick k leave the plant from a worker thread, ticks later at most.
-REORDER_WINDOW = 256
 
 
 class _Assembler:
@@ -76,11 +67,6 @@ class _Assembler:
 
     def __init__(self, path: Path, rec: RunRecord) -> None:
         self.path, self.rec = path, rec
-        n_out = len(dynamics.OUTPUT_NAMES)
-        names = [name for name, _ in topics.CHANNELS['/interaction'][n_out:]]
-        self.n_out = n_out
-        self.n_extremes = len(names)
-        self.columns = [names.index(k) if k in names else None for k in EXTREME_KEYS]
         self.pending: dict[int, dict[str, Any]] = {}
         self.last: int | None = None          # stamp of the last tick appended
         self.previous: dict[str, Any] = {}   # its messages (the commands of its period)
@@ -99,24 +85,24 @@ class _Assembler:
         if self.last is not None:
             self.rec.end()
 
-    def _extremes(self, inter: Any) -> dict[str, float] | None:
-        ext = inter.position[self.n_out:] if inter is not None else []
-        if len(ext) < self.n_extremes:
+    @staticmethod
+    def _extremes(inter: Any) -> dict[str, float] | None:
+        """Return the period's extremes on ``/interaction``, by name (None: it has none)."""
+        if inter is None or not set(EXTREME_KEYS) & set(inter.name):
             return None
-        return {k: (ext[j] if j is not None else np.nan)
-                for k, j in zip(EXTREME_KEYS, self.columns)}
+        return dict(zip(EXTREME_KEYS, named(inter, EXTREME_KEYS)))
 
     def _emit(self, t_ns: int) -> None:
         entry = self.pending.pop(t_ns)
         if '/tip_state' not in entry:
-            return  # not a tick of the plant (as before: ticks are the /tip_state stamps)
+            return  # not a tick of the plant (ticks are the /tip_state stamps)
         if '/particle_state' not in entry:
             raise BagError(f'{self.path}: tick {t_ns} ns has /tip_state but no '
                            f'/particle_state')
         try:
             x, stage_position, _ = state_from_msgs(entry['/tip_state'],
                                                    entry['/particle_state'])
-        except NodeExit as exc:
+        except MessageError as exc:
             raise BagError(f'{self.path}: {exc}') from None
         inter = entry.get('/interaction')
         if self.last is not None:
@@ -132,8 +118,8 @@ class _Assembler:
                 dict(zip(diag.name, diag.position)) if diag is not None else None,
                 self._extremes(inter), table[:, 0] if kept else None,
                 table[:, 1:] if kept else None)
-        outputs = (np.array(inter.position[:self.n_out]) if inter is not None
-                   else np.full(self.n_out, np.nan))
+        outputs = np.array(named(inter, dynamics.OUTPUT_NAMES) if inter is not None
+                           else [np.nan] * len(dynamics.OUTPUT_NAMES))
         sp = entry.get('/height_setpoint')
         self.rec.add_tick(t_ns * 1e-9, x, stage_position, outputs,
                           sp.point.z if sp is not None else np.nan)
@@ -149,23 +135,35 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
     (:data:`REORDER_WINDOW` ticks held at most); ``spool_dir``: the record spools its
     blocks there, so a bag of 1e6 periods is read in bounded memory.
     """
-    from afm_ros.bag.reader import topics as bag_topics
     stored = read_config(path)
-    present = tuple(t for t in _TOPICS if t in bag_topics(path))
+    present = tuple(t for t in RECORD_TOPICS if t in bag_topics(path))
     rec = RunRecord(spool_dir)
     assembler = _Assembler(Path(path), rec)
-    poses: list[tuple[int, float]] = []
     for topic, msg, _ in decode(path, present):
-        if topic == '/particle_path':  # bags of afm_ros before /plant/substeps
-            poses.extend((stamp_ns(p.header.stamp), p.pose.position.y) for p in msg.poses)
-            continue
-        value = substeps_rows(msg) if topic == '/plant/substeps' else msg
+        try:
+            value = substeps_rows(msg) if topic == '/plant/substeps' else msg
+        except MessageError as exc:
+            raise BagError(f'{path}: {exc}') from None
         assembler.add(topic, stamp_ns(msg.header.stamp), value)
     assembler.finish()
-    if poses and rec.substeps.n_kept == 0:
-        poses.sort()
-        # Only y_p is on the path: pose y = D_set + y_p (origin below the initial apex).
-        d_set = derive(stored_config(stored).plant).d_set
-        rec.path = (np.array([rec.t[0]] + [p[0] * 1e-9 for p in poses]),
-                    np.array([rec.state[0][dynamics.YP]] + [p[1] - d_set for p in poses]))
     return rec, stored
+
+
+#: Spool folders of the records :func:`load_run` returned, removed at the process's exit.
+_SPOOLS: list[tempfile.TemporaryDirectory] = []
+
+
+def load_run(bag: str | Path) -> tuple[RunRecord, WorkcellConfig]:
+    """
+    Return (RunRecord, WorkcellConfig) of a bag recorded by the launcher.
+
+    A long run's record (:func:`is_long_bag`) spools its blocks to a temporary folder that
+    lives until the process exits, so a bag of 1e6 periods is read in bounded memory.
+    """
+    config = stored_config(read_config(bag))
+    spool = None
+    if is_long_bag(bag, config):
+        _SPOOLS.append(tempfile.TemporaryDirectory(prefix='afm_report_'))
+        spool = _SPOOLS[-1].name
+    record, _ = record_from_bag(bag, spool_dir=spool)
+    return record, config

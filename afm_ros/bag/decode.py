@@ -1,0 +1,56 @@
+"""
+Decode a bag's CDR messages in plain Python (no rclpy, no message package).
+
+mcap-ros2-support builds one decoder per message type from the ``ros2msg`` schema the
+writer stores with the full nested definitions (:mod:`afm_ros.bag.schema`). Decoded
+messages have ROS's field names, so :mod:`afm_ros.messages` reads them as it reads rclpy
+messages; floats come back bit for bit (CDR stores IEEE doubles).
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any, Callable
+
+from mcap.records import Schema
+from mcap_ros2.decoder import DecoderFactory
+
+from afm_ros.bag import BagError
+from afm_ros.bag.reader import read_messages, schemas
+
+Decoder = Callable[[bytes], Any]
+
+
+def _decoder(msgtype: str, schema: Schema | None, path: str | Path) -> Decoder:
+    if schema is None or schema.encoding != 'ros2msg':
+        raise BagError(f'{path}: no ros2msg schema for {msgtype}; cannot decode it')
+    try:
+        # One factory per type: a factory caches by schema id, which is per file.
+        decoder = DecoderFactory().decoder_for('cdr', schema)
+    except Exception as exc:  # the schema text fails to parse in many ways
+        raise BagError(f'{path}: the schema of {msgtype} does not parse: {exc}') from None
+    if decoder is None:
+        raise BagError(f'{path}: no CDR decoder for {msgtype}')
+    return decoder
+
+
+def decode(path: str | Path,
+           topics: Iterable[str] | None = None) -> Iterator[tuple[str, Any, int]]:
+    """
+    Yield ``(topic, message, log_time_ns)`` for the bag's messages, in log-time order.
+
+    Unknown ``topics`` raise :class:`~afm_ros.bag.BagError` before the first message, as
+    :func:`afm_ros.bag.reader.read_messages` does; so does a message that does not decode.
+    """
+    known = schemas(path)
+    decoders: dict[str, Decoder] = {}
+    for msg in read_messages(path, topics):
+        decoder = decoders.get(msg.type)
+        if decoder is None:
+            decoder = decoders[msg.type] = _decoder(msg.type, known.get(msg.type), path)
+        try:
+            value = decoder(msg.data)
+        except Exception as exc:  # truncated or foreign CDR fails in many ways
+            raise BagError(f'{path}: a {msg.type} message on {msg.topic} does not decode '
+                           f'({exc})') from None
+        yield msg.topic, value, msg.log_time_ns
