@@ -188,7 +188,7 @@ def test_other_pure_modules_import_no_ros():
 #: Modules that read bags for the report, --from-bag and --replay: once ROS code (rclpy
 #: deserialization), now pure; they must stay so.
 BAG_READERS = ('afm_ros.bag.decode', 'afm_ros.bag.record', 'afm_ros.messages',
-               'afm_ros.report.cli')
+               'afm_ros.timing', 'afm_ros.report.cli')
 
 
 def test_bag_readers_import_no_ros():

@@ -278,7 +278,7 @@ def write_synthetic_bag(path: Path, config) -> None:
     from sensor_msgs.msg import JointState
 
     from afm_ros.bag.writer import BagWriter
-    from afm_ros.nodes.common import stamp, substeps_msg
+    from afm_ros.nodes.convert import stamp, substeps_msg
     from afm_ros.topics import channel_names
 
     h_set = config.plant.geometry.set_height

@@ -17,7 +17,7 @@ from rosutil import executable, REPO_ROOT, ros_test_env, running, wait_until
 from sensor_msgs.msg import JointState
 
 from afm_ros.config import load_config
-from afm_ros.nodes.common import stamp, stamp_ns
+from afm_ros.nodes.convert import stamp, stamp_ns
 from afm_ros.nodes.qos import profile_for_topic
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]

@@ -255,7 +255,8 @@ def test_unknown_scenario_is_an_error_listing_the_available_ones(tmp_path):
 _DUMP_NODE_CONFIG = """
 import json, sys
 import rclpy
-from afm_ros.nodes.common import make_node, node_config
+from afm_ros.nodes.parameters import node_config
+from afm_ros.nodes.runtime import make_node
 rclpy.init(args=sys.argv)
 node = make_node('plant_node')
 print(json.dumps(node_config(node).raw, sort_keys=True))
@@ -321,7 +322,7 @@ def test_plant_answer_buffers_are_bounded():
 
 
 def test_long_waits_summary_in_constant_memory():
-    from afm_ros.nodes.plant_node import LongWaits
+    from afm_ros.timing import LongWaits
     waits = LongWaits()
     samples = [0.006, 0.02, 0.0075]
     for w in samples:
@@ -329,6 +330,22 @@ def test_long_waits_summary_in_constant_memory():
     assert (waits.count, waits.longest) == (3, 0.02)
     assert waits.total == pytest.approx(sum(samples), rel=1e-15)
     assert len(vars(waits)) == 3
+    assert waits.summary() == '3 waits over 5 ms, 0.034 s in all, longest 20.0 ms'
+
+
+def test_loop_times_charge_each_interval_once(monkeypatch):
+    from afm_ros import timing
+    ticks = iter([10.0, 10.002, 10.012, 10.013, 10.0131])  # creation, then four charges
+    monkeypatch.setattr(timing.time, 'perf_counter', lambda: next(ticks))
+    times = timing.LoopTimes()
+    times.charge('waiting')     # 2 ms: not a long wait
+    times.charge('physics')     # 10 ms
+    times.charge('waiting')     # 1 ms
+    times.charge('publishing')  # 0.1 ms
+    assert times.spent == pytest.approx({'waiting': 0.003, 'physics': 0.010,
+                                         'publishing': 0.0001}, abs=1e-12)
+    assert times.long_waits.count == 0  # a 10 ms interval outside 'waiting' is not a wait
+    assert times.summary() == 'waiting 0.003 s, physics 0.010 s, publishing 0.000 s'
 
 
 def test_memory_line_reads_proc_status(tmp_path):

@@ -20,22 +20,19 @@ from sensor_msgs.msg import JointState
 from afm_ros.control.base import ControllerError, Observation
 from afm_ros.control.registry import available, create
 from afm_ros.model.plant import warm_up
-from afm_ros.nodes.common import (
+from afm_ros.nodes.convert import diagnostics_msg, stamp_ns, state_from_msgs, wrench_msg
+from afm_ros.nodes.parameters import node_config
+from afm_ros.nodes.qos import profile_for_topic
+from afm_ros.nodes.runtime import (
     EXIT_BAD_INPUT,
     EXIT_CONFIG,
     EXIT_OK,
-    node_config,
     NodeExit,
     run_node,
     spin_once,
-    stamp,
-    stamp_ns,
-    state_from_msgs,
     wait_for_subscribers,
 )
-from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.params import ParameterError
-from afm_ros.topics import FRAME_ID
 
 
 class ControllerNode:
@@ -60,7 +57,6 @@ class ControllerNode:
         self.inbox: dict[str, dict[int, object]] = {'/tip_state': {}, '/particle_state': {},
                                                     '/height_setpoint': {}}
         self.answered: set[int] = set()
-        self.error: NodeExit | None = None
 
     def _inbox_cb(self, topic: str):
         def callback(msg) -> None:
@@ -92,19 +88,10 @@ class ControllerNode:
                 u = self.controller.update(obs)
             except ControllerError as exc:
                 raise NodeExit(EXIT_BAD_INPUT, str(exc)) from None
-            msg = WrenchStamped()
-            msg.header.stamp = stamp(t_ns)
-            msg.header.frame_id = FRAME_ID
-            msg.wrench.force.z = u
             # The command first: the plant waits for it; the diagnostics are for records.
-            self.pubs['/piezo_force'].publish(msg)
-            diag = self.controller.diagnostics()
-            d = JointState()
-            d.header.stamp = stamp(t_ns)
-            d.header.frame_id = FRAME_ID
-            d.name = list(diag)
-            d.position = [float(v) for v in diag.values()]
-            self.pubs['/controller/diagnostics'].publish(d)
+            self.pubs['/piezo_force'].publish(wrench_msg(t_ns, u))
+            self.pubs['/controller/diagnostics'].publish(
+                diagnostics_msg(t_ns, self.controller.diagnostics()))
             self.answered.add(t_ns)
 
     def run(self) -> int:
@@ -140,8 +127,7 @@ def _parse(args: list[str] | None, fixed: str | None) -> tuple[str | None, list[
 def main(args: list[str] | None = None, fixed: str | None = None) -> None:
     """Entry point of ``ros2 run afm_ros controller_node [--controller NAME]``."""
     name, argv = _parse(args, fixed)
-    sys.exit(run_node('controller_node', lambda node: ControllerNode(node, name).run(),
-                      argv))
+    sys.exit(run_node('controller_node', lambda node: ControllerNode(node, name), argv))
 
 
 def _fixed(name: str):

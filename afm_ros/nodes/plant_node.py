@@ -30,30 +30,34 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
 
+from afm_ros.messages import interaction_values
 from afm_ros.model import dynamics
 from afm_ros.model.plant import IntegrationError, PeriodResult, Plant, warm_up
 from afm_ros.nodes.background import BackgroundPublisher, memory_line, reset_peak_memory
-from afm_ros.nodes.common import (
+from afm_ros.nodes.convert import (
+    joint_state,
+    particle_state_msg,
+    pose_msg,
+    stamp,
+    stamp_ns,
+    substeps_msg,
+    tip_state_msg,
+)
+from afm_ros.nodes.parameters import node_config
+from afm_ros.nodes.qos import profile_for_topic
+from afm_ros.nodes.runtime import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
     EXIT_OK,
     EXIT_WATCHDOG,
     flush_publishers,
-    joint_state,
-    node_config,
     NodeExit,
-    particle_state_msg,
     run_node,
     spin_once,
-    stamp,
-    stamp_ns,
     StopRequested,
-    substeps_msg,
-    tip_state_msg,
     wait_for_subscribers,
 )
-from afm_ros.nodes.qos import profile_for_topic
-from afm_ros.topics import FRAME_ID
+from afm_ros.timing import LoopTimes
 
 #: The lockstep topics the loop itself publishes; the others are stream topics.
 TICK_TOPICS = ('/particle_state', '/tip_state')
@@ -65,30 +69,12 @@ GIL_SWITCH_INTERVAL = 1e-4
 #: Seconds of waiting for the answers after which the newest tick's stream topics are
 #: released anyway (a round trip takes about a millisecond).
 STREAM_HOLD = 0.01
-#: Waits for the answers longer than this are counted apart in the loop's summary line
-#: (a round trip takes about a millisecond; a longer one is a peer that was off its CPU,
-#: e.g. on a virtual CPU the host preempted, or at t_0 still starting).
-LONG_WAIT = 0.005
 #: Wall seconds between ``progress`` lines on stdout (the launcher shows them; a line per
 #: tick cost 0.1 ms of the lockstep thread's time, and as many log lines as ticks).
 PROGRESS_INTERVAL = 0.1
 #: Answers buffered per topic at most: a peer answers the tick it was sent, so more than a
 #: few pending answers means a misbehaving publisher, stopped before it grows the buffer.
 MAX_PENDING = 16
-
-
-class LongWaits:
-    """Count, total and longest of the waits over :data:`LONG_WAIT` (constant memory)."""
-
-    def __init__(self) -> None:
-        self.count = 0
-        self.total = 0.0
-        self.longest = 0.0
-
-    def add(self, seconds: float) -> None:
-        self.count += 1
-        self.total += seconds
-        self.longest = max(self.longest, seconds)
 
 
 class PlantNode:
@@ -111,6 +97,7 @@ class PlantNode:
                                  profile_for_topic('/piezo_force'))
         node.create_subscription(TwistStamped, '/stage_velocity', self._on_velocity,
                                  profile_for_topic('/stage_velocity'))
+        #: The error an answer callback found, raised by the loop (callbacks cannot stop it).
         self.error: NodeExit | None = None
         self.published = dict.fromkeys(TICK_TOPICS, 0)
         self.streams = BackgroundPublisher(
@@ -120,8 +107,8 @@ class PlantNode:
         self._held: Callable[[], list[tuple[str, object]]] | None = None
         #: Periods integrated and published so far.
         self.completed = 0
-        #: The waits for the answers longer than LONG_WAIT.
-        self.long_waits = LongWaits()
+        #: Seconds waiting, integrating and publishing, and the long waits.
+        self.times = LoopTimes()
         #: Stamp of the tick whose answers the loop waits for (older answers are dropped).
         self.awaiting = 0
 
@@ -182,32 +169,18 @@ class PlantNode:
     def _streams(self, t_ns: int, x: np.ndarray, out: np.ndarray, stride: int,
                  period: PeriodResult | None, keep: bool) -> list[tuple[str, object]]:
         """Build the stream messages of tick ``t_ns`` (runs in the worker thread)."""
-        if period is not None:
-            ext = period.extremes
-        else:  # t_0: no period yet; its extremes are the state's own values
-            ext = {'separation_min': out[dynamics.O_H], 'separation_max': out[dynamics.O_H],
-                   'particle_velocity_max': abs(x[dynamics.YP_DOT]),
-                   'normal_force_max': out[dynamics.O_F]}
-        # Channel order = dynamics.OUTPUT_NAMES, then the period's extremes (topics.py).
-        values = list(out) + [ext['separation_min'], ext['separation_max'],
-                              ext['particle_velocity_max'], ext['normal_force_max']]
+        # t_0 has no period yet: its extremes are the state's own values.
+        values = interaction_values(out, period.extremes if period is not None else None, x)
+        # Pose y = D_set + y_p: the origin is below the initial apex (topics.py).
         msgs = [('/clock', Clock(clock=stamp(t_ns))),
-                ('/particle_pose', self._pose(t_ns, x[dynamics.YP]))]
+                ('/particle_pose', pose_msg(t_ns, self.plant.derived.d_set + float(
+                    x[dynamics.YP]), self.config.plant.particle.radius))]
         if keep and period is not None:
             # Sub-period detail: slips last nanoseconds, a period is a microsecond.
             rows = np.column_stack([period.log_t[1::stride], period.log_x[1::stride]])
             msgs.append(('/plant/substeps', substeps_msg(t_ns, rows)))
         msgs.append(('/interaction', joint_state('/interaction', t_ns, values)))
         return msgs
-
-    def _pose(self, t_ns: int, y_p: float) -> PoseStamped:
-        msg = PoseStamped()
-        msg.header.stamp = stamp(t_ns)
-        msg.header.frame_id = FRAME_ID
-        msg.pose.position.y = self.plant.derived.d_set + float(y_p)
-        msg.pose.position.z = self.config.plant.particle.radius
-        msg.pose.orientation.w = 1.0
-        return msg
 
     def _wait_for_answers(self, t_ns: int) -> tuple[float, float]:
         # The first answers may wait for peers still starting (discovery under load).
@@ -263,7 +236,7 @@ class PlantNode:
         reset_peak_memory()  # the exit figure is then the run's own peak
         print(f'ready {memory_line()}', flush=True)
         try:
-            spent = self._lockstep()
+            self._lockstep()
         except (NodeExit, StopRequested):
             # What was computed goes out before the node ends (watchdog, NaN, Ctrl-C).
             try:
@@ -275,12 +248,9 @@ class PlantNode:
         finally:
             print(f'completed {self.completed} of {sc.n_ticks} periods', flush=True)
             print(f'exit {memory_line()}', flush=True)
-        loop = ', '.join(f'{k} {v:.3f} s' for k, v in spent.items())
         self._close_streams()
-        long = self.long_waits
-        log.info(f'lockstep loop done: {loop} (stream topics, in parallel: '
-                 f'{self.streams.busy:.3f} s); {long.count} waits over {LONG_WAIT * 1e3:g} '
-                 f'ms, {long.total:.3f} s in all, longest {long.longest * 1e3:.1f} ms')
+        log.info(f'lockstep loop done: {self.times.summary()} (stream topics, in parallel: '
+                 f'{self.streams.busy:.3f} s); {self.times.long_waits.summary()}')
         self._flush()
         published = self.published | self.streams.published
         counts = ' '.join(f'{name}={n}' for name, n in sorted(published.items()))
@@ -288,21 +258,17 @@ class PlantNode:
         log.info('scenario complete')
         return EXIT_OK
 
-    def _lockstep(self) -> dict[str, float]:
-        """Run every period; return the seconds spent waiting, integrating, publishing."""
+    def _lockstep(self) -> None:
+        """Run every period, charging the wall time to :attr:`times`."""
         sc = self.config.scenario
         last_velocity = 0.0
         self._publish_tick(0, last_velocity)
-        spent = {'waiting': 0.0, 'physics': 0.0, 'publishing': 0.0}
-        clock = time.perf_counter()
+        times = self.times = LoopTimes()
         shown = -math.inf  # the first period is shown, then one line per PROGRESS_INTERVAL
         for k in range(sc.n_ticks):
             t_ns = sc.tick_time_ns(k)
             force, velocity = self._wait_for_answers(t_ns)
-            now = time.perf_counter()
-            spent['waiting'] += now - clock
-            if now - clock > LONG_WAIT:
-                self.long_waits.add(now - clock)
+            times.charge('waiting')
             self._release_streams()  # published while the kernel runs (it releases the GIL)
             # Period k = [t_k, t_k+1]: its integrator log is kept only when it is published.
             keep = self.config.workcell.keeps_substeps(k, sc)
@@ -311,24 +277,20 @@ class PlantNode:
             except IntegrationError as exc:
                 raise NodeExit(EXIT_FAILURE, str(exc)) from None
             last_velocity = velocity
-            clock = time.perf_counter()
-            spent['physics'] += clock - now
+            clock = times.charge('physics')
             self._publish_tick(sc.tick_time_ns(k + 1), last_velocity, result, keep)
             self.completed = k + 1
             if k + 1 == sc.n_ticks or clock - shown >= PROGRESS_INTERVAL:
                 print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',
                       flush=True)
                 shown = clock
-            now = time.perf_counter()
-            spent['publishing'] += now - clock
-            clock = now
+            times.charge('publishing')
         self._release_streams()
-        return spent
 
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run afm_ros plant_node``."""
-    sys.exit(run_node('plant_node', lambda node: PlantNode(node).run(), args))
+    sys.exit(run_node('plant_node', PlantNode, args))
 
 
 if __name__ == '__main__':

@@ -22,7 +22,6 @@ import sys
 import time
 from typing import Any
 
-from builtin_interfaces.msg import Time
 import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -32,9 +31,9 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from afm_ros.bag import BagError, reader
+from afm_ros.nodes.convert import message_class, stamp
 from afm_ros.nodes.qos import profile_for_topic
-from afm_ros.nodes.recorder_node import message_class
-from afm_ros.nodes.signals import stop_on_signals
+from afm_ros.nodes.runtime import stop_on_signals
 
 CLOCK_TOPIC = '/clock'
 FAST_DEPTH = 1000
@@ -144,8 +143,7 @@ class PlayerNode(Node):
                         break
                     time.sleep(min(remaining, 0.05))
             if self.clock_pub is not None and msg.log_time_ns != last_clock:
-                sec, nanosec = divmod(msg.log_time_ns, 1_000_000_000)
-                self.clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+                self.clock_pub.publish(Clock(clock=stamp(msg.log_time_ns)))
                 last_clock = msg.log_time_ns
             self.pubs[msg.topic].publish(msg.data)
             self.published += 1
@@ -189,10 +187,7 @@ def _check(opts: argparse.Namespace) -> tuple[dict[str, str], list[str], dict[st
         raise BagError(f'--delay must be >= 0, got {opts.delay}')
     types = reader.topics(opts.bag)
     selected = list(dict.fromkeys(opts.topics)) if opts.topics else sorted(types)
-    unknown = [t for t in selected if t not in types]
-    if unknown:
-        raise BagError(f'unknown topic {", ".join(unknown)} in {opts.bag}; the bag has: '
-                       f'{", ".join(sorted(types)) or "no topics"}')
+    reader.check_topics(selected, types, opts.bag)
     return types, selected, parse_remaps(opts.remap, selected)
 
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 from datetime import datetime
 import functools
-import importlib
 from pathlib import Path
 import sys
 import time
@@ -32,8 +31,9 @@ from rclpy.utilities import remove_ros_args
 from afm_ros.bag import BagError
 from afm_ros.bag.writer import BagWriter, parse_config, qos_dict
 from afm_ros.nodes.background import memory_line, reset_peak_memory
+from afm_ros.nodes.convert import message_class
 from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
-from afm_ros.nodes.signals import stop_on_signals
+from afm_ros.nodes.runtime import stop_on_signals
 from afm_ros.topics import QOS, TOPICS
 
 #: Subscription queue depth: the recorder must never be the reason a message is lost.
@@ -47,15 +47,6 @@ DISCOVERY_PERIOD = 0.5
 #: ``log_time`` is the middleware's receive time, which batching does not change (with
 #: ``use_sim_time`` it is the clock at the take: no batching then).
 BATCH_PERIOD = 0.005
-
-
-def message_class(msgtype: str) -> Any:
-    """Return the Python class of ``pkg/msg/Type``; BagError if it cannot be imported."""
-    package, _, name = msgtype.partition('/msg/')
-    try:
-        return getattr(importlib.import_module(f'{package}.msg'), name)
-    except (ImportError, AttributeError):
-        raise BagError(f'message type {msgtype} is not installed') from None
 
 
 class RecorderNode(Node):
@@ -138,7 +129,9 @@ class RecorderNode(Node):
 
         The executor dispatches one message per wait (about 100-200 us each in rclpy); a
         direct take costs a fraction of that, so bursts do not overflow the queues. Order
-        across topics does not matter: readers order by ``log_time``.
+        across topics does not matter: readers order by ``log_time``. rclpy (9.1) has no
+        public take on a Subscription, so this goes through its handle, as the executor's
+        own take does.
         """
         for topic, sub in self._subs.items():
             for _ in range(DEPTH):

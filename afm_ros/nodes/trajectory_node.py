@@ -17,17 +17,10 @@ import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from afm_ros.nodes.common import (
-    EXIT_OK,
-    node_config,
-    run_node,
-    spin_once,
-    stamp,
-    stamp_ns,
-    wait_for_subscribers,
-)
+from afm_ros.nodes.convert import point_msg, stamp_ns, twist_msg
+from afm_ros.nodes.parameters import node_config
 from afm_ros.nodes.qos import profile_for_topic
-from afm_ros.topics import FRAME_ID
+from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once, wait_for_subscribers
 
 #: Ticks published ahead of the newest state (within the lockstep topics' depth of 100).
 LOOKAHEAD = 1
@@ -58,17 +51,9 @@ class TrajectoryNode:
         for k in range(self.next_tick, min(k_last, sc.n_ticks) + 1):
             velocity, height, _ = sc.command(k)
             t_ns = sc.tick_time_ns(k)
-            twist = TwistStamped()
-            twist.header.stamp = stamp(t_ns)
-            twist.header.frame_id = FRAME_ID
-            twist.twist.linear.y = float(velocity)
-            point = PointStamped()
-            point.header.stamp = stamp(t_ns)
-            point.header.frame_id = FRAME_ID
-            point.point.z = float(height)
             # Set height first: the controller needs it to answer; the plant needs both.
-            self.pubs['/height_setpoint'].publish(point)
-            self.pubs['/stage_velocity'].publish(twist)
+            self.pubs['/height_setpoint'].publish(point_msg(t_ns, height))
+            self.pubs['/stage_velocity'].publish(twist_msg(t_ns, velocity))
             self.next_tick = k + 1
 
     def run(self) -> int:
@@ -87,7 +72,7 @@ class TrajectoryNode:
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run afm_ros trajectory_node``."""
-    sys.exit(run_node('trajectory_node', lambda node: TrajectoryNode(node).run(), args))
+    sys.exit(run_node('trajectory_node', TrajectoryNode, args))
 
 
 if __name__ == '__main__':
