@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from afm_ros.effort import EFFORT_METRICS, record_effort
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
 
@@ -28,9 +29,18 @@ VELOCITY_SETTLE = 5e-6
 CHUNK = 16384
 
 #: Keys of :func:`summary_metrics`, with units, in table order.
+#: Effort is the total variation of u per ms and the RMS of du (:mod:`afm_ros.effort`),
+#: over the run and split at first contact. ``chattering_per_ms`` (sign changes of du per
+#: ms) is a secondary figure only: it ignores amplitude, rises with the sampling rate while
+#: the command gets smoother, and scores uncorrelated noise as high as the default run
+#: (docs/CONTROL.md, section 3).
 METRICS = (
     ('height_error_rms', 'm'), ('height_error_max', 'm'), ('height_undershoot_max', 'm'),
-    ('force_peak', 'N'), ('force_rms', 'N'), ('chattering_per_ms', '1/ms'),
+    ('force_peak', 'N'), ('force_rms', 'N'),
+    ('u_tv_per_ms', 'N/ms'), ('du_rms', 'N'),
+    ('u_tv_per_ms_approach', 'N/ms'), ('du_rms_approach', 'N'),
+    ('u_tv_per_ms_contact', 'N/ms'), ('du_rms_contact', 'N'),
+    ('chattering_per_ms', '1/ms'),
     ('particle_travel', 'm'), ('mean_velocity_ratio', '1'), ('contact_time', 's'),
     ('lost_contact', ''), ('jumped_over', ''), ('success', ''),
 )
@@ -207,12 +217,14 @@ def summary_metrics(record: Any, config: Any) -> dict[str, float | bool]:
             if travel_stage != 0.0:
                 ratio = float((yp1 - record.state[start][dynamics.YP]) / travel_stage)
     duration = n_force * period
+    effort = record_effort(record, config, contact_time)
     return {
         'height_error_rms': float(np.sqrt(sq_err / n)),
         'height_error_max': err_max,
         'height_undershoot_max': float(max(0.0, undershoot)),
         'force_peak': force_peak,
         'force_rms': float(np.sqrt(sq_force / n_force)) if n_force else 0.0,
+        **{key: effort[key] for key in EFFORT_METRICS},
         'chattering_per_ms': changes / (duration * 1e3) if duration > 0 else 0.0,
         'particle_travel': float(yp1 - yp0),
         'mean_velocity_ratio': ratio,

@@ -267,3 +267,20 @@ def test_update_accepts_a_finite_observation_once_per_tick(config):
         assert math.isfinite(ctrl.update(obs)) and ctrl.n_updates == 1
         with pytest.raises(ControllerError, match='does not advance'):
             ctrl.update(obs)
+
+
+@pytest.mark.parametrize('name', ['pid', 'smc'])
+def test_summary_effort_is_the_total_variation_of_the_commands(name, config, runs):
+    ctrl, rec, m = runs(name)
+    u = np.asarray(rec.force[:-1], dtype=float)
+    t = np.asarray(rec.t[:-1], dtype=float)
+    period = config.scenario.control_period
+    du = np.diff(u, prepend=u[:1])   # du_0 = 0: the run starts from its first command
+    assert m['u_tv_per_ms'] == pytest.approx(np.abs(du).sum() / (len(u) * period * 1e3))
+    assert m['du_rms'] == pytest.approx(np.sqrt(np.mean(du ** 2)))
+    after = t >= m['contact_time']
+    assert 0 < after.sum() < len(u)
+    assert m['u_tv_per_ms_contact'] == pytest.approx(
+        np.abs(du[after]).sum() / (after.sum() * period * 1e3))
+    assert m['u_tv_per_ms_approach'] == pytest.approx(
+        np.abs(du[~after]).sum() / ((~after).sum() * period * 1e3))

@@ -32,7 +32,8 @@ from afm_ros.study.spec import Study
 
 #: Metrics summarized by mean, std and max.
 STAT_METRICS = ('height_error_rms', 'height_error_max', 'height_undershoot_max',
-                'force_rms', 'force_peak', 'chattering_per_ms')
+                'force_rms', 'force_peak', 'u_tv_per_ms', 'u_tv_per_ms_contact', 'du_rms',
+                'chattering_per_ms')
 #: Two-sided 95 % normal quantile, scipy.stats.norm.ppf(0.975).
 Z95 = 1.959963984540054
 #: Columns that are timings: excluded when tables are compared bit for bit.
