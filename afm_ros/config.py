@@ -108,7 +108,13 @@ class WorkcellParams:
 
     def keeps_substeps(self, k: int, scenario: Scenario) -> bool:
         """Whether period k ([t_k, t_k+1]) of ``scenario`` keeps its integrator steps."""
-        mode, ranges = self._kept_periods(scenario)
+        # Asked every period: the resolved policy is kept on the instance for the last
+        # scenario (an lru_cache lookup hashes both dataclasses, ~1 us a call).
+        cached = self.__dict__.get('_kept_cache')
+        if cached is None or cached[0] is not scenario:
+            cached = (scenario, self._kept_periods(scenario))
+            object.__setattr__(self, '_kept_cache', cached)
+        mode, ranges = cached[1]
         if mode != 'windows':
             return mode == 'all'
         return any(k0 <= k < k1 for k0, k1 in ranges)

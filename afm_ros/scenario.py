@@ -8,6 +8,7 @@ Pure Python. Segment i lasts ``segment_durations[i]`` [s] with the stage at
 from __future__ import annotations
 
 from dataclasses import dataclass
+import functools
 
 from afm_ros.params import param, ParameterError
 
@@ -37,10 +38,10 @@ class Scenario:
                     f'{prefix}.segment_durations[{i}]: {dur!r} s is not a whole number of '
                     f'control periods ({self.control_period!r} s)')
 
-    @property
-    def ticks_per_segment(self) -> list[int]:
-        """Number of control periods in each segment."""
-        return [int(round(d / self.control_period)) for d in self.segment_durations]
+    @functools.cached_property
+    def ticks_per_segment(self) -> tuple[int, ...]:
+        """Number of control periods in each segment (computed once: read every tick)."""
+        return tuple(int(round(d / self.control_period)) for d in self.segment_durations)
 
     @property
     def n_ticks(self) -> int:
