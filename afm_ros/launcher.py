@@ -21,19 +21,17 @@ import queue
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from typing import Any
 
-import numpy as np
 import yaml
 
 import afm_ros
+from afm_ros import runsummary
 from afm_ros.bag import BagError
-from afm_ros.bag.decode import decode
-from afm_ros.bag.reader import bag_info, read_config
-from afm_ros.bag.record import is_long_bag, record_from_bag, stored_config, stored_parameters
+from afm_ros.bag.reader import read_config
+from afm_ros.bag.record import stored_parameters
 from afm_ros.config import (
     available_scenarios,
     default_config_path,
@@ -43,8 +41,6 @@ from afm_ros.config import (
     scenario_path,
 )
 from afm_ros.control.registry import available
-from afm_ros.messages import stamp_ns
-from afm_ros.metrics import METRICS, summary_metrics
 from afm_ros.params import ParameterError
 
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
@@ -281,23 +277,13 @@ def main(argv: list[str] | None = None) -> int:
     interrupted = False
     try:
         if not opts.no_record:
-            run_config = {'afm_ros_version': afm_ros.__version__,
-                          'controller': raw['controller']['name'],
-                          'source_parameters_file': str(source),
-                          'scenario': opts.scenario,
-                          'command': ['workcell'] + (argv if argv is not None else sys.argv[1:]),
-                          'parameters': {'/**': {'ros__parameters': raw}}}
-            config_file = log_dir / 'run_config.yaml'
-            config_file.write_text(yaml.safe_dump(run_config, sort_keys=False))
-            topics = ['--topics'] + list(REPLAYED + REPLAY_OUTPUTS) if opts.replay else []
+            command = ['workcell'] + (argv if argv is not None else sys.argv[1:])
             procs['recorder_node'] = Process(
-                'recorder_node', executable('recorder_node') + [
-                    '--output', str(bag), '--config', str(config_file),
-                    '--compression', opts.compression] + topics + ros_args, env, log_dir,
-                lines, niceness=RECORDER_NICENESS)
+                'recorder_node', _recorder_command(opts, raw, source, command, bag, log_dir)
+                + ros_args, env, log_dir, lines, niceness=RECORDER_NICENESS)
         # The nodes start at once, the recorder's start-up overlapping theirs: none of
         # them publishes before the recorder's subscriptions matched (``workcell.record``;
-        # nodes/common.wait_for_subscribers), and a recorder that exits early fails the run.
+        # nodes/runtime.wait_for_subscribers), and a recorder that exits early fails the run.
         started = time.monotonic()
         for node, cmd in _graph(opts, ros_args):
             procs[node] = Process(node, cmd, env, log_dir, lines)
@@ -314,33 +300,62 @@ def main(argv: list[str] | None = None) -> int:
         print(f'error: {exc}', file=sys.stderr)
         code = 1
     finally:
-        # The nodes stop together (SIGINT to all, then each is waited for); the recorder
-        # after them, so that it gets what they sent until they stopped.
-        peers = [n for n in ['player_node'] + list(NODES) if n in procs]
-        for group in (peers, ['recorder_node'] if 'recorder_node' in procs else []):
-            for node in group:
-                procs[node].interrupt()
-            for node in group:
-                rc = procs[node].stop()
-                if rc not in (0, None, -signal.SIGINT) and node not in failed and \
-                        not interrupted:
-                    failed.append(node)
-                    code = code or 1
+        if _stop_all(procs, failed, interrupted):
+            code = code or 1
     wall = time.monotonic() - start
     for node in failed:
         proc = procs[node]
         print(f'error: {node} failed (exit code {proc.proc.returncode}); last lines of '
               f'{proc.log_path}:\n{proc.tail()}', file=sys.stderr)
-    _summary(bag if not opts.no_record else None, log_dir, wall,
-             time.monotonic() - started if procs else 0.0, metrics=opts.replay is None,
-             report=not opts.no_report)
+    runsummary.print_summary(
+        bag if not opts.no_record else None, log_dir, wall,
+        time.monotonic() - started if procs else 0.0, metrics=opts.replay is None,
+        report=not opts.no_report)
     if code == 0 and opts.replay is None and not opts.no_record:
-        code = _check_recorded(bag, procs['plant_node'].log_path)
+        code = runsummary.check_recorded(bag, procs['plant_node'].log_path)
     if code == 0 and opts.from_bag is not None and not opts.no_record:
-        code = _compare_runs(opts.from_bag, bag)
+        code = runsummary.compare_runs(opts.from_bag, bag)
     if code == 0 and opts.replay is not None and not opts.no_record:
-        code = _compare_commands(opts.replay, bag)
+        code = runsummary.compare_commands(opts.replay, bag)
     return code
+
+
+def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Path,
+                      command: list[str], bag: Path, log_dir: Path) -> list[str]:
+    """Write ``run_config.yaml`` (stored in the bag); return the recorder's command."""
+    run_config = {'afm_ros_version': afm_ros.__version__,
+                  'controller': raw['controller']['name'],
+                  'source_parameters_file': str(source),
+                  'scenario': opts.scenario,
+                  'command': command,
+                  'parameters': {'/**': {'ros__parameters': raw}}}
+    config_file = log_dir / 'run_config.yaml'
+    config_file.write_text(yaml.safe_dump(run_config, sort_keys=False))
+    topics = ['--topics'] + list(REPLAYED + REPLAY_OUTPUTS) if opts.replay else []
+    return executable('recorder_node') + ['--output', str(bag), '--config', str(config_file),
+                                          '--compression', opts.compression] + topics
+
+
+def _stop_all(procs: dict[str, Process], failed: list[str], interrupted: bool) -> bool:
+    """
+    Stop every process; add to ``failed`` those that exit with an error; True if any did.
+
+    The nodes stop together (SIGINT to all, then each is waited for); the recorder after
+    them, so that it gets what they sent until they stopped. After a Ctrl-C of the
+    launcher (``interrupted``) no exit code counts as a failure.
+    """
+    new_failure = False
+    peers = [n for n in ['player_node'] + list(NODES) if n in procs]
+    for group in (peers, ['recorder_node'] if 'recorder_node' in procs else []):
+        for node in group:
+            procs[node].interrupt()
+        for node in group:
+            rc = procs[node].stop()
+            if rc not in (0, None, -signal.SIGINT) and node not in failed and \
+                    not interrupted:
+                failed.append(node)
+                new_failure = True
+    return new_failure
 
 
 def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, list[str]]]:
@@ -352,77 +367,6 @@ def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, lis
             ('player_node', executable('player_node') + [
                 str(opts.replay), '--rate', '0', '--topics', *REPLAYED,
                 '--wait-subscribers', subscribers, '--delay', '0.5'])]
-
-
-def _compare_commands(original: Path, new: Path) -> int:
-    """Check one command per replayed tick; report whether they equal the recorded ones."""
-    def forces(bag: Path) -> dict[int, float]:
-        return {stamp_ns(m.header.stamp): m.wrench.force.z
-                for _, m, _ in decode(bag, ('/piezo_force',))}
-
-    ticks = [stamp_ns(m.header.stamp) for _, m, _ in decode(original, ('/tip_state',))]
-    replayed = forces(new)
-    missing = sorted(set(ticks) - set(replayed))
-    if missing:
-        print(f'error: the controller answered {len(replayed)} of {len(ticks)} replayed '
-              f'ticks; first missing t={missing[0]} ns', file=sys.stderr)
-        return 1
-    recorded = forces(original)
-    same = stored_config(read_config(original)).controller.name == \
-        stored_config(read_config(new)).controller.name
-    common = sorted(set(recorded) & set(replayed))
-    diff = max((abs(recorded[t] - replayed[t]) for t in common), default=0.0)
-    print(f'replay: {len(replayed)} commands for {len(ticks)} ticks; max |u - u_recorded| = '
-          f'{diff:.3e} N' + (' (same controller: commands identical)' if same and diff == 0
-                             else ''))
-    if same and diff != 0.0:
-        print('error: the recorded controller, replayed on its own inputs, commanded '
-              'differently', file=sys.stderr)
-        return 1
-    return 0
-
-
-def _check_recorded(bag: Path, plant_log: Path) -> int:
-    """
-    Check that the bag holds every message the plant published; 1 (and why) if not.
-
-    A reliable writer keeps only its KEEP_LAST history (``afm_ros.topics.QOS``) for a
-    reader that lags: a recorder starved of CPU for longer than that many ticks loses
-    samples without any node failing.
-    """
-    lines = [ln for ln in plant_log.read_text().splitlines() if ln.startswith('published ')]
-    if not lines:
-        print(f'error: {plant_log} has no published counts to check the bag against',
-              file=sys.stderr)
-        return 1
-    published = {k: int(v) for k, v in (item.split('=') for item in lines[-1].split()[1:])}
-    recorded = {name: t.message_count for name, t in bag_info(bag).topics.items()}
-    short = {name: (recorded.get(name, 0), n) for name, n in published.items()
-             if recorded.get(name, 0) < n}
-    if short:
-        detail = ', '.join(f'{name} {have} of {n}' for name, (have, n) in sorted(short.items()))
-        print(f'error: the bag lacks messages the plant published: {detail} (the recorder '
-              f'fell behind the history the publishers keep: afm_ros.topics.QOS)',
-              file=sys.stderr)
-        return 1
-    return 0
-
-
-def _compare_runs(original: Path, new: Path) -> int:
-    """Compare the per-tick states of two bags; 0 when identical."""
-    a = np.asarray(record_from_bag(original)[0].state)
-    b = np.asarray(record_from_bag(new)[0].state)
-    if a.shape != b.shape:
-        print(f'error: re-simulation has {len(b)} ticks, {original} has {len(a)}',
-              file=sys.stderr)
-        return 1
-    diff = float(np.abs(a - b).max()) if a.size else 0.0
-    if diff != 0.0:
-        print(f'error: re-simulation differs from {original}: max |dx| = {diff:.3e}',
-              file=sys.stderr)
-        return 1
-    print(f're-simulation matches {original}: {len(a)} ticks, states identical')
-    return 0
 
 
 def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
@@ -448,62 +392,6 @@ def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
             rc = proc.poll()
             if rc is not None and node != finisher:
                 return 1, [node]
-
-
-#: Display units for the summary: SI unit -> (scale, shown unit).
-_HUMAN = {'m': (1e12, 'pm'), 'N': (1e9, 'nN'), 's': (1e6, 'us')}
-
-
-def _human(value: Any, unit: str) -> str:
-    """Format a metric in the units people read AFM results in (pm, nN, us)."""
-    if isinstance(value, bool) or not isinstance(value, float):
-        return str(value)
-    scale, shown = _HUMAN.get(unit, (1.0, unit if unit != '1' else ''))
-    if unit == 'm' and abs(value) >= 1e-10:
-        scale, shown = 1e9, 'nm'
-    return f'{value * scale:.4g} {shown}'.rstrip()
-
-
-def _summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
-             metrics: bool = True, report: bool = True) -> None:
-    print(f'wall time: {wall:.2f} s (nodes running {run_wall:.2f} s)')
-    print(f'logs: {log_dir}')
-    if bag is None or not bag.exists():
-        return
-    print(f'bag: {bag}')
-    if not metrics:
-        return
-    # A long run's record, read back from the bag, spools its blocks to a temporary
-    # folder: a run of 1e6 periods is summarized and reported in bounded memory.
-    with tempfile.TemporaryDirectory(prefix='afm_summary_') as spool:
-        _summarize(bag, Path(spool), report)
-
-
-def _summarize(bag: Path, spool: Path, report: bool) -> None:
-    try:
-        config = stored_config(read_config(bag))
-        record, _ = record_from_bag(
-            bag, spool_dir=spool if is_long_bag(bag, config) else None)
-        values = summary_metrics(record, config)
-    except Exception as exc:  # the run is over; a summary failure must not hide the bag
-        print(f'summary unavailable: {exc}')
-        return
-    for key, unit in METRICS:
-        print(f'  {key:24s} {_human(values[key], unit)}')
-    if not report:
-        return
-    try:
-        # Here, not at the top: the report loads matplotlib, which most runs never need.
-        from afm_ros.report import write_report
-        from afm_ros.report.cli import default_out_dir
-        out = default_out_dir(bag)
-        written = write_report(record, config, out)
-    except Exception as exc:  # as above: the bag is the run's result, the report a view
-        print(f'report unavailable: {exc}')
-        return
-    for warning in written.warnings:
-        print(f'warning: {warning}')
-    print(f'report: {out} (figures and metrics.json)')
 
 
 if __name__ == '__main__':

@@ -185,10 +185,11 @@ def test_other_pure_modules_import_no_ros():
     assert not problems, 'pure modules must not use ROS:\n' + '\n'.join(problems)
 
 
-#: Modules that read bags for the report, --from-bag and --replay: once ROS code (rclpy
-#: deserialization), now pure; they must stay so.
+#: Modules moved out of the ROS edge (the bag readers of the report, --from-bag and
+#: --replay, once rclpy deserialization; the plant node's loop bookkeeping; the launcher's
+#: read-back of a finished run): pure, and they must stay so.
 BAG_READERS = ('afm_ros.bag.decode', 'afm_ros.bag.record', 'afm_ros.messages',
-               'afm_ros.timing', 'afm_ros.report.cli')
+               'afm_ros.timing', 'afm_ros.report.cli', 'afm_ros.runsummary')
 
 
 def test_bag_readers_import_no_ros():

@@ -362,7 +362,7 @@ def test_memory_line_reads_proc_status(tmp_path):
 def test_launcher_fails_a_run_whose_bag_lacks_published_messages(tmp_path, capsys):
     """The recorder starved longer than the writers' history: the run must not pass."""
     from afm_ros.bag.writer import BagWriter
-    from afm_ros.launcher import _check_recorded
+    from afm_ros.runsummary import check_recorded
     bag = tmp_path / 'bag'
     with BagWriter(bag) as writer:
         writer.add_topic('/tip_state', 'sensor_msgs/msg/JointState')
@@ -372,12 +372,12 @@ def test_launcher_fails_a_run_whose_bag_lacks_published_messages(tmp_path, capsy
             writer.write('/clock', b'\0' * 8, i, i)
     log = tmp_path / 'plant_node.log'
     log.write_text('published /clock=5 /tip_state=5\n')
-    assert _check_recorded(bag, log) == 0
+    assert check_recorded(bag, log) == 0
     log.write_text('published /clock=5 /tip_state=7\n')
-    assert _check_recorded(bag, log) == 1
+    assert check_recorded(bag, log) == 1
     assert '/tip_state 5 of 7' in capsys.readouterr().err
     log.write_text('completed 0 of 7 periods\n')
-    assert _check_recorded(bag, log) == 1
+    assert check_recorded(bag, log) == 1
 
 
 def test_reset_peak_memory_makes_vmhwm_the_peak_since(tmp_path):
