@@ -8,6 +8,7 @@ CDR bytes come from ``rclpy.serialization``; messages are compared decoded, fiel
 """
 import hashlib
 import json
+import math
 from pathlib import Path
 import shutil
 
@@ -22,7 +23,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 import yaml
 
-from afm_ros.bag import reader, schema
+from afm_ros import messages
+from afm_ros.bag import BagError, reader, schema
+from afm_ros.bag.decode import decode
 from afm_ros.bag.recover import recover
 from afm_ros.bag.writer import BagWriter, CONFIG_RECORD, qos_dict
 
@@ -209,6 +212,41 @@ def test_own_reader_and_config(bag):
     assert info.compression == compression
     assert info.duration_ns == written[-1][2] - written[0][2]
     assert reader.topics(path) == TYPES
+
+
+def test_pure_decode_equals_the_rclpy_messages(bag):
+    """afm_ros.bag.decode (no rclpy) gives every field of every written message back."""
+    path, _, written = bag
+    got = list(decode(path))
+    assert [(t, log) for t, _, log in got] == [(w[0], w[2]) for w in written]
+    for (_, msg, _, _), (_, value, _) in zip(written, got):
+        assert_same(msg, value)
+    # Bit for bit: the doubles are the very IEEE values (1e-9 steps of 0.1 differ in the
+    # last digits only).
+    tips = [v for t, v, _ in got if t == '/tip_state']
+    assert [v.position[0] for v in tips] == [0.1 + 1e-9 * i for i in range(len(tips))]
+    only = list(decode(path / 'run_a_0.mcap', ['/piezo_force']))
+    assert len(only) == 25 and {t for t, _, _ in only} == {'/piezo_force'}
+    with pytest.raises(BagError, match='unknown topic /nope'):
+        next(decode(path, ['/nope']))
+
+
+def test_pure_decode_names_a_message_that_does_not_decode(tmp_path):
+    path = tmp_path / 'bad'
+    with BagWriter(path) as writer:
+        writer.add_topic('/tip_state', 'sensor_msgs/msg/JointState')
+        writer.write('/tip_state', b'\x00\x01\x00\x00\xff', 1, 1)  # CDR header, then junk
+    with pytest.raises(BagError, match='sensor_msgs/msg/JointState message on /tip_state'):
+        list(decode(path))
+
+
+def test_messages_read_channels_by_name():
+    msg = JointState(name=['b', 'a'], position=[2.0, 1.0])
+    assert messages.named(msg, ['a', 'b', 'c'])[:2] == [1.0, 2.0]
+    assert math.isnan(messages.named(msg, ['c'])[0])
+    tip = make_message('/tip_state', 3)
+    with pytest.raises(messages.MessageError, match='/particle_state: expected joints'):
+        messages.state_from_msgs(tip, tip)
 
 
 def test_stored_bytes_are_the_written_bytes(tmp_path):
