@@ -250,7 +250,7 @@ def compile_times(config_path):
     return cold['first_call'], warm['first_call']
 
 
-def _table(title, rows, ref_state, plant_wall, sim_us):
+def _table(title, rows, ref_state, plant_wall, sim_us, check=True):
     print(title)
     header = (f'{"integrator":<40} {"wall [s]":>8} {"ms/sim us":>9} {"rhs evals":>9} '
               f'{"- plant y_p [pm]":>16} {"time/plant":>10}')
@@ -260,10 +260,11 @@ def _table(title, rows, ref_state, plant_wall, sim_us):
     for name, wall, n_rhs, state in rows:
         print(f'{name:<40} {wall:8.3f} {wall / sim_us * 1e3:9.3f} {n_rhs:9d} '
               f'{(state[dynamics.YP] - y0) * 1e12:16.6f} {wall / plant_wall:9.1f}x')
-    worst = max(abs(r[3][dynamics.YP] - y0) for r in rows[1:])
-    print(f'largest final-displacement difference {worst * 1e12:.3g} pm (target within '
-          f'1 pm: {"ok" if worst <= 1e-12 else "NOT MET"})')
-    print()
+    if check:
+        worst = max(abs(r[3][dynamics.YP] - y0) for r in rows[1:])
+        print(f'largest final-displacement difference {worst * 1e12:.3g} pm (target within '
+              f'1 pm: {"ok" if worst <= 1e-12 else "NOT MET"})')
+        print()
 
 
 def main(argv=None):
@@ -305,14 +306,15 @@ def main(argv=None):
     rows = [('plant', best[0], best[2], best[1])]
     for label, rtol, atol in (("plant's tolerances", plant_rtol, plant_atol),
                               (f'rtol {args.rtol:g}', args.rtol, plant_atol * args.atol_factor)):
-        a = python_lsoda(args.config, None, forces, velocities, period, rtol, atol, None)
+        a = min((python_lsoda(args.config, None, forces, velocities, period, rtol, atol,
+                              None) for _ in range(args.repeats)), key=lambda r: r['wall'])
         rows.append((f'(a) LSODA, numpy rhs, {label}', a['wall'], a['n_rhs'],
                      np.asarray(a['state'])))
         b = min((replay_lsoda(config, forces, velocities, period, rtol, atol)
                  for _ in range(args.repeats)), key=lambda r: r[0])
         rows.append((f'(b) LSODA, njit rhs, {label}', b[0], b[2], b[1]))
     _table(f'Default scenario: {len(forces)} periods, {int(counts.sum())} slips, PID '
-           f'commands replayed; plant best of {args.repeats}, (a) one run each',
+           f'commands replayed; best of {args.repeats} runs each',
            rows, best[1], best[0], sim_us)
 
     # 2. The slow-push slice.
@@ -327,15 +329,27 @@ def main(argv=None):
         counts2 = slips_per_period(best2[4], SLIP_THRESHOLD_FACTOR * args.slice_velocity)
         all_walls.append(best2[3])
         all_slips.append(counts2)
-        a = python_lsoda(args.config, args.slice_velocity, f2, v2, period, plant_rtol,
-                         plant_atol, start)
+        a = min((python_lsoda(args.config, args.slice_velocity, f2, v2, period, plant_rtol,
+                              plant_atol, start) for _ in range(args.repeats)),
+                key=lambda r: r['wall'])
+        # Over thousands of periods a slip's timing is sensitive to the integration error
+        # (a shifted slip moves the final y_p by ~33 pm), so accuracy is judged against a
+        # tight reference: LSODA (compiled rhs) at the reference tolerance.
+        ref = replay_lsoda(sconf, f2, v2, period, args.rtol, plant_atol * args.atol_factor,
+                           start)
         rows = [('plant', best2[0], best2[2], best2[1]),
                 ("(a) LSODA, numpy rhs, plant's tolerances", a['wall'], a['n_rhs'],
-                 np.asarray(a['state']))]
+                 np.asarray(a['state'])),
+                (f'(b) LSODA, njit rhs, rtol {args.rtol:g} (reference)', ref[0], ref[2],
+                 ref[1])]
         _table(f'Slow-push slice: {args.slice_periods} periods at '
                f'{args.slice_velocity * 1e6:g} um/s from t = {start[0] * 1e6:.0f} us, '
                f'{int(counts2.sum())} slips', rows, best2[1], best2[0],
-               args.slice_periods * period * 1e6)
+               args.slice_periods * period * 1e6, check=False)
+        y_ref = ref[1][dynamics.YP]
+        print(f'against the reference: plant {(best2[1][dynamics.YP] - y_ref) * 1e12:.3g} pm, '
+              f"(a) at the plant's tolerances {(a['state'][dynamics.YP] - y_ref) * 1e12:.3g} pm")
+        print()
 
     # 3. Cost model over every replayed period.
     walls, slips = np.concatenate(all_walls), np.concatenate(all_slips)
