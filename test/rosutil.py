@@ -29,6 +29,49 @@ EXECUTABLE_DIR = INSTALL_PREFIX / 'lib' / 'afm_ros'
 VENV_PREFIX = Path(sys.prefix)
 # DDS domain ids that map to valid ports on Linux (REP 2003 / ROS 2 domain id docs).
 MAX_DOMAIN_ID = 232
+#: Tests name their domain ids in [0, DOMAIN_BLOCK); each test run leases one block of
+#: the real ids (block i: i * DOMAIN_BLOCK + id), so two runs of the suite on one machine
+#: (localhost discovery still lets processes of one machine see each other) never share
+#: a domain.
+DOMAIN_BLOCK = 116
+_LEASE: list = []
+
+
+def _domain_offset() -> int:
+    """
+    Return this process's block offset, leasing a free block on first use.
+
+    The lease is an exclusive ``flock`` on a file per block in the temporary folder, held
+    until the process exits (the kernel drops it even on SIGKILL); a run that finds every
+    block taken waits for one.
+    """
+    if _LEASE:
+        return _LEASE[0][0]
+    import fcntl
+    import tempfile
+    import time
+    folder = Path(tempfile.gettempdir())
+    n_blocks = (MAX_DOMAIN_ID + 1) // DOMAIN_BLOCK
+    while True:
+        for block in range(n_blocks):
+            handle = open(folder / f'afm_ros_test_domains.{block}.lock', 'a')
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                handle.close()
+                continue
+            _LEASE.append((block * DOMAIN_BLOCK, handle))
+            return _LEASE[0][0]
+        time.sleep(0.5)
+
+
+def run_domain(domain_id: int) -> int:
+    """Return the real ROS_DOMAIN_ID of a test's domain ``domain_id`` in this run."""
+    if isinstance(domain_id, bool) or not isinstance(domain_id, int):
+        raise TypeError(f'domain_id must be an int, got {domain_id!r}')
+    if not 0 <= domain_id < DOMAIN_BLOCK:
+        raise ValueError(f'domain_id must be in [0, {DOMAIN_BLOCK}), got {domain_id}')
+    return _domain_offset() + domain_id
 
 
 def _prepend(value: str | None, *entries: Path) -> str:
@@ -60,18 +103,15 @@ def ros_test_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[
     """
     Return an environment for the ROS processes of one test.
 
-    A copy of ``base`` (default ``os.environ``) with ``ROS_DOMAIN_ID`` set to
-    ``domain_id``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (so parallel test runs and
-    other processes on the machine never see each other's topics), ``AMENT_PREFIX_PATH``
+    A copy of ``base`` (default ``os.environ``) with ``ROS_DOMAIN_ID`` set to this run's
+    real id for ``domain_id`` (:func:`run_domain`),
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (so parallel test runs and other processes
+    on the machine never see each other's topics), ``AMENT_PREFIX_PATH``
     and ``PYTHONPATH`` pointing at this checkout and the venv, the Fast DDS RMW, and
     unbuffered Python output (so logs of a killed process are complete).
     """
-    if isinstance(domain_id, bool) or not isinstance(domain_id, int):
-        raise TypeError(f'domain_id must be an int, got {domain_id!r}')
-    if not 0 <= domain_id <= MAX_DOMAIN_ID:
-        raise ValueError(f'domain_id must be in [0, {MAX_DOMAIN_ID}], got {domain_id}')
     env = dict(os.environ if base is None else base)
-    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_DOMAIN_ID'] = str(run_domain(domain_id))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     # The deprecated switch would override the range above (and warns) if a shell left it.
     env.pop('ROS_LOCALHOST_ONLY', None)

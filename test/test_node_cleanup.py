@@ -14,7 +14,7 @@ import subprocess
 import time
 
 import pytest
-from rosutil import executable, REPO_ROOT, ros_test_env, running
+from rosutil import executable, REPO_ROOT, ros_test_env, run_domain, running
 import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
@@ -61,7 +61,7 @@ def test_a_node_stopped_with_sigint_removes_its_segment(params):
 def test_a_signal_stops_a_node_at_its_next_spin(monkeypatch):
     """SIGINT is only recorded; the node's next spin_once raises StopRequested: exit 0."""
     from afm_ros.nodes.common import EXIT_OK, run_node, spin_once
-    monkeypatch.setenv('ROS_DOMAIN_ID', '80')
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(run_domain(80)))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     seen = []
 

@@ -8,7 +8,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
-from rosutil import executable, REPO_ROOT, ros_test_env, running
+from rosutil import executable, REPO_ROOT, ros_test_env, run_domain, running
 
 from afm_ros.config import read_parameters_file
 from afm_ros.params import flatten
@@ -34,7 +34,7 @@ def test_every_shipped_value_reaches_every_node(monkeypatch):
     names = sorted(expected)
     args = ['--ros-args', '--params-file', str(SHIPPED)]
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN)
+    rclpy.init(context=context, domain_id=run_domain(DOMAIN))
     try:
         node = Node('parameter_probe', context=context)
         executor = SingleThreadedExecutor(context=context)
@@ -66,7 +66,7 @@ def test_a_node_started_without_parameters_runs_the_shipped_default(monkeypatch)
     expected = flatten(read_parameters_file(SHIPPED))
     names = sorted(expected)
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN + 1)
+    rclpy.init(context=context, domain_id=run_domain(DOMAIN + 1))
     try:
         node = Node('parameter_probe', context=context)
         executor = SingleThreadedExecutor(context=context)

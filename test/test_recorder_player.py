@@ -49,11 +49,11 @@ CONFIG_TEXT = '# run configuration\ncontroller: osmc\nplant:\n  mass: 1.5e-11\n'
 @contextlib.contextmanager
 def ros_node(domain, monkeypatch, name='test_node'):
     """Yield (node, executor) of an rclpy context on ``domain`` (localhost only)."""
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(rosutil.run_domain(domain)))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
+    rclpy.init(context=context, domain_id=rosutil.run_domain(domain))
     node = rclpy.create_node(name, context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)

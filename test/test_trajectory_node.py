@@ -13,7 +13,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rosutil import executable, REPO_ROOT, ros_test_env, running, wait_until
+from rosutil import executable, REPO_ROOT, ros_test_env, run_domain, running, wait_until
 from sensor_msgs.msg import JointState
 
 from afm_ros.config import load_config
@@ -31,7 +31,7 @@ def test_publishes_one_tick_ahead_of_the_state_and_stops_at_the_last_tick(monkey
     env = ros_test_env(DOMAIN)
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN)
+    rclpy.init(context=context, domain_id=run_domain(DOMAIN))
     got: dict[str, dict[int, float]] = {'/stage_velocity': {}, '/height_setpoint': {}}
     lock = threading.Lock()
 
