@@ -51,8 +51,8 @@ def controller(node) -> int:
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
 
-    from afm_ros.nodes.common import spin_once
     from afm_ros.nodes.qos import profile_for_topic
+    from afm_ros.nodes.runtime import spin_once
     pub = node.create_publisher(WrenchStamped, '/piezo_force', profile_for_topic('/piezo_force'))
     seen: dict[int, int] = {}
 
@@ -77,8 +77,8 @@ def plant(node, ticks: int, gap: float, times: list[float]) -> int:
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
 
-    from afm_ros.nodes.common import EXIT_WATCHDOG, NodeExit, spin_once
     from afm_ros.nodes.qos import profile_for_topic
+    from afm_ros.nodes.runtime import EXIT_WATCHDOG, NodeExit, spin_once
     pubs = [node.create_publisher(JointState, topic, profile_for_topic(topic))
             for topic in ('/particle_state', '/tip_state')]
     answered: set[int] = set()
@@ -142,12 +142,15 @@ def main() -> None:
     parser.add_argument('--role', choices=('plant', 'controller'))
     opts = parser.parse_args()
     if opts.role is not None:
-        # The nodes' own init, executor and clean stop (afm_ros.nodes.common.run_node).
-        from afm_ros.nodes.common import run_node
+        # The nodes' own init, executor and clean stop (afm_ros.nodes.runtime.run_node).
+        from types import SimpleNamespace
+
+        from afm_ros.nodes.runtime import run_node
         times: list[float] = []
         body = controller if opts.role == 'controller' else \
             (lambda node: plant(node, opts.ticks, opts.gap, times))
-        code = run_node(f'transport_floor_{opts.role}', body, [sys.argv[0]])
+        code = run_node(f'transport_floor_{opts.role}',
+                        lambda node: SimpleNamespace(run=lambda: body(node)), [sys.argv[0]])
         print('\n'.join(f'{t:.7f}' for t in times[WARM:]))
         sys.exit(code)
     else:

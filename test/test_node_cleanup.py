@@ -60,7 +60,9 @@ def test_a_node_stopped_with_sigint_removes_its_segment(params):
 
 def test_a_signal_stops_a_node_at_its_next_spin(monkeypatch):
     """SIGINT is only recorded; the node's next spin_once raises StopRequested: exit 0."""
-    from afm_ros.nodes.common import EXIT_OK, run_node, spin_once
+    from types import SimpleNamespace
+
+    from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once
     monkeypatch.setenv('ROS_DOMAIN_ID', str(run_domain(80)))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     seen = []
@@ -75,7 +77,8 @@ def test_a_signal_stops_a_node_at_its_next_spin(monkeypatch):
 
     handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        assert run_node('stop_probe', body, []) == EXIT_OK
+        assert run_node('stop_probe', lambda node: SimpleNamespace(run=lambda: body(node)),
+                        []) == EXIT_OK
     finally:
         for sig, handler in handlers.items():
             signal.signal(sig, handler)

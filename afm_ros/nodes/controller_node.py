@@ -142,6 +142,7 @@ main_smc = _fixed('smc')
 main_lqr = _fixed('lqr')
 main_classical_smc = _fixed('classical_smc')
 main_super_twisting = _fixed('super_twisting')
+main_discrete_smc = _fixed('discrete_smc')
 
 
 if __name__ == '__main__':
