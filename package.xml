@@ -35,6 +35,11 @@
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>ament_index_python</test_depend>
+  <test_depend>rcl_interfaces</test_depend>
+  <!-- Also for the tests, from PyPI (requirements-dev.txt; no rosdep key): rosbags, an
+       independent bag reader the bag tests check against. -->
 
   <export>
     <build_type>ament_python</build_type>

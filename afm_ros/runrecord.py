@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 The history of a run: :class:`RunRecord`, its per-period integrator steps and views.
 
@@ -64,7 +78,7 @@ class SubstepLog:
 
     @property
     def n_periods(self) -> int:
-        """Number of periods appended (kept or not)."""
+        """Return the number of periods appended (kept or not)."""
         return len(self.offset)
 
     def add(self, t: np.ndarray | None, x: np.ndarray | None) -> None:
@@ -173,7 +187,7 @@ class RunRecord:
 
     @property
     def substep_t(self) -> SubstepView:
-        """Times [s] of the kept integrator steps, one array per period."""
+        """Return the times [s] of the kept integrator steps, one array per period."""
         return SubstepView(self.substeps, 't')
 
     @property
@@ -183,7 +197,7 @@ class RunRecord:
 
     @property
     def n_periods(self) -> int:
-        """Number of complete control periods (ticks minus one)."""
+        """Return the number of complete control periods (ticks minus one)."""
         return max(0, len(self.t) - 1)
 
     @property
@@ -265,7 +279,7 @@ class RunRecord:
         return sum(c.nbytes_disk for c in self.columns().values())
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Return the per-tick history as numpy arrays (reads spooled columns whole)."""
+        """Return the per-tick history as numpy arrays; spooled columns are read whole."""
         return {name: np.asarray(getattr(self, name)) for name in
                 ('t', 'state', 'stage_position', 'outputs', 'set_height', 'force',
                  'stage_velocity')}

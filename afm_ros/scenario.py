@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 The scenario: stage-velocity and set-height profile in segments, and the control period.
 
@@ -40,12 +54,12 @@ class Scenario:
 
     @functools.cached_property
     def ticks_per_segment(self) -> tuple[int, ...]:
-        """Number of control periods in each segment (computed once: read every tick)."""
+        """Return the control periods of each segment (computed once: read every tick)."""
         return tuple(int(round(d / self.control_period)) for d in self.segment_durations)
 
     @property
     def n_ticks(self) -> int:
-        """Number of control periods in the scenario."""
+        """Return the number of control periods in the scenario."""
         return sum(self.ticks_per_segment)
 
     @property

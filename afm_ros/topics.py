@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 The workcell's topic contract: one definition every node, the recorder and the README use.
 
@@ -41,7 +55,7 @@ class Topic:
     """One topic of the contract."""
 
     name: str
-    type: str
+    type: str  # noqa: A003  (the ROS interface type, as `ros2 topic type` says)
     units: str
     publisher: str
     subscribers: tuple[str, ...]

@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 Benchmark: the multi-process workcell against the embedded run of the same scenario.
 
@@ -36,8 +50,8 @@ sys.path.insert(0, str(REPO))
 # Imported before numpy: the embedded run gets the nodes' BLAS setting (one thread), so
 # both sides run the same numerics configuration.
 importlib.import_module('afm_ros.nodes')
-
-import transport_floor  # noqa: E402  (benchmarks/, next to this script)
+# The floor probe next to this script (benchmarks/ is on sys.path as the script's folder).
+transport_floor = importlib.import_module('transport_floor')
 
 from afm_ros.config import from_parameters, read_parameters_file  # noqa: E402
 from afm_ros.embedded import run_embedded  # noqa: E402

@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 Round trip of :mod:`afm_ros.bag`: write with BagWriter, read with independent readers.
 
@@ -186,8 +200,8 @@ def test_rosbags_anyreader_checks_hashes_and_decodes(bag, bare):
         by_topic = {c.topic: c for c in bag_reader.connections}
         assert {t: c.msgtype for t, c in by_topic.items()} == TYPES
         if not bare:  # a folder's metadata.yaml carries the hashes AnyReader verifies
-            assert {c.digest for c in by_topic.values()} == {schema.type_hash(t)
-                                                              for t in TYPES.values()}
+            hashes = {schema.type_hash(t) for t in TYPES.values()}
+            assert {c.digest for c in by_topic.values()} == hashes
         got = [(c.topic, t, bag_reader.deserialize(raw, c.msgtype))
                for c, t, raw in bag_reader.messages()]
     assert len(got) == len(written)

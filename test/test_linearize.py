@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 The redesign's numerics (linearization, regular form, fast CARE) against independent references.
 
@@ -30,7 +44,7 @@ TICKS = (0, 15, 21, 30, 45, 59)   # free, approaching, snap-in, contact, push, e
 
 @pytest.fixture(scope='module')
 def runs():
-    """Default runs of the SMC and the LQR, with every linearization they designed on."""
+    """Run the SMC and the LQR on the default scenario; keep every linearization designed on."""
     config = load_config()
     out = {}
     for name in ('smc', 'lqr'):

@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The workcell end to end: real nodes in real processes, lockstep, launcher, watchdog."""
 from pathlib import Path
 import re
@@ -70,9 +84,9 @@ def test_default_scenario_end_to_end(default_runs):
     assert 'mean_velocity_ratio' in proc.stdout, proc.stdout
     report = out / 'run0.report'
     assert f'report: {report}' in proc.stdout
-    assert {p.name for p in report.iterdir()} >= {'fig7_tracking.png', 'fig8_klq.png',
-                                                   'fig9_jkr_depths.png',
-                                                   'stickslip_detail.png', 'metrics.json'}
+    expected = {'fig7_tracking.png', 'fig8_klq.png', 'fig9_jkr_depths.png',
+                'stickslip_detail.png', 'metrics.json'}
+    assert {p.name for p in report.iterdir()} >= expected
 
 
 def test_two_runs_identical_and_equal_to_embedded(default_runs):

@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 Read rosbag2 MCAP bags: a bag folder (with ``metadata.yaml``) or a bare ``.mcap`` file.
 
@@ -34,7 +48,7 @@ class BagMessage:
     """One recorded message: CDR bytes and integer-nanosecond times."""
 
     topic: str
-    type: str
+    type: str  # noqa: A003  (rosbag2 metadata calls it "type")
     data: bytes
     log_time_ns: int
     publish_time_ns: int
@@ -45,7 +59,7 @@ class TopicInfo:
     """One topic of a bag."""
 
     name: str
-    type: str
+    type: str  # noqa: A003  (rosbag2 metadata calls it "type")
     message_count: int
     type_hash: str
     offered_qos_profiles: list[dict[str, Any]] = field(default_factory=list)

@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 Write a rosbag2-compatible MCAP bag folder (what ``ros2 bag record -s mcap`` writes).
 
@@ -99,7 +113,7 @@ def config_to_yaml(config: Mapping[str, Any] | str) -> str:
 @dataclass
 class _Topic:
     name: str
-    type: str
+    type: str  # noqa: A003  (rosbag2 metadata calls it "type")
     channel_id: int
     offered_qos: list[dict[str, Any]]
     type_hash: str
@@ -209,8 +223,8 @@ class BagWriter:
         entry.count += 1
         self._mcap.add_message(entry.channel_id, log_time=int(log_time_ns), data=bytes(data),
                                publish_time=int(publish_time_ns), sequence=entry.count)
-        self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns,
-                                                                         log_time_ns)
+        self._start_ns = (log_time_ns if self._start_ns is None
+                          else min(self._start_ns, log_time_ns))
         self._end_ns = log_time_ns if self._end_ns is None else max(self._end_ns, log_time_ns)
         if self._pending_messages == 0:
             self._chunk_opened = time.monotonic()

@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 The paper's optimal sliding-mode controller (Sec. 3.2, Eqs. 21-30), made well-posed.
 
@@ -168,8 +182,8 @@ class OptimalSmcController(Controller):
                              + '; '.join(problems) + '. Falling back to the reduced design '
                              '(x1 = [theta, e_z, theta_dot]) with the Q1 weights of those '
                              'coordinates, K = 0 for y_p, y_p_dot, b_p')
-                q1 = q1[[lz.COORDINATES['full'].index(c) for c in ('theta', 'e_z',
-                                                                       'theta_dot')]]
+                kept = ('theta', 'e_z', 'theta_dot')
+                q1 = q1[[lz.COORDINATES['full'].index(c) for c in kept]]
         if not full_ok:
             dm, k, p, problems = self._solve(lin, 'reduced', q1)
             if k is None:

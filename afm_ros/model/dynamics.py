@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 Equations of motion of the tip/particle/substrate system (paper Sec. 2, corrected).
 
@@ -157,8 +171,8 @@ def generalized_momenta(x: np.ndarray, p: np.ndarray, stage_velocity: float
     """
     coup = p[P_MT] * 0.5 * p[P_HL]
     th = x[THETA]
-    p_th = p[P_ITH] * x[THETA_DOT] + coup * (x[Z_DOT] * math.sin(th)
-                                              - stage_velocity * math.cos(th))
+    p_th = p[P_ITH] * x[THETA_DOT] + coup * (
+        x[Z_DOT] * math.sin(th) - stage_velocity * math.cos(th))
     p_z = p[P_MZ] * x[Z_DOT] + coup * math.sin(th) * x[THETA_DOT]
     return p_th, p_z
 

@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 The plant: owns the state and advances it one control period at a time (pure Python).
 
@@ -89,7 +103,7 @@ class Plant:
     # jump the carried Jacobian and Newton start know nothing of: cold start.
     @property
     def t(self) -> float:
-        """Current time [s]."""
+        """Return the current time [s]."""
         return self._t
 
     @t.setter
@@ -100,7 +114,7 @@ class Plant:
 
     @property
     def state(self) -> np.ndarray:
-        """Current state, shape (7,) (order of :data:`dynamics.STATE_NAMES`)."""
+        """Return the current state, shape (7,) (order of :data:`dynamics.STATE_NAMES`)."""
         return self._state
 
     @state.setter

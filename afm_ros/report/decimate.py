@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 Long runs for the report: min/max envelopes per pixel column and the detail window (pure).
 
@@ -133,8 +147,8 @@ def diagnostics_envelope(record: Any, key: str, columns: int = COLUMNS) -> Envel
         np.fmin.at(lo, col, v)
         np.fmax.at(hi, col, v)
     t = np.array([record.t[int(k)] for k in edges[:-1]])
-    return Envelope(t, np.where(np.isfinite(lo), lo, np.nan), np.where(np.isfinite(hi), hi,
-                                                                         np.nan))
+    return Envelope(t, np.where(np.isfinite(lo), lo, np.nan),
+                    np.where(np.isfinite(hi), hi, np.nan))
 
 
 def detail_range(record: Any, contact_time: float) -> tuple[int, int, str]:

@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 The tidy results of a study: a row per run, summaries per controller and per sweep point.
 
@@ -130,9 +144,8 @@ def write_results(study: Study, runs_rows: Sequence[Mapping[str, Any]],
     rows = table_rows(study, runs_rows)
     write_table(rows, out_dir / 'table')
     write_table(summarize(rows, ['controller']), out_dir / 'summary_controller')
-    write_table(summarize(rows, ['point', *map(study.sweep_column, study.sweep_paths),
-                                'controller']),
-                out_dir / 'summary_point')
+    by_point = ['point', *map(study.sweep_column, study.sweep_paths), 'controller']
+    write_table(summarize(rows, by_point), out_dir / 'summary_point')
     for row in rows:
         row['all'] = 'all'
     return summarize(rows, ['all'])[0]

@@ -1,3 +1,17 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """
 The study file: base configuration, controllers, sweeps and uncertainty, resolved to runs.
 
@@ -119,8 +133,8 @@ def _sweep_values(where: str, entry: Any) -> tuple[str, list[Any]]:
     if keys - {'spacing'} != {'start', 'stop', 'num'}:
         raise StudyError(f'{where} ({path}): give "values", or "start", "stop", "num" '
                          f'(and "spacing"); got {", ".join(sorted(keys))}')
-    start, stop = number(f'{where}.start', entry['start']), number(f'{where}.stop',
-                                                                     entry['stop'])
+    start = number(f'{where}.start', entry['start'])
+    stop = number(f'{where}.stop', entry['stop'])
     num = entry['num']
     if isinstance(num, bool) or not isinstance(num, int) or num < 1:
         raise StudyError(f'{where}.num: expected an integer >= 1, got {num!r}')
