@@ -53,43 +53,22 @@ import numpy as np
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.registry import register
-from afm_ros.control.smc import OptimalSmcController, Surface
+from afm_ros.control.smc import OptimalSmcController, Surface, SurfaceParams
 from afm_ros.model import dynamics
-from afm_ros.params import param, ParameterError
+from afm_ros.params import param
 
 #: Taylor terms of :func:`zoh_gamma` at ||A t|| <= 1/2: 0.5^17 / 17! ~ 2e-20.
 TAYLOR_ORDER = 16
 
 
 @dataclass(frozen=True, kw_only=True)
-class DiscreteSmcParams:
+class DiscreteSmcParams(SurfaceParams):
     """Gains of the discrete-time optimal sliding mode (docs/CONTROL.md section 4)."""
 
-    design: str = param('', 'any', 'reduced: x1 = [theta, e_z, theta_dot] (default); full: '
-                        "the paper's whole-state design, reported and replaced when "
-                        'ill-posed', choices=('reduced', 'full'))
-    q1: tuple[float, ...] = param('1', 'nonnegative', 'Q1 diagonal on the scaled x1 (3 '
-                                  'entries, reduced; 6, full), Eq. 25')
-    r1: float = param('1', 'positive', 'R1 on the scaled x2 = z_dot, Eq. 25')
     reaching_ratio: float = param('1', 'unit_interval', 'rho: s_k+1 = rho s_k on the '
                                   'nominal sampled model outside the switching term')
-    switching_gain: float = param('N', 'nonnegative', 'M of Eq. 29 (the sampled law keeps '
-                                  'it as a force)')
-    boundary_layer: float = param('m/s', 'positive', 'phi of Eq. 29 (s is in m/s)')
     estimator_gain: float = param('1', 'unit_interval', 'L: d^ += L (innovation); 1 is '
                                   'the one-step-delayed estimate, 0 switches it off')
-    relinearization_period: float = param('s', 'positive', 'time between redesigns')
-
-    def validate(self, prefix: str) -> None:
-        """Check Q1 has one weight per x1 coordinate and weights e_z."""
-        coords = lz.COORDINATES[self.design][:-1]
-        if len(self.q1) != len(coords):
-            raise ParameterError(
-                f'{prefix}.q1: has {len(self.q1)} entries; design {self.design!r} needs '
-                f'{len(coords)}, one per x1 = [{", ".join(coords)}]')
-        if self.q1[coords.index('e_z')] <= 0.0:
-            raise ParameterError(f'{prefix}.q1: the e_z weight must be > 0 (the height error '
-                                 f'is what the surface regulates), got {self.q1!r}')
 
 
 def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:

@@ -50,8 +50,8 @@ LOG = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, kw_only=True)
-class SmcParams:
-    """Gains of the optimal sliding-mode controller (docs/CONTROL.md)."""
+class SurfaceParams:
+    """What every LQ-designed sliding surface takes (Eqs. 23-29; docs/CONTROL.md)."""
 
     design: str = param('', 'any', 'reduced: x1 = [theta, e_z, theta_dot] (default); full: '
                         "the paper's whole-state design, reported and replaced when "
@@ -62,8 +62,6 @@ class SmcParams:
     switching_gain: float = param('N', 'nonnegative', 'M of Eq. 29')
     boundary_layer: float = param('m/s', 'positive', 'phi of Eq. 29 (s is in m/s)')
     relinearization_period: float = param('s', 'positive', 'time between redesigns')
-    equivalent_control: str = param('', 'any', 'f(x, 0) of Eq. 28 from the model or from '
-                                    'the linearization', choices=('model', 'linearized'))
 
     def validate(self, prefix: str) -> None:
         """Check Q1 has one weight per x1 coordinate and weights e_z."""
@@ -75,6 +73,14 @@ class SmcParams:
         if self.q1[coords.index('e_z')] <= 0.0:
             raise ParameterError(f'{prefix}.q1: the e_z weight must be > 0 (the height error '
                                  f'is what the surface regulates), got {self.q1!r}')
+
+
+@dataclass(frozen=True, kw_only=True)
+class SmcParams(SurfaceParams):
+    """Gains of the optimal sliding-mode controller (docs/CONTROL.md)."""
+
+    equivalent_control: str = param('', 'any', 'f(x, 0) of Eq. 28 from the model or from '
+                                    'the linearization', choices=('model', 'linearized'))
 
 
 @dataclass

@@ -153,6 +153,16 @@ def klq_keys(diagnostics: Sequence[dict] | Sequence[str]) -> tuple[list[str], li
             [k for k in keys if k.startswith('K_LQ_scaled')])
 
 
+def klq_grid(si: list[str], scaled: list[str]) -> tuple[Figure, np.ndarray, list, int]:
+    """Return (figure, axes, columns, rows) of Fig. 8: a column per non-empty key list."""
+    columns = [col for col in (si, scaled) if col]
+    rows = max(len(col) for col in columns)
+    fig = Figure(figsize=(5.5 * len(columns), 2.3 * rows + 0.8), dpi=DPI,
+                 layout='constrained')
+    axes = np.atleast_2d(fig.subplots(rows, len(columns), sharex=True, squeeze=False))
+    return fig, axes, columns, rows
+
+
 def fig8(record: Any, controller: str) -> Figure:
     """Draw Fig. 8: the K_LQ coefficients over time (or say that there are none)."""
     diags = record.diagnostics
@@ -165,11 +175,7 @@ def fig8(record: Any, controller: str) -> Figure:
                  ha='center', va='center')
         return fig
     t = np.asarray(record.t[:len(diags)]) * US
-    columns = [col for col in (si, scaled) if col]
-    rows = max(len(col) for col in columns)
-    fig = Figure(figsize=(5.5 * len(columns), 2.3 * rows + 0.8), dpi=DPI,
-                 layout='constrained')
-    axes = np.atleast_2d(fig.subplots(rows, len(columns), sharex=True, squeeze=False))
+    fig, axes, columns, rows = klq_grid(si, scaled)
     for j, col in enumerate(columns):
         for i, key in enumerate(col):
             ax = axes[i, j]

@@ -30,7 +30,7 @@ from matplotlib.figure import Figure
 import numpy as np
 
 from afm_ros.report.decimate import diagnostics_envelope, Envelope
-from afm_ros.report.figures import _num, _plain, ANGSTROM, DPI, klq_keys, NM, NN
+from afm_ros.report.figures import _num, _plain, ANGSTROM, DPI, klq_grid, klq_keys, NM, NN
 
 MS = 1e3
 
@@ -105,11 +105,7 @@ def fig8(record: Any, controller: str) -> Figure:
         fig.text(0.5, 0.5, f'Fig. 8: controller "{controller}" has no K_LQ coefficients\n'
                  '(no K_LQ_* keys on /controller/diagnostics)', ha='center', va='center')
         return fig
-    columns = [col for col in (si, scaled) if col]
-    rows = max(len(col) for col in columns)
-    fig = Figure(figsize=(5.5 * len(columns), 2.3 * rows + 0.8), dpi=DPI,
-                 layout='constrained')
-    axes = np.atleast_2d(fig.subplots(rows, len(columns), sharex=True, squeeze=False))
+    fig, axes, columns, rows = klq_grid(si, scaled)
     for j, col in enumerate(columns):
         for i, key in enumerate(col):
             env = diagnostics_envelope(record, key)
