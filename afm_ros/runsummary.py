@@ -109,7 +109,7 @@ def compare_runs(original: Path, new: Path) -> int:
 
 
 #: Display units for the summary: SI unit -> (scale, shown unit).
-HUMAN_UNITS = {'m': (1e12, 'pm'), 'N': (1e9, 'nN'), 's': (1e6, 'us')}
+HUMAN_UNITS = {'m': (1e12, 'pm'), 'N': (1e9, 'nN'), 'N/ms': (1e9, 'nN/ms'), 's': (1e6, 'us')}
 
 
 def human(value: Any, unit: str) -> str:
