@@ -36,7 +36,7 @@ from typing import Any, Sequence
 
 from afm_ros.config import available_scenarios, load_config, WorkcellConfig
 from afm_ros.control.base import ControllerError
-from afm_ros.control.registry import available, create
+from afm_ros.control.registry import available, check_names
 from afm_ros.embedded import run_embedded
 from afm_ros.metrics import summary_metrics
 from afm_ros.model.plant import IntegrationError
@@ -60,8 +60,7 @@ COLUMNS = (
 
 def run_one(config: WorkcellConfig, name: str) -> dict[str, Any]:
     """Run controller ``name`` on the scenario of ``config``; return its metrics."""
-    controller = create(config.controller, config.raw['plant'], config.scenario.control_period,
-                        name)
+    controller = config.create_controller(name)
     record = run_embedded(config, controller)
     metrics = summary_metrics(record, config)
     metrics['wall_time'] = record.wall_time
@@ -121,10 +120,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         names = available()
         if args.controllers:
             chosen = [n.strip() for n in args.controllers.split(',') if n.strip()]
-            unknown = [n for n in chosen if n not in names]
-            if unknown or not chosen:
-                raise ParameterError(f'unknown controller {", ".join(unknown) or "(none)"}; '
-                                     f'available: {", ".join(names)}')
+            check_names(chosen)
             names = chosen
         missing = [n for n in names if n not in config.controller.gains]
         if missing:

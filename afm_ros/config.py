@@ -32,7 +32,8 @@ from typing import Any, Mapping
 
 import yaml
 
-from afm_ros.control.registry import controller_config, ControllerConfig
+from afm_ros.control.base import Controller
+from afm_ros.control.registry import controller_config, ControllerConfig, create
 from afm_ros.model.params import PlantParams
 from afm_ros.params import from_mapping, param, ParameterError
 from afm_ros.scenario import Scenario
@@ -143,6 +144,14 @@ class WorkcellConfig:
     controller: ControllerConfig
     workcell: WorkcellParams
     raw: Mapping[str, Any]
+    #: The controller's internal model: ``plant`` with ``controller.model`` merged,
+    #: validated once by :func:`from_parameters` (None: resolved on use).
+    controller_model: PlantParams | None = None
+
+    def create_controller(self, name: str | None = None) -> Controller:
+        """Return controller ``name`` (default: ``controller.name``) of this configuration."""
+        model = self.controller_model if self.controller_model is not None else self.raw['plant']
+        return create(self.controller, model, self.scenario.control_period, name)
 
 
 def default_config_path() -> Path:
@@ -201,12 +210,14 @@ def from_parameters(raw: Mapping[str, Any]) -> WorkcellConfig:
             raise ParameterError(f'missing parameter group {group!r}')
     plant = from_mapping(PlantParams, raw['plant'], 'plant')
     controller = controller_config(raw['controller'])
-    controller.model(raw['plant'])  # validate the mismatched model now, not at run time
+    # The controller's model (the plant values with controller.model merged), resolved and
+    # validated once here: the controllers get it as it is.
+    controller_model = controller.model(raw['plant'])
     scenario = from_mapping(Scenario, raw['scenario'], 'scenario')
     workcell = from_mapping(WorkcellParams, raw['workcell'], 'workcell')
     workcell.windows(scenario)  # the windows must be non-empty on this scenario
     return WorkcellConfig(plant=plant, scenario=scenario, controller=controller,
-                          workcell=workcell, raw=raw)
+                          workcell=workcell, raw=raw, controller_model=controller_model)
 
 
 def _scenario_dirs() -> list[Path]:

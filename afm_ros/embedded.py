@@ -30,7 +30,6 @@ import time
 
 from afm_ros.config import WorkcellConfig
 from afm_ros.control.base import Controller, Observation, observe
-from afm_ros.control.registry import create
 from afm_ros.model.plant import Plant
 from afm_ros.runrecord import BLOCK, EXTREME_KEYS, RunRecord
 
@@ -62,7 +61,7 @@ def run_embedded(config: WorkcellConfig, controller: Controller | None = None,
     policy = config.workcell
     plant = Plant(config.plant)
     if controller is None:
-        controller = create(config.controller, config.raw['plant'], sc.control_period)
+        controller = config.create_controller()
     n_ticks = sc.n_ticks if n_ticks is None else n_ticks
     rec = RunRecord(spool_dir, block)
     keep_log = _has_keep_log(plant)

@@ -54,7 +54,7 @@ from afm_ros.config import (
     read_parameters_file,
     scenario_path,
 )
-from afm_ros.control.registry import available
+from afm_ros.control.registry import available, check_names
 from afm_ros.params import ParameterError
 
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
@@ -229,9 +229,7 @@ def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path, list[Path],
             raw = copy.deepcopy(dict(load_config(path, opts.scenario).raw))
     overrides: dict[str, Any] = {'workcell': {'record': not opts.no_record}}
     if opts.controller is not None:
-        if opts.controller not in available():
-            raise ParameterError(f'unknown controller {opts.controller!r}; available: '
-                                 f'{", ".join(available())}')
+        check_names([opts.controller])
         overrides['controller'] = {'name': opts.controller}
     for group, values in overrides.items():
         raw.setdefault(group, {}).update(values)

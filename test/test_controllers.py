@@ -205,7 +205,7 @@ def test_compare_prints_one_row_per_controller(capsys):
 def test_compare_rejects_an_unknown_controller(capsys):
     assert compare.main(['--controllers', 'pid,bang_bang']) == 1
     err = capsys.readouterr().err
-    assert err.startswith('error: unknown controller bang_bang; available: ')
+    assert err.startswith("error: unknown controller 'bang_bang'; available: ")
     assert 'Traceback' not in err
 
 

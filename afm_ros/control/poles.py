@@ -40,7 +40,6 @@ from afm_ros.config import load_config, WorkcellConfig
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.discrete_smc import DiscreteSmcController
-from afm_ros.control.registry import create
 from afm_ros.embedded import run_embedded
 
 #: Default design times [s]: mid-approach, and mid-push (contact at ~20.2 us by default).
@@ -93,14 +92,14 @@ def continuous_poles(ctrl: DiscreteSmcController) -> tuple[np.ndarray, float]:
 def regime_poles(config: WorkcellConfig, times: dict[str, float]) -> dict[str, dict[str, Any]]:
     """Redesign at the state of the default ``smc`` run at each of ``times`` [s]; poles."""
     period = config.scenario.control_period
-    rec = run_embedded(config, create(config.controller, config.raw['plant'], period, 'smc'))
+    rec = run_embedded(config, config.create_controller('smc'))
     t = np.asarray(rec.t[:])
     out = {}
     for regime, when in times.items():
         k = int(np.searchsorted(t, when - 1e-3 * period))
         if not 0 < k < len(t) - 1:
             raise ValueError(f'{regime}: t = {when} s is outside the run')
-        ctrl = create(config.controller, config.raw['plant'], period, 'discrete_smc')
+        ctrl = config.create_controller('discrete_smc')
         ctrl._last_u = float(rec.force[k - 1])
         velocity, height, _ = config.scenario.command(k)
         ctrl.redesign(Observation(t=float(t[k]), state=np.asarray(rec.state[k]),

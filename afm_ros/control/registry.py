@@ -25,7 +25,7 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass
 import importlib
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from afm_ros.control.base import Controller
 from afm_ros.model.params import PlantParams
@@ -63,12 +63,20 @@ def available() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def controller_class(name: str) -> type[Controller]:
-    """Return the class registered as ``name``; ValueError lists the choices."""
+def check_names(names: Sequence[str]) -> None:
+    """Raise ParameterError naming the first unknown controller and listing the choices."""
     _load_builtins()
-    if name not in _REGISTRY:
-        raise ParameterError(f'unknown controller {name!r}; available: '
-                             f'{", ".join(sorted(_REGISTRY))}')
+    if not names:
+        raise ParameterError(f'no controller named; available: {", ".join(sorted(_REGISTRY))}')
+    for name in names:
+        if name not in _REGISTRY:
+            raise ParameterError(f'unknown controller {name!r}; available: '
+                                 f'{", ".join(sorted(_REGISTRY))}')
+
+
+def controller_class(name: str) -> type[Controller]:
+    """Return the class registered as ``name``; ParameterError lists the choices."""
+    check_names([name])
     return _REGISTRY[name]
 
 
@@ -138,11 +146,18 @@ def controller_config(data: Mapping[str, Any]) -> ControllerConfig:
                             model_overrides=overrides)
 
 
-def create(config: ControllerConfig, plant: Mapping[str, Any], period: float,
+def create(config: ControllerConfig, plant: Mapping[str, Any] | PlantParams, period: float,
            name: str | None = None) -> Controller:
-    """Instantiate controller ``name`` (default: the configured one)."""
+    """
+    Instantiate controller ``name`` (default: the configured one).
+
+    ``plant``: the controller's model, already resolved (``WorkcellConfig.controller_model``:
+    the plant values with ``controller.model`` merged and validated once), or the raw
+    ``plant`` mapping, which is merged and validated here.
+    """
     name = name or config.name
     cls = controller_class(name)
     if name not in config.gains:
         raise ParameterError(f'missing parameter group controller.{name}')
-    return cls(config.gains[name], config.model(plant), period, config.saturation)
+    model = plant if isinstance(plant, PlantParams) else config.model(plant)
+    return cls(config.gains[name], model, period, config.saturation)

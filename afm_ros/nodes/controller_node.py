@@ -32,7 +32,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from afm_ros.control.base import ControllerError, Observation
-from afm_ros.control.registry import available, create
+from afm_ros.control.registry import available
 from afm_ros.model.plant import warm_up
 from afm_ros.nodes.convert import diagnostics_msg, stamp_ns, state_from_msgs, wrench_msg
 from afm_ros.nodes.parameters import node_config
@@ -57,8 +57,7 @@ class ControllerNode:
         self.config = node_config(node)
         cfg = self.config
         try:
-            self.controller = create(cfg.controller, cfg.raw['plant'],
-                                     cfg.scenario.control_period, name)
+            self.controller = cfg.create_controller(name)
         except ParameterError as exc:
             raise NodeExit(EXIT_CONFIG, str(exc)) from None
         self.pubs = {

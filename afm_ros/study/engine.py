@@ -48,7 +48,6 @@ import time
 from typing import Any, Callable, Iterable, Mapping
 
 from afm_ros.config import from_parameters
-from afm_ros.control.registry import create
 from afm_ros.embedded import run_embedded
 from afm_ros.metrics import METRICS, summary_metrics
 from afm_ros.model.plant import warm_up
@@ -93,8 +92,7 @@ def execute_run(raw: Mapping[str, Any], controller: str) -> dict[str, Any]:
     physics = math.nan
     try:
         config = from_parameters(raw)
-        ctrl = create(config.controller, config.raw['plant'], config.scenario.control_period,
-                      name=controller)
+        ctrl = config.create_controller(controller)
         record = run_embedded(config, ctrl)
         physics = record.wall_time
         row: dict[str, Any] = dict(summary_metrics(record, config))
