@@ -42,7 +42,7 @@ from scipy.integrate import solve_ivp
 from afm_ros.config import load_config
 from afm_ros.control.registry import create
 from afm_ros.embedded import observation, run_embedded
-from afm_ros.model import dynamics, radau
+from afm_ros.model import dynamics, kinks, linalg, newton, radau, tableau
 from afm_ros.model.jacobian import jacobian
 from afm_ros.model.plant import Plant, STATE_SCALE
 
@@ -50,19 +50,19 @@ PERIOD = 1e-6
 
 
 def test_tableau_is_radau_iia_and_t_gives_the_block_form():
-    c, a = radau.C, radau.A
+    c, a = tableau.C, tableau.A
     assert np.allclose(c, np.sort(np.roots([10, -18, 9, -1]).real))  # (10c^2 - 8c + 1)(c - 1)
     for k in range(1, 4):  # C(3): sum_j a_ij c_j^(k-1) = c_i^k / k
         assert np.allclose(a @ c ** (k - 1), c ** k / k, rtol=0, atol=1e-15)
     for k in range(1, 6):  # B(5) with b = last row (stiffly accurate)
         assert a[2] @ c ** (k - 1) == pytest.approx(1.0 / k, abs=1e-15)
-    lam = radau.TI @ np.linalg.inv(a) @ radau.T
+    lam = tableau.TI @ np.linalg.inv(a) @ tableau.T
     gamma = 3.0 + 3.0 ** (2 / 3) - 3.0 ** (1 / 3)
     alpha = 3.0 + 0.5 * (3.0 ** (1 / 3) - 3.0 ** (2 / 3))
     beta = 0.5 * (3.0 ** (5 / 6) + 3.0 ** (7 / 6))
     expected = np.array([[gamma, 0, 0], [0, alpha, -beta], [0, beta, alpha]])
     np.testing.assert_allclose(lam, expected, rtol=0, atol=1e-12)
-    assert (radau.GAMMA, radau.ALPHA, radau.BETA) == pytest.approx((gamma, alpha, beta))
+    assert (tableau.GAMMA, tableau.ALPHA, tableau.BETA) == pytest.approx((gamma, alpha, beta))
 
 
 @pytest.mark.parametrize('dtype', [np.float64, np.complex128])
@@ -74,8 +74,8 @@ def test_lu_kernels_solve_like_numpy(dtype):
     m[0, 0] = 0.0  # needs a pivot
     b = rng.standard_normal(7).astype(dtype)
     lu, piv, x = m.copy(), np.zeros(7, dtype=np.int64), b.copy()
-    radau._lu_factor(lu, piv)
-    radau._lu_solve(lu, piv, x)
+    linalg._lu_factor(lu, piv)
+    linalg._lu_solve(lu, piv, x)
     np.testing.assert_allclose(x, np.linalg.solve(m, b), rtol=1e-12, atol=1e-12)
 
 
@@ -88,10 +88,10 @@ def test_newton_start_reproduces_a_cubic_collocation_polynomial():
         s = tau / h_old
         return coef[0] + coef[1] * s + coef[2] * s ** 2 + coef[3] * s ** 3
 
-    z_prev = np.array([poly(ci * h_old) - poly(0.0) for ci in radau.C])
+    z_prev = np.array([poly(ci * h_old) - poly(0.0) for ci in tableau.C])
     z = np.empty((3, 7))
-    radau._extrapolate(z_prev, h_old, h, z)
-    expected = np.array([poly(h_old + ci * h) - poly(h_old) for ci in radau.C])
+    newton._extrapolate(z_prev, h_old, h, z)
+    expected = np.array([poly(h_old + ci * h) - poly(h_old) for ci in tableau.C])
     np.testing.assert_allclose(z, expected, rtol=1e-12, atol=1e-12)
 
 
@@ -100,19 +100,19 @@ def test_crossing_is_the_first_root_of_the_collocation_cubic():
     def v(s):
         return 2e-8 * (s - 0.3) * (s - 0.7) * (s + 2.0)
 
-    zv = np.array([v(ci) - v(0.0) for ci in radau.C])
-    assert radau._poly(v(0.0), zv, 0.55) == pytest.approx(v(0.55), rel=1e-12)
-    assert radau._crossing(v(0.0), zv, 1.0) == pytest.approx(0.3, abs=1e-12)
-    assert radau._crossing(-v(0.0), -zv, -1.0) == pytest.approx(0.3, abs=1e-12)
-    assert radau._crossing(v(0.0), zv, -1.0) > 0.0  # on the wrong side already: at ~0
-    assert radau._crossing(v(0.0), zv, -1.0) < 1e-12
-    shifted = np.array([v(ci) + 1e-8 for ci in radau.C]) - (v(0.0) + 1e-8)
-    assert radau._crossing(v(0.0) + 1e-8, shifted, 1.0) == -1.0  # stays positive
+    zv = np.array([v(ci) - v(0.0) for ci in tableau.C])
+    assert kinks._poly(v(0.0), zv, 0.55) == pytest.approx(v(0.55), rel=1e-12)
+    assert kinks._crossing(v(0.0), zv, 1.0) == pytest.approx(0.3, abs=1e-12)
+    assert kinks._crossing(-v(0.0), -zv, -1.0) == pytest.approx(0.3, abs=1e-12)
+    assert kinks._crossing(v(0.0), zv, -1.0) > 0.0  # on the wrong side already: at ~0
+    assert kinks._crossing(v(0.0), zv, -1.0) < 1e-12
+    shifted = np.array([v(ci) + 1e-8 for ci in tableau.C]) - (v(0.0) + 1e-8)
+    assert kinks._crossing(v(0.0) + 1e-8, shifted, 1.0) == -1.0  # stays positive
     # Landing: a cubic whose root is at s = 1 + d lands for |d| <= KINK_DELTA.
-    for d, lands in ((0.5 * radau.KINK_DELTA, True), (-0.5 * radau.KINK_DELTA, True),
-                     (3.0 * radau.KINK_DELTA, False), (-3.0 * radau.KINK_DELTA, False)):
-        zv = np.array([(1.0 + d - ci) - (1.0 + d) for ci in radau.C])  # v = 1 + d - s
-        assert radau._lands_on_crossing(1.0 + d, zv, 1.0) == lands, d
+    for d, lands in ((0.5 * kinks.KINK_DELTA, True), (-0.5 * kinks.KINK_DELTA, True),
+                     (3.0 * kinks.KINK_DELTA, False), (-3.0 * kinks.KINK_DELTA, False)):
+        zv = np.array([(1.0 + d - ci) - (1.0 + d) for ci in tableau.C])  # v = 1 + d - s
+        assert kinks._lands_on_crossing(1.0 + d, zv, 1.0) == lands, d
 
 
 def _free_cantilever():
@@ -135,11 +135,11 @@ def _fixed_steps(packed, x0, yc0, h, n):
     for k in range(n):
         t = k * h
         mats[0] = jacobian(t, x, packed, 0.0, 0.0, yc0, 0.0, STATE_SCALE)
-        radau._factor(mats[0], h, mats, lu_c, piv)
+        linalg._factor(mats[0], h, mats, lu_c, piv)
         z = np.zeros((3, dynamics.N_STATES))
-        outcome = radau._newton(t, x, h, packed, 0.0, 0.0, yc0, 0.0, z, mats, lu_c, piv,
-                                sc, 1e-3, 1.0, scratch, scratch_c)[0]
-        assert outcome == radau.CONVERGED
+        outcome = newton._newton(t, x, h, packed, 0.0, 0.0, yc0, 0.0, z, mats, lu_c, piv,
+                                 sc, 1e-3, 1.0, scratch, scratch_c)[0]
+        assert outcome == newton.CONVERGED
         x = x + z[2]
     return x
 
@@ -374,21 +374,21 @@ def test_located_kinks_cost_about_one_step_each(slow_push):
     config, commands, starts, ref = slow_push
     totals = {}
     for locate in (True, False):
-        kinks = crossings = attempts = n_jac = 0
+        n_kinks = crossings = attempts = n_jac = 0
         counts = []
         for k0, k1 in _quiet_gaps(ref):
             plant, out = _replay(config, starts[k0], commands[k0:k1], locate=locate)
-            kinks += plant._work[0][radau.W_KINKS]
+            n_kinks += plant._work[0][radau.W_KINKS]
             crossings += _velocity_crossings(out)
             counts += [r.n_steps + r.n_rejected for r in out]
             n_jac += plant.n_jacobians
-        totals[locate] = (kinks, crossings, np.array(counts), n_jac)
-    kinks, crossings, attempts, n_jac = totals[True]
+        totals[locate] = (n_kinks, crossings, np.array(counts), n_jac)
+    n_kinks, crossings, attempts, n_jac = totals[True]
     assert totals[False][0] == 0
-    assert 0.9 * crossings <= kinks <= crossings + 5  # (one at a period end is not logged)
+    assert 0.9 * crossings <= n_kinks <= crossings + 5  # (one at a period end is not logged)
     # Measured (deterministic): the median stuck period takes 8 attempts; each of the 81
     # located kinks adds 1.9; unlocated, the stretches take 2.5x the attempts (1599
     # against 4022) and 3x the Jacobians (221 against 677).
-    assert (attempts.sum() - np.median(attempts) * len(attempts)) / kinks < 3.0
+    assert (attempts.sum() - np.median(attempts) * len(attempts)) / n_kinks < 3.0
     assert attempts.sum() < 0.6 * totals[False][2].sum()
     assert n_jac < 0.6 * totals[False][3]

@@ -15,7 +15,8 @@
 """
 Pure plant model: parameters, derived constants, equations of motion, integrator.
 
-The numba kernels (``contact``, ``friction``, ``dynamics``, ``jacobian``, ``radau``) are
+The numba kernels (``contact``, ``friction``, ``dynamics``, ``jacobian``, and the
+integrator: ``tableau``, ``linalg``, ``newton``, ``stepcontrol``, ``kinks``, ``radau``) are
 cached on disk. numba invalidates a cache per source file only, so a kernel of
 ``radau.py`` compiled against an older ``dynamics.py`` would be loaded stale (seen here:
 wrong code, or a crash in ``NRT_adapt_ndarray_to_python``). The cache therefore lives in
@@ -29,7 +30,9 @@ import tempfile
 import numba
 
 _HERE = Path(__file__).resolve().parent
-KERNEL_SOURCES = ('contact.py', 'friction.py', 'dynamics.py', 'jacobian.py', 'radau.py')
+#: Every file a kernel is compiled from, or whose globals a kernel freezes (``tableau.py``).
+KERNEL_SOURCES = ('contact.py', 'friction.py', 'dynamics.py', 'jacobian.py', 'tableau.py',
+                  'linalg.py', 'newton.py', 'stepcontrol.py', 'kinks.py', 'radau.py')
 
 
 def _writable(folder: Path) -> bool:

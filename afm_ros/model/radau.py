@@ -55,35 +55,17 @@ evenly (no sliver at its end, and the same h from one quiet period to the next),
 step the controller wanted is carried into the next period. Inside, time runs from t0
 (the right-hand side depends on t - t0 only), so the step floor is a few ulps of that.
 
-Event location at LuGre's |v| kink (v = y_p_dot = 0; Eq. 19: db/dt = v - |v| b sigma0/g(v),
-so d(db/dt)/dv = 1 - sign(v) b sigma0/g jumps, and with it the stiff bristle eigenvalue
-sigma1 (1 -+ b sigma0/g)/m_p ~ 5e10 1/s). A step across it with the J of one side makes
-the simplified Newton diverge unless h is ~1/(that eigenvalue): without location each of
-the stuck particle's velocity crossings (micro-oscillations of 1e-9..5e-8 m/s driven by
-the torsion ringing and the height control, ~0.7 per period at 1 um/s) collapsed the
-step from ~100 ns to 0.005-0.04 ns and cost ~20 attempts. With it:
+Event location at LuGre's |v| kink (y_p_dot = 0, where the bristle eigenvalue jumps by
+~5e10 1/s): steps are cut to end on the crossing of the collocation polynomial, J is taken
+on the side of the motion after it (:mod:`afm_ros.model.kinks`, which also has the
+measured gain). The DMT kink (h = a0) is not located: it is crossed at the snap-in only.
 
-- before a step, the extrapolated collocation polynomial's first root of v in the step
-  (:func:`_crossing`) cuts the step to end there; after Newton, the step's own
-  polynomial is checked the same way, and a crossing inside it (not predicted, or a
-  prediction off by more than KINK_DELTA of the step) is redone to end on it;
-- a step that lands on the crossing (:func:`_lands_on_crossing`) is a located kink: the
-  side flips (J is evaluated with v = +0.0 or -0.0, the side of the motion after it:
-  the slope of |v| the sign bit selects, :mod:`afm_ros.model.jacobian`), the next step is
-  the one wanted before the cut, and Gustafsson's memory, the Newton-failure growth cap
-  and the polynomial (extrapolating a cut step ~100x is no start) are dropped;
-- Zeno guard: no location within KINK_GAP of the last located kink or for a crossing
-  nearer than KINK_MIN_STEP or KINK_DELTA of the step to the step's start (there the
-  side just flips); a crossing within KINK_SLIVER of the step before the period's end is
-  taken at the end.
-
-Measured (1 um/s slice after the snap-in, 2000 periods, same inputs): quiet periods 8.3
-accepted + 0.4 rejected steps, 68 rhs, 1.2 J, 3.4 LU (was 16.1 + 5.4, 144, 3.5, 14.4);
-slips 239 + 38 steps, 2518 rhs (was 255 + 46, 2759). Default run (60 periods): quiet
-8.0 + 0.5 steps, 79 rhs (was 12.4 + 3.5, 122); slip periods 5852 rhs (was 6290).
-Stuck stretches are also more accurate (test_radau). The DMT kink (h = a0) is not
-located: it is crossed at the snap-in only, no period after it reaches h >= a0 (default
-run and slice).
+Modules: the coefficients C, A, T, E in :mod:`afm_ros.model.tableau`; the 7 x 7 real and
+complex LU in :mod:`afm_ros.model.linalg`; the Newton iteration and its start in
+:mod:`afm_ros.model.newton`; the error estimate and the step-size control in
+:mod:`afm_ros.model.stepcontrol`; the kink location in :mod:`afm_ros.model.kinks`. This
+module holds the workspace and the step loop. All are kernel sources of the cache key
+(:data:`afm_ros.model.KERNEL_SOURCES`).
 """
 from __future__ import annotations
 
@@ -94,43 +76,21 @@ import numpy as np
 
 from afm_ros.model.dynamics import N_STATES, rhs, separation_and_force, YP_DOT
 from afm_ros.model.jacobian import jacobian
-
-S6 = math.sqrt(6.0)
-C = np.array([(4.0 - S6) / 10.0, (4.0 + S6) / 10.0, 1.0])
-A = np.array([
-    [(88.0 - 7.0 * S6) / 360.0, (296.0 - 169.0 * S6) / 1800.0, (-2.0 + 3.0 * S6) / 225.0],
-    [(296.0 + 169.0 * S6) / 1800.0, (88.0 + 7.0 * S6) / 360.0, (-2.0 - 3.0 * S6) / 225.0],
-    [(16.0 - S6) / 36.0, (16.0 + S6) / 36.0, 1.0 / 9.0],
-])
-
-
-def _transformation(a: np.ndarray) -> tuple[np.ndarray, float, float, float]:
-    """T = [v, Re w, Im w] from A^-1's real eigenvector v and w of alpha - i beta."""
-    lam, vec = np.linalg.eig(np.linalg.inv(a))
-    real = int(np.argmin(np.abs(lam.imag)))
-    cplx = int(np.argmin(lam.imag))  # beta > 0 is the negative imaginary part
-    v = vec[:, real].real / vec[2, real].real
-    w = vec[:, cplx] / vec[2, cplx]  # scale: unit last component (any scale works)
-    return np.column_stack([v, w.real, w.imag]), lam[real].real, lam[cplx].real, \
-        -lam[cplx].imag
-
-
-T, GAMMA, ALPHA, BETA = _transformation(A)
-TI = np.linalg.inv(T)
-#: Error estimate (IV.8, eq. 8.20): err = (gamma/h I - J)^-1 (f0 + sum_i E_i Z_i / h).
-E = np.array([-13.0 - 7.0 * S6, -13.0 + 7.0 * S6, -1.0]) / 3.0
-NEWTON_MAXITER = 7
-#: Keep J after a step whose Newton contraction rate is at most this (RADAU5's THET).
-THETA_KEEP_J = 0.05
-SAFETY = 0.9
-#: h_new / h within [1/FAC_SHRINK, FAC_GROW]; the factors are kept for a ratio in [1, KEEP_H].
-FAC_SHRINK, FAC_GROW, KEEP_H = 5.0, 8.0, 1.2
-EPS = np.finfo(float).eps
+from afm_ros.model.kinks import (
+    _crossing,
+    _lands_on_crossing,
+    KINK_DELTA,
+    KINK_GAP,
+    KINK_MIN_STEP,
+    KINK_REFINE,
+    KINK_SLIVER,
+)
+from afm_ros.model.linalg import _factor
+from afm_ros.model.newton import _extrapolate, _newton, CONVERGED, EPS, THETA_KEEP_J
+from afm_ros.model.stepcontrol import _error_norm, _split, _step_quotient, KEEP_H, SAFETY
 
 #: Status codes of :func:`integrate_period`.
 OK, TOO_MANY_STEPS, STEP_TOO_SMALL, NOT_FINITE = 0, 1, 2, 3
-#: Newton outcomes (:func:`_newton`).
-CONVERGED, SLOW, DIVERGED = 0, 1, 2
 #: Columns of the step log: t, then the state.
 LOG_COLUMNS = 1 + N_STATES
 #: Scalars of the workspace ``work``: the step wanted next, the last accepted step, the h
@@ -142,12 +102,6 @@ LOG_COLUMNS = 1 + N_STATES
 (W_H, W_HOLD, W_HLU, W_JAC, W_POLY, W_HACC, W_ERRACC, W_FACCON, W_FIRST, W_SIDE, W_KINKS,
  W_LOCATE, W_CAP) = range(13)
 N_WORK = 13
-#: Event location at y_p_dot = 0: a crossing closer than KINK_MIN_STEP [s] to the step's
-#: start (or to the last located kink) is left to the error control (Zeno guard); one
-#: within KINK_SLIVER of the step before the period's end is taken at the end; a step cut
-#: to the crossing lands on it when the crossing of its own polynomial is within
-#: KINK_DELTA of its end (fraction of the step); KINK_REFINE redos at most per crossing.
-KINK_MIN_STEP, KINK_SLIVER, KINK_DELTA, KINK_REFINE, KINK_GAP = 1e-13, 1e-3, 1e-2, 3, 1e-10
 
 
 def new_workspace(h0: float) -> tuple:
@@ -172,262 +126,6 @@ def invalidate(ws: tuple) -> None:
     work[W_HLU] = work[W_JAC] = work[W_POLY] = work[W_HACC] = work[W_ERRACC] = 0.0
     work[W_SIDE] = 0.0
     work[W_FACCON] = work[W_FIRST] = 1.0
-
-
-@njit(cache=True)
-def _lu_factor(m: np.ndarray, piv: np.ndarray) -> None:
-    """In-place LU with partial pivoting; compiled for the real and the complex system."""
-    n = m.shape[0]
-    for k in range(n):
-        # Pivot on |re| + |im|: as good a choice, and no square root (2x on the complex LU).
-        p = k
-        big = abs(m[k, k].real) + abs(m[k, k].imag)
-        for i in range(k + 1, n):
-            a = abs(m[i, k].real) + abs(m[i, k].imag)
-            if a > big:
-                big = a
-                p = i
-        piv[k] = p
-        if p != k:
-            for j in range(n):
-                tmp = m[k, j]
-                m[k, j] = m[p, j]
-                m[p, j] = tmp
-        if m[k, k] == 0.0:
-            continue  # singular: the solve gives non-finite values, Newton then fails
-        inv = 1.0 / m[k, k]
-        for i in range(k + 1, n):
-            f = m[i, k] * inv
-            m[i, k] = f
-            for j in range(k + 1, n):
-                m[i, j] -= f * m[k, j]
-
-
-@njit(cache=True)
-def _lu_solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
-    """Solve in place with the factors of :func:`_lu_factor` (real or complex)."""
-    n = m.shape[0]
-    for k in range(n):
-        p = piv[k]
-        if p != k:
-            tmp = b[k]
-            b[k] = b[p]
-            b[p] = tmp
-    for i in range(n):
-        s = b[i]
-        for j in range(i):
-            s -= m[i, j] * b[j]
-        b[i] = s
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, n):
-            s -= m[i, j] * b[j]
-        b[i] = s / m[i, i]
-
-
-@njit(cache=True)
-def _factor(jac: np.ndarray, h: float, mats: np.ndarray, lu_c: np.ndarray,
-            piv: np.ndarray) -> None:
-    """Factor gamma/h I - J (into mats[1]) and (alpha + i beta)/h I - J (into lu_c)."""
-    n = jac.shape[0]
-    for i in range(n):
-        for j in range(n):
-            mats[1, i, j] = -jac[i, j]
-            lu_c[i, j] = -jac[i, j]
-        mats[1, i, i] += GAMMA / h
-        lu_c[i, i] += complex(ALPHA / h, BETA / h)
-    _lu_factor(mats[1], piv[0])
-    _lu_factor(lu_c, piv[1])
-
-
-@njit(cache=True)
-def _extrapolate(z_prev: np.ndarray, h_old: float, h: float, z: np.ndarray) -> None:
-    """
-    Newton's start: the last step's collocation polynomial at the new stages.
-
-    The polynomial takes the values 0, Z_1, Z_2, Z_3 (increments from the last step's
-    start) at s = 0, c_1, c_2, 1 (s in units of h_old); the new stages sit at
-    s = 1 + c_i h / h_old, and their increments are from the new start, u(1) = Z_3.
-    """
-    r = h / h_old
-    for i in range(3):
-        s = 1.0 + C[i] * r
-        for k in range(z.shape[1]):
-            z[i, k] = -z_prev[2, k]
-        for j in range(3):
-            lj = s / C[j]
-            for m in range(3):
-                if m != j:
-                    lj *= (s - C[m]) / (C[j] - C[m])
-            for k in range(z.shape[1]):
-                z[i, k] += lj * z_prev[j, k]
-
-
-@njit(cache=True)
-def _poly(v0: float, zv: np.ndarray, s: float) -> float:
-    """Evaluate the collocation cubic through (0, v0), (c_i, v0 + zv[i]) at s [h]."""
-    out = v0
-    for j in range(3):
-        lj = s / C[j]
-        for m in range(3):
-            if m != j:
-                lj *= (s - C[m]) / (C[j] - C[m])
-        out += lj * zv[j]
-    return out
-
-
-@njit(cache=True)
-def _crossing(v0: float, zv: np.ndarray, side: float) -> float:
-    """
-    First s in (0, 1] where the cubic of :func:`_poly` leaves ``side`` (side * v < 0).
-
-    Sampled at s = k/8 (the first sign change), then bisected to 1e-13; -1.0 if none.
-    """
-    lo = 0.0
-    for k in range(1, 9):
-        hi = k / 8.0
-        if side * _poly(v0, zv, hi) < 0.0:
-            for _ in range(44):
-                mid = 0.5 * (lo + hi)
-                if side * _poly(v0, zv, mid) < 0.0:
-                    hi = mid
-                else:
-                    lo = mid
-            return hi
-        lo = hi
-    return -1.0
-
-
-@njit(cache=True)
-def _lands_on_crossing(v0: float, zv: np.ndarray, side: float) -> bool:
-    """Whether the cubic's crossing is within KINK_DELTA of s = 1 (either side of it)."""
-    s = _crossing(v0, zv, side)
-    if s >= 0.0:
-        return s >= 1.0 - KINK_DELTA
-    # Not crossed yet: the distance to the crossing from the slope at s = 1.
-    d = 1e-6
-    slope = (_poly(v0, zv, 1.0) - _poly(v0, zv, 1.0 - d)) / d
-    end = _poly(v0, zv, 1.0)
-    return side * slope < 0.0 and abs(end) <= KINK_DELTA * abs(slope)
-
-
-@njit(cache=True)
-def _newton(t, x, h, p, u, vel, yc0, t0, z, mats, lu_c, piv, sc, tol, faccon, scr, dc):
-    """
-    Simplified Newton on the transformed stages W = T^-1 Z (RADAU5's iteration).
-
-    Updates z (3, n) in place; scr (10, n) and dc (n,) complex are scratch. Returns
-    (outcome, iterations, theta, faccon, n_rhs, step factor after a failure).
-    """
-    n = x.shape[0]
-    w = scr[0:3]
-    for k in range(3):
-        for i in range(n):
-            w[k, i] = TI[k, 0] * z[0, i] + TI[k, 1] * z[1, i] + TI[k, 2] * z[2, i]
-    f = scr[3:6]
-    dr = scr[6]
-    xs = scr[7]
-    theta = THETA_KEEP_J
-    dyno_old = 1.0
-    thq_old = 1.0
-    for it in range(NEWTON_MAXITER):
-        for j in range(3):
-            for i in range(n):
-                xs[i] = x[i] + z[j, i]
-            f[j] = rhs(t + C[j] * h, xs, p, u, vel, yc0, t0)
-        acc = 0.0
-        for i in range(n):
-            g0 = TI[0, 0] * f[0, i] + TI[0, 1] * f[1, i] + TI[0, 2] * f[2, i]
-            g1 = TI[1, 0] * f[0, i] + TI[1, 1] * f[1, i] + TI[1, 2] * f[2, i]
-            g2 = TI[2, 0] * f[0, i] + TI[2, 1] * f[1, i] + TI[2, 2] * f[2, i]
-            dr[i] = g0 - GAMMA / h * w[0, i]
-            dc[i] = complex(g1 - (ALPHA * w[1, i] - BETA * w[2, i]) / h,
-                            g2 - (BETA * w[1, i] + ALPHA * w[2, i]) / h)
-            acc += dr[i] + g1 + g2
-        if not math.isfinite(acc):
-            return DIVERGED, it + 1, 1.0, 1.0, 3 * (it + 1), 0.5
-        _lu_solve(mats[1], piv[0], dr)
-        _lu_solve(lu_c, piv[1], dc)
-        acc = 0.0
-        for i in range(n):
-            acc += (dr[i] / sc[i]) ** 2 + (dc[i].real / sc[i]) ** 2 \
-                + (dc[i].imag / sc[i]) ** 2
-        dyno = math.sqrt(acc / (3 * n))
-        if not math.isfinite(dyno):
-            return DIVERGED, it + 1, 1.0, 1.0, 3 * (it + 1), 0.5
-        if it >= 1:
-            thq = dyno / dyno_old
-            theta = thq if it == 1 else math.sqrt(thq * thq_old)
-            thq_old = thq
-            if theta >= 0.99:
-                return DIVERGED, it + 1, theta, faccon, 3 * (it + 1), 0.5
-            faccon = theta / (1.0 - theta)
-            left = NEWTON_MAXITER - 1 - it
-            dyth = faccon * dyno * theta ** left / tol
-            if dyth >= 1.0:  # predicted not to converge within the iterations left
-                q = max(1e-4, min(20.0, dyth))
-                return SLOW, it + 1, theta, faccon, 3 * (it + 1), 0.8 * q ** (-1.0 / (4.0 + left))
-        dyno_old = max(dyno, EPS)
-        for i in range(n):
-            w[0, i] += dr[i]
-            w[1, i] += dc[i].real
-            w[2, i] += dc[i].imag
-        for k in range(3):
-            for i in range(n):
-                z[k, i] = T[k, 0] * w[0, i] + T[k, 1] * w[1, i] + T[k, 2] * w[2, i]
-        if faccon * dyno <= tol:
-            return CONVERGED, it + 1, theta, faccon, 3 * (it + 1), 1.0
-    return DIVERGED, NEWTON_MAXITER, theta, faccon, 3 * NEWTON_MAXITER, 0.5
-
-
-@njit(cache=True)
-def _error_norm(t, x, h, f0, z, mats, piv, p, u, vel, yc0, t0, sc, extra, scr):
-    """Hairer's scaled error estimate; ``extra``: refine by one solve (first/rejected)."""
-    n = x.shape[0]
-    xs, e, ze = scr[7], scr[8], scr[9]
-    for i in range(n):
-        ze[i] = (E[0] * z[0, i] + E[1] * z[1, i] + E[2] * z[2, i]) / h
-        e[i] = f0[i] + ze[i]
-    _lu_solve(mats[1], piv[0], e)
-    err = _rms(e, sc)
-    n_rhs = 0
-    if err >= 1.0 and extra:
-        for i in range(n):
-            xs[i] = x[i] + e[i]
-        fe = rhs(t, xs, p, u, vel, yc0, t0)
-        n_rhs = 1
-        for i in range(n):
-            e[i] = fe[i] + ze[i]
-        _lu_solve(mats[1], piv[0], e)
-        err = _rms(e, sc)
-    return err, n_rhs
-
-
-@njit(cache=True)
-def _rms(v: np.ndarray, sc: np.ndarray) -> float:
-    acc = 0.0
-    for i in range(v.shape[0]):
-        acc += (v[i] / sc[i]) ** 2
-    return math.sqrt(acc / v.shape[0])
-
-
-@njit(cache=True)
-def _step_quotient(h: float, err: float, newt: int, h_acc: float, err_acc: float) -> float:
-    """Return h / h_new from the error: standard, and Gustafsson's after an acceptance."""
-    fac = min(SAFETY, SAFETY * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + newt))
-    quot = max(1.0 / FAC_GROW, min(FAC_SHRINK, err ** 0.25 / fac))
-    if h_acc > 0.0 and err < 1.0:
-        gus = h_acc / h * (err * err / err_acc) ** 0.25 / SAFETY
-        quot = max(quot, max(1.0 / FAC_GROW, min(FAC_SHRINK, gus)))
-    return quot
-
-
-@njit(cache=True)
-def _split(h_want: float, rest: float) -> float:
-    """Return the step: the rest of the period in equal parts no longer than ``h_want``."""
-    if h_want >= rest:
-        return rest
-    return rest / max(1.0, math.ceil(rest / h_want - 1e-6))
 
 
 # nogil: the plant node publishes the previous tick's stream topics from a second thread
