@@ -154,15 +154,25 @@ class WorkcellConfig:
         return create(self.controller, model, self.scenario.control_period, name)
 
 
+def shipped_config_dirs(sub: str = '') -> list[Path]:
+    """
+    Return the folders that may hold the shipped ``config/SUB`` files, source tree first.
+
+    The source tree's ``config/`` comes first, then ``share/afm_ros/config`` under every
+    ``AMENT_PREFIX_PATH`` entry (the installed package).
+    """
+    dirs = [Path(__file__).resolve().parent.parent / 'config' / sub]
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix:
+            dirs.append(Path(prefix) / 'share' / 'afm_ros' / 'config' / sub)
+    return dirs
+
+
 def default_config_path() -> Path:
     """Return the shipped default parameters file (source tree or installed share/)."""
-    here = Path(__file__).resolve().parent.parent / 'config' / 'default.yaml'
-    if here.exists():
-        return here
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        candidate = Path(prefix) / 'share' / 'afm_ros' / 'config' / 'default.yaml'
-        if prefix and candidate.exists():
-            return candidate
+    for folder in shipped_config_dirs():
+        if (folder / 'default.yaml').exists():
+            return folder / 'default.yaml'
     raise FileNotFoundError('config/default.yaml not found in the source tree or in '
                             'share/afm_ros/config of AMENT_PREFIX_PATH')
 
@@ -220,18 +230,9 @@ def from_parameters(raw: Mapping[str, Any]) -> WorkcellConfig:
                           workcell=workcell, raw=raw, controller_model=controller_model)
 
 
-def _scenario_dirs() -> list[Path]:
-    """Return the folders that may hold the shipped scenarios (source tree first)."""
-    dirs = [Path(__file__).resolve().parent.parent / 'config' / 'scenarios']
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        if prefix:
-            dirs.append(Path(prefix) / 'share' / 'afm_ros' / 'config' / 'scenarios')
-    return dirs
-
-
 def available_scenarios() -> list[str]:
     """Return the names of the shipped scenario overlays (``config/scenarios/NAME.yaml``)."""
-    for folder in _scenario_dirs():
+    for folder in shipped_config_dirs('scenarios'):
         names = sorted(p.stem for p in folder.glob('*.yaml'))
         if names:
             return names
@@ -248,7 +249,7 @@ def scenario_path(name: str) -> Path:
         For an unknown name; the message lists the available ones.
 
     """
-    for folder in _scenario_dirs():
+    for folder in shipped_config_dirs('scenarios'):
         candidate = folder / f'{name}.yaml'
         if candidate.is_file():
             return candidate

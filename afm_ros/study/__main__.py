@@ -29,11 +29,11 @@ command again to resume). ``--list`` prints the shipped studies.
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 import sys
 from typing import Sequence
 
+from afm_ros.config import shipped_config_dirs
 from afm_ros.params import ParameterError
 from afm_ros.study.engine import code_fingerprint, run_study
 from afm_ros.study.figures import write_figures
@@ -43,14 +43,7 @@ from afm_ros.study.spec import load_study, StudyError
 
 def shipped_studies_dir() -> Path | None:
     """Return the folder of the shipped studies (source tree, else share/afm_ros)."""
-    here = Path(__file__).resolve().parents[2] / 'config' / 'studies'
-    if here.is_dir():
-        return here
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        candidate = Path(prefix) / 'share' / 'afm_ros' / 'config' / 'studies'
-        if prefix and candidate.is_dir():
-            return candidate
-    return None
+    return next((d for d in shipped_config_dirs('studies') if d.is_dir()), None)
 
 
 def resolve_study_path(name: str) -> Path:
