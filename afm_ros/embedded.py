@@ -24,7 +24,6 @@ blocks in memory.
 """
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 import time
 
@@ -40,11 +39,6 @@ def observation(t: float, plant: Plant, set_height: float, last_velocity: float
                 ) -> Observation:
     """Return what the controller sees at t_k (the same fields the ROS messages carry)."""
     return observe(t, plant.state.copy(), plant.stage_position, last_velocity, set_height)
-
-
-def _has_keep_log(plant: Plant) -> bool:
-    """Whether ``Plant.advance`` takes ``keep_log`` (skips copying unkept steps)."""
-    return 'keep_log' in inspect.signature(plant.advance).parameters
 
 
 def run_embedded(config: WorkcellConfig, controller: Controller | None = None,
@@ -64,7 +58,6 @@ def run_embedded(config: WorkcellConfig, controller: Controller | None = None,
         controller = config.create_controller()
     n_ticks = sc.n_ticks if n_ticks is None else n_ticks
     rec = RunRecord(spool_dir, block)
-    keep_log = _has_keep_log(plant)
     parts = getattr(controller, 'diagnostics_parts', None)
     period = sc.control_period
     start = time.perf_counter()
@@ -82,19 +75,12 @@ def run_embedded(config: WorkcellConfig, controller: Controller | None = None,
             break
         u = controller.update(observe(t_k, state, stage_position, last_velocity, height))
         keep = policy.keeps_substeps(k, sc)
-        if keep_log:
-            result = plant.advance(period, u, velocity, keep_log=keep)
-        else:
-            result = plant.advance(period, u, velocity)
+        result = plant.advance(period, u, velocity, keep_log=keep)
         view = None if parts is None else parts()
-        if view is None:
-            rec.add_period(u, velocity, controller.diagnostics(), result.extremes,
-                           result.log_t[1:] if keep else None,
-                           result.log_x[1:] if keep else None)
-        else:
-            rec.add_period(u, velocity, view[0], result.extremes,
-                           result.log_t[1:] if keep else None,
-                           result.log_x[1:] if keep else None, diagnostics_tail=view[1:])
+        rec.add_period(u, velocity, controller.diagnostics() if view is None else view[0],
+                       result.extremes, result.log_t[1:] if keep else None,
+                       result.log_x[1:] if keep else None,
+                       diagnostics_tail=None if view is None else view[1:])
         state, outputs = result.state, result.outputs
         last_velocity = velocity
     rec.wall_time = time.perf_counter() - start
