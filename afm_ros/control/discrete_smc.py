@@ -54,7 +54,6 @@ from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.registry import register
 from afm_ros.control.smc import OptimalSmcController, Surface, SurfaceParams
-from afm_ros.model import dynamics
 from afm_ros.params import param
 
 #: Taylor terms of :func:`zoh_gamma` at ||A t|| <= 1/2: 0.5^17 / 17! ~ 2e-20.
@@ -119,12 +118,7 @@ class DiscreteSmcController(OptimalSmcController):
 
     def _cache_surface(self, sf: Surface) -> None:
         """Precompute what each tick needs of a new surface: reference terms, ZOH step."""
-        ref0 = lz.reference(sf.lin, sf.design.kind, self.derived,
-                            self.model.geometry.set_height, 0.0)
-        self._ref_base = float(sf._g_kept @ ref0)
-        self._g_z = float(sf.gradient[dynamics.Z])
-        if self._prev_state is not None:   # the reaching check compares on one surface
-            self._prev_gx = float(sf.gradient @ self._prev_state)
+        self._cache_reference(sf)
         index = lz.INDEX[sf.design.kind]
         a = sf.lin.a[np.ix_(index, index)]
         self.gamma = zoh_gamma(a, self._sigma_all[index], self.period)
@@ -156,21 +150,10 @@ class DiscreteSmcController(OptimalSmcController):
         u = u_eq + switching
         applied = max(-self.saturation, min(self.saturation, u))   # what the base class holds
         self._predicted = x_kept + self.gamma @ (f_kept + b_kept * applied)
-        self._check_reaching(s, g_ref)
-        self._prev_state = x.copy()
-        self._prev_gx = gx
-        self._last_u = u
         d = self._diagnostics
         d['s'] = s
         d['u_eq'] = u_eq
         d['switching'] = switching
         d['b_s'] = h_b
         d['disturbance'] = self.disturbance
-        d['reaching_violations'] = float(self.violations)
-        d['reached'] = float(self.reached)
-        d['relinearizations'] = float(self.relinearizations)
-        d['design_fallbacks'] = float(self.design_fallbacks)
-        if self._k_new:
-            d.update(self._k_diagnostics)
-            self._k_new = False
-        return u
+        return self._end_tick(x, s, gx, g_ref, u)

@@ -239,20 +239,23 @@ class OptimalSmcController(Controller):
             self._logged.add(key)
             LOG.warning('%s: %s', self.name, self.design_report)
 
-    def _cache_surface(self, sf: Surface) -> None:
-        """Precompute what each tick needs of a new surface (see ``__init__``)."""
-        g = sf.gradient
+    def _cache_reference(self, sf: Surface) -> None:
+        """Precompute g . ref (affine in the set height) and g . x_prev of a new surface."""
         ref0 = lz.reference(sf.lin, sf.design.kind, self.derived,
                             self.model.geometry.set_height, 0.0)
         self._ref_base = float(sf._g_kept @ ref0)
-        self._g_z = float(g[dynamics.Z])
+        self._g_z = float(sf.gradient[dynamics.Z])
+        if self._prev_state is not None:   # the reaching check compares on one surface
+            self._prev_gx = float(sf.gradient @ self._prev_state)
+
+    def _cache_surface(self, sf: Surface) -> None:
+        """Precompute what each tick needs of a new surface (see ``__init__``)."""
+        self._cache_reference(sf)
         if self.gains.equivalent_control == 'linearized':
-            lin = sf.lin
+            g, lin = sf.gradient, sf.lin
             self._g_a = g @ lin.a
             self._lin_base = float(g @ (lin.f0 - lin.b * lin.u0) - self._g_a @ lin.x0)
             self._g_b = float(g @ lin.b)
-        if self._prev_state is not None:   # the reaching check compares on one surface
-            self._prev_gx = float(g @ self._prev_state)
 
     # -- control --------------------------------------------------------------------
     def _due(self, t: float) -> bool:
@@ -281,15 +284,26 @@ class OptimalSmcController(Controller):
         u_eq = -g_f / b_s
         sat = max(-1.0, min(1.0, s / g.boundary_layer))
         switching = -g.switching_gain * sat * math.copysign(1.0, b_s)
-        self._check_reaching(s, g_ref)
-        self._prev_state = x.copy()
-        self._prev_gx = gx
-        self._last_u = u_eq + switching
         d = self._diagnostics
         d['s'] = s
         d['u_eq'] = u_eq
         d['switching'] = switching
         d['b_s'] = b_s
+        return self._end_tick(x, s, gx, g_ref, u_eq + switching)
+
+    def _end_tick(self, x: np.ndarray, s: float, gx: float, g_ref: float, u: float) -> float:
+        """
+        Close a tick on the current surface and return ``u``, the unsaturated command [N].
+
+        Counts the reaching condition (Eq. 30), keeps x and g . x for the next tick, and
+        writes the counters and (after a redesign) the K_LQ values after the caller's own
+        diagnostics.
+        """
+        self._check_reaching(s, g_ref)
+        self._prev_state = x.copy()
+        self._prev_gx = gx
+        self._last_u = u
+        d = self._diagnostics
         d['reaching_violations'] = float(self.violations)
         d['reached'] = float(self.reached)
         d['relinearizations'] = float(self.relinearizations)
@@ -297,7 +311,7 @@ class OptimalSmcController(Controller):
         if self._k_new:
             d.update(self._k_diagnostics)   # they change only at a redesign
             self._k_new = False
-        return self._last_u
+        return u
 
     def _check_reaching(self, s: float, g_ref: float) -> None:
         """Count ticks outside the boundary layer where |s| did not decrease (Eq. 30)."""
