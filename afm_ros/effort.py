@@ -52,12 +52,6 @@ def total_variation_per_ms(du: np.ndarray, period: float) -> float:
     return float(np.sum(np.abs(du)) / (len(du) * period * 1e3)) if len(du) else 0.0
 
 
-def du_rms(du: np.ndarray) -> float:
-    """Return sqrt(mean du^2) [N] (0 for no periods)."""
-    du = np.asarray(du, dtype=float)
-    return float(np.sqrt(np.mean(du ** 2))) if len(du) else 0.0
-
-
 def command_steps(force: np.ndarray, previous: float | None = None) -> np.ndarray:
     """
     Return du_k = u_k - u_k-1 (n,) of commands u (n,).
@@ -126,10 +120,7 @@ def effort_metrics(t: np.ndarray, force: np.ndarray, period: float,
     ``t`` (n,) tick times [s], ``force`` (n,) commands [N], ``period`` [s],
     ``contact_time`` [s] (nan: no contact).
     """
-    force = np.asarray(force, dtype=float)
-    if len(t) != len(force):
-        raise ValueError(f'{len(t)} tick times for {len(force)} commands')
-    return effort_from_chunks([(t, force)], period, contact_time)
+    return effort_from_chunks([(t, np.asarray(force, dtype=float))], period, contact_time)
 
 
 def record_effort(record: Any, config: Any, contact_time: float = math.nan,
