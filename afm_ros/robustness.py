@@ -44,7 +44,6 @@ from matplotlib.figure import Figure
 import numpy as np
 
 from afm_ros.config import from_parameters, load_config, WorkcellConfig
-from afm_ros.effort import record_effort
 from afm_ros.embedded import run_embedded
 from afm_ros.metrics import summary_metrics
 
@@ -98,14 +97,9 @@ def case_config(base: Mapping[str, Any], controller: str, where: str,
 
 
 def run_case(config: WorkcellConfig) -> dict[str, Any]:
-    """Run one configuration; return its row's metrics."""
-    rec = run_embedded(config)
-    m = summary_metrics(rec, config)
-    effort = record_effort(rec, config, m['contact_time'])
-    return {'height_error_rms': m['height_error_rms'], 'height_error_max':
-            m['height_error_max'], 'success': m['success'], **{
-                k: effort[k] for k in ('u_tv_per_ms', 'u_tv_per_ms_approach',
-                                       'u_tv_per_ms_contact')}}
+    """Run one configuration; return its row's metrics (the summary holds the effort)."""
+    m = summary_metrics(run_embedded(config), config)
+    return {k: m[k] for k in COLUMNS[3:]}
 
 
 def study(base: Mapping[str, Any], controllers: Iterable[str], samples: int, seed: int,
