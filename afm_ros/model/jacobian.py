@@ -15,8 +15,9 @@
 """
 Jacobian d rhs / d x of the plant's right-hand side, in closed form (Eqs. 5-19, corrected).
 
-The integrator and the controllers' linearization call :func:`jacobian`; :func:`input_vector`
-is d rhs / d u. The finite-difference form stays available as :func:`jacobian_fd`
+The integrator writes it into its workspace with :func:`jacobian_into`, the controllers'
+linearization calls :func:`jacobian`; :func:`input_vector` is d rhs / d u. The
+finite-difference form stays available as :func:`jacobian_fd`
 (:func:`afm_ros.model.dynamics.jacobian`, 8 right-hand sides) and is what the
 ``jkr_feedback`` option uses: there the contact is an inner fixed-point solve for
 delta_ps (docs/MODEL.md, item 10) whose derivative this module does not carry.

@@ -75,7 +75,7 @@ from numba import njit
 import numpy as np
 
 from afm_ros.model.dynamics import N_STATES, rhs, separation_and_force, YP_DOT
-from afm_ros.model.jacobian import jacobian
+from afm_ros.model.jacobian import jacobian_into
 from afm_ros.model.kinks import (
     _crossing,
     _lands_on_crossing,
@@ -242,7 +242,7 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
                 xj[i] = x[i]
             if side * x[YP_DOT] <= 0.0:
                 xj[YP_DOT] = math.copysign(0.0, side)
-            mats[0] = jacobian(t, xj, p, u, vel, yc0, 0.0, scale)
+            jacobian_into(mats[0], t, xj, p, u, vel, yc0, 0.0, scale)
             n_jac += 1
             work[W_JAC] = 1.0
             work[W_HLU] = 0.0
