@@ -61,7 +61,7 @@ from afm_ros.config import load_config
 from afm_ros.control import care
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import ControllerError, Observation
-from afm_ros.control.registry import available, create
+from afm_ros.control.registry import available
 from afm_ros.embedded import run_embedded
 from afm_ros.model import dynamics
 from afm_ros.model.plant import STATE_SCALE
@@ -69,8 +69,7 @@ from afm_ros.model.plant import STATE_SCALE
 
 def record_observations(config) -> tuple[list[Observation], list[float]]:
     """Return the observations and commands of a default SMC run."""
-    ctrl = create(config.controller, config.raw['plant'], config.scenario.control_period,
-                  'smc')
+    ctrl = config.create_controller('smc')
     rec = run_embedded(config, ctrl)
     obs = [Observation(t=rec.t[k], state=np.asarray(rec.state[k]),
                        stage_position=rec.stage_position[k],
@@ -161,7 +160,7 @@ def old_smc_tick(ctrl, obs: Observation, prev_state: np.ndarray | None) -> float
 # -- measurement ----------------------------------------------------------------------------
 def replay(config, name: str, obs: list[Observation]):
     """Return (controller, per-tick seconds, redesign flags) of one replay into a new one."""
-    ctrl = create(config.controller, config.raw['plant'], config.scenario.control_period, name)
+    ctrl = config.create_controller(name)
     times, redesigned = [], []
     for o in obs:
         before = getattr(ctrl, 'relinearizations', 0)
