@@ -22,6 +22,7 @@ step, no jump over the particle, the particle pushed at the stage velocity).
 """
 
 import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -30,7 +31,7 @@ import yaml
 
 from afm_ros import compare
 from afm_ros.config import default_config_path, from_parameters, load_config, read_parameters_file
-from afm_ros.control.base import ControllerError, Observation
+from afm_ros.control.base import ControllerError, Observation, observe
 from afm_ros.control.registry import available, controller_config, create
 from afm_ros.embedded import run_embedded, RunRecord
 from afm_ros.metrics import chattering, summary_metrics
@@ -270,6 +271,18 @@ def test_update_rejects_a_non_finite_or_malformed_observation(config, field, val
         with pytest.raises(ControllerError, match='non-finite or malformed observation'):
             ctrl.update(Observation(**dict(good, **{field: value})))
         assert ctrl.n_updates == 0 and ctrl.last_t is None
+
+
+def test_observe_builds_the_observation_the_dataclass_builds():
+    state = np.arange(float(dynamics.N_STATES))
+    fast = observe(1e-6, state, 2e-9, 3e-6, 7.68e-8)
+    slow = Observation(t=1e-6, state=state, stage_position=2e-9, stage_velocity=3e-6,
+                       set_height=7.68e-8)
+    assert type(fast) is Observation and fast.state is state
+    assert list(vars(fast)) == list(vars(slow))
+    assert all(vars(fast)[k] == vars(slow)[k] for k in vars(slow) if k != 'state')
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.t = 2e-6
 
 
 def test_update_accepts_a_finite_observation_once_per_tick(config):
