@@ -143,9 +143,8 @@ def fig7(line: Timeline, record: Any, metrics: dict, stats: dict,
     return fig
 
 
-def klq_keys(diagnostics: Sequence[dict] | Sequence[str]) -> tuple[list[str], list[str]]:
-    """Return the (SI, scaled) K_LQ keys of per-period dicts or a key tuple, in order."""
-    names = {k for d in diagnostics for k in ([d] if isinstance(d, str) else d)}
+def klq_keys(names: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Return the (SI, scaled) K_LQ keys among the diagnostics keys ``names``, in order."""
     keys = sorted({k for k in names if k.startswith('K_LQ')},
                   key=lambda k: (k.startswith('K_LQ_scaled'), int(k.rsplit('_', 1)[-1])
                                  if k.rsplit('_', 1)[-1].isdigit() else 0, k))
@@ -166,7 +165,7 @@ def klq_grid(si: list[str], scaled: list[str]) -> tuple[Figure, np.ndarray, list
 def fig8(record: Any, controller: str) -> Figure:
     """Draw Fig. 8: the K_LQ coefficients over time (or say that there are none)."""
     diags = record.diagnostics
-    si, scaled = klq_keys(getattr(diags, 'keys', None) or list(diags))
+    si, scaled = klq_keys(diags.keys)
     if not si and not scaled:
         fig = Figure(figsize=(7, 3), dpi=DPI)
         fig.text(0.5, 0.5, f'Fig. 8: controller "{controller}" has no K_LQ coefficients\n'
@@ -179,8 +178,7 @@ def fig8(record: Any, controller: str) -> Figure:
     for j, col in enumerate(columns):
         for i, key in enumerate(col):
             ax = axes[i, j]
-            values = (diags.column(key) if hasattr(diags, 'column') else
-                      np.array([d.get(key, np.nan) for d in diags], dtype=float))
+            values = diags.column(key)
             ax.step(t, values, where='post', lw=0.9, color=f'C{i}', label=key)
             ax.set_title(f'{key} (final {values[-1]:.4g})', fontsize=9)
             ax.legend(fontsize=7, loc='best')
