@@ -267,5 +267,10 @@ def load_config(path: str | os.PathLike | None = None,
     """
     raw = read_parameters_file(path or default_config_path())
     if scenario is not None:
-        _deep_update(raw, read_parameters_file(scenario_path(scenario)))
+        merge_scenario(raw, scenario)
     return from_parameters(raw)
+
+
+def merge_scenario(raw: dict[str, Any], scenario: str) -> None:
+    """Merge the shipped overlay ``scenario`` over ``raw`` in place, key by key."""
+    _deep_update(raw, read_parameters_file(scenario_path(scenario)))

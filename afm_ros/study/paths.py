@@ -82,14 +82,3 @@ def plain(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     return value
-
-
-def flat(data: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in data.items():
-        dotted = f'{prefix}.{key}' if prefix else key
-        if isinstance(value, Mapping):
-            out.update(flat(value, dotted))
-        else:
-            out[dotted] = value
-    return out

@@ -66,12 +66,12 @@ import yaml
 from afm_ros.config import (
     default_config_path,
     from_parameters,
+    merge_scenario,
     read_parameters_file,
-    scenario_path,
 )
-from afm_ros.control.registry import available
+from afm_ros.control.registry import check_names
 from afm_ros.params import ParameterError
-from afm_ros.study.paths import flat, get_path, plain, run_key, set_path
+from afm_ros.study.paths import get_path, plain, run_key, set_path
 from afm_ros.study.sampling import (
     apply_sample,
     number,
@@ -157,9 +157,7 @@ def _base(study_dir: Path, spec: Any) -> dict[str, Any]:
     path = spec.get('parameters')
     raw = read_parameters_file(study_dir / path if path else default_config_path())
     if spec.get('scenario') is not None:
-        overlay = read_parameters_file(scenario_path(spec['scenario']))
-        for dotted, value in flat(overlay).items():
-            set_path(raw, dotted, value)
+        merge_scenario(raw, spec['scenario'])
     for dotted, value in (spec.get('overrides') or {}).items():
         _check_path(raw, f'base.overrides.{dotted}', dotted)
         set_path(raw, dotted, plain(value))
@@ -209,10 +207,11 @@ def _load(path: Path) -> Study:
     names = doc.get('controllers') or sorted(nominal.controller.gains)
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
         raise StudyError(f'controllers: expected a list of names, got {names!r}')
+    try:
+        check_names(names)
+    except ParameterError as exc:
+        raise StudyError(f'controllers: {exc}') from None
     for name in names:
-        if name not in available():
-            raise StudyError(f'controllers: unknown controller {name!r} (available: '
-                             f'{", ".join(available())})')
         if name not in nominal.controller.gains:
             raise StudyError(f'controllers: {name!r} has no gain group controller.{name}')
     seed, samples = doc.get('seed', 0), doc.get('samples', 1)
