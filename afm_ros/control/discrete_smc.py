@@ -119,7 +119,7 @@ class DiscreteSmcController(OptimalSmcController):
     def _cache_surface(self, sf: Surface) -> None:
         """Precompute what each tick needs of a new surface: reference terms, ZOH step."""
         self._cache_reference(sf)
-        index = lz.INDEX[sf.design.kind]
+        index = sf._index
         a = sf.lin.a[np.ix_(index, index)]
         self.gamma = zoh_gamma(a, self._sigma_all[index], self.period)
         self._h = sf._g_kept @ self.gamma
@@ -130,7 +130,7 @@ class DiscreteSmcController(OptimalSmcController):
         if self._due(obs.t):
             self.redesign(obs)
         sf = self.surface
-        index = lz.INDEX[sf.design.kind]
+        index = sf._index
         x_kept = x[index]
         g_kept = sf._g_kept
         if self._predicted is not None:
