@@ -64,7 +64,6 @@ if (REPO / 'afm_ros').is_dir() and str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from afm_ros.config import from_parameters, read_parameters_file  # noqa: E402
-from afm_ros.control.registry import create  # noqa: E402
 from afm_ros.embedded import observation, run_embedded  # noqa: E402
 from afm_ros.model import dynamics  # noqa: E402
 from afm_ros.model.plant import Plant  # noqa: E402
@@ -136,7 +135,7 @@ def closed_loop_commands(config, n_ticks=None, start_after=None):
     the next ``n_ticks`` commands are returned.
     """
     period = config.scenario.control_period
-    pid = create(config.controller, config.raw['plant'], period, name='pid')
+    pid = config.create_controller('pid')
     plant = Plant(config.plant)
     skip = start_after or 0
     total = skip + (config.scenario.n_ticks - skip if n_ticks is None else n_ticks)

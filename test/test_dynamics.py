@@ -30,7 +30,6 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from afm_ros.config import default_config_path, from_parameters, load_config, read_parameters_file
-from afm_ros.control.registry import create
 from afm_ros.embedded import run_embedded
 from afm_ros.model import dynamics
 from afm_ros.model.contact import dmt_force
@@ -165,7 +164,7 @@ def test_repulsive_contact_pushes_the_particle_forward_and_the_tip_back_and_down
 def approach():
     """Run the default scenario's first 20 ticks: the state just before the snap-in."""
     config = load_config()
-    pid = create(config.controller, config.raw['plant'], PERIOD, name='pid')
+    pid = config.create_controller('pid')
     return config, run_embedded(config, controller=pid, n_ticks=20)
 
 

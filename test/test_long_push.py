@@ -39,7 +39,6 @@ import numpy as np
 import pytest
 
 from afm_ros.config import default_config_path, from_parameters, read_parameters_file
-from afm_ros.control.registry import create
 from afm_ros.embedded import run_embedded
 from afm_ros.model import dynamics
 from afm_ros.model.contact import dmt_force_dh
@@ -52,8 +51,7 @@ def _run(durations, velocity):
     raw['scenario']['segment_velocities'] = [velocity] * len(durations)
     raw['workcell']['substeps'] = 'all'
     config = from_parameters(raw)
-    pid = create(config.controller, config.raw['plant'], config.scenario.control_period,
-                 name='pid')
+    pid = config.create_controller('pid')
     return config, run_embedded(config, controller=pid)
 
 

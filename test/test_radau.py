@@ -40,7 +40,6 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from afm_ros.config import load_config
-from afm_ros.control.registry import create
 from afm_ros.embedded import observation, run_embedded
 from afm_ros.model import dynamics, kinks, linalg, newton, radau, tableau
 from afm_ros.model.jacobian import jacobian
@@ -163,7 +162,7 @@ def test_fixed_steps_converge_at_order_5():
 def approach():
     """Run the default scenario's first 36 ticks (PID): snap-in at tick 20, then slips."""
     config = load_config()
-    pid = create(config.controller, config.raw['plant'], PERIOD, name='pid')
+    pid = config.create_controller('pid')
     return config, run_embedded(config, controller=pid, n_ticks=36)
 
 
@@ -304,7 +303,7 @@ def slow_push():
     """
     config = load_config(scenario='push_100nm_1um_s')
     sc = config.scenario
-    pid = create(config.controller, config.raw['plant'], sc.control_period, name='pid')
+    pid = config.create_controller('pid')
     plant = Plant(config.plant)
     start, commands, last = None, [], 0.0
     for k in range(3700):
