@@ -419,8 +419,10 @@ def test_report_of_a_long_spooled_run_draws_envelopes_and_a_kept_window(config, 
     assert s['mean_slip_duration'] == pytest.approx(RAMP, rel=1e-6)
 
 
-def test_envelopes_keep_every_extreme(config, tmp_path):
+def test_envelopes_keep_every_extreme(config, tmp_path, monkeypatch):
+    from afm_ros.report import decimate
     from afm_ros.report.decimate import envelopes
+    monkeypatch.setattr(decimate, 'CHUNK', 1000)   # columns that span a chunk boundary
     rec = long_record(config, None, n_quiet=5000)
     env = envelopes(rec, ('separation', 'y_p'), columns=100)
     sep = np.asarray(rec.outputs)[:, dynamics.O_H]
@@ -432,6 +434,7 @@ def test_envelopes_keep_every_extreme(config, tmp_path):
     # Column c covers ticks [c n / 100, (c + 1) n / 100).
     edges = np.linspace(0, len(y), 101).astype(int)
     assert np.array_equal(env['y_p'].hi, [y[a:b].max() for a, b in zip(edges, edges[1:])])
+    assert np.array_equal(env['y_p'].t, np.asarray(rec.t)[edges[:-1]])   # each column's start
 
 
 def test_long_bags_are_spooled_short_ones_are_not(config, tmp_path, monkeypatch):

@@ -100,6 +100,12 @@ CHANNELS: dict[str, Channel] = {
 }
 
 
+def _edge_times(t: np.ndarray, edges: np.ndarray, a: int, out: np.ndarray) -> None:
+    """Set ``out[i]`` to the time of tick ``edges[i]`` for the column starts in chunk ``t``."""
+    i0, i1 = np.searchsorted(edges[:-1], [a, a + len(t)])
+    out[i0:i1] = t[edges[i0:i1] - a]
+
+
 def envelopes(record: Any, names: tuple[str, ...] = tuple(CHANNELS),
               columns: int = COLUMNS) -> dict[str, Envelope]:
     """Return the min/max envelope of each channel ``names`` over ``columns`` tick ranges."""
@@ -120,8 +126,7 @@ def envelopes(record: Any, names: tuple[str, ...] = tuple(CHANNELS),
                  ('t', 'state', 'stage_position', 'outputs', 'set_height', 'force')}
         chunk['extremes'] = ext
         col = np.searchsorted(edges, np.arange(a, z), side='right') - 1
-        first = np.flatnonzero(np.diff(np.concatenate([[-1], col])) != 0)
-        starts[col[first]] = chunk['t'][first]
+        _edge_times(chunk['t'], edges, a, starts)
         for name in names:
             v_lo, v_hi = CHANNELS[name](chunk)
             np.fmin.at(lo[name], col, v_lo)
@@ -141,12 +146,13 @@ def diagnostics_envelope(record: Any, key: str, columns: int = COLUMNS) -> Envel
     columns = max(1, min(columns, n))
     edges = np.linspace(0, n, columns + 1).astype(np.int64)
     lo, hi = np.full(columns, np.inf), np.full(columns, -np.inf)
+    t = np.full(columns, np.nan)
     for a in range(0, n, CHUNK):
         v = record.diagnostics.column(key, a, a + CHUNK)
         col = np.searchsorted(edges, np.arange(a, a + len(v)), side='right') - 1
         np.fmin.at(lo, col, v)
         np.fmax.at(hi, col, v)
-    t = np.array([record.t[int(k)] for k in edges[:-1]])
+        _edge_times(record.t.read(a, a + len(v)), edges, a, t)
     return Envelope(t, np.where(np.isfinite(lo), lo, np.nan),
                     np.where(np.isfinite(hi), hi, np.nan))
 
