@@ -57,7 +57,6 @@ import numpy as np
 
 from afm_ros import embedded as new_embedded
 from afm_ros.config import load_config
-from afm_ros.control.registry import create
 from afm_ros.model import plant as new_plant
 from afm_ros.model import radau
 
@@ -144,8 +143,7 @@ class _Radau(types.ModuleType):
 
 def make_controller(config, name: str, module: types.ModuleType | None):
     """Return a new controller, or the old module's class with the same gains and model."""
-    ctrl = create(config.controller, config.raw['plant'], config.scenario.control_period,
-                  name)
+    ctrl = config.create_controller(name)
     if module is None:
         return ctrl
     cls = next(v for v in vars(module).values()
