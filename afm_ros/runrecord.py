@@ -152,7 +152,7 @@ class RunRecord:
     """
     History of a run: tick k at t_k = k T, ``n_ticks + 1`` rows per tick column.
 
-    Columns (:class:`afm_ros.runrecord.Column`, float64; index, slice, iterate or
+    Columns (:class:`afm_ros.columns.Column`, float64; index, slice, iterate or
     ``np.asarray``): ``t`` [s], ``state`` (n, 7) in :data:`dynamics.STATE_NAMES` order,
     ``stage_position`` [m], ``outputs`` (n, 10) the interaction outputs at t_k,
     ``set_height`` [m]; ``force`` [N] and ``stage_velocity`` [m/s] held over
