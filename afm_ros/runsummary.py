@@ -32,7 +32,7 @@ import numpy as np
 
 from afm_ros.bag.decode import decode
 from afm_ros.bag.reader import bag_info, read_config
-from afm_ros.bag.record import is_long_bag, record_from_bag, stored_config
+from afm_ros.bag.record import load_run, record_from_bag, stored_config
 from afm_ros.messages import stamp_ns
 from afm_ros.metrics import METRICS, summary_metrics
 
@@ -140,9 +140,7 @@ def print_summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
 
 def _summarize(bag: Path, spool: Path, report: bool) -> None:
     try:
-        config = stored_config(read_config(bag))
-        record, _ = record_from_bag(
-            bag, spool_dir=spool if is_long_bag(bag, config) else None)
+        record, config = load_run(bag, spool_dir=spool)
         values = summary_metrics(record, config)
     except Exception as exc:  # the run is over; a summary failure must not hide the bag
         print(f'summary unavailable: {exc}')

@@ -150,7 +150,8 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
     blocks there, so a bag of 1e6 periods is read in bounded memory.
     """
     stored = read_config(path)
-    present = tuple(t for t in RECORD_TOPICS if t in bag_topics(path))
+    known = bag_topics(path)  # opens every file of the bag: once, not per topic
+    present = tuple(t for t in RECORD_TOPICS if t in known)
     rec = RunRecord(spool_dir)
     assembler = _Assembler(Path(path), rec)
     for topic, msg, _ in decode(path, present):
@@ -167,17 +168,21 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
 _SPOOLS: list[tempfile.TemporaryDirectory] = []
 
 
-def load_run(bag: str | Path) -> tuple[RunRecord, WorkcellConfig]:
+def load_run(bag: str | Path,
+             spool_dir: str | Path | None = None) -> tuple[RunRecord, WorkcellConfig]:
     """
     Return (RunRecord, WorkcellConfig) of a bag recorded by the launcher.
 
-    A long run's record (:func:`is_long_bag`) spools its blocks to a temporary folder that
-    lives until the process exits, so a bag of 1e6 periods is read in bounded memory.
+    A long run's record (:func:`is_long_bag`) spools its blocks to ``spool_dir`` or, when
+    None, to a temporary folder that lives until the process exits, so a bag of 1e6 periods
+    is read in bounded memory.
     """
     config = stored_config(read_config(bag))
     spool = None
     if is_long_bag(bag, config):
-        _SPOOLS.append(tempfile.TemporaryDirectory(prefix='afm_report_'))
-        spool = _SPOOLS[-1].name
+        if spool_dir is None:
+            _SPOOLS.append(tempfile.TemporaryDirectory(prefix='afm_report_'))
+            spool_dir = _SPOOLS[-1].name
+        spool = spool_dir
     record, _ = record_from_bag(bag, spool_dir=spool)
     return record, config
