@@ -63,9 +63,9 @@ REPLAYED = ('/tip_state', '/particle_state', '/height_setpoint')
 REPLAY_OUTPUTS = ('/piezo_force', '/controller/diagnostics')
 REPLAY_GRACE = 1.0
 #: The recorder's priority. It must keep up within the lockstep writers' history
-#: (afm_ros.topics.QOS: 100 samples, ~0.3 s of ticks): at nice 5, on 2 cores loaded by other
-#: work (load average ~4), it lost 38 of 6001 and 198 of 3001 /tip_state samples in 2 of 9
-#: runs; a lower priority than the nodes it records is not safe.
+#: (afm_ros.topics.QOS): at nice 5, on 2 cores loaded by other work (load average ~4), with
+#: that history then 100 samples (~0.3 s of ticks), it lost 38 of 6001 and 198 of 3001
+#: /tip_state samples in 2 of 9 runs; a lower priority than the nodes it records is not safe.
 RECORDER_NICENESS = 0
 #: The Fast DDS profile next to the shipped parameters file.
 FASTDDS_PROFILE = 'fastdds.xml'

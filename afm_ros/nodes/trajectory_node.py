@@ -36,7 +36,7 @@ from afm_ros.nodes.parameters import node_config
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once, wait_for_subscribers
 
-#: Ticks published ahead of the newest state (within the lockstep topics' depth of 100).
+#: Ticks published ahead of the newest state (within the lockstep topics' depth, topics.QOS).
 LOOKAHEAD = 1
 
 
