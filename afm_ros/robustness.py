@@ -38,14 +38,17 @@ import copy
 import csv
 import math
 from pathlib import Path
+import sys
 from typing import Any, Iterable, Mapping
 
 from matplotlib.figure import Figure
 import numpy as np
 
 from afm_ros.config import from_parameters, load_config, WorkcellConfig
+from afm_ros.control.registry import check_names
 from afm_ros.embedded import run_embedded
 from afm_ros.metrics import summary_metrics
+from afm_ros.params import ParameterError
 
 #: Uncertain plant parameters: (label, group, key) of ``plant`` (issue 13's five).
 UNCERTAIN = (
@@ -202,9 +205,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--error', type=float, default=0.2, help='relative error (0.2: +-20 %%)')
     ap.add_argument('--out', default='robustness', help='output folder')
     args = ap.parse_args(argv)
-    base = load_config(args.params, args.scenario).raw
-    rows = study(base, [c for c in args.controllers.split(',') if c], args.samples,
-                 args.seed, args.error)
+    names = [c.strip() for c in args.controllers.split(',') if c.strip()]
+    try:
+        # Before anything runs: a misspelled controller would fail only after the runs of
+        # the ones before it (minutes).
+        check_names(names)
+        base = load_config(args.params, args.scenario).raw
+    except ParameterError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    rows = study(base, names, args.samples, args.seed, args.error)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / 'robustness.csv', 'w', newline='') as fh:

@@ -120,3 +120,14 @@ def test_model_error_moves_the_lqr_as_measured():
     nominal = robustness.run_case(robustness.case_config(base, 'lqr', 'model', {}))
     wrong = robustness.run_case(robustness.case_config(base, 'lqr', 'model', {'H_tp': 1.2}))
     assert wrong['height_error_rms'] > 1.5 * nominal['height_error_rms']
+
+
+@pytest.mark.parametrize('names, message', [('pid,pidd', "unknown controller 'pidd'"),
+                                            (',', 'no controller named')])
+def test_bad_controller_names_are_refused_before_any_run(names, message, tmp_path, capsys,
+                                                         monkeypatch):
+    ran = []
+    monkeypatch.setattr(robustness, 'study', lambda *a, **k: ran.append(a) or [])
+    assert robustness.main(['--controllers', names, '--out', str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err
+    assert ran == [] and not (tmp_path / 'robustness.csv').exists()
