@@ -129,13 +129,36 @@ def mcap_files(path: str | Path) -> list[Path]:
             raise BagError(f'{path} has no metadata.yaml and several .mcap files; '
                            'pass one file')
         return found
-    files = [path / str(name) for name in info.get('relative_file_paths') or []]
-    if not files:
+    names = info.get('relative_file_paths') or []
+    if not isinstance(names, list) or not names:
         raise BagError(f'{path / "metadata.yaml"} lists no files')
+    files = [confined(path, name) for name in names]
     for file in files:
         if not file.is_file():
             raise BagError(f'{path / "metadata.yaml"} lists {file.name}, which is missing')
     return files
+
+
+def confined(folder: Path, name: object) -> Path:
+    """
+    Return ``folder / name`` for an entry of ``relative_file_paths``; BagError if outside.
+
+    rosbag2 names the files of a bag relative to its folder; an absolute path, a ``..``
+    component or a symbolic link that leads out of the folder would make every reader
+    (info, player, re-simulation, replay, report) read a file that is not the bag's.
+    """
+    meta = folder / 'metadata.yaml'
+    text = str(name)
+    if not isinstance(name, str) or not text or Path(text).is_absolute() or \
+            '..' in Path(text).parts:
+        raise BagError(f'{meta} lists {text!r}: bag files must be paths inside the bag '
+                       'folder (relative, no "..")')
+    file = folder / text
+    root = folder.resolve()
+    if file.exists() and not file.resolve().is_relative_to(root):
+        raise BagError(f'{meta} lists {text!r}, which leads outside the bag folder '
+                       f'({file.resolve()})')
+    return file
 
 
 def _check_complete(stream: BinaryIO, path: Path) -> int:
@@ -269,19 +292,40 @@ def read_messages(path: str | Path,
         for mcap in opened:
             known.update(mcap.topics())
         check_topics(wanted, known, path)
+        expected = _summary_counts(opened)
+        folder = Path(path)
+        meta = _metadata_yaml(folder) if folder.is_dir() else None
+        if meta is not None and expected is not None:
+            _check_counts(meta, expected, folder, 'the MCAP summary says')
     except BagError:
         for mcap in opened:
             mcap.close()
         raise
-    return _iterate(opened, wanted)
+    return _iterate(opened, wanted, expected)
 
 
-def _iterate(opened: list[_McapFile], wanted: list[str] | None) -> Iterator[BagMessage]:
+def _summary_counts(opened: list[_McapFile]) -> dict[str, int] | None:
+    """Return the messages per topic the files' summary statistics give (None: absent)."""
+    counts: dict[str, int] = {}
+    for mcap in opened:
+        stats = mcap.summary.statistics
+        if stats is None:
+            return None
+        for channel in mcap.summary.channels.values():
+            counts[channel.topic] = counts.get(channel.topic, 0) + \
+                stats.channel_message_counts.get(channel.id, 0)
+    return counts
+
+
+def _iterate(opened: list[_McapFile], wanted: list[str] | None,
+             expected: dict[str, int] | None) -> Iterator[BagMessage]:
+    read: dict[str, int] = dict.fromkeys(wanted if wanted is not None else expected or {}, 0)
     try:
         for mcap in opened:
             try:
                 for schema, channel, message in mcap.reader.iter_messages(
                         topics=wanted, log_time_order=True):
+                    read[channel.topic] = read.get(channel.topic, 0) + 1
                     yield BagMessage(channel.topic, _type_name(schema), message.data,
                                      message.log_time, message.publish_time)
             except Exception as exc:  # damaged chunks fail in many layers of the library
@@ -289,6 +333,13 @@ def _iterate(opened: list[_McapFile], wanted: list[str] | None) -> Iterator[BagM
     finally:
         for mcap in opened:
             mcap.close()
+    # The chunk indexes lead to the data; a summary that counts other messages than they
+    # reach (an index left out, a rewritten file) is a damaged bag, not a shorter run.
+    for topic, count in sorted(read.items()):
+        if expected is not None and count != expected.get(topic, 0):
+            raise BagError(f'{opened[0].path} is inconsistent: its summary counts '
+                           f'{expected.get(topic, 0)} messages on {topic}, the chunks hold '
+                           f'{count}')
 
 
 def _config_from_records(records: Iterable[Metadata]) -> str | None:
@@ -340,8 +391,8 @@ def bag_info(path: str | Path) -> BagInfo:
             kinds |= {c.compression or 'none' for c in mcap.summary.chunk_indexes}
         channels: dict[int, Channel] = {}
         schemas: dict[int, Schema] = {}
-        try:
-            with open(file, 'rb') as stream:
+        with open(file, 'rb') as stream:
+            try:
                 reader = StreamReader(stream, validate_crcs=True, record_size_limit=mcap.size)
                 for record in reader.records:
                     if isinstance(record, Header) and record.profile != 'ros2':
@@ -363,10 +414,11 @@ def bag_info(path: str | Path) -> BagInfo:
                             distro = _distro(record) or distro
                     elif isinstance(record, Footer):
                         break
-        except BagError:
-            raise
-        except Exception as exc:  # see _McapFile
-            raise BagError(f'{file} is corrupt: {exc}') from None
+            except BagError:
+                raise
+            except Exception as exc:  # see _McapFile
+                where = _chunk_at(mcap.summary, stream.tell())
+                raise BagError(f'{file} is corrupt{where}: {exc}') from None
     topics_info = {
         name: TopicInfo(name, _type_name(sch), counts[name],
                         ch.metadata.get('topic_type_hash', ''),
@@ -380,6 +432,27 @@ def bag_info(path: str | Path) -> BagInfo:
         config = config or (meta.get('custom_data') or {}).get(CONFIG_RECORD)
     return BagInfo(Path(path), tuple(files), size, distro, ','.join(sorted(kinds)) or 'none',
                    topics_info, sum(counts.values()), start or 0, end or 0, config)
+
+
+def _chunk_at(summary: Summary, position: int) -> str:
+    """Name the chunk that ends at or after byte ``position`` (the one being read)."""
+    indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    for number, index in enumerate(indexes):
+        if position <= index.chunk_start_offset + index.chunk_length:
+            return (f' in chunk {number + 1} of {len(indexes)} (byte {index.chunk_start_offset},'
+                    f' log times {index.message_start_time}..{index.message_end_time} ns)')
+    return ''
+
+
+def verify(path: str | Path) -> BagInfo:
+    """
+    Check a whole bag before it is used as a source; return its :class:`BagInfo`.
+
+    Every chunk read and its CRC checked, the counts of ``metadata.yaml`` (per topic and in
+    total) compared with the messages: a re-simulation or replay then never runs for
+    minutes to fail on the bag it started from. BagError names the file and the chunk.
+    """
+    return bag_info(path)
 
 
 def qos_profiles(channel: Channel) -> list[dict[str, Any]]:
@@ -400,10 +473,27 @@ def _distro(record: Metadata) -> str:
         return ''
 
 
-def _check_counts(meta: dict[str, Any], counts: dict[str, int], folder: Path) -> None:
-    for entry in meta.get('topics_with_message_count') or []:
-        name = entry['topic_metadata']['name']
-        if counts.get(name, 0) != entry['message_count']:
+def _check_counts(meta: dict[str, Any], counts: dict[str, int], folder: Path,
+                  source: str = 'the MCAP holds') -> None:
+    """
+    Raise BagError unless ``metadata.yaml`` counts what the data holds.
+
+    Per topic (every topic of either side) and in total (``message_count``), so that no
+    reader trusts a ``metadata.yaml`` that another reader would reject.
+    """
+    listed: dict[str, int] = {}
+    try:
+        for entry in meta.get('topics_with_message_count') or []:
+            listed[str(entry['topic_metadata']['name'])] = int(entry['message_count'])
+        total = int(meta.get('message_count', sum(listed.values())))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BagError(f'{folder / "metadata.yaml"} has a malformed topic entry '
+                       f'({_problem(exc)})') from None
+    for name in sorted(set(listed) | set(counts)):
+        if listed.get(name, 0) != counts.get(name, 0):
             raise BagError(f'{folder} is inconsistent: metadata.yaml says '
-                           f'{entry["message_count"]} messages on {name}, the MCAP holds '
+                           f'{listed.get(name, 0)} messages on {name}, {source} '
                            f'{counts.get(name, 0)}')
+    if total != sum(counts.values()):
+        raise BagError(f'{folder} is inconsistent: metadata.yaml says {total} messages in '
+                       f'total (message_count), {source} {sum(counts.values())}')

@@ -1,0 +1,135 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Bag integrity as every reader sees it: files confined to the bag folder, counts checked.
+
+Issue 16 items 16 and 17: a ``metadata.yaml`` that names a file outside its folder, or
+counts other messages than the data holds (per topic or in total), is rejected by the
+reader layer that ``afm_bag info``, the player, the re-simulation, the replay and the
+report all go through; a corrupt chunk is found (and named) before a bag is used.
+"""
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+import rosutil
+from test_bag_errors import _flip, assert_clean_error, make_bag, run_cli
+import yaml
+
+from afm_ros.bag import BagError, reader
+from afm_ros.bag.decode import decode
+
+#: Every path into a bag's messages; each must apply the same checks.
+READERS = {
+    'bag_info': reader.bag_info,
+    'verify': reader.verify,
+    'read_messages': lambda p: list(reader.read_messages(p)),
+    'decode': lambda p: list(decode(p)),
+    'topics': reader.topics,
+    'time_range': reader.time_range,
+    'read_config': reader.read_config,
+}
+
+
+def _edit_metadata(folder: Path, change) -> None:
+    meta = yaml.safe_load((folder / 'metadata.yaml').read_text())
+    change(meta['rosbag2_bagfile_information'])
+    (folder / 'metadata.yaml').write_text(yaml.safe_dump(meta, sort_keys=False))
+
+
+@pytest.fixture
+def outside(tmp_path):
+    """Return (tmp, bag): two bags, the first to be pointed at the other's file."""
+    make_bag(tmp_path / 'other', n=50)
+    bag = make_bag(tmp_path / 'bag', n=50)
+    return tmp_path, bag
+
+
+@pytest.mark.parametrize('entry', ['../other/other_0.mcap', 'ABSOLUTE', 'link_0.mcap'])
+@pytest.mark.parametrize('name', sorted(READERS))
+def test_files_outside_the_bag_folder_are_rejected_by_every_reader(outside, entry, name):
+    tmp, bag = outside
+    target = tmp / 'other' / 'other_0.mcap'
+    if entry == 'ABSOLUTE':
+        entry = str(target)
+    elif entry == 'link_0.mcap':
+        (bag / entry).symlink_to(target)
+    _edit_metadata(bag, lambda m: m.update(relative_file_paths=[entry]))
+    with pytest.raises(BagError, match='outside the bag folder|inside the bag folder'):
+        READERS[name](bag)
+
+
+def test_files_outside_the_bag_folder_cli_and_player(outside):
+    _, bag = outside
+    _edit_metadata(bag, lambda m: m.update(relative_file_paths=['../other/other_0.mcap']))
+    assert_clean_error(run_cli('info', bag), 'inside the bag folder')
+    env = dict(os.environ, PYTHONPATH=rosutil.python_path(os.environ.get('PYTHONPATH')))
+    result = subprocess.run([sys.executable, '-m', 'afm_ros.nodes.player_node', str(bag),
+                             '--rate', '0'], capture_output=True, text=True, env=env,
+                            timeout=60)
+    assert_clean_error(result, 'inside the bag folder')
+
+
+def test_a_file_inside_a_subfolder_is_fine(tmp_path):
+    bag = make_bag(tmp_path / 'bag', n=20)
+    (bag / 'data').mkdir()
+    (bag / 'bag_0.mcap').rename(bag / 'data' / 'bag_0.mcap')
+    _edit_metadata(bag, lambda m: m.update(relative_file_paths=['data/bag_0.mcap']))
+    for name, read in READERS.items():
+        read(bag)  # none raises
+    assert len(list(reader.read_messages(bag))) == 20
+
+
+def _wrong_total(meta):
+    meta['message_count'] += 1
+
+
+def _wrong_topic(meta):
+    meta['topics_with_message_count'][0]['message_count'] -= 1
+
+
+def _missing_topic(meta):
+    meta['topics_with_message_count'] = []
+    meta['message_count'] = 0
+
+
+@pytest.mark.parametrize('change', [_wrong_total, _wrong_topic, _missing_topic])
+@pytest.mark.parametrize('name', ['bag_info', 'verify', 'read_messages', 'decode'])
+def test_wrong_counts_in_metadata_are_rejected_by_every_message_reader(tmp_path, change,
+                                                                       name):
+    bag = make_bag(tmp_path / 'bag', n=30)
+    READERS[name](bag)  # fine before
+    _edit_metadata(bag, change)
+    with pytest.raises(BagError, match='inconsistent: metadata.yaml says'):
+        READERS[name](bag)
+
+
+def test_wrong_total_cli(tmp_path):
+    bag = make_bag(tmp_path / 'bag', n=30)
+    _edit_metadata(bag, _wrong_total)
+    assert_clean_error(run_cli('info', bag), 'says 31 messages in total')
+
+
+def test_verify_names_the_corrupt_chunk_before_any_use(tmp_path):
+    bag = make_bag(tmp_path / 'bag', n=300)
+    file = bag / 'bag_0.mcap'
+    data = file.read_bytes()
+    file.write_bytes(_flip(data, len(data) // 3))
+    with pytest.raises(BagError, match=r'bag_0.mcap is corrupt in chunk \d+ of \d+ \(byte '):
+        reader.verify(bag)
+    # Cheap readers (summary only) do not see it; verify is what a source bag goes through.
+    assert reader.topics(bag) == {'/clock': 'rosgraph_msgs/msg/Clock'}
