@@ -37,7 +37,33 @@ import time
 from typing import Any
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-INSTALL_PREFIX = REPO_ROOT / 'install' / 'afm_ros'
+
+
+def _install_prefix() -> Path:
+    """
+    Return the install prefix of afm_ros that the tests run.
+
+    ``AFM_ROS_INSTALL_PREFIX`` if set; else the quick start's ``install/afm_ros`` in this
+    checkout (scripts/setup.sh builds it there); else, in an ordinary colcon workspace
+    (``ws/src/afm_ros``, built to ``ws/install/afm_ros``, tests run by ``colcon test``
+    with that install's environment), the first ``AMENT_PREFIX_PATH`` entry whose ament
+    index holds afm_ros, as ``ros2 run`` finds it. Falls back to the quick-start path, so a
+    missing build is reported there.
+    """
+    override = os.environ.get('AFM_ROS_INSTALL_PREFIX')
+    if override:
+        return Path(override).resolve()
+    quick_start = REPO_ROOT / 'install' / 'afm_ros'
+    if quick_start.is_dir():
+        return quick_start
+    marker = Path('share', 'ament_index', 'resource_index', 'packages', 'afm_ros')
+    for entry in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if entry and (Path(entry) / marker).is_file():
+            return Path(entry).resolve()
+    return quick_start
+
+
+INSTALL_PREFIX = _install_prefix()
 EXECUTABLE_DIR = INSTALL_PREFIX / 'lib' / 'afm_ros'
 # The ROS 2 wheels install share/ament_index/... into the environment's prefix.
 VENV_PREFIX = Path(sys.prefix)
@@ -109,7 +135,8 @@ def python_path(current: str | None = None) -> str:
     follow when they exist, as ``source install/setup.bash`` would add them.
     """
     py = f'python{sys.version_info[0]}.{sys.version_info[1]}'
-    colcon = [REPO_ROOT / 'build' / 'afm_ros', INSTALL_PREFIX / 'lib' / py / 'site-packages']
+    colcon = [REPO_ROOT / 'build' / 'afm_ros', INSTALL_PREFIX / 'lib' / py / 'site-packages',
+              INSTALL_PREFIX.parent.parent / 'build' / 'afm_ros']
     return _prepend(current, REPO_ROOT, *[path for path in colcon if path.is_dir()])
 
 
@@ -142,7 +169,8 @@ def executable(name: str) -> Path:
     """Return the colcon-installed executable ``name``; AssertionError if it is missing."""
     path = EXECUTABLE_DIR / name
     assert os.access(path, os.X_OK), (
-        f'{path} is missing or not executable; run `bash scripts/setup.sh` (colcon build)')
+        f'{path} is missing or not executable; run `bash scripts/setup.sh` (or `colcon build` in '
+        'your workspace)')
     return path
 
 
