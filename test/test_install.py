@@ -31,7 +31,7 @@ import pytest
 from rosutil import EXECUTABLE_DIR, INSTALL_PREFIX, REPO_ROOT
 
 SHARE = INSTALL_PREFIX / 'share' / 'afm_ros'
-HINT = 'run `bash scripts/setup.sh` to build the install'
+HINT = 'run `bash scripts/setup.sh` (or `colcon build` in your workspace) to build the install'
 
 
 def declared_executables() -> dict[str, str]:
@@ -45,13 +45,17 @@ def declared_executables() -> dict[str, str]:
     raise AssertionError('setup.py defines no EXECUTABLES dict')
 
 
+#: The quick start (scripts/setup.sh: .venv and install/ in the checkout); otherwise an
+#: ordinary colcon workspace, whose install rosutil found through AMENT_PREFIX_PATH.
+QUICK_START = (REPO_ROOT / '.venv').is_dir()
+quick_start_only = pytest.mark.skipif(
+    not QUICK_START, reason='checks scripts/env.sh of the quick start (no .venv here)')
+
+
 @pytest.fixture(scope='module', autouse=True)
 def _built():
-    if not (REPO_ROOT / '.venv').is_dir():
-        # A ROS 2 workspace build (install/ at the workspace root), not the quick start.
-        pytest.skip('not a checkout set up by scripts/setup.sh (no .venv)')
-    if not (REPO_ROOT / 'install' / 'setup.bash').is_file():
-        pytest.fail(f'{REPO_ROOT / "install"} holds no colcon install; {HINT}')
+    if not (INSTALL_PREFIX.parent / 'setup.bash').is_file():
+        pytest.fail(f'{INSTALL_PREFIX.parent} holds no colcon install; {HINT}')
 
 
 def test_setup_declares_the_workcell_executables():
@@ -87,6 +91,7 @@ def test_config_files_installed():
             (REPO_ROOT / 'config' / name).read_bytes(), f'installed {name} is stale; {HINT}'
 
 
+@quick_start_only
 def test_ament_index_resolves_the_install():
     # What `ros2 run afm_ros <name>` does: the package prefix from the ament index, then
     # lib/afm_ros. Run in a child so AMENT_PREFIX_PATH is exactly what env.sh sets.
@@ -106,6 +111,7 @@ def test_ament_index_resolves_the_install():
         Path(std_msgs_share).is_relative_to(Path(sys.prefix))
 
 
+@quick_start_only
 def test_env_sh_gives_a_working_rclpy_without_a_ros_install():
     # A shell with nothing ROS in it (no /opt/ros sourced): env.sh alone must be enough.
     script = ('import os, rclpy, std_msgs.msg, afm_ros\n'
