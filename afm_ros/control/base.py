@@ -106,6 +106,20 @@ class Controller(ABC):
         self.packed = dynamics.pack(model, self.derived)
         self.period = period
         self.saturation = saturation
+        self.reset()
+
+    def reset(self) -> None:
+        """
+        Forget every earlier update: the next one starts a new run, as on a new controller.
+
+        Clears the tick bookkeeping (last tick, counters, compute time, diagnostics). A
+        subclass that keeps state across updates (an integral, an observer, a surface and
+        its redesign time, a previous command, a warm start) overrides this, calls
+        ``super().reset()`` first and sets that state to what a new controller holds.
+        ``__init__`` calls it, so a new controller is a reset one by construction; it may
+        use only what the base ``__init__`` set (``gains``, ``model``, ``derived``,
+        ``packed``, ``period``, ``saturation``).
+        """
         self.last_t: float | None = None
         self.n_updates = 0
         self.n_saturated = 0

@@ -76,6 +76,7 @@ class ClassicalSmcController(Controller):
 
     name = 'classical_smc'
     Params = ClassicalSmcParams
+    gains: ClassicalSmcParams
 
     def _compute(self, obs: Observation) -> float:
         g = self.gains

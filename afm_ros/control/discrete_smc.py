@@ -54,6 +54,7 @@ from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.registry import register
 from afm_ros.control.smc import OptimalSmcController, Surface, SurfaceParams
+from afm_ros.model.params import PlantParams
 from afm_ros.params import param
 
 #: Taylor terms of :func:`zoh_gamma` at ||A t|| <= 1/2: 0.5^17 / 17! ~ 2e-20.
@@ -107,14 +108,20 @@ class DiscreteSmcController(OptimalSmcController):
 
     name = 'discrete_smc'
     Params = DiscreteSmcParams
+    gains: DiscreteSmcParams
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, gains: DiscreteSmcParams, model: PlantParams, period: float,
+                 saturation: float) -> None:
+        super().__init__(gains, model, period, saturation)
+        self._sigma_all = lz.scales(self.model, self.derived)[0]
+
+    def reset(self) -> None:
+        """Start a new run: the surface's state, and no disturbance estimate or prediction."""
+        super().reset()
         self.disturbance = 0.0              #: d^ [m/s]: lumped disturbance of s per period
         self.gamma = np.zeros((0, 0))       #: ZOH Gamma of the current surface (kept states)
         self._h = np.zeros(0)               #: g Gamma over the kept states
         self._predicted: np.ndarray | None = None   #: x^_k+1 on the kept states
-        self._sigma_all = lz.scales(self.model, self.derived)[0]
 
     def _cache_surface(self, sf: Surface) -> None:
         """Precompute what each tick needs of a new surface: reference terms, ZOH step."""

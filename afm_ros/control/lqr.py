@@ -38,6 +38,7 @@ from afm_ros.control import linearize as lz
 from afm_ros.control.base import Controller, ControllerError, Observation
 from afm_ros.control.registry import register
 from afm_ros.model import dynamics
+from afm_ros.model.params import PlantParams
 from afm_ros.params import param, ParameterError
 
 
@@ -65,9 +66,17 @@ class LqrController(Controller):
 
     name = 'lqr'
     Params = LqrParams
+    gains: LqrParams
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, gains: LqrParams, model: PlantParams, period: float,
+                 saturation: float) -> None:
+        super().__init__(gains, model, period, saturation)
+        sigma, omega = lz.scales(self.model, self.derived)
+        self.force_scale = self.derived.mass_z * omega * sigma[dynamics.Z_DOT]
+
+    def reset(self) -> None:
+        """Start a new run: no design, no warm start, no previous command."""
+        super().reset()
         self.lin: lz.Linearization | None = None
         self.dm: lz.DesignModel | None = None
         self.k = np.zeros(4)
@@ -76,8 +85,6 @@ class LqrController(Controller):
         self.design_failures = 0
         self.design_report = ''
         self._last_u = 0.0
-        sigma, omega = lz.scales(self.model, self.derived)
-        self.force_scale = self.derived.mass_z * omega * sigma[dynamics.Z_DOT]
         self._p: np.ndarray | None = None    #: last Riccati solution (warm start)
         # Fixed between redesigns, affine in the set height h (the reference is):
         # u_ss = _u_ss[0] + _u_ss[1] h, K xi = _kt . x - (_kt_ref[0] + _kt_ref[1] h),

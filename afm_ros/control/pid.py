@@ -41,9 +41,11 @@ class PidController(Controller):
 
     name = 'pid'
     Params = PidParams
+    gains: PidParams
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+    def reset(self) -> None:
+        """Start a new run: the integral of the error back to zero."""
+        super().reset()
         self.integral = 0.0
 
     def _compute(self, obs: Observation) -> float:

@@ -44,6 +44,7 @@ from afm_ros.control import linearize as lz
 from afm_ros.control.base import Controller, Observation
 from afm_ros.control.registry import register
 from afm_ros.model import dynamics
+from afm_ros.model.params import PlantParams
 from afm_ros.params import param, ParameterError
 
 LOG = logging.getLogger(__name__)
@@ -110,9 +111,22 @@ class OptimalSmcController(Controller):
 
     name = 'smc'
     Params = SmcParams
+    gains: SmcParams
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, gains: SurfaceParams, model: PlantParams, period: float,
+                 saturation: float) -> None:
+        super().__init__(gains, model, period, saturation)
+        coords = lz.COORDINATES[self.gains.design][:-1]
+        #: Slots of each design kind's x1 coordinates among the configured design's.
+        self._slots = {kind: np.array([coords.index(c) for c in names[:-1]])
+                       for kind, names in lz.COORDINATES.items()
+                       if set(names[:-1]) <= set(coords)}
+        self._k_keys = [f'K_LQ{kind}_{i}' for i in range(1, len(coords) + 1)
+                        for kind in ('', '_scaled')]
+
+    def reset(self) -> None:
+        """Start a new run: no surface, no warm start, no reaching history, logs re-armed."""
+        super().reset()
         self.surface: Surface | None = None
         self.history: list[tuple[float, np.ndarray]] = []   #: (t, K_LQ) of every redesign
         self.design_report = ''
@@ -125,13 +139,6 @@ class OptimalSmcController(Controller):
         self._logged: set[str] = set()
         self._k_diagnostics: dict[str, float] = {}
         self._k_new = False
-        coords = lz.COORDINATES[self.gains.design][:-1]
-        #: Slots of each design kind's x1 coordinates among the configured design's.
-        self._slots = {kind: np.array([coords.index(c) for c in names[:-1]])
-                       for kind, names in lz.COORDINATES.items()
-                       if set(names[:-1]) <= set(coords)}
-        self._k_keys = [f'K_LQ{kind}_{i}' for i in range(1, len(coords) + 1)
-                        for kind in ('', '_scaled')]
         self._p_last: dict[str, np.ndarray] = {}     #: last P per design kind (warm start)
         self._weights: dict[str, tuple[np.ndarray, np.ndarray]] = {}   #: (Q1, R1) per kind
         # Per surface, fixed between redesigns: g . ref = _ref_base + g_z h_ref (ref is
@@ -249,7 +256,7 @@ class OptimalSmcController(Controller):
             self._prev_gx = float(sf.gradient @ self._prev_state)
 
     def _cache_surface(self, sf: Surface) -> None:
-        """Precompute what each tick needs of a new surface (see ``__init__``)."""
+        """Precompute what each tick needs of a new surface (see ``reset``)."""
         self._cache_reference(sf)
         if self.gains.equivalent_control == 'linearized':
             g, lin = sf.gradient, sf.lin

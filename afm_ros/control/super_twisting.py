@@ -50,9 +50,11 @@ class SuperTwistingController(Controller):
 
     name = 'super_twisting'
     Params = SuperTwistingParams
+    gains: SuperTwistingParams
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+    def reset(self) -> None:
+        """Start a new run: the integral term v back to zero."""
+        super().reset()
         self.v = 0.0
 
     def _compute(self, obs: Observation) -> float:
