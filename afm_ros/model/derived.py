@@ -15,16 +15,22 @@
 """
 Derived constants of the plant: computed here and only here, from :class:`PlantParams`.
 
-References are to the paper's equations; corrections to MODEL_NOTES items.
+References are to the paper's equations; "item n" to the numbered corrections in
+docs/MODEL.md ("Deviations from the paper, and why"). A pure function of the parameters:
+:class:`PlantParams` is imported for the annotations only, so that
+:mod:`afm_ros.model.params` can import this module without an import cycle.
 """
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
 import math
+from typing import TYPE_CHECKING
 
-from afm_ros.model.params import PlantParams
 from afm_ros.params import ParameterError
+
+if TYPE_CHECKING:  # params imports this module (PlantParams.validate)
+    from afm_ros.model.params import PlantParams
 
 #: First-mode effective mass factor of a clamped-free beam (m_c = 0.2427 rho w t L).
 EFFECTIVE_MASS_FACTOR = 0.2427

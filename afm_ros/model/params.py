@@ -13,16 +13,19 @@
 # limitations under the License.
 
 """
-Plant parameters: the paper's Table 1 plus the values it leaves out (MODEL_NOTES item 12).
+Plant parameters: the paper's Table 1 plus the values it leaves out (docs/MODEL.md, item 12).
 
 Values live in ``config/default.yaml`` (the shipped default is Table 1); this module is the
 schema: names, SI units, constraints. Derived quantities are computed in
-:mod:`afm_ros.model.derived` only.
+:mod:`afm_ros.model.derived` only; that module needs this one for type annotations only, so
+the import goes one way (params -> derived), and :meth:`PlantParams.validate` can check
+that the derived geometry exists.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from afm_ros.model.derived import derive
 from afm_ros.params import param, ParameterError
 
 
@@ -100,7 +103,7 @@ class FrictionParams:
 
 @dataclass(frozen=True, kw_only=True)
 class GeometryParams:
-    """Set height and initial gap; D_set is derived from the gap (MODEL_NOTES item 3)."""
+    """Set height and initial gap; D_set is derived from the gap (docs/MODEL.md, item 3)."""
 
     set_height: float = param('m', 'positive', 'h_set, apex centre height at rest')
     initial_gap: float = param('m', 'positive', 'h0, initial tip/particle surface gap')
@@ -144,5 +147,4 @@ class PlantParams:
 
     def validate(self, prefix: str) -> None:
         """Reject an impossible initial geometry at validation, not when the plant starts."""
-        from afm_ros.model.derived import derive  # derived imports this module
         derive(self)
