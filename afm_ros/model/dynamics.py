@@ -15,7 +15,7 @@
 """
 Equations of motion of the tip/particle/substrate system (paper Sec. 2, corrected).
 
-State vector (SI), MODEL_NOTES item 5::
+State vector (SI), docs/MODEL.md item 5::
 
     x = [theta, y_p, z, theta_dot, y_p_dot, b_p, z_dot]
          rad    m    m  rad/s      m/s      m    m/s
@@ -127,6 +127,27 @@ def _contact(x: np.ndarray, yc: float, p: np.ndarray):
 
 
 @njit(cache=True)
+def accelerations(x: np.ndarray, s: float, c: float, f: float, n_y: float, n_z: float,
+                  u: float, p: np.ndarray) -> tuple[float, float]:
+    """
+    Return (theta'' [rad/s^2], z'' [m/s^2]) at state x: the mass matrix solved (Eqs. 8, 9).
+
+    ``s``, ``c`` = sin, cos of theta (the caller has them); ``f`` [N], ``(n_y, n_z)`` the
+    DMT force and unit normal of :func:`_contact`; ``u`` [N] the control force. Shared by
+    :func:`rhs` and the analytic Jacobian (its dA/dtheta term), so both use the same
+    floating-point operations.
+    """
+    th, thd = x[THETA], x[THETA_DOT]
+    hl = p[P_HL]
+    q_th = f * hl * (n_y * c - n_z * s) - p[P_KTH] * th - p[P_CTH] * thd
+    coup = p[P_MT] * 0.5 * hl
+    q_z = -f * n_z + u - p[P_KZ] * x[Z] - p[P_CZ] * x[Z_DOT] - coup * c * thd * thd
+    m12 = coup * s
+    det = p[P_ITH] * p[P_MZ] - m12 * m12
+    return (p[P_MZ] * q_th - m12 * q_z) / det, (p[P_ITH] * q_z - m12 * q_th) / det
+
+
+@njit(cache=True)
 def rhs(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float,
         t0: float) -> np.ndarray:
     """
@@ -137,24 +158,16 @@ def rhs(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float
     """
     yc = yc0 + vel * (t - t0)
     h, f, ny, nz, z_a, y_a, dps = _contact(x, yc, p)
-    th, thd, zd, v, b = x[THETA], x[THETA_DOT], x[Z_DOT], x[YP_DOT], x[BP]
-    s = math.sin(th)
-    c = math.cos(th)
-    hl = p[P_HL]
-    q_th = f * hl * (ny * c - nz * s) - p[P_KTH] * th - p[P_CTH] * thd
-    coup = p[P_MT] * 0.5 * hl
-    q_z = -f * nz + u - p[P_KZ] * x[Z] - p[P_CZ] * zd - coup * c * thd * thd
-    m12 = coup * s
-    det = p[P_ITH] * p[P_MZ] - m12 * m12
-    thdd = (p[P_MZ] * q_th - m12 * q_z) / det
-    zdd = (p[P_ITH] * q_z - m12 * q_th) / det
+    v, b = x[YP_DOT], x[BP]
+    th = x[THETA]
+    thdd, zdd = accelerations(x, math.sin(th), math.cos(th), f, ny, nz, u, p)
     fr = lugre_force(v, b, p[P_S0], p[P_S1], p[P_VD], p[P_FV], p[P_FC], p[P_FS], p[P_VS])
     if p[P_FRICTION_SIGN] != 0.0:
         fr = fr * np.sign(v)  # the paper's literal Eq. 15 (item 6)
     out = np.empty(N_STATES)
-    out[THETA] = thd
+    out[THETA] = x[THETA_DOT]
     out[YP] = v
-    out[Z] = zd
+    out[Z] = x[Z_DOT]
     out[THETA_DOT] = thdd
     out[YP_DOT] = (f * ny - fr) / p[P_MP]
     out[BP] = bristle_rate(v, b, p[P_S0], p[P_FC], p[P_FS], p[P_VS])

@@ -16,7 +16,7 @@
 LuGre friction between particle and substrate (Eq. 19; Canudas de Wit et al. 1995).
 
 The paper's Eq. 15 multiplies this force by sign(v); LuGre already carries the sign, so
-the product is an option only (MODEL_NOTES item 6). Compiled with numba, callable from
+the product is an option only (docs/MODEL.md, item 6). Compiled with numba, callable from
 Python.
 """
 from __future__ import annotations
@@ -70,13 +70,27 @@ def bristle_rate_partials(v: float, b: float, sigma0: float, f_c: float, f_s: fl
     d/db = -sigma_0 |v|/S. The kink of |v| at v = 0 takes the side of v's sign bit
     (+0.0 the right-hand slope, -0.0 the left), the branch ``abs`` takes for that value.
     """
+    _, d_v, d_b = _bristle_terms(v, b, sigma0, f_c, f_s, v_s)
+    return d_v, d_b
+
+
+@njit(cache=True)
+def _bristle_terms(v: float, b: float, sigma0: float, f_c: float, f_s: float,
+                   v_s: float) -> tuple[float, float, float]:
+    """
+    Return (db/dt [m/s], its d/dv [1], its d/db [1/s]) from one Stribeck exp (Eq. 19).
+
+    The rate with the operations of :func:`bristle_rate` (same value, bit for bit), the
+    partials as :func:`bristle_rate_partials` documents them.
+    """
     r = v / v_s
     e = math.exp(-r * r)  # one exp for S and S' (the Jacobian is on the integrator's path)
     s = f_c + (f_s - f_c) * e
     ds = -2.0 * r / v_s * (f_s - f_c) * e
     a = abs(v)
+    rate = v - a * b * sigma0 / s
     d_v = 1.0 - sigma0 * b * (math.copysign(1.0, v) / s - a * ds / (s * s))
-    return d_v, -sigma0 * a / s
+    return rate, d_v, -sigma0 * a / s
 
 
 @njit(cache=True)
@@ -92,8 +106,8 @@ def lugre_partials(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
     """
     r = v / v_d
     e = math.exp(-r * r)
-    rate = bristle_rate(v, b, sigma0, f_c, f_s, v_s)
-    rate_v, rate_b = bristle_rate_partials(v, b, sigma0, f_c, f_s, v_s)
+    # The rate and its partials share the Stribeck exp (it was computed twice).
+    rate, rate_v, rate_b = _bristle_terms(v, b, sigma0, f_c, f_s, v_s)
     d_v = sigma1 * (-2.0 * r / v_d * e * rate + e * rate_v) + f_v
     return d_v, sigma0 + sigma1 * e * rate_b, rate_v, rate_b
 

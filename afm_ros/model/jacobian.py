@@ -80,7 +80,7 @@ def jacobian_into(jac: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: fl
     h, f, ny, nz, z_a, y_a, dps = dy._contact(x, yc, p)
     dist = h + (p[dy.P_RT] + p[dy.P_RP])
     df = dmt_force_dh(h, p[dy.P_HTP], p[dy.P_RTP], p[dy.P_ETP], p[dy.P_A0])
-    th, thd, zd, v, b = x[dy.THETA], x[dy.THETA_DOT], x[dy.Z_DOT], x[dy.YP_DOT], x[dy.BP]
+    th, thd, v, b = x[dy.THETA], x[dy.THETA_DOT], x[dy.YP_DOT], x[dy.BP]
     s = math.sin(th)
     c = math.cos(th)
     hl = p[dy.P_HL]
@@ -88,11 +88,8 @@ def jacobian_into(jac: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: fl
     m12 = coup * s
     ith, mz = p[dy.P_ITH], p[dy.P_MZ]
     det = ith * mz - m12 * m12
-    # The accelerations themselves, for the dA/dtheta term (as dynamics.rhs computes them).
-    q_th = f * hl * (ny * c - nz * s) - p[dy.P_KTH] * th - p[dy.P_CTH] * thd
-    q_z = -f * nz + u - p[dy.P_KZ] * x[dy.Z] - p[dy.P_CZ] * zd - coup * c * thd * thd
-    thdd = (mz * q_th - m12 * q_z) / det
-    zdd = (ith * q_z - m12 * q_th) / det
+    # The accelerations themselves, for the dA/dtheta term: the code dynamics.rhs runs.
+    thdd, zdd = dy.accelerations(x, s, c, f, ny, nz, u, p)
     height = 0.0 if p[dy.P_SETPOINT_HEIGHT] != 0.0 else 1.0  # z_a enters d_z (item 2)
     inv_mp = 1.0 / p[dy.P_MP]
     jac[:, :] = 0.0
