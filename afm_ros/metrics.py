@@ -35,6 +35,7 @@ import numpy as np
 from afm_ros.effort import EFFORT_METRICS, record_effort
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
+from afm_ros.runrecord import EXTREME_INDEX
 
 #: The mean velocity ratio is measured from this long after first contact to the end [s]
 #: (skips the snap-in transient).
@@ -134,7 +135,7 @@ def _scan_contact(record: Any, config: Any, scan: _ContactScan) -> None:
         gap = derived.d_set + x[:, dynamics.YP] - out[:, dynamics.O_YA]
         sep_max = np.full(z - a, np.nan)
         if n_ext > a:
-            got = extremes.read(a, z)[:, 1]
+            got = extremes.read(a, z)[:, EXTREME_INDEX['separation_max']]
             sep_max[:len(got)] = got
         z_sub = min(z, n_sub)
         off = log.bounds(a, z_sub) if z_sub > a else np.zeros(1, np.int64)

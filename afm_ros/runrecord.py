@@ -142,6 +142,8 @@ class SubstepLog:
 #: Columns of :attr:`RunRecord.extremes`: ``PeriodResult.extremes`` over every step.
 EXTREME_KEYS = ('separation_min', 'separation_max', 'particle_velocity_max',
                 'normal_force_max')
+#: Column of each key in :attr:`RunRecord.extremes` (read the extremes by name).
+EXTREME_INDEX: dict[str, int] = {key: i for i, key in enumerate(EXTREME_KEYS)}
 _NO_EXTREMES = (np.nan,) * len(EXTREME_KEYS)
 _PER_TICK = (('t', ()), ('state', (dynamics.N_STATES,)), ('stage_position', ()),
              ('outputs', (len(dynamics.OUTPUT_NAMES),)), ('set_height', ()), ('force', ()),

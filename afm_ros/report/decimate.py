@@ -32,7 +32,7 @@ from typing import Any, Callable
 import numpy as np
 
 from afm_ros.model import dynamics
-from afm_ros.runrecord import EXTREME_KEYS, RunRecord
+from afm_ros.runrecord import EXTREME_INDEX, EXTREME_KEYS, RunRecord
 
 #: Envelope columns (about the figures' width in pixels).
 COLUMNS = 1500
@@ -75,13 +75,21 @@ def _tick(column: str, index: int | None = None, scale: float = 1.0) -> Channel:
     return channel
 
 
-def _with_extremes(column: str, index: int, lo_key: int, hi_key: int) -> Channel:
+def _with_extremes(column: str, index: int, lo_key: str, hi_key: str) -> Channel:
     """Return a tick channel widened by the extremes of the period starting at the tick."""
+    lo, hi = EXTREME_INDEX[lo_key], EXTREME_INDEX[hi_key]
+
     def channel(chunk: dict) -> tuple[np.ndarray, np.ndarray]:
         v = chunk[column][:, index]
         ext = chunk['extremes']
-        return np.fmin(v, ext[:, lo_key]), np.fmax(v, ext[:, hi_key])
+        return np.fmin(v, ext[:, lo]), np.fmax(v, ext[:, hi])
     return channel
+
+
+def _particle_speed(chunk: dict) -> tuple[np.ndarray, np.ndarray]:
+    """|y_p'| at the ticks, widened up by the fastest step of each period."""
+    speed = np.abs(chunk['state'][:, dynamics.YP_DOT])
+    return speed, np.fmax(speed, chunk['extremes'][:, EXTREME_INDEX['particle_velocity_max']])
 
 
 #: The channels the long figures draw.
@@ -91,10 +99,9 @@ CHANNELS: dict[str, Channel] = {
     'force': _tick('force'),
     'y_p': _tick('state', dynamics.YP),
     'stage': _tick('stage_position'),
-    'separation': _with_extremes('outputs', dynamics.O_H, 0, 1),
-    'particle_speed': lambda c: (np.abs(c['state'][:, dynamics.YP_DOT]),
-                                 np.fmax(np.abs(c['state'][:, dynamics.YP_DOT]),
-                                         c['extremes'][:, 2])),
+    'separation': _with_extremes('outputs', dynamics.O_H, 'separation_min',
+                                 'separation_max'),
+    'particle_speed': _particle_speed,
     'jkr_depth_tp': _tick('outputs', dynamics.OUTPUT_NAMES.index('jkr_depth_tp')),
     'jkr_depth_ps': _tick('outputs', dynamics.OUTPUT_NAMES.index('jkr_depth_ps')),
 }
@@ -118,7 +125,7 @@ def envelopes(record: Any, names: tuple[str, ...] = tuple(CHANNELS),
     n_ext = len(record.extremes)
     for a in range(0, n, CHUNK):
         z = min(a + CHUNK, n)
-        ext = np.full((z - a, 4), np.nan)
+        ext = np.full((z - a, len(EXTREME_KEYS)), np.nan)
         if n_ext > a:
             got = record.extremes.read(a, z)
             ext[:len(got)] = got
