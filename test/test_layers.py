@@ -218,3 +218,95 @@ def test_import_check_catches_violations():
     assert 'std_msgs.msg' in report['modules']['std_msgs.msg']['ros']
     assert 'ModuleNotFoundError' in report['modules']['afm_ros.no_such_module']['error']
     assert len(_import_problems(report)) == 2
+
+
+def import_graph(modules: list[str]) -> dict[str, set[str]]:
+    """
+    Return, for each module in ``modules``, the modules of that list it imports at run time.
+
+    Every import statement counts, also those inside functions (they run when called),
+    except those under ``if TYPE_CHECKING:`` (never run: annotations only).
+    """
+    known = set(modules)
+    graph = {}
+    for name in modules:
+        path = REPO_ROOT / Path(*name.split('.'))
+        is_package = path.is_dir()
+        path = path / '__init__.py' if is_package else path.with_suffix('.py')
+        source = runtime_source(path.read_text(encoding='utf-8'))
+        graph[name] = {imp for _, imp in imported_names(source, name, is_package)
+                       if imp in known and imp != name}
+    return graph
+
+
+def runtime_source(source: str) -> str:
+    """Return ``source`` without the bodies of its ``if TYPE_CHECKING:`` blocks."""
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        test = getattr(node, 'test', None)
+        if isinstance(node, ast.If) and (
+                (isinstance(test, ast.Name) and test.id == 'TYPE_CHECKING')
+                or (isinstance(test, ast.Attribute) and test.attr == 'TYPE_CHECKING')):
+            node.body = [ast.Pass()]
+    return ast.unparse(tree)
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Return the strongly connected components of more than one module (Tarjan), sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(found)
+
+
+def test_pure_layers_have_no_import_cycle():
+    graph = import_graph(pure_modules())
+    assert 'afm_ros.model.derived' in graph['afm_ros.model.params']  # the scan sees it
+    cycles = import_cycles(graph)
+    assert not cycles, 'modules that import each other (directly or around a loop):\n' + \
+        '\n'.join(' <-> '.join(c) for c in cycles)
+
+
+def test_cycle_check_catches_a_loop():
+    # The loop params/derived had: derived imports params at the top, params imports
+    # derived inside a function. A TYPE_CHECKING import is no edge.
+    graph = {'a.params': {'a.derived'}, 'a.derived': {'a.params'}, 'a.plant': {'a.params'}}
+    assert import_cycles(graph) == [['a.derived', 'a.params']]
+    assert import_cycles({'a': {'b'}, 'b': {'c'}, 'c': {'a'}, 'd': set()}) == [['a', 'b', 'c']]
+    assert import_cycles({'a': {'b'}, 'b': set()}) == []
+    source = ('from typing import TYPE_CHECKING\n'
+              'if TYPE_CHECKING:\n'
+              '    from afm_ros.model.params import PlantParams\n'
+              'def later():\n'
+              '    from afm_ros.model import contact\n')
+    names = {n for _, n in imported_names(runtime_source(source), 'afm_ros.model.derived',
+                                          False)}
+    assert 'afm_ros.model.params' not in names
+    assert 'afm_ros.model.contact' in names
