@@ -13,17 +13,24 @@
 # limitations under the License.
 
 """
-Controller lifecycle: ``reset()`` makes a reused controller equal a new one (issue 13).
+Controller lifecycle: ``reset()``, and the registry controllers come from (issue 13).
 
 For every registered controller: a closed-loop run of the default scenario, ``reset()``,
 and a second run on the same object must give the first run's commands and diagnostics
 bit for bit, and after ``reset()`` every attribute must equal a new controller's. The
 check is itself tested: a reset that forgets any one piece of state the run changed (each
 attribute in turn) or does nothing must be caught.
+
+The registry: a plug-in found through a (fake) entry point of ``afm_ros.controllers`` and
+one added by ``register()`` run as what they wrap (the PID, bit for bit); the group is
+read once, a plug-in imported only when its name is used; a clash with a built-in name, a
+failed import and a factory that is no controller are errors naming the plug-in.
 """
 
 from __future__ import annotations
 
+import copy
+import importlib.metadata
 import math
 import struct
 from typing import Any
@@ -31,10 +38,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from afm_ros.config import load_config
+from afm_ros.config import default_config_path, from_parameters, load_config, read_parameters_file
+from afm_ros.control import registry
 from afm_ros.control.base import Controller, ControllerError
-from afm_ros.control.registry import available
+from afm_ros.control.pid import PidController, PidParams
+from afm_ros.control.registry import available, PluginError
 from afm_ros.embedded import run_embedded
+from afm_ros.params import ParameterError
 
 
 @pytest.fixture(scope='module')
@@ -176,3 +186,131 @@ def test_the_check_compares_floats_bit_for_bit():
     out = []
     _same(np.zeros(3), np.zeros(3, dtype=np.float32), 'y', out)
     assert out == ['y: arrays differ']
+
+
+# -- the registry -------------------------------------------------------------------------
+
+class HeldPid(PidController):
+    """A plug-in: the PID under another name (so its runs must equal the PID's)."""
+
+    name = 'held_pid'
+
+
+def pid_factory(gains: PidParams, model, period: float, saturation: float) -> Controller:
+    """Return a PID: a plain factory function, for register() with an explicit schema."""
+    return PidController(gains, model, period, saturation)
+
+
+class FakeEntryPoint:
+    """An entry point that counts its loads (importlib's EntryPoint is immutable)."""
+
+    def __init__(self, name: str, value: str) -> None:
+        self._ep = importlib.metadata.EntryPoint(name, value, registry.ENTRY_POINT_GROUP)
+        self.name, self.value, self.dist = name, value, None
+        self.loads = 0
+
+    def load(self):
+        self.loads += 1
+        return self._ep.load()
+
+
+@pytest.fixture
+def plugins(monkeypatch):
+    """Install entry points (name -> 'module:attr') on an unread registry; count reads."""
+    monkeypatch.setattr(registry, '_REGISTRY', dict(registry.BUILTIN))
+    monkeypatch.setattr(registry, '_pending', None)
+    installed: dict[str, FakeEntryPoint] = {}
+    reads = []
+
+    def entry_points(**selection):
+        reads.append(selection)
+        return [ep for ep in installed.values()
+                if selection.get('group') == registry.ENTRY_POINT_GROUP]
+    monkeypatch.setattr(importlib.metadata, 'entry_points', entry_points)
+
+    def install(**eps: str) -> dict[str, FakeEntryPoint]:
+        installed.update({n: FakeEntryPoint(n, v) for n, v in eps.items()})
+        return installed
+    install.reads = reads
+    return install
+
+
+def _config_with(name: str, gains_of: str = 'pid'):
+    """Return the default configuration running controller ``name`` with the PID's gains."""
+    raw = copy.deepcopy(read_parameters_file(default_config_path()))
+    raw['controller'][name] = dict(raw['controller'][gains_of])
+    raw['controller']['name'] = name
+    return from_parameters(raw)
+
+
+def test_an_entry_point_plugin_runs_read_once_and_imported_on_use(config, plugins):
+    eps = plugins(held_pid=f'{__name__}:HeldPid')
+    assert plugins.reads == []                  # nothing read before the first lookup
+    assert available() == sorted([*registry.BUILTIN, 'held_pid'])
+    assert eps['held_pid'].loads == 0           # listed, not imported
+    cfg = _config_with('held_pid')
+    ctrl = cfg.create_controller()
+    assert type(ctrl) is HeldPid and eps['held_pid'].loads == 1
+    assert registry.lookup('held_pid').origin.startswith('entry point held_pid = ')
+    u, _ = closed_loop(cfg, ctrl)
+    pid_u, _ = closed_loop(config, config.create_controller('pid'))
+    assert u.tobytes() == pid_u.tobytes()
+    available()
+    cfg.create_controller()
+    assert len(plugins.reads) == 1 and eps['held_pid'].loads == 1
+
+
+def test_register_adds_a_factory_with_its_schema(config, plugins):
+    entry = registry.register('pid_again', pid_factory, PidParams)
+    assert entry.schema is PidParams and 'pid_again' in available()
+    cfg = _config_with('pid_again')
+    u, _ = closed_loop(cfg, cfg.create_controller())
+    pid_u, _ = closed_loop(config, config.create_controller('pid'))
+    assert u.tobytes() == pid_u.tobytes()
+    with pytest.raises(PluginError, match="'pid_again' .* clashes with an already registered"):
+        registry.register('pid_again', pid_factory, PidParams)
+
+
+@pytest.mark.parametrize('name, factory, schema, message', [
+    ('pid', pid_factory, PidParams, "controller 'pid' .* clashes with a built-in controller"),
+    ('held', HeldPid, None, "class HeldPid has name = 'held_pid'"),
+    ('no_schema', pid_factory, None, 'parameter schema None is not a dataclass'),
+    ('not callable', pid_factory, PidParams, 'must be an identifier'),
+    ('nothing', 42, PidParams, 'the factory 42 is not callable'),
+])
+def test_register_refuses_a_bad_entry_naming_it(plugins, name, factory, schema, message):
+    with pytest.raises(PluginError, match=message):
+        registry.register(name, factory, schema)
+    assert name not in available() or name in registry.BUILTIN
+
+
+def test_a_plugin_with_a_builtin_name_is_an_error_naming_it(plugins):
+    plugins(smc=f'{__name__}:HeldPid')
+    with pytest.raises(PluginError, match=r"controller plug-in 'smc' \(entry point smc = "
+                       rf"{__name__}:HeldPid in group afm_ros.controllers\) clashes with a "
+                       r'built-in controller'):
+        available()
+
+
+def test_a_plugin_that_fails_to_import_is_an_error_naming_it(plugins):
+    plugins(broken='afm_no_such_module:Controller')
+    assert 'broken' in available()      # listed: a broken plug-in blocks only its own use
+    with pytest.raises(PluginError, match=r"controller plug-in 'broken' \(entry point broken "
+                       r'= afm_no_such_module:Controller .*\) failed to import: '
+                       r"ModuleNotFoundError: No module named 'afm_no_such_module'"):
+        _config_with('broken')
+    assert isinstance(PluginError('x'), ParameterError)   # the commands report it as one
+
+
+def test_a_factory_that_returns_no_controller_is_an_error(plugins):
+    registry.register('nothing', lambda gains, model, period, saturation: None, PidParams)
+    cfg = _config_with('nothing')
+    with pytest.raises(PluginError, match="'nothing' .*returned NoneType, not a Controller"):
+        cfg.create_controller()
+
+
+def test_an_unknown_name_lists_the_plugins_too(plugins):
+    plugins(held_pid=f'{__name__}:HeldPid')
+    with pytest.raises(ParameterError, match=r"unknown controller 'bang'; available: "
+                       r'classical_smc, discrete_smc, held_pid, lqr'):
+        registry.check_names(['pid', 'bang'])

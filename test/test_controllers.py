@@ -31,6 +31,7 @@ import yaml
 
 from afm_ros import compare
 from afm_ros.config import default_config_path, from_parameters, load_config, read_parameters_file
+from afm_ros.control import registry
 from afm_ros.control.base import ControllerError, Observation, observe
 from afm_ros.control.registry import available, controller_config, create
 from afm_ros.embedded import run_embedded, RunRecord
@@ -41,8 +42,9 @@ from afm_ros.params import ParameterError
 #: Height error bound every controller must meet on the default scenario [m]. Measured
 #: maxima: PID 38 pm, LQR 7.9 pm, the sliding-mode family 1.5-3 pm (docs/CONTROL.md).
 HEIGHT_BOUND = 50e-12
-#: Every built-in controller; a registered one missing here is a test failure.
-BUILTIN = ('classical_smc', 'lqr', 'pid', 'smc', 'super_twisting')
+#: Every built-in controller; a built-in one missing here, or one listed that is not built
+#: in, is a test failure (test_registry_holds_exactly_the_builtin_controllers).
+BUILTIN = ('classical_smc', 'discrete_smc', 'lqr', 'pid', 'smc', 'super_twisting')
 
 
 @pytest.fixture(scope='module')
@@ -64,8 +66,15 @@ def runs(config):
     return get
 
 
-def test_registry_holds_every_builtin_controller():
-    assert set(BUILTIN) <= set(available())
+def test_registry_holds_exactly_the_builtin_controllers(monkeypatch):
+    assert sorted(registry.BUILTIN) == list(BUILTIN)
+    # With no plug-in installed (none is, in this tree), available() is the built-ins.
+    monkeypatch.setattr(registry, '_pending', None)
+    monkeypatch.setattr(registry.importlib.metadata, 'entry_points', lambda **kw: [])
+    assert available() == list(BUILTIN)
+    for name in BUILTIN:
+        entry = registry.lookup(name)
+        assert entry.factory.name == name and entry.schema is entry.factory.Params
 
 
 @pytest.mark.parametrize('name', available())

@@ -31,7 +31,6 @@ import numpy as np
 
 from afm_ros.control.base import Controller, Observation
 from afm_ros.control.linearize import drift_and_input
-from afm_ros.control.registry import register
 from afm_ros.model import dynamics
 from afm_ros.params import param
 
@@ -70,7 +69,6 @@ def equivalent_control(controller: Controller, obs: Observation, grad: np.ndarra
     return -float(grad.dot(f_zero)) / b_s, b_s
 
 
-@register
 class ClassicalSmcController(Controller):
     """Sliding mode on s = e_z_dot + lambda e_z with a boundary layer."""
 

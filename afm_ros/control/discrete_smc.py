@@ -52,7 +52,6 @@ import numpy as np
 
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
-from afm_ros.control.registry import register
 from afm_ros.control.smc import OptimalSmcController, Surface, SurfaceParams
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param
@@ -102,7 +101,6 @@ def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
     return gamma * sigma[:, None] / sigma[None, :]
 
 
-@register
 class DiscreteSmcController(OptimalSmcController):
     """Sampled reaching law and disturbance estimate on the paper's surface; see the module."""
 

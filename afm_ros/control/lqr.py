@@ -36,7 +36,6 @@ import numpy as np
 
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Controller, ControllerError, Observation
-from afm_ros.control.registry import register
 from afm_ros.model import dynamics
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param, ParameterError
@@ -60,7 +59,6 @@ class LqrParams:
             raise ParameterError(f'{prefix}.q: the e_z weight must be > 0, got {self.q!r}')
 
 
-@register
 class LqrController(Controller):
     """State-feedback LQR, redesigned at each operating point; see the module docstring."""
 

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 import math
 
 from afm_ros.control.base import Controller, Observation
-from afm_ros.control.registry import register
 from afm_ros.model import dynamics
 from afm_ros.params import param
 
@@ -35,7 +34,6 @@ class PidParams:
         '', 'any', 'add k_z (h_ref - h_set): a moved set height needs no integral action')
 
 
-@register
 class PidController(Controller):
     """Discrete PID on the apex height error; e_dot from the observed rates (no noise)."""
 

@@ -15,69 +15,174 @@
 """
 Controllers registered by name, and the ``controller`` parameter group.
 
+The registry is one dict, name -> :class:`Entry` (a factory and the frozen dataclass of its
+parameters): the built-in controllers (:data:`BUILTIN`), then whatever :func:`register`
+adds, then the plug-ins of installed distributions, read once, on the first lookup, from
+the entry-point group :data:`ENTRY_POINT_GROUP` and each imported when its name is first
+needed (docs/CONTROL.md, "Writing a controller plug-in").
+
 ``controller.name`` chooses the controller; ``controller.<name>.*`` are its gains (validated
-by its ``Params`` class); ``controller.model`` optionally overrides plant parameters for
-the controller's internal model (model mismatch studies); ``controller.saturation`` is the
+by its schema); ``controller.model`` optionally overrides plant parameters for the
+controller's internal model (model mismatch studies); ``controller.saturation`` is the
 |u| limit enforced by the base class.
 """
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass
-import importlib
-from typing import Any, Mapping, Sequence
+import importlib.metadata
+from types import MappingProxyType
+from typing import Any, Callable, Mapping, Sequence
 
 from afm_ros.control.base import Controller
+from afm_ros.control.classical_smc import ClassicalSmcController
+from afm_ros.control.discrete_smc import DiscreteSmcController
+from afm_ros.control.lqr import LqrController
+from afm_ros.control.pid import PidController
+from afm_ros.control.smc import OptimalSmcController
+from afm_ros.control.super_twisting import SuperTwistingController
 from afm_ros.model.params import PlantParams
 from afm_ros.params import from_mapping, ParameterError
 
-#: Modules whose import registers the built-in controllers.
-BUILTIN_MODULES = (
-    'afm_ros.control.pid',
-    'afm_ros.control.smc',
-    'afm_ros.control.lqr',
-    'afm_ros.control.classical_smc',
-    'afm_ros.control.super_twisting',
-    'afm_ros.control.discrete_smc',
-)
+#: The setuptools entry-point group outside distributions register controllers under: the
+#: entry point's name is the controller's name, its object a factory with a ``Params``
+#: attribute (a :class:`Controller` subclass is one).
+ENTRY_POINT_GROUP = 'afm_ros.controllers'
 
-_REGISTRY: dict[str, type[Controller]] = {}
+#: ``factory(gains, model, period, saturation) -> Controller``, the signature of
+#: :class:`Controller`: gains an instance of the schema, model the controller's
+#: :class:`PlantParams`, period [s], saturation [N].
+Factory = Callable[[Any, PlantParams, float, float], Controller]
 
 
-def register(cls: type[Controller]) -> type[Controller]:
-    """Class decorator: make ``cls`` available under ``cls.name``."""
-    if not cls.name or cls.name in _REGISTRY:
-        raise ValueError(f'controller name {cls.name!r} is empty or taken')
-    _REGISTRY[cls.name] = cls
-    return cls
+class PluginError(ParameterError):
+    """A controller plug-in cannot be used: name taken, failed import, bad factory."""
 
 
-def _load_builtins() -> None:
-    for module in BUILTIN_MODULES:
-        importlib.import_module(module)
+@dataclass(frozen=True)
+class Entry:
+    """One registered controller."""
+
+    name: str
+    factory: Factory
+    schema: type         #: frozen dataclass of ``controller.<name>.*`` (``afm_ros.params``)
+    origin: str          #: where it came from: built-in, register(), or the entry point
+
+
+def _entry(name: str, factory: Any, schema: Any, origin: str) -> Entry:
+    """Return a checked :class:`Entry`; PluginError names the controller and its origin."""
+    what = f'controller {name!r} ({origin})'
+    if not isinstance(name, str) or not name.isidentifier():
+        raise PluginError(f'{what}: the name must be an identifier (it is a parameter '
+                          f'group, controller.<name>)')
+    if not callable(factory):
+        raise PluginError(f'{what}: the factory {factory!r} is not callable')
+    if isinstance(factory, type) and issubclass(factory, Controller) and factory.name != name:
+        raise PluginError(f'{what}: the class {factory.__qualname__} has name = '
+                          f'{factory.name!r}; a Controller subclass is registered under its '
+                          f'name (its errors and logs use it)')
+    if schema is None:
+        schema = getattr(factory, 'Params', None)
+    if not (isinstance(schema, type) and dataclasses.is_dataclass(schema)):
+        raise PluginError(f'{what}: the parameter schema {schema!r} is not a dataclass '
+                          f'(give one, or a factory with a Params attribute)')
+    return Entry(name, factory, schema, origin)
+
+
+#: The built-in controllers (name -> entry); no plug-in may take one of these names.
+BUILTIN: Mapping[str, Entry] = MappingProxyType({
+    cls.name: _entry(cls.name, cls, cls.Params, 'built-in') for cls in (
+        PidController, OptimalSmcController, LqrController, ClassicalSmcController,
+        SuperTwistingController, DiscreteSmcController)})
+
+_REGISTRY: dict[str, Entry] = dict(BUILTIN)
+#: Plug-ins found in :data:`ENTRY_POINT_GROUP` and not yet imported (None: not read yet).
+_pending: dict[str, importlib.metadata.EntryPoint] | None = None
+
+
+def _origin(ep: importlib.metadata.EntryPoint) -> str:
+    dist = getattr(ep, 'dist', None)
+    where = f' of distribution {dist.name}' if dist is not None else ''
+    return f'entry point {ep.name} = {ep.value}{where} in group {ENTRY_POINT_GROUP}'
+
+
+def _discover() -> dict[str, importlib.metadata.EntryPoint]:
+    """Read the entry-point group once; a name taken twice is a PluginError naming both."""
+    global _pending
+    if _pending is None:
+        found: dict[str, importlib.metadata.EntryPoint] = {}
+        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+            if ep.name in _REGISTRY:
+                taken = 'a built-in' if ep.name in BUILTIN else 'an already registered'
+                raise PluginError(f'controller plug-in {ep.name!r} ({_origin(ep)}) clashes '
+                                  f'with {taken} controller of that name; rename or '
+                                  f'uninstall the plug-in')
+            if ep.name in found:
+                raise PluginError(f'controller plug-in {ep.name!r} is installed twice: '
+                                  f'{_origin(found[ep.name])}; {_origin(ep)}')
+            found[ep.name] = ep
+        _pending = found
+    return _pending
+
+
+def register(name: str, factory: Factory, schema: type | None = None) -> Entry:
+    """
+    Register controller ``name``: ``factory(gains, model, period, saturation)``.
+
+    ``schema``: the frozen dataclass of its parameters ``controller.<name>.*`` (default:
+    ``factory.Params``). A name already taken (built-in, registered or installed plug-in)
+    is a :class:`PluginError`.
+    """
+    entry = _entry(name, factory, schema, 'register()')
+    if name in _REGISTRY or name in _discover():
+        taken = 'a built-in' if name in BUILTIN else 'an already registered'
+        raise PluginError(f'controller {name!r} (register()) clashes with {taken} '
+                          f'controller of that name')
+    _REGISTRY[name] = entry
+    return entry
+
+
+def lookup(name: str) -> Entry:
+    """
+    Return the entry of controller ``name``, importing its plug-in on first use.
+
+    ParameterError for an unknown name lists the choices; PluginError names a plug-in
+    that fails to import or is not a factory with a parameter schema.
+    """
+    entry = _REGISTRY.get(name)
+    if entry is not None:
+        return entry
+    pending = _discover()
+    ep = pending.get(name)
+    if ep is None:
+        raise ParameterError(f'unknown controller {name!r}; available: '
+                             f'{", ".join(available())}')
+    try:
+        factory = ep.load()
+    except Exception as exc:   # noqa: BLE001 - whatever the plug-in raises, name the plug-in
+        raise PluginError(f'controller plug-in {name!r} ({_origin(ep)}) failed to import: '
+                          f'{type(exc).__name__}: {exc}') from exc
+    entry = _entry(name, factory, None, _origin(ep))
+    del pending[name]
+    _REGISTRY[name] = entry
+    return entry
 
 
 def available() -> list[str]:
-    """Names of the registered controllers, sorted."""
-    _load_builtins()
-    return sorted(_REGISTRY)
+    """Names of the registered controllers (plug-ins included, not imported), sorted."""
+    return sorted(set(_REGISTRY) | set(_discover()))
 
 
 def check_names(names: Sequence[str]) -> None:
     """Raise ParameterError naming the first unknown controller and listing the choices."""
-    _load_builtins()
     if not names:
-        raise ParameterError(f'no controller named; available: {", ".join(sorted(_REGISTRY))}')
+        raise ParameterError(f'no controller named; available: {", ".join(available())}')
+    known = available()
     for name in names:
-        if name not in _REGISTRY:
+        if name not in known:
             raise ParameterError(f'unknown controller {name!r}; available: '
-                                 f'{", ".join(sorted(_REGISTRY))}')
-
-
-def controller_class(name: str) -> type[Controller]:
-    """Return the class registered as ``name``; ParameterError lists the choices."""
-    check_names([name])
-    return _REGISTRY[name]
+                                 f'{", ".join(known)}')
 
 
 @dataclass(frozen=True)
@@ -125,7 +230,7 @@ def controller_config(data: Mapping[str, Any]) -> ControllerConfig:
     name = data['name']
     if not isinstance(name, str):
         raise ParameterError(f'controller.name: expected a string, got {name!r}')
-    controller_class(name)
+    lookup(name)
     saturation = data['saturation']
     if isinstance(saturation, bool) or not isinstance(saturation, (int, float)) \
             or not saturation > 0 or saturation == float('inf'):
@@ -134,7 +239,7 @@ def controller_config(data: Mapping[str, Any]) -> ControllerConfig:
     gains = {}
     for cname in names:
         if cname in data:
-            gains[cname] = from_mapping(controller_class(cname).Params, data[cname],
+            gains[cname] = from_mapping(lookup(cname).schema, data[cname],
                                         f'controller.{cname}')
     if name not in gains:
         raise ParameterError(f'missing parameter group controller.{name} '
@@ -156,8 +261,12 @@ def create(config: ControllerConfig, plant: Mapping[str, Any] | PlantParams, per
     ``plant`` mapping, which is merged and validated here.
     """
     name = name or config.name
-    cls = controller_class(name)
+    entry = lookup(name)
     if name not in config.gains:
         raise ParameterError(f'missing parameter group controller.{name}')
     model = plant if isinstance(plant, PlantParams) else config.model(plant)
-    return cls(config.gains[name], model, period, config.saturation)
+    controller = entry.factory(config.gains[name], model, period, config.saturation)
+    if not isinstance(controller, Controller):
+        raise PluginError(f'controller {name!r} ({entry.origin}): the factory returned '
+                          f'{type(controller).__name__}, not a Controller')
+    return controller

@@ -42,7 +42,6 @@ import numpy as np
 
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Controller, Observation
-from afm_ros.control.registry import register
 from afm_ros.model import dynamics
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param, ParameterError
@@ -105,7 +104,6 @@ class Surface:
         return float(self._g_kept @ (x[self._index] - ref))
 
 
-@register
 class OptimalSmcController(Controller):
     """Optimal sliding mode with successive linearization; see the module docstring."""
 

@@ -31,7 +31,6 @@ import math
 
 from afm_ros.control.base import Controller, Observation
 from afm_ros.control.classical_smc import equivalent_control, height_surface
-from afm_ros.control.registry import register
 from afm_ros.params import param
 
 
@@ -44,7 +43,6 @@ class SuperTwistingParams:
     k2: float = param('N/s', 'positive', 'gain of v_dot = -k2 sign(s)')
 
 
-@register
 class SuperTwistingController(Controller):
     """Second-order sliding mode with equivalent control; see the module docstring."""
 
