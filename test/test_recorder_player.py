@@ -32,6 +32,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
 from mcap.exceptions import McapError
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
+import numpy as np
 import pytest
 import rclpy
 from rclpy.duration import Duration
@@ -49,6 +50,7 @@ from afm_ros import topics as contract
 from afm_ros.bag import reader
 from afm_ros.bag.recover import recover
 from afm_ros.bag.writer import BagWriter
+from afm_ros.nodes import convert
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.topics import QOS, TOPICS
 
@@ -419,3 +421,78 @@ def test_player_bad_input(tmp_path, args, needle):
     assert result.returncode == 1
     assert result.stderr.startswith('error: ') and needle in result.stderr, result.stderr
     assert 'Traceback' not in result.stderr + result.stdout
+
+
+#: Ticks of the lockstep replay test: issue 16 item 4 lost answers from 251 ticks on.
+LOCKSTEP_TICKS = 2001
+
+
+def make_tick_bag(path, n):
+    """Write a bag of ``n`` ticks (1 us apart): the inputs a controller answers."""
+    us = 1000
+    with BagWriter(path) as writer:
+        for topic in ('/tip_state', '/particle_state', '/height_setpoint'):
+            writer.add_topic(topic, TYPES[topic])
+        for k in range(n):
+            t, log = k * us, T0 + k * 10 * us
+            z = -1e-9 * (k % 7)  # a state that changes, so every answer is computed anew
+            msgs = (('/height_setpoint', convert.point_msg(t, 7.68e-8)),
+                    ('/tip_state', convert.tip_state_msg(t, np.array(
+                        [0.0, z, 0.0, 0.0, 0.0, 0.0, 0.0]), 5e-5 * t * 1e-9, 5e-5)),
+                    ('/particle_state', convert.joint_state('/particle_state', t,
+                                                            (0.0, 0.0), (0.0, 0.0))))
+            for i, (topic, msg) in enumerate(msgs):
+                writer.write(topic, serialize_message(msg), log + i, log + i)
+
+
+@pytest.mark.slow
+def test_player_lockstep_replays_every_tick_to_a_real_controller(tmp_path, monkeypatch):
+    """Every tick of a long bag is answered before the player ends (no outrun queue)."""
+    make_tick_bag(tmp_path / 'bag', LOCKSTEP_TICKS)
+    overlay = tmp_path / 'no_record.yaml'
+    overlay.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'workcell': {'record': False}}}}))
+    env = rosutil.ros_test_env(100)
+    ctrl_log = tmp_path / 'controller.log'
+    ctrl = [sys.executable, '-m', 'afm_ros.nodes.controller_node', '--ros-args',
+            '--params-file', str(rosutil.REPO_ROOT / 'config' / 'default.yaml'),
+            '--params-file', str(overlay)]
+    with ros_node(100, monkeypatch) as (node, executor), \
+            open(ctrl_log, 'w') as out, \
+            rosutil.running(ctrl, env, stdout=out, stderr=subprocess.STDOUT) as proc:
+        answers = set()
+        node.create_subscription(WrenchStamped, '/piezo_force',
+                                 lambda m: answers.add(convert.stamp_ns(m.header.stamp)),
+                                 profile_for_topic('/piezo_force'))
+        _wait_for_line(ctrl_log, 'ready', proc, timeout=60)
+        log = tmp_path / 'player.log'
+        cmd = [sys.executable, '-m', 'afm_ros.nodes.player_node', str(tmp_path / 'bag'),
+               '--rate', '0', '--wait-subscribers', '1', '--delay', '0.5',
+               '--answers', '/piezo_force', '--window', '32']
+        start = time.monotonic()
+        with open(log, 'w') as pout, rosutil.running(cmd, env, stdout=pout,
+                                                     stderr=subprocess.STDOUT) as player:
+            while player.poll() is None and time.monotonic() - start < 100:
+                executor.spin_once(timeout_sec=0.01)
+        took = time.monotonic() - start
+        assert player.returncode == 0, log.read_text()
+        # When the player ends, the controller has answered every tick: the player waited.
+        assert f'{LOCKSTEP_TICKS} ticks answered on /piezo_force' in log.read_text()
+        rosutil.wait_until(lambda: executor.spin_once(timeout_sec=0.01) or
+                           len(answers) == LOCKSTEP_TICKS, 10, what='answers in the test')
+        assert proc.poll() is None, ctrl_log.read_text()
+    assert answers == {k * 1000 for k in range(LOCKSTEP_TICKS)}
+    print(f'lockstep replay of {LOCKSTEP_TICKS} ticks: {took:.1f} s')
+
+
+def test_player_lockstep_without_answers_fails_naming_the_tick(tmp_path):
+    make_tick_bag(tmp_path / 'bag', 5)
+    env = rosutil.ros_test_env(101)
+    result = subprocess.run([sys.executable, '-m', 'afm_ros.nodes.player_node',
+                             str(tmp_path / 'bag'), '--rate', '0', '--answers', '/piezo_force',
+                             '--window', '2', '--answer-timeout', '1.0'],
+                            env=env, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert 'error: no answer on /piezo_force for 1.0 s: 0 of 2 published ticks answered; ' \
+        'first unanswered t=0 ns' in result.stderr, result.stderr
+    assert 'Traceback' not in result.stderr

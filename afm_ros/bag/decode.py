@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+import struct
 from typing import Any, Callable
 
 from mcap.records import Schema
@@ -68,3 +69,17 @@ def decode(path: str | Path,
             raise BagError(f'{path}: a {msg.type} message on {msg.topic} does not decode '
                            f'({exc})') from None
         yield msg.topic, value, msg.log_time_ns
+
+
+def header_stamp_ns(data: bytes) -> int:
+    """
+    Return the ``header.stamp`` (ns) of a CDR message whose first field is a std_msgs/Header.
+
+    The stamp (int32 sec, uint32 nanosec) follows the 4-byte encapsulation header, whose
+    second byte says the byte order (1: little endian); no decoder is needed, so a raw
+    subscription can read the tick an answer is for in a microsecond.
+    """
+    if len(data) < 12:
+        raise BagError(f'a {len(data)}-byte CDR message has no header stamp')
+    sec, nanosec = struct.unpack('<iI' if data[1] & 1 else '>iI', data[4:12])
+    return sec * 1_000_000_000 + nanosec

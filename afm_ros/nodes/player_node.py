@@ -25,9 +25,16 @@ waits (bounded) until reliable subscribers acknowledged every sample.
 the bag's own ``/clock`` is replayed (then the recorded clock is what subscribers get).
 Publisher QoS comes from the topic contract (by published name), else reliable depth 100.
 
+``--answers TOPIC`` plays in lockstep with a node that answers each tick (a controller:
+``/piezo_force`` stamped like the ``/tip_state`` it answers): at most ``--window`` ticks
+(``--ticks TOPIC`` stamps) are published ahead of the answers, and the player ends only
+when every tick is answered (exit 1 naming the first unanswered tick if none comes for
+``--answer-timeout`` seconds). Without it, a fast replay outruns a slow subscriber, which
+then still works through its queue when the player is done.
+
 Usage: ``player_node BAG [--rate R] [--topics T ...] [--remap /a:=/b ...]
 [--start-offset S] [--loop] [--wait-subscribers N] [--wait-timeout S] [--delay S]
-[--ros-args ...]``.
+[--answers TOPIC [--ticks TOPIC] [--window N] [--answer-timeout S]] [--ros-args ...]``.
 """
 from __future__ import annotations
 
@@ -45,15 +52,80 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from afm_ros.bag import BagError, reader
+from afm_ros.bag.decode import header_stamp_ns
 from afm_ros.nodes.convert import message_class, stamp
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.nodes.runtime import stop_on_signals
+from afm_ros.topics import TOPICS
 
 CLOCK_TOPIC = '/clock'
 FAST_DEPTH = 1000
 #: Bound of the final wait for acknowledgements: a deep Fast DDS writer's heartbeat period
 #: is 3 s, and acknowledgements come after a heartbeat.
 ACK_TIMEOUT = Duration(seconds=5.0)
+#: Ticks published ahead of the answers in lockstep (``--window``). Below the subscribers'
+#: queue depth (the contract's 1000), so none overflows, and above the few ticks by which a
+#: tick's messages can be logged out of order, so that the lockstep cannot deadlock.
+WINDOW = 64
+#: Poll period of the wait for an answer (s): a tick's round trip is ~1 ms.
+ANSWER_POLL = 0.0005
+
+
+class Lockstep:
+    """
+    The ticks published and the answers received, over a raw subscription to the answers.
+
+    Answers are taken directly from the subscription (no executor: the player's loop is
+    the only consumer) and identified by their header stamp.
+    """
+
+    def __init__(self, node: Node, answers: str, ticks: str, window: int,
+                 timeout: float) -> None:
+        types = {t.name: t.type for t in TOPICS}
+        if answers not in types:
+            raise BagError(f'--answers {answers} is not a topic of the contract')
+        self.ticks, self.window, self.timeout = ticks, window, timeout
+        self.sub = node.create_subscription(message_class(types[answers]), answers,
+                                            lambda *_: None, profile_for_topic(answers),
+                                            raw=True)
+        self.answers = answers
+        self.sent: list[int] = []
+        self.answered: set[int] = set()
+        self.open: set[int] = set()
+
+    def take(self) -> None:
+        """Take every answer already queued."""
+        while True:
+            with self.sub.handle:
+                taken = self.sub.handle.take_message(self.sub.msg_type, True)
+            if taken is None:
+                return
+            t_ns = header_stamp_ns(taken[0])
+            self.answered.add(t_ns)
+            self.open.discard(t_ns)
+
+    def published(self, topic: str, data: bytes) -> None:
+        """Note a published message; a tick's stamp is then awaited."""
+        if topic == self.ticks:
+            t_ns = header_stamp_ns(data)
+            self.sent.append(t_ns)
+            if t_ns not in self.answered:
+                self.open.add(t_ns)
+
+    def wait(self, limit: int, stop: list[int]) -> None:
+        """Wait until at most ``limit`` ticks are unanswered; BagError if answers stop."""
+        self.take()
+        last, before = time.monotonic(), len(self.open)
+        while len(self.open) > limit and not stop:
+            time.sleep(ANSWER_POLL)
+            self.take()
+            if len(self.open) < before:
+                last, before = time.monotonic(), len(self.open)
+            elif time.monotonic() - last > self.timeout:
+                raise BagError(
+                    f'no answer on {self.answers} for {self.timeout} s: '
+                    f'{len(self.sent) - len(self.open)} of {len(self.sent)} published ticks '
+                    f'answered; first unanswered t={min(self.open)} ns')
 
 
 def split_remap_args(argv: list[str]) -> tuple[list[str], list[str]]:
@@ -106,6 +178,7 @@ class PlayerNode(Node):
 
     def __init__(self, types: dict[str, str], remap: dict[str, str], fast: bool) -> None:
         super().__init__('player_node')
+        self.lockstep: Lockstep | None = None
         self.remap = remap
         self.pubs: dict[str, Any] = {}
         self.reliable: set[str] = set()
@@ -159,8 +232,15 @@ class PlayerNode(Node):
             if self.clock_pub is not None and msg.log_time_ns != last_clock:
                 self.clock_pub.publish(Clock(clock=stamp(msg.log_time_ns)))
                 last_clock = msg.log_time_ns
+            if self.lockstep is not None and msg.topic == self.lockstep.ticks:
+                # Before a new tick: the answers may lag by at most the window.
+                self.lockstep.wait(self.lockstep.window - 1, stop)
             self.pubs[msg.topic].publish(msg.data)
             self.published += 1
+            if self.lockstep is not None:
+                self.lockstep.published(msg.topic, msg.data)
+        if self.lockstep is not None:
+            self.lockstep.wait(0, stop)
 
     def wait_delivered(self) -> None:
         """Wait (bounded) until reliable subscribers hold every sample, before exiting."""
@@ -187,6 +267,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--delay', type=float, default=0.0, metavar='SECONDS',
                         help='sleep before playing (after --wait-subscribers), so that the '
                         'subscribers also finish matching the player')
+    parser.add_argument('--answers', metavar='TOPIC', default=None,
+                        help='lockstep: wait for the answer on TOPIC (stamped like the tick) '
+                        'to each tick of --ticks, at most --window ticks ahead')
+    parser.add_argument('--ticks', metavar='TOPIC', default='/tip_state',
+                        help='the played topic whose stamps are the ticks (default /tip_state)')
+    parser.add_argument('--window', type=int, default=WINDOW, metavar='N',
+                        help=f'ticks published ahead of the answers (default {WINDOW})')
+    parser.add_argument('--answer-timeout', type=float, default=30.0, metavar='SECONDS',
+                        help='fail when no answer comes for this long (default 30 s)')
     return parser
 
 
@@ -199,9 +288,18 @@ def _check(opts: argparse.Namespace) -> tuple[dict[str, str], list[str], dict[st
         raise BagError('--wait-subscribers must be >= 0')
     if opts.delay < 0:
         raise BagError(f'--delay must be >= 0, got {opts.delay}')
+    if opts.window < 1:
+        raise BagError(f'--window must be >= 1, got {opts.window}')
+    if opts.answer_timeout <= 0:
+        raise BagError(f'--answer-timeout must be > 0, got {opts.answer_timeout}')
+    if opts.answers is not None and opts.loop:
+        raise BagError('--answers and --loop exclude each other (a tick is answered once)')
     types = reader.topics(opts.bag)
     selected = list(dict.fromkeys(opts.topics)) if opts.topics else sorted(types)
     reader.check_topics(selected, types, opts.bag)
+    if opts.answers is not None and opts.ticks not in selected:
+        raise BagError(f'--ticks {opts.ticks} is not among the played topics '
+                       f'({", ".join(selected)})')
     return types, selected, parse_remaps(opts.remap, selected)
 
 
@@ -220,6 +318,9 @@ def main(args: list[str] | None = None) -> int:
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
         node = PlayerNode(types, remap, fast=opts.rate == 0)
+        if opts.answers is not None:
+            node.lockstep = Lockstep(node, opts.answers, opts.ticks, opts.window,
+                                     opts.answer_timeout)
         if opts.wait_subscribers:
             node.wait_for_subscribers(opts.wait_subscribers, opts.wait_timeout, stop)
         deadline = time.monotonic() + opts.delay
@@ -232,7 +333,9 @@ def main(args: list[str] | None = None) -> int:
             if not opts.loop:
                 break
         node.wait_delivered()
-        print(f'player done ({node.published} messages)', flush=True)
+        answered = '' if node.lockstep is None else \
+            f', {len(node.lockstep.sent)} ticks answered on {node.lockstep.answers}'
+        print(f'player done ({node.published} messages{answered})', flush=True)
         return 0
     except BagError as exc:
         print(f'error: {exc}', file=sys.stderr)
