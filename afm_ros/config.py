@@ -23,19 +23,20 @@ an unknown or misspelled key fails every node and the launcher before anything r
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 import functools
 import math
 import os
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import yaml
 
 from afm_ros.control.base import Controller
 from afm_ros.control.registry import controller_config, ControllerConfig, create
 from afm_ros.model.params import PlantParams
-from afm_ros.params import from_mapping, param, ParameterError
+from afm_ros.params import flatten, from_mapping, param, ParameterError, RosYamlLoader
 from afm_ros.scenario import Scenario
 
 #: Sections of a parameters file that afm_ros reads (merged in this order).
@@ -43,6 +44,8 @@ SECTIONS = ('/**', 'plant_node', 'trajectory_node', 'controller_node', 'recorder
 GROUPS = ('plant', 'scenario', 'controller', 'workcell')
 #: Values of ``workcell.substeps``.
 SUBSTEP_POLICIES = ('all', 'windows', 'none', 'auto')
+#: Longest wall-clock timeout [s]: waits overflow from about 9.2e9 s (2**63 ns).
+MAX_TIMEOUT = 1.0e9
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,8 +70,14 @@ class WorkcellParams:
         default=(0.0, 1.0e-4))
 
     def validate(self, prefix: str) -> None:
-        """Check the windows come in (start, end) pairs ordered where both are resolved."""
-        key = f'{prefix}.substep_windows' if prefix else 'substep_windows'
+        """Check the timeouts and that the windows come in ordered (start, end) pairs."""
+        dotted = f'{prefix}.' if prefix else ''
+        for name in ('watchdog_timeout', 'startup_timeout'):
+            # Waits take the timeout as 64-bit nanoseconds or a C time_t deadline.
+            if getattr(self, name) > MAX_TIMEOUT:
+                raise ParameterError(f'{dotted}{name}: must be <= {MAX_TIMEOUT:g} s, got '
+                                     f'{getattr(self, name)!r} s')
+        key = f'{dotted}substep_windows'
         w = self.substep_windows
         if len(w) % 2:
             raise ParameterError(f'{key}: needs an even number of entries (start, end pairs), '
@@ -147,9 +156,15 @@ class WorkcellConfig:
     #: The controller's internal model: ``plant`` with ``controller.model`` merged,
     #: validated once by :func:`from_parameters` (None: resolved on use).
     controller_model: PlantParams | None = None
+    #: Called with the controller's name by :meth:`create_controller` (a node declares
+    #: that controller's gains as its parameters then: nodes/parameters.py).
+    on_controller: Callable[[str], None] | None = dataclasses.field(
+        default=None, compare=False, repr=False)
 
     def create_controller(self, name: str | None = None) -> Controller:
         """Return controller ``name`` (default: ``controller.name``) of this configuration."""
+        if self.on_controller is not None:
+            self.on_controller(name or self.controller.name)
         model = self.controller_model if self.controller_model is not None else self.raw['plant']
         return create(self.controller, model, self.scenario.control_period, name)
 
@@ -178,12 +193,27 @@ def default_config_path() -> Path:
 
 
 def read_parameters_file(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a ROS parameters file and return the merged ``ros__parameters`` mapping."""
+    """
+    Read a ROS parameters file and return the merged ``ros__parameters`` mapping.
+
+    Values are typed as the nodes' rcl parser types them (:class:`RosYamlLoader`), so a
+    file this accepts is one every node reads alike. Raises ParameterError naming the file
+    if it is missing, unreadable, not UTF-8 text, not YAML or not a parameters file.
+    """
     path = Path(path)
     if not path.is_file():
         raise ParameterError(f'parameters file not found: {path}')
     try:
-        doc = yaml.safe_load(path.read_text())
+        text = path.read_bytes().decode('utf-8')
+    except OSError as exc:
+        raise ParameterError(f'{path}: cannot read the parameters file: '
+                             f'{exc.strerror or exc}') from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f'{path}: not a parameters file (not UTF-8 text: byte '
+                             f'{exc.object[exc.start]:#04x} at offset {exc.start})') from None
+    try:
+        # Scalars typed as rcl types them (1e-6 is a double): the nodes get these values.
+        doc = yaml.load(text, Loader=RosYamlLoader)  # noqa: S506 (a SafeLoader)
     except yaml.YAMLError as exc:
         raise ParameterError(f'{path}: not valid YAML: {exc}') from None
     if not isinstance(doc, Mapping):
@@ -266,9 +296,18 @@ def load_config(path: str | os.PathLike | None = None,
     the file key by key as a second ``--params-file`` would be.
     """
     raw = read_parameters_file(path or default_config_path())
-    if scenario is not None:
-        merge_scenario(raw, scenario)
-    return from_parameters(raw)
+    if scenario is None:
+        return from_parameters(raw)
+    overlay_path = scenario_path(scenario)
+    overlay = read_parameters_file(overlay_path)
+    _deep_update(raw, overlay)
+    try:
+        return from_parameters(raw)
+    except ParameterError as exc:
+        # A key the overlay sets (or misspells) is the overlay's to fix: name the file.
+        if any(key in str(exc) for key in flatten(overlay)):
+            raise ParameterError(f'{exc} (set in {overlay_path})') from None
+        raise
 
 
 def merge_scenario(raw: dict[str, Any], scenario: str) -> None:

@@ -25,9 +25,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
+import sys
 from typing import Any, Mapping, TypeVar
 
+import yaml
+
 T = TypeVar('T')
+
+#: A ROS integer parameter is an int64.
+INT64_MIN, INT64_MAX = -2 ** 63, 2 ** 63 - 1
 
 
 class ParameterError(ValueError):
@@ -41,6 +48,23 @@ _CHECKS = {
     'unit_interval': (lambda v: 0.0 <= v <= 1.0, 'must lie in [0, 1]'),
     'any': (lambda v: True, ''),
 }
+
+#: Each check as an inclusive range ``(from, to)`` of finite doubles, for a ROS
+#: ``FloatingPointRange`` (an open bound is its nearest double inside); None: unbounded.
+FLOAT_BOUNDS = {
+    'positive': (math.ulp(0.0), sys.float_info.max),
+    'nonnegative': (0.0, sys.float_info.max),
+    'poisson': (math.nextafter(-1.0, 0.0), math.nextafter(0.5, 0.0)),
+    'unit_interval': (0.0, 1.0),
+    'any': None,
+}
+#: The same for a ROS ``IntegerRange``.
+INT_BOUNDS = {'positive': (1, INT64_MAX), 'nonnegative': (0, INT64_MAX), 'any': None}
+
+
+def check_text(check: str) -> str:
+    """Return the constraint ``check`` in words ('' for none): '> 0', 'in (-1, 0.5)'."""
+    return _CHECKS[check][1].replace('must be ', '').replace('must lie ', '')
 
 
 def param(unit: str, check: str = 'any', doc: str = '', choices: tuple = (),
@@ -80,6 +104,9 @@ def _check_scalar(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ParameterError(f'{key}: expected an integer, got {value!r}')
+        if not INT64_MIN <= value <= INT64_MAX:
+            raise ParameterError(f'{key}: {value} does not fit a ROS integer parameter '
+                                 f'(64 bits)')
         number = value
     else:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -99,6 +126,14 @@ def _check_value(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
         item_tp = tp.__args__[0]
         if not isinstance(value, (list, tuple)) or not value:
             raise ParameterError(f'{key}: expected a non-empty list, got {value!r}')
+        kinds = {type(v) for v in value}
+        if item_tp is float and int in kinds and float in kinds:
+            # ROS arrays hold one type: rcl refuses [5.0e-5, 0] ('Sequence should be of
+            # same type'), so the file would pass here and stop every node.
+            first = next(i for i, v in enumerate(value) if type(v) is int)
+            raise ParameterError(f'{key}[{first}]: the integer {value[first]!r} in a list of '
+                                 f'doubles; a ROS parameter array holds one type: write '
+                                 f'{value[first]!r}.0')
         return tuple(_check_scalar(f'{key}[{i}]', v, item_tp, meta) for i, v in enumerate(value))
     return _check_scalar(key, value, tp, meta)
 
@@ -184,14 +219,103 @@ def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def describe(cls: type, prefix: str = '') -> list[tuple[str, str, str]]:
-    """List ``(dotted key, unit, description)`` for every parameter of ``cls``."""
-    rows = []
+def schema_fields(cls: type, prefix: str = '') -> dict[str, tuple[Any, Mapping[str, Any]]]:
+    """Return ``{dotted key: (type, field metadata)}`` for every parameter of ``cls``."""
+    out: dict[str, tuple[Any, Mapping[str, Any]]] = {}
     types = _field_types(cls)
     for field in dataclasses.fields(cls):
         key = f'{prefix}.{field.name}' if prefix else field.name
         if _is_group(types[field.name]):
-            rows.extend(describe(types[field.name], key))
+            out.update(schema_fields(types[field.name], key))
         else:
-            rows.append((key, field.metadata.get('unit', ''), field.metadata.get('doc', '')))
-    return rows
+            out[key] = (types[field.name], field.metadata)
+    return out
+
+
+def describe(cls: type, prefix: str = '') -> list[tuple[str, str, str]]:
+    """List ``(dotted key, unit, description)`` for every parameter of ``cls``."""
+    return [(key, meta.get('unit', ''), meta.get('doc', ''))
+            for key, (_, meta) in schema_fields(cls, prefix).items()]
+
+
+# How rcl's parameter-file parser (rcl_yaml_param_parser, which the nodes use) types an
+# unquoted scalar, so that the launcher validates the values the nodes will get: PyYAML's
+# YAML 1.1 rules differ (1e-6 and inf are strings there, 1_000 and 1:20 integers, ~ null).
+_TRUE = frozenset({'y', 'Y', 'yes', 'Yes', 'YES', 'true', 'True', 'TRUE', 'on', 'On', 'ON'})
+_FALSE = frozenset({'n', 'N', 'no', 'No', 'NO', 'false', 'False', 'FALSE', 'off', 'Off',
+                    'OFF'})
+# strtol(text, base 0) consuming the whole text.
+_INT = re.compile(r'\s*([-+]?)(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)')
+# strtod consuming the whole text: decimal, hexadecimal, inf/infinity/nan; YAML's .inf/.nan.
+_DECIMAL = re.compile(r'\s*[-+]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?')
+_HEX_FLOAT = re.compile(r'\s*[-+]?0[xX]([0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)'
+                        r'([pP][-+]?[0-9]+)?')
+_SPECIAL = re.compile(r'\s*[-+]?\.?(inf|infinity|nan)', re.IGNORECASE)
+
+
+def ros_scalar(text: str) -> bool | int | float | str:
+    """
+    Return the value rcl's parameter-file parser gives the unquoted YAML scalar ``text``.
+
+    Booleans (y, yes, true, on and their negations), integers as C ``strtol`` with base 0
+    reads them (0x1f hexadecimal, 010 octal; outside int64 they are doubles), doubles as
+    ``strtod`` reads them (1e-6, .5, inf, nan, hexadecimal; out of range: a string), else
+    the text itself.
+    """
+    if text in _TRUE or text in _FALSE:
+        return text in _TRUE
+    match = _INT.fullmatch(text)
+    if match:
+        digits = match.group(2)
+        base = 16 if digits[:2] in ('0x', '0X') else 8 if len(digits) > 1 and \
+            digits[0] == '0' else 10
+        value = int(digits, base) * (-1 if match.group(1) == '-' else 1)
+        if INT64_MIN <= value <= INT64_MAX:
+            return value
+    stripped = text.strip()
+    if _SPECIAL.fullmatch(text):
+        return float(stripped.replace('.', ''))
+    if _HEX_FLOAT.fullmatch(text):
+        number = float.fromhex(stripped)
+    elif _DECIMAL.fullmatch(text):
+        number = float(stripped)
+    else:
+        return text
+    mantissa = re.sub(r'[eEpP].*', '', stripped.lower().replace('0x', ''))
+    if math.isinf(number) or (number == 0.0 and mantissa.strip('+-.0')):
+        return text  # strtod's ERANGE (overflow or underflow): rcl keeps the text
+    return number
+
+
+class RosYamlLoader(yaml.SafeLoader):
+    """
+    A YAML loader that types scalars as rcl does (:func:`ros_scalar`).
+
+    Quoted scalars stay strings, mapping keys are strings, and a key given twice in one
+    mapping is an error (YAML forbids it; PyYAML would keep the later value silently).
+    """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        """Build a mapping with string keys, refusing a duplicate key."""
+        out: dict[str, Any] = {}
+        for key_node, value_node in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                raise yaml.constructor.ConstructorError(
+                    None, None, 'a mapping key must be a plain name', key_node.start_mark)
+            key = key_node.value
+            if key in out:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f'key {key!r} given twice in one mapping',
+                    key_node.start_mark)
+            out[key] = self.construct_object(value_node, deep=True)
+        return out
+
+    def _construct_plain(self, node: yaml.ScalarNode) -> Any:
+        return ros_scalar(node.value)
+
+
+# Every plain (unquoted) scalar goes to ros_scalar: implicit resolvers see only those.
+RosYamlLoader.yaml_implicit_resolvers = {}
+RosYamlLoader.add_implicit_resolver('!ros_plain', re.compile(r'.*', re.DOTALL), None)
+RosYamlLoader.add_constructor('!ros_plain', RosYamlLoader._construct_plain)
+RosYamlLoader.add_constructor('tag:yaml.org,2002:map', RosYamlLoader.construct_mapping)

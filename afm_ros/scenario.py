@@ -26,6 +26,9 @@ import functools
 
 from afm_ros.params import param, ParameterError
 
+#: Tick stamps [ns] stay below this: integers up to 2**53 are exact in a double.
+MAX_STAMP_NS = 2 ** 53
+
 
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
@@ -38,7 +41,19 @@ class Scenario:
     segment_set_heights: tuple[float, ...] = param('m', 'positive', 'apex set height')
 
     def validate(self, prefix: str) -> None:
-        """Check segment lists have one length and segments are whole periods."""
+        """
+        Check segment lists have one length and segments are whole periods.
+
+        The ROS edge stamps tick k at ``tick_time_ns(k)``, an integer of nanoseconds, and
+        every node finds a tick by its stamp: the period must be a whole number of
+        nanoseconds (1.0e-10 s would stamp ticks 0 to 4 all at 0 ns), and the last stamp
+        must stay below 2**53 ns (about 104 days), where doubles still hold every integer.
+        """
+        period_ns = self.control_period * 1e9
+        if period_ns < 0.5 or abs(period_ns - round(period_ns)) > 1e-9 * max(1.0, period_ns):
+            raise ParameterError(
+                f'{prefix}.control_period: {self.control_period!r} s is not a whole number '
+                f'of nanoseconds; ticks are stamped in integer nanoseconds (e.g. 1.0e-6)')
         n = len(self.segment_durations)
         for name in ('segment_names', 'segment_velocities', 'segment_set_heights'):
             if len(getattr(self, name)) != n:
@@ -51,6 +66,12 @@ class Scenario:
                 raise ParameterError(
                     f'{prefix}.segment_durations[{i}]: {dur!r} s is not a whole number of '
                     f'control periods ({self.control_period!r} s)')
+        total = sum(self.segment_durations)
+        if total * 1e9 >= MAX_STAMP_NS:
+            raise ParameterError(
+                f'{prefix}.segment_durations: {total:.6g} s in all; a scenario must '
+                f'end before {MAX_STAMP_NS * 1e-9:.6g} s (2**53 ns: tick stamps are computed '
+                f'in doubles)')
 
     @functools.cached_property
     def ticks_per_segment(self) -> tuple[int, ...]:

@@ -199,13 +199,19 @@ def test_misspelled_ros_parameters(tmp_path, shipped):
         read_parameters_file(path)
 
 
-def test_double_without_a_decimal_point_is_a_string_in_yaml(tmp_path):
-    # YAML 1.1 (PyYAML, and ROS) reads 1e-6 as the string '1e-6'; it must fail, not be
-    # coerced, since a ROS node would reject the same file.
+def test_double_without_a_decimal_point_is_a_double_as_ros_reads_it(tmp_path, shipped):
+    # PyYAML's YAML 1.1 reads 1e-6 as the string '1e-6', but rcl (what a node reads the
+    # file with) reads a double: the launcher must read it as the nodes do (issue 16.14;
+    # test_config_errors.py compares with rcl itself).
     text = default_config_path().read_text().replace('thickness: 1.0e-6',
                                                      'thickness: 1e-6')
     assert 'thickness: 1e-6' in text
     raw = read_parameters_file(_write(tmp_path, text))
+    assert raw['plant']['cantilever']['thickness'] == 1e-6
+    assert from_parameters(raw).plant == from_parameters(copy.deepcopy(shipped)).plant
+    # A quoted number stays a string, for rcl as here, and is rejected naming the key.
+    raw = read_parameters_file(_write(tmp_path, text.replace('thickness: 1e-6',
+                                                             "thickness: '1e-6'")))
     _rejected(raw, r"^plant.cantilever.thickness: expected a number \[m\], got '1e-6'")
 
 

@@ -1,0 +1,256 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Bad configuration gets one clean error naming the file or key (issue 16, items 9-11, 14).
+
+The launcher's validation accepts exactly what the nodes' rcl parser reads. The reference
+for "what a node reads" is rcl itself: rclpy parses the same file as a node's
+``--params-file`` would.
+"""
+import copy
+import math
+from pathlib import Path
+import subprocess
+
+import pytest
+import rclpy
+from rclpy.node import Node
+from rosutil import executable, REPO_ROOT, ros_test_env, run_domain
+
+from afm_ros import config as config_module
+from afm_ros.config import load_config, read_parameters_file
+from afm_ros.params import ParameterError, ros_scalar
+from afm_ros.scenario import MAX_STAMP_NS
+
+SHIPPED = REPO_ROOT / 'config' / 'default.yaml'
+DOMAIN = 86
+
+
+def _write(tmp_path: Path, text: str, name: str = 'params.yaml') -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _shipped_with(old: str, new: str) -> str:
+    text = SHIPPED.read_text()
+    assert text.count(old) == 1, old
+    return text.replace(old, new)
+
+
+def _rcl_reads(path: Path, domain: int = DOMAIN) -> dict:
+    """Return the parameters rcl reads from ``path`` (as a node's --params-file)."""
+    context = rclpy.Context()
+    rclpy.init(args=['probe', '--ros-args', '--params-file', str(path)], context=context,
+               domain_id=run_domain(domain))
+    try:
+        node = Node('probe', context=context,
+                    automatically_declare_parameters_from_overrides=True)
+        got = {name: p.value for name, p in node.get_parameters_by_prefix('').items()}
+        node.destroy_node()
+        return got
+    finally:
+        rclpy.shutdown(context=context)
+
+
+# --- 16.9: a file that is not text --------------------------------------------------
+
+
+def test_a_binary_parameters_file_is_an_error_naming_it(tmp_path):
+    path = tmp_path / 'binary.yaml'
+    path.write_bytes(b'/**:\n  ros__parameters: {}\n\xd0\x00\xff')
+    with pytest.raises(ParameterError, match=rf'^{path}: not a parameters file \(not UTF-8'):
+        read_parameters_file(path)
+
+
+@pytest.mark.ros
+def test_workcell_with_a_binary_params_file_exits_2_naming_it(tmp_path):
+    proc = subprocess.run([str(executable('workcell')), '--params', '/bin/true', '--bag-dir',
+                           str(tmp_path), '--quiet'], env=ros_test_env(DOMAIN),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert '/bin/true: not a parameters file (not UTF-8 text' in proc.stderr
+    assert 'Traceback' not in proc.stderr
+    assert list(tmp_path.iterdir()) == []  # nothing started, nothing written
+
+
+# --- 16.10: an integer in a list of doubles -------------------------------------------
+
+
+@pytest.mark.ros
+def test_an_integer_in_a_double_list_is_refused_by_rcl_and_named_here(tmp_path):
+    path = _write(tmp_path, _shipped_with('segment_velocities: [5.0e-5, 5.0e-5]',
+                                          'segment_velocities: [5.0e-5, 0]'))
+    with pytest.raises(ParameterError, match=r'^scenario\.segment_velocities\[1\]: the '
+                       r'integer 0 in a list of doubles.*write 0\.0'):
+        load_config(path)
+    # What the nodes would do with the file: rcl refuses it.
+    with pytest.raises(Exception, match='Sequence should be of same type'):
+        _rcl_reads(path)
+
+
+@pytest.mark.ros
+def test_all_integer_list_and_integer_scalar_in_double_fields_agree_with_rcl(tmp_path):
+    # rcl reads [1, 1, 1] as an integer array and 2330 as an integer; both are accepted
+    # here (converted), and a node gets the same numbers (nodes/parameters.py declares
+    # them as doubles).
+    text = _shipped_with('density: 2330.0 ', 'density: 2330 ')
+    text = text.replace('q1: [1.0e-4, 1.0, 1.0e-4]   # Q1 on the scaled x1 = [theta, e_z, '
+                        'theta_dot]\n        r1: 25.0                    # R1 on the scaled '
+                        'x2 = z_dot\n        switching_gain', 'q1: [1, 1, 1]\n        r1: 25.0'
+                        '\n        switching_gain', 1)
+    path = _write(tmp_path, text)
+    config = load_config(path)
+    assert config.controller.gains['smc'].q1 == (1.0, 1.0, 1.0)
+    assert config.plant.cantilever.density == 2330.0
+    got = _rcl_reads(path)
+    assert list(got['controller.smc.q1']) == [1, 1, 1]
+    assert got['plant.cantilever.density'] == 2330 and type(got['plant.cantilever.density']) \
+        is int
+
+
+# --- 16.11: tick stamps that collide or overflow --------------------------------------
+
+
+def _scenario(period: float, durations: list[float]) -> dict:
+    raw = copy.deepcopy(read_parameters_file(SHIPPED))
+    n = len(durations)
+    raw['scenario'] = {'control_period': period, 'segment_names': [f's{i}' for i in range(n)],
+                       'segment_durations': durations, 'segment_velocities': [0.0] * n,
+                       'segment_set_heights': [7.68e-8] * n}
+    return raw
+
+
+@pytest.mark.parametrize('period', [1.0e-10, 5.0e-10, 1.5e-9, 2.5e-7 + 1e-12])
+def test_a_period_that_is_not_whole_nanoseconds_is_rejected(period):
+    with pytest.raises(ParameterError, match=r'^scenario\.control_period: .* not a whole '
+                       r'number of nanoseconds'):
+        config_module.from_parameters(_scenario(period, [period * 10]))
+
+
+@pytest.mark.parametrize('period', [1.0e-9, 3.0e-9, 2.5e-7, 1.0e-6, 1.3e-5, 1.0e-3, 0.1])
+def test_accepted_periods_stamp_every_tick_at_distinct_whole_multiples(period):
+    sc = config_module.from_parameters(_scenario(period, [period * 1000])).scenario
+    ns = round(period * 1e9)
+    # The reference: tick k at exactly k * period_ns (integer arithmetic).
+    assert [sc.tick_time_ns(k) for k in range(sc.n_ticks + 1)] == \
+        [k * ns for k in range(sc.n_ticks + 1)]
+
+
+def test_before_the_fix_1e_10_stamps_collided():
+    # The case of issue 16.11, computed as the nodes stamp ticks: five ticks at 0 ns.
+    assert [int(round(k * 1.0e-10 * 1e9)) for k in range(5)] == [0, 0, 0, 0, 0]
+
+
+def test_a_scenario_whose_stamps_leave_double_precision_is_rejected():
+    period = 1.0e-3
+    limit = MAX_STAMP_NS * 1e-9  # 2**53 ns, about 104 days
+    longest = math.floor(limit / period) * period - period
+    assert config_module.from_parameters(_scenario(period, [longest])).scenario.n_ticks == \
+        round(longest / period)
+    for durations in ([longest + 2 * period], [longest, longest], [1.0e300, 1.0e300]):
+        with pytest.raises(ParameterError, match=r'^scenario\.segment_durations: .* must '
+                           r'end before 9\.0072e\+06 s'):
+            config_module.from_parameters(_scenario(period, durations))
+
+
+def test_integers_that_do_not_fit_a_ros_parameter_are_rejected():
+    raw = copy.deepcopy(read_parameters_file(SHIPPED))
+    raw['plant']['integrator']['max_steps'] = 2 ** 63
+    with pytest.raises(ParameterError, match=r'^plant\.integrator\.max_steps: .*\(64 bits\)'):
+        config_module.from_parameters(raw)
+    raw['plant']['integrator']['max_steps'] = 2 ** 63 - 1
+    assert config_module.from_parameters(raw).plant.integrator.max_steps == 2 ** 63 - 1
+
+
+@pytest.mark.parametrize('key', ['watchdog_timeout', 'startup_timeout'])
+def test_timeouts_that_overflow_a_wait_are_rejected(key):
+    raw = copy.deepcopy(read_parameters_file(SHIPPED))
+    raw['workcell'][key] = 1.0e300  # threading and rclpy waits raise OverflowError
+    with pytest.raises(ParameterError, match=rf'^workcell\.{key}: must be <= 1e\+09 s'):
+        config_module.from_parameters(raw)
+
+
+# --- 16.14: numbers spelled as rcl reads them -----------------------------------------
+
+
+def test_both_spellings_of_an_exponent_give_the_same_configuration(tmp_path):
+    plain = load_config(SHIPPED)
+    short = _write(tmp_path, _shipped_with('control_period: 1.0e-6', 'control_period: 1e-6')
+                   .replace('tip_inertia: 23.4e-22', 'tip_inertia: 2.34E-21'))
+    config = load_config(short)
+    assert config.scenario.control_period == 1e-6 == plain.scenario.control_period
+    assert config.plant == plain.plant and config.scenario == plain.scenario
+
+
+#: Plain scalars and what rcl_yaml_param_parser made of each (measured in this venv).
+RCL_SCALARS = ['1e-6', '1E6', '.5', '5.', '+1', '-1e+3', '0x10', '010', '08', '00', 'inf',
+               '-inf', 'nan', '.inf', 'infinity', '0x1p3', '1_000', '1:20', '0o10', '0b11',
+               '1e400', '1e-400', '9223372036854775808', 'yes', 'On', 'n', 'Y', 'tRUE',
+               'null', '~', 'standard', '2e']
+
+
+@pytest.mark.ros
+def test_scalars_are_typed_as_rcl_types_them(tmp_path):
+    text = '/**:\n  ros__parameters:\n' + ''.join(
+        f'    p{i}: {v}\n' for i, v in enumerate(RCL_SCALARS))
+    got = _rcl_reads(_write(tmp_path, text), DOMAIN + 1)
+    for i, text_value in enumerate(RCL_SCALARS):
+        ours, theirs = ros_scalar(text_value), got[f'p{i}']
+        assert type(ours) is type(theirs), (text_value, ours, theirs)
+        assert ours == theirs or (ours != ours and theirs != theirs), (text_value, ours, theirs)
+
+
+# --- other holes of the same family ---------------------------------------------------
+
+
+def test_a_key_given_twice_is_an_error_naming_it_and_the_line(tmp_path):
+    path = _write(tmp_path, _shipped_with('        width: 48.0e-6              # m\n',
+                                          '        width: 48.0e-6\n        width: 1.0\n'))
+    with pytest.raises(ParameterError, match=rf"^{path}: not valid YAML: key 'width' given "
+                       r'twice in one mapping\n\s+in .*line 11'):
+        read_parameters_file(path)
+
+
+@pytest.mark.parametrize('spelling', ['.nan', 'nan', 'NaN', '.inf', '-inf'])
+def test_non_finite_numbers_in_yaml_are_rejected_naming_the_key(tmp_path, spelling):
+    path = _write(tmp_path, _shipped_with('radius: 25.0e-9', f'radius: {spelling}'))
+    with pytest.raises(ParameterError, match=r'^plant\.tip\.radius: must be finite'):
+        load_config(path)
+
+
+def test_a_negative_radius_is_rejected_naming_the_key(tmp_path):
+    path = _write(tmp_path, _shipped_with('radius: 150.0e-9', 'radius: -150.0e-9'))
+    with pytest.raises(ParameterError, match=r'^plant\.particle\.radius: must be > 0, got '
+                       r'-1\.5e-07 m'):
+        load_config(path)
+
+
+@pytest.mark.parametrize('path', ['/nonexistent.yaml', '/tmp'])
+def test_a_missing_file_or_a_folder_is_an_error_naming_it(path):
+    with pytest.raises(ParameterError, match=rf'^parameters file not found: {path}$'):
+        read_parameters_file(path)
+
+
+def test_a_misspelled_key_in_a_scenario_overlay_names_the_key_and_the_file(tmp_path,
+                                                                         monkeypatch):
+    overlay = _write(tmp_path, '/**:\n  ros__parameters:\n    scenario:\n'
+                     '      segment_duration: [1.0e-5, 1.0e-5]\n', 'typo.yaml')
+    monkeypatch.setattr(config_module, 'shipped_config_dirs',
+                        lambda sub='': [tmp_path] if sub == 'scenarios' else [REPO_ROOT /
+                                                                             'config'])
+    with pytest.raises(ParameterError, match=rf'^unknown parameter scenario\.segment_duration '
+                       rf'.*\(set in {overlay}\)$'):
+        load_config(SHIPPED, 'typo')
