@@ -33,6 +33,7 @@ from afm_ros import compare
 from afm_ros.config import default_config_path, from_parameters, load_config, read_parameters_file
 from afm_ros.control import registry
 from afm_ros.control.base import ControllerError, Observation, observe
+from afm_ros.control.common import boundary_layer_switch, redesign_due, saturate
 from afm_ros.control.registry import available, controller_config, create
 from afm_ros.embedded import run_embedded, RunRecord
 from afm_ros.metrics import chattering, summary_metrics
@@ -320,3 +321,35 @@ def test_summary_effort_is_the_total_variation_of_the_commands(name, config, run
         np.abs(du[after]).sum() / (after.sum() * period * 1e3))
     assert m['u_tv_per_ms_approach'] == pytest.approx(
         np.abs(du[~after]).sum() / ((~after).sum() * period * 1e3))
+
+
+def test_saturate_clips_to_the_limit_keeping_the_sign():
+    assert saturate(0.5e-7, 1e-7) == 0.5e-7 and saturate(-1e-7, 1e-7) == -1e-7
+    assert saturate(3e-7, 1e-7) == 1e-7 and saturate(-3e-7, 1e-7) == -1e-7
+    assert math.copysign(1.0, saturate(-0.0, 1e-7)) == -1.0
+
+
+@pytest.mark.parametrize('b_s', [2.5, -2.5])
+def test_the_boundary_layer_switch_is_linear_inside_and_a_relay_outside(b_s):
+    phi, m = 1e-5, 2e-9
+    sign_b = math.copysign(1.0, b_s)
+    for s in np.linspace(-phi, phi, 11):
+        assert boundary_layer_switch(s, phi, m, b_s) == pytest.approx(-m * s / phi * sign_b)
+    for s in (1.5 * phi, 1e3 * phi, -2 * phi):
+        assert boundary_layer_switch(s, phi, m, b_s) == -m * math.copysign(1.0, s) * sign_b
+    # s s_dot < 0 outside the layer: the term opposes s through b_s.
+    assert boundary_layer_switch(2 * phi, phi, m, b_s) * b_s < 0
+
+
+def test_a_redesign_falls_due_every_period_on_nanosecond_tick_times():
+    """t_k = k T from integer ns (what the nodes stamp): every 10th tick, none slipping."""
+    period, every = 1e-6, 10
+    times = [k * 1000 * 1e-9 for k in range(2000)]
+    # Differences of such times fall short of 10 T by an ulp: the slack is needed.
+    assert any(times[k + every] - times[k] < every * period for k in range(len(times) - every))
+    last, due = None, []
+    for k, t in enumerate(times):
+        if redesign_due(t, last, every * period):
+            last = t
+            due.append(k)
+    assert due == list(range(0, len(times), every))

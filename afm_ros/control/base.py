@@ -30,6 +30,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from afm_ros.control.common import saturate
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive, DerivedConstants
 from afm_ros.model.params import PlantParams
@@ -131,6 +132,17 @@ class Controller(ABC):
         return float(dynamics.interaction(obs.state, obs.stage_position,
                                           self.packed)[dynamics.O_ZA])
 
+    def apex_rate(self, obs: Observation) -> float:
+        """
+        Apex height rate dz_a/dt [m/s] = z_dot + H' sin(theta) theta_dot (MODEL_NOTES item 2).
+
+        The time derivative of :meth:`apex_height` along the observed rates (H' the tip
+        lever of the controller's model).
+        """
+        x = obs.state
+        return x[dynamics.Z_DOT] + self.derived.tip_lever * math.sin(
+            x[dynamics.THETA]) * x[dynamics.THETA_DOT]
+
     def update(self, obs: Observation) -> float:
         """Return the saturated command for tick ``obs.t``; check input and output."""
         finite = math.isfinite
@@ -151,7 +163,7 @@ class Controller(ABC):
             raise ControllerError(f'{self.name}: non-finite command {u!r} at t={obs.t!r} s')
         if abs(u) > self.saturation:
             self.n_saturated += 1
-            u = math.copysign(self.saturation, u)
+            u = saturate(u, self.saturation)
         self.last_t = obs.t
         self.n_updates += 1
         self._diagnostics['u'] = u

@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from afm_ros.control.base import Controller, Observation
+from afm_ros.control.common import boundary_layer_switch
 from afm_ros.control.linearize import drift_and_input
 from afm_ros.model import dynamics
 from afm_ros.params import param
@@ -51,7 +52,7 @@ def height_surface(controller: Controller, obs: Observation, slope: float
     hl = controller.derived.tip_lever
     th, thd = x[dynamics.THETA], x[dynamics.THETA_DOT]
     e = controller.apex_height(obs) - obs.set_height
-    e_dot = x[dynamics.Z_DOT] + hl * math.sin(th) * thd
+    e_dot = controller.apex_rate(obs)
     sin = math.sin(th)
     grad = np.zeros(dynamics.N_STATES)
     grad[dynamics.THETA] = hl * math.cos(th) * thd + slope * hl * sin
@@ -80,8 +81,7 @@ class ClassicalSmcController(Controller):
         g = self.gains
         s, grad = height_surface(self, obs, g.slope)
         u_eq, b_s = equivalent_control(self, obs, grad)
-        sat = max(-1.0, min(1.0, s / g.boundary_layer))
-        switching = -g.switching_gain * sat * math.copysign(1.0, b_s)
+        switching = boundary_layer_switch(s, g.boundary_layer, g.switching_gain, b_s)
         d = self._diagnostics   # written in place: no dict built per tick
         d['s'] = s
         d['u_eq'] = u_eq

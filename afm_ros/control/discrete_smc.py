@@ -52,6 +52,7 @@ import numpy as np
 
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
+from afm_ros.control.common import boundary_layer_switch, saturate
 from afm_ros.control.smc import OptimalSmcController, Surface, SurfaceParams
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param
@@ -150,10 +151,9 @@ class DiscreteSmcController(OptimalSmcController):
         h_b = float(self._h @ b_kept)
         h_f = float(self._h @ f_kept)
         u_eq = ((g.reaching_ratio - 1.0) * s - h_f - self.disturbance) / h_b
-        sat = max(-1.0, min(1.0, s / g.boundary_layer))
-        switching = -g.switching_gain * sat * math.copysign(1.0, h_b)
+        switching = boundary_layer_switch(s, g.boundary_layer, g.switching_gain, h_b)
         u = u_eq + switching
-        applied = max(-self.saturation, min(self.saturation, u))   # what the base class holds
+        applied = saturate(u, self.saturation)   # what the base class holds
         self._predicted = x_kept + self.gamma @ (f_kept + b_kept * applied)
         d = self._diagnostics
         d['s'] = s

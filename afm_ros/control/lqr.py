@@ -36,6 +36,7 @@ import numpy as np
 
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Controller, ControllerError, Observation
+from afm_ros.control.common import redesign_due
 from afm_ros.model import dynamics
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param, ParameterError
@@ -140,7 +141,8 @@ class LqrController(Controller):
 
     def _compute(self, obs: Observation) -> float:
         g = self.gains
-        if self.lin is None or obs.t - self.lin.t >= g.relinearization_period * (1 - 1e-9):
+        if redesign_due(obs.t, None if self.lin is None else self.lin.t,
+                        g.relinearization_period):
             self.redesign(obs)
         h = obs.set_height
         x = obs.state

@@ -16,10 +16,8 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-import math
 
 from afm_ros.control.base import Controller, Observation
-from afm_ros.model import dynamics
 from afm_ros.params import param
 
 
@@ -48,10 +46,8 @@ class PidController(Controller):
 
     def _compute(self, obs: Observation) -> float:
         g = self.gains
-        x = obs.state
         e = self.apex_height(obs) - obs.set_height
-        e_dot = x[dynamics.Z_DOT] + self.derived.tip_lever * math.sin(
-            x[dynamics.THETA]) * x[dynamics.THETA_DOT]
+        e_dot = self.apex_rate(obs)
         self.integral += e * self.period
         u = -(g.kp * e + g.ki * self.integral + g.kd * e_dot)
         if g.feedforward:

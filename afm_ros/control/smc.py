@@ -42,6 +42,7 @@ import numpy as np
 
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Controller, Observation
+from afm_ros.control.common import boundary_layer_switch, redesign_due
 from afm_ros.model import dynamics
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param, ParameterError
@@ -264,9 +265,8 @@ class OptimalSmcController(Controller):
 
     # -- control --------------------------------------------------------------------
     def _due(self, t: float) -> bool:
-        if self.surface is None:
-            return True
-        return t - self.surface.lin.t >= self.gains.relinearization_period * (1 - 1e-9)
+        last = None if self.surface is None else self.surface.lin.t
+        return redesign_due(t, last, self.gains.relinearization_period)
 
     def _compute(self, obs: Observation) -> float:
         g = self.gains
@@ -287,8 +287,7 @@ class OptimalSmcController(Controller):
             g_f = float(dot(f_zero))
             b_s = float(dot(b_vec))
         u_eq = -g_f / b_s
-        sat = max(-1.0, min(1.0, s / g.boundary_layer))
-        switching = -g.switching_gain * sat * math.copysign(1.0, b_s)
+        switching = boundary_layer_switch(s, g.boundary_layer, g.switching_gain, b_s)
         d = self._diagnostics
         d['s'] = s
         d['u_eq'] = u_eq
