@@ -62,6 +62,10 @@ setup(
     description='AFM nanomanipulation workcell simulator for ROS 2',
     license='Apache-2.0',
     tests_require=['pytest'],
+    # Controllers of other distributions register under the group 'afm_ros.controllers'
+    # in their own setup.py: {'afm_ros.controllers': ['my_ctrl = my_pkg.ctrl:MyController']}
+    # (read by afm_ros.control.registry; docs/CONTROL.md section 7). This package's own
+    # controllers are built in (registry.BUILTIN), not entry points.
     entry_points={
         'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
     },

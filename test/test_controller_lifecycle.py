@@ -30,9 +30,13 @@ failed import and a factory that is no controller are errors naming the plug-in.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import importlib.metadata
 import math
+from pathlib import Path
 import struct
+import sys
+import types
 from typing import Any
 
 import numpy as np
@@ -44,7 +48,7 @@ from afm_ros.control.base import Controller, ControllerError
 from afm_ros.control.pid import PidController, PidParams
 from afm_ros.control.registry import available, PluginError
 from afm_ros.embedded import run_embedded
-from afm_ros.params import ParameterError
+from afm_ros.params import param, ParameterError
 
 
 @pytest.fixture(scope='module')
@@ -201,6 +205,20 @@ def pid_factory(gains: PidParams, model, period: float, saturation: float) -> Co
     return PidController(gains, model, period, saturation)
 
 
+@dataclasses.dataclass(frozen=True)
+class LooseParams:
+    """A schema whose field is no afm_ros parameter (no unit, no check)."""
+
+    gain: float
+
+
+@dataclasses.dataclass
+class ThawedParams:
+    """A schema that is not frozen."""
+
+    gain: float = param('N/m', 'positive', 'a gain')
+
+
 class FakeEntryPoint:
     """An entry point that counts its loads (importlib's EntryPoint is immutable)."""
 
@@ -221,11 +239,13 @@ def plugins(monkeypatch):
     monkeypatch.setattr(registry, '_pending', None)
     installed: dict[str, FakeEntryPoint] = {}
     reads = []
+    real = importlib.metadata.entry_points
 
     def entry_points(**selection):
+        if selection.get('group') != registry.ENTRY_POINT_GROUP:
+            return real(**selection)    # other readers (numba's extensions) see the real ones
         reads.append(selection)
-        return [ep for ep in installed.values()
-                if selection.get('group') == registry.ENTRY_POINT_GROUP]
+        return list(installed.values())
     monkeypatch.setattr(importlib.metadata, 'entry_points', entry_points)
 
     def install(**eps: str) -> dict[str, FakeEntryPoint]:
@@ -277,6 +297,9 @@ def test_register_adds_a_factory_with_its_schema(config, plugins):
     ('no_schema', pid_factory, None, 'parameter schema None is not a dataclass'),
     ('not callable', pid_factory, PidParams, 'must be an identifier'),
     ('nothing', 42, PidParams, 'the factory 42 is not callable'),
+    ('loose', pid_factory, LooseParams, r'LooseParams must be a frozen dataclass whose fields '
+     r'are declared with afm_ros.params.param \(unit, check, doc\); not: gain'),
+    ('thawed', pid_factory, ThawedParams, 'ThawedParams must be a frozen .*it is not frozen'),
 ])
 def test_register_refuses_a_bad_entry_naming_it(plugins, name, factory, schema, message):
     with pytest.raises(PluginError, match=message):
@@ -314,3 +337,23 @@ def test_an_unknown_name_lists_the_plugins_too(plugins):
     with pytest.raises(ParameterError, match=r"unknown controller 'bang'; available: "
                        r'classical_smc, discrete_smc, held_pid, lqr'):
         registry.check_names(['pid', 'bang'])
+
+
+def test_the_plugin_example_of_the_docs_runs_and_resets(plugins, monkeypatch):
+    """docs/CONTROL.md section 7's example, as printed: registered, run, reset, rerun."""
+    text = (Path(__file__).resolve().parents[1] / 'docs' / 'CONTROL.md').read_text()
+    section = text[text.index('## 7. Writing a controller plug-in'):]
+    start = section.index('```python\n') + len('```python\n')
+    code = section[start:section.index('\n```', start)]
+    module = types.ModuleType('pd_hold_example')
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    exec(compile(code, 'docs/CONTROL.md', 'exec'), module.__dict__)
+    registry.register('pd_hold', module.PdHoldController)
+    raw = copy.deepcopy(read_parameters_file(default_config_path()))
+    raw['controller']['pd_hold'] = {'kp': 8.9, 'kd': 7.4e-5}
+    raw['controller']['name'] = 'pd_hold'
+    cfg = from_parameters(raw)
+    u, diagnostics = closed_loop(cfg, cfg.create_controller())
+    assert np.all(np.isfinite(u)) and len(u) == cfg.scenario.n_ticks
+    assert [d['du'] for d in diagnostics] == pytest.approx(np.diff(u, prepend=0.0).tolist())
+    assert reuse_differences(cfg, 'pd_hold') == []

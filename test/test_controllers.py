@@ -71,7 +71,9 @@ def test_registry_holds_exactly_the_builtin_controllers(monkeypatch):
     assert sorted(registry.BUILTIN) == list(BUILTIN)
     # With no plug-in installed (none is, in this tree), available() is the built-ins.
     monkeypatch.setattr(registry, '_pending', None)
-    monkeypatch.setattr(registry.importlib.metadata, 'entry_points', lambda **kw: [])
+    real = registry.importlib.metadata.entry_points
+    monkeypatch.setattr(registry.importlib.metadata, 'entry_points', lambda **kw: (
+        [] if kw.get('group') == registry.ENTRY_POINT_GROUP else real(**kw)))
     assert available() == list(BUILTIN)
     for name in BUILTIN:
         entry = registry.lookup(name)

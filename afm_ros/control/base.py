@@ -19,6 +19,9 @@ A controller maps an :class:`Observation` at tick t_k to the vertical control fo
 [N], held over [t_k, t_k+1) by the plant. Subclasses implement :meth:`Controller._compute`;
 the public :meth:`Controller.update` owns what every controller needs: a finite input,
 monotonic ticks, a finite output, saturation at ``saturation`` [N], timing and counters.
+:meth:`Controller.reset` starts a new run: a reset controller equals a new one (the nodes
+call it when a run starts; ``test/test_controller_lifecycle.py`` checks every registered
+controller, bit for bit).
 """
 from __future__ import annotations
 

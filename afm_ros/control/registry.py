@@ -87,6 +87,12 @@ def _entry(name: str, factory: Any, schema: Any, origin: str) -> Entry:
     if not (isinstance(schema, type) and dataclasses.is_dataclass(schema)):
         raise PluginError(f'{what}: the parameter schema {schema!r} is not a dataclass '
                           f'(give one, or a factory with a Params attribute)')
+    bare = [f.name for f in dataclasses.fields(schema) if 'unit' not in f.metadata]
+    if not schema.__dataclass_params__.frozen or bare:
+        raise PluginError(f'{what}: the parameter schema {schema.__qualname__} must be a '
+                          f'frozen dataclass whose fields are declared with '
+                          f'afm_ros.params.param (unit, check, doc); '
+                          + (f'not: {", ".join(bare)}' if bare else 'it is not frozen'))
     return Entry(name, factory, schema, origin)
 
 
