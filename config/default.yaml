@@ -1,7 +1,9 @@
 # afm_ros default configuration: the paper's Table 1 with the corrections of docs/MODEL.md.
 # A ROS 2 parameters file: every node reads the groups it needs from '/**'. SI units
 # throughout (units in the schema: afm_ros/model/params.py, afm_ros/scenario.py).
-# Doubles must be written with a decimal point or exponent (6.0, not 6).
+# Numbers are read as ROS reads them: 1e-6 and 1.0e-6 are both doubles; an integer (6)
+# where a double is expected is taken as 6.0, but not inside a list of doubles, which ROS
+# refuses to mix ([5.0e-5, 0]: write 0.0). A quoted number ('1e-6') is a string.
 /**:
   ros__parameters:
     plant:
