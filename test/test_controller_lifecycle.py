@@ -307,6 +307,13 @@ def test_register_refuses_a_bad_entry_naming_it(plugins, name, factory, schema, 
     assert name not in available() or name in registry.BUILTIN
 
 
+def test_register_refuses_the_name_of_an_installed_plugin(plugins):
+    plugins(held_pid=f'{__name__}:HeldPid')
+    with pytest.raises(PluginError, match=r"'held_pid' \(register\(\)\) clashes with the "
+                       rf'installed plug-in \(entry point held_pid = {__name__}:HeldPid'):
+        registry.register('held_pid', HeldPid)
+
+
 def test_a_plugin_with_a_builtin_name_is_an_error_naming_it(plugins):
     plugins(smc=f'{__name__}:HeldPid')
     with pytest.raises(PluginError, match=r"controller plug-in 'smc' \(entry point smc = "

@@ -141,10 +141,13 @@ def register(name: str, factory: Factory, schema: type | None = None) -> Entry:
     is a :class:`PluginError`.
     """
     entry = _entry(name, factory, schema, 'register()')
-    if name in _REGISTRY or name in _discover():
-        taken = 'a built-in' if name in BUILTIN else 'an already registered'
-        raise PluginError(f'controller {name!r} (register()) clashes with {taken} '
-                          f'controller of that name')
+    pending = _discover()
+    if name in _REGISTRY or name in pending:
+        taken = ('a built-in controller' if name in BUILTIN else
+                 f'the installed plug-in ({_origin(pending[name])})' if name in pending
+                 else 'an already registered controller')
+        raise PluginError(f'controller {name!r} (register()) clashes with {taken} of that '
+                          f'name')
     _REGISTRY[name] = entry
     return entry
 
