@@ -78,7 +78,8 @@ class Column:
         self._buf: np.ndarray | None = None
         self._i = 0
         self._width = int(np.prod(self.shape, dtype=int))
-        self._pending = array.array('q' if self.dtype.kind in 'iu' else 'd')
+        # Items int64 ('q') or float64 ('d') as the dtype says: the item type varies.
+        self._pending: array.array[Any] = array.array('q' if self.dtype.kind in 'iu' else 'd')
         self._room = self.block * self._width
         #: The :class:`Rows` this column is written through (None: on its own).
         self._rows: Rows | None = None
@@ -157,12 +158,14 @@ class Column:
         self._room = (self.block - self._i) * self._width
 
     def _flush(self) -> None:
+        buf = self._buf
+        assert buf is not None  # _put fills a buffer before it flushes one
         if self.path is not None:
             # The block's own buffer (C-contiguous rows), unbuffered: no copy of it.
             with open(self.path, 'ab', buffering=0) as f:
-                f.write(self._buf[:self._i].data)
+                f.write(buf[:self._i].data)
         else:
-            self._done.append(self._buf)
+            self._done.append(buf)
             self._buf = None  # the kept block is the buffer: no copy
         self._n_done += self._i
         self._i = 0
@@ -211,6 +214,7 @@ class Column:
                     a, z = max(lo, b0), min(hi, b0 + self.block)
                     out[a - start:z - start] = self._done[b][a - b0:z - b0]
         if stop > self._n_done:
+            assert self._buf is not None  # rows past the full blocks are in the buffer
             a = max(start, self._n_done)
             out[a - start:] = self._buf[a - self._n_done:stop - self._n_done]
         return out
@@ -338,6 +342,7 @@ class Diagnostics:
         """
         if self._head is not None and tuple(diag) == self._head:
             col = self._col
+            assert col is not None  # _head is set after the first append
             pending = col._pending
             pending.extend(diag.values())
             pending.append(value)
@@ -374,7 +379,8 @@ class Diagnostics:
 
     def column(self, key: str, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Return the values of ``key`` over periods [start, stop)."""
-        j = self.keys.index(key)
+        j = self.keys.index(key)  # ValueError before the first append (no keys)
+        assert self._col is not None
         n = len(self) if stop is None else min(stop, len(self))
         out = np.empty(max(0, n - start))
         for a, rows in self._col.blocks(start, n):

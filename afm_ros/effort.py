@@ -31,9 +31,13 @@ duration of a regime is its number of periods times the control period. Pure num
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Iterator
+from typing import Iterable, Iterator, TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only (config imports the controllers)
+    from afm_ros.config import WorkcellConfig
+    from afm_ros.runrecord import RunRecord
 
 #: Periods read at a time by :func:`record_effort` (bounded memory on spooled runs).
 CHUNK = 16384
@@ -80,7 +84,8 @@ def effort_from_chunks(chunks: Iterable[tuple[np.ndarray, np.ndarray]], period: 
         First contact [s] (``summary_metrics``' ``contact_time``); nan: no contact.
 
     """
-    sums = {name: [0, 0.0, 0.0] for name in ('approach', 'contact')}   # n, sum |du|, du^2
+    # Per part: [number of du, sum |du|, sum du^2] (the count is exact as a float).
+    sums: dict[str, list[float]] = {name: [0, 0.0, 0.0] for name in ('approach', 'contact')}
     previous = None
     for t, force in chunks:
         t = np.asarray(t, dtype=float)
@@ -99,7 +104,7 @@ def effort_from_chunks(chunks: Iterable[tuple[np.ndarray, np.ndarray]], period: 
             acc[1] += float(np.sum(np.abs(part)))
             acc[2] += float(np.sum(part ** 2))
 
-    def figures(n: int, total: float, squares: float) -> tuple[float, float]:
+    def figures(n: float, total: float, squares: float) -> tuple[float, float]:
         if not n:
             return 0.0, 0.0
         return total / (n * period * 1e3), math.sqrt(squares / n)
@@ -123,7 +128,7 @@ def effort_metrics(t: np.ndarray, force: np.ndarray, period: float,
     return effort_from_chunks([(t, np.asarray(force, dtype=float))], period, contact_time)
 
 
-def record_effort(record: Any, config: Any, contact_time: float = math.nan,
+def record_effort(record: RunRecord, config: WorkcellConfig, contact_time: float = math.nan,
                   chunk: int = CHUNK) -> dict[str, float]:
     """Return the effort of a :class:`RunRecord`, read ``chunk`` periods at a time."""
     n = len(record.t) - 1    # the record holds a tick more than it has periods

@@ -28,14 +28,18 @@ memory.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from afm_ros.columns import Column
 from afm_ros.effort import EFFORT_METRICS, record_effort
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
-from afm_ros.runrecord import EXTREME_INDEX
+from afm_ros.runrecord import EXTREME_INDEX, RunRecord
+
+if TYPE_CHECKING:  # config imports the controllers; the metrics need its type only
+    from afm_ros.config import WorkcellConfig
 
 #: The mean velocity ratio is measured from this long after first contact to the end [s]
 #: (skips the snap-in transient).
@@ -118,16 +122,16 @@ class _ContactScan:
             self.run_start = float(start_t[-1]) if flag[-1] else None
 
 
-def _scan_contact(record: Any, config: Any, scan: _ContactScan) -> None:
+def _scan_contact(record: RunRecord, config: WorkcellConfig, scan: _ContactScan) -> None:
     """Feed ``scan`` every tick and, between ticks, the kept steps or the extremes."""
     derived = derive(config.plant)
     packed = dynamics.pack(config.plant, derived)
     a0 = config.plant.interaction.interatomic_distance
     n_ticks = len(record.t)
-    extremes = getattr(record, 'extremes', None)
-    n_ext = 0 if extremes is None else len(extremes)
-    log = getattr(record, 'substeps', None)
-    n_sub = 0 if log is None else log.n_periods
+    extremes = record.extremes
+    n_ext = len(extremes)
+    log = record.substeps
+    n_sub = log.n_periods
     for a in range(0, n_ticks, CHUNK):
         z = min(a + CHUNK, n_ticks)
         t, x, out = record.t.read(a, z), record.state.read(a, z), record.outputs.read(a, z)
@@ -145,8 +149,8 @@ def _scan_contact(record: Any, config: Any, scan: _ContactScan) -> None:
         # known), so no contact run spans it: an out-of-contact point after its tick.
         out_point = (counts == 0) & (sep_max >= a0)
         kept = np.flatnonzero(counts)
-        steps_t = log.t.read(off[0], off[-1]) if len(kept) else None
-        steps_x = log.x.read(off[0], off[-1]) if len(kept) else None
+        steps_t = log.t.read(off[0], off[-1])   # empty when no period of the chunk kept
+        steps_x = log.x.read(off[0], off[-1])
         j = 0
         for k in [*kept.tolist(), z - a]:
             if k > j:  # ticks j..k-1 keep no steps: one vectorized piece
@@ -172,7 +176,7 @@ def _scan_contact(record: Any, config: Any, scan: _ContactScan) -> None:
             j = k + 1
 
 
-def _searchsorted(column: Any, value: float) -> int:
+def _searchsorted(column: Column, value: float) -> int:
     """Return the first index with column[i] >= value (column sorted), read by chunks."""
     for a, rows in column.blocks(size=CHUNK):
         if len(rows) and rows[-1] >= value:
@@ -180,7 +184,7 @@ def _searchsorted(column: Any, value: float) -> int:
     return len(column)
 
 
-def summary_metrics(record: Any, config: Any) -> dict[str, float | bool]:
+def summary_metrics(record: RunRecord, config: WorkcellConfig) -> dict[str, float | bool]:
     """
     Return the metrics of :data:`METRICS` for one run.
 
@@ -222,7 +226,7 @@ def summary_metrics(record: Any, config: Any) -> dict[str, float | bool]:
     scan = _ContactScan(period)
     _scan_contact(record, config, scan)
     contact = scan.first is not None
-    contact_time = scan.first if contact else math.nan
+    contact_time = math.nan if scan.first is None else scan.first
     yp0, yp1 = record.state[0][dynamics.YP], record.state[-1][dynamics.YP]
     ratio = math.nan
     if contact:

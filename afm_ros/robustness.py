@@ -69,7 +69,7 @@ def cases(samples: int, seed: int, error: float) -> list[tuple[str, str, dict[st
 
     ``factors`` maps a label of :data:`UNCERTAIN` to its multiplier of the nominal value.
     """
-    out = [('nominal', 'model', {})]
+    out: list[tuple[str, str, dict[str, float]]] = [('nominal', 'model', {})]
     for label, _, _ in UNCERTAIN:
         for sign in (-1, 1):
             out.append((f'{label} {sign * error:+.0%}', 'model', {label: 1 + sign * error}))

@@ -26,7 +26,7 @@ by block when spooled.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Iterator, Mapping, overload
 
 import numpy as np
 
@@ -37,13 +37,21 @@ from afm_ros.model import dynamics
 class SubstepView:
     """Per-period sequence of one side (times or states) of the kept integrator steps."""
 
-    def __init__(self, log: Any, which: str) -> None:
+    def __init__(self, log: SubstepLog, which: str) -> None:
         self._log, self._which = log, which
 
     def __len__(self) -> int:
         return self._log.n_periods
 
-    def __getitem__(self, k: Any) -> Any:
+    @overload
+    def __getitem__(self, k: int) -> np.ndarray:
+        ...
+
+    @overload
+    def __getitem__(self, k: slice) -> list[np.ndarray]:
+        ...
+
+    def __getitem__(self, k: int | slice) -> np.ndarray | list[np.ndarray]:
         if isinstance(k, slice):
             return [self[i] for i in range(*k.indices(len(self)))]
         t, x = self._log.period(k)
@@ -172,8 +180,17 @@ class RunRecord:
         self.spool_dir = None if spool_dir is None else Path(spool_dir)
         if self.spool_dir is not None:
             self.spool_dir.mkdir(parents=True, exist_ok=True)
-        for name, shape in _PER_TICK:
-            setattr(self, name, Column(shape, block=block, path=self._file(name)))
+        cols = {name: Column(shape, block=block, path=self._file(name))
+                for name, shape in _PER_TICK}
+        # The columns of _PER_TICK, one attribute each (named, so that they are typed).
+        self.t: Column = cols['t']
+        self.state: Column = cols['state']
+        self.stage_position: Column = cols['stage_position']
+        self.outputs: Column = cols['outputs']
+        self.set_height: Column = cols['set_height']
+        self.force: Column = cols['force']
+        self.stage_velocity: Column = cols['stage_velocity']
+        self.extremes: Column = cols['extremes']
         # One row per tick and one per period, each through one buffer (see Rows); end()
         # appends the last tick's nan commands to force and stage_velocity directly.
         self._tick = Rows([self.t, self.state, self.stage_position, self.outputs,
@@ -261,7 +278,7 @@ class RunRecord:
         self.force.append(np.nan)
         self.stage_velocity.append(np.nan)
 
-    def columns(self) -> dict[str, Any]:
+    def columns(self) -> dict[str, Column]:
         """Return every column by name (per-tick, extremes, diagnostics, sub-steps)."""
         cols = {name: getattr(self, name) for name, _ in _PER_TICK}
         if self.diagnostics.matrix() is not None:

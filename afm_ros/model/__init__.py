@@ -56,4 +56,6 @@ def kernel_cache_dir() -> Path:
     return bases[-1] / f'numba-{digest}'  # numba then compiles without caching
 
 
-numba.config.CACHE_DIR = str(kernel_cache_dir())
+# numba.config makes its options at import time (from the environment): nothing declares
+# CACHE_DIR for a type checker.
+numba.config.CACHE_DIR = str(kernel_cache_dir())  # type: ignore[attr-defined]

@@ -94,7 +94,8 @@ def pack(p: PlantParams, d: DerivedConstants) -> np.ndarray:
 
 
 @njit(cache=True)
-def _contact(x: np.ndarray, yc: float, p: np.ndarray):
+def _contact(x: np.ndarray, yc: float, p: np.ndarray
+             ) -> tuple[float, float, float, float, float, float, float]:
     """Return (h, F, n_y, n_z, z_a, y_a, delta_ps) for state x at stage position yc."""
     s = math.sin(x[THETA])
     c = math.cos(x[THETA])

@@ -64,7 +64,10 @@ def _extrapolate(z_prev: np.ndarray, h_old: float, h: float, z: np.ndarray) -> N
 
 
 @njit(cache=True)
-def _newton(t, x, h, p, u, vel, yc0, t0, z, mats, lu_c, piv, sc, tol, faccon, scr, dc):
+def _newton(t: float, x: np.ndarray, h: float, p: np.ndarray, u: float, vel: float,
+            yc0: float, t0: float, z: np.ndarray, mats: np.ndarray, lu_c: np.ndarray,
+            piv: np.ndarray, sc: np.ndarray, tol: float, faccon: float, scr: np.ndarray,
+            dc: np.ndarray) -> tuple[int, int, float, float, int, float]:
     """
     Simplified Newton on the transformed stages W = T^-1 Z (RADAU5's iteration).
 

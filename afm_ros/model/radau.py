@@ -135,7 +135,8 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
                      vel: float, yc0: float, rtol: float, atol: np.ndarray,
                      scale: np.ndarray, max_steps: int, log: np.ndarray, work: np.ndarray,
                      mats: np.ndarray, lu_c: np.ndarray, piv: np.ndarray,
-                     z_prev: np.ndarray):
+                     z_prev: np.ndarray
+                     ) -> tuple[int, float, np.ndarray, int, int, int, int, int]:
     """
     Advance x0 from t0 to exactly t1 with inputs held; log every accepted step.
 

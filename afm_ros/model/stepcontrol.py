@@ -38,7 +38,10 @@ FAC_SHRINK, FAC_GROW, KEEP_H = 5.0, 8.0, 1.2
 
 
 @njit(cache=True)
-def _error_norm(t, x, h, f0, z, mats, piv, p, u, vel, yc0, t0, sc, extra, scr):
+def _error_norm(t: float, x: np.ndarray, h: float, f0: np.ndarray, z: np.ndarray,
+                mats: np.ndarray, piv: np.ndarray, p: np.ndarray, u: float, vel: float,
+                yc0: float, t0: float, sc: np.ndarray, extra: bool, scr: np.ndarray
+                ) -> tuple[float, int]:
     """Hairer's scaled error estimate; ``extra``: refine by one solve (first/rejected)."""
     n = x.shape[0]
     xs, e, ze = scr[7], scr[8], scr[9]

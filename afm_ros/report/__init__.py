@@ -26,14 +26,24 @@ from dataclasses import dataclass
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 
 from afm_ros.metrics import METRICS, summary_metrics
 from afm_ros.report import decimate, longfigures, stickslip
 from afm_ros.report.figures import FILES, stickslip_detail, write_figures
-from afm_ros.report.timeline import full_record, has_full_substeps, recorded_path, timeline
+from afm_ros.report.timeline import (
+    full_record,
+    has_full_substeps,
+    recorded_path,
+    Timeline,
+    timeline,
+)
+from afm_ros.runrecord import RunRecord
+
+if TYPE_CHECKING:  # annotations only
+    from afm_ros.config import WorkcellConfig
 
 METRICS_FILE = 'metrics.json'
 
@@ -63,7 +73,7 @@ def _slips_in(t: np.ndarray, y: np.ndarray, threshold: float, contact_time: floa
     return sum(1 for s in slips if s.start >= contact_time)
 
 
-def write_report(record: Any, config: Any, out_dir: str | Path) -> Report:
+def write_report(record: RunRecord, config: WorkcellConfig, out_dir: str | Path) -> Report:
     """
     Write the figures and ``metrics.json`` for ``record`` (ran with ``config``).
 
@@ -109,7 +119,7 @@ def write_report(record: Any, config: Any, out_dir: str | Path) -> Report:
     return _finish(out, files, doc, summary, stats, warnings)
 
 
-def _document(name: str, summary: dict, stats: dict, source: str, line: Any,
+def _document(name: str, summary: dict, stats: dict, source: str, line: Timeline,
               contact: float, warnings: list[str]) -> dict[str, Any]:
     """Return the body of ``metrics.json``."""
     threshold = stats['velocity_threshold']
@@ -145,7 +155,7 @@ def _finish(out: Path, files: list[Path], doc: dict, summary: dict, stats: dict,
                   warnings=warnings)
 
 
-def _write_long_report(record: Any, config: Any, out: Path) -> Report:
+def _write_long_report(record: RunRecord, config: WorkcellConfig, out: Path) -> Report:
     """
     Report a long run: envelopes for Figs. 7-9, the statistics of one detail window.
 

@@ -28,16 +28,20 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 import sys
-from typing import Any, Callable
+from typing import Any, Callable, TYPE_CHECKING
 
 from afm_ros.bag import BagError
 from afm_ros.bag.record import load_run
 from afm_ros.model.plant import IntegrationError
 from afm_ros.params import ParameterError
 from afm_ros.report import write_report
+from afm_ros.runrecord import RunRecord
+
+if TYPE_CHECKING:  # annotations only
+    from afm_ros.config import WorkcellConfig
 
 #: ``load(bag) -> (RunRecord, WorkcellConfig)``
-Loader = Callable[[Path], tuple[Any, Any]]
+Loader = Callable[[Path], 'tuple[RunRecord, WorkcellConfig]']
 
 
 def default_out_dir(bag: Path) -> Path:

@@ -27,7 +27,7 @@ states (as a bag's is, :mod:`afm_ros.report.timeline`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
@@ -56,7 +56,7 @@ class Envelope:
     hi: np.ndarray
 
 
-def is_long(record: Any) -> bool:
+def is_long(record: RunRecord) -> bool:
     """Whether the report draws ``record`` from envelopes (long, or not every step kept)."""
     n = max(0, len(record.t) - 1)
     log = getattr(record, 'substeps', None)
@@ -113,7 +113,7 @@ def _edge_times(t: np.ndarray, edges: np.ndarray, a: int, out: np.ndarray) -> No
     out[i0:i1] = t[edges[i0:i1] - a]
 
 
-def envelopes(record: Any, names: tuple[str, ...] = tuple(CHANNELS),
+def envelopes(record: RunRecord, names: tuple[str, ...] = tuple(CHANNELS),
               columns: int = COLUMNS) -> dict[str, Envelope]:
     """Return the min/max envelope of each channel ``names`` over ``columns`` tick ranges."""
     n = len(record.t)
@@ -147,7 +147,7 @@ def envelopes(record: Any, names: tuple[str, ...] = tuple(CHANNELS),
     return out
 
 
-def diagnostics_envelope(record: Any, key: str, columns: int = COLUMNS) -> Envelope:
+def diagnostics_envelope(record: RunRecord, key: str, columns: int = COLUMNS) -> Envelope:
     """Return the min/max envelope of diagnostics channel ``key`` over the periods."""
     n = len(record.diagnostics)
     columns = max(1, min(columns, n))
@@ -164,7 +164,7 @@ def diagnostics_envelope(record: Any, key: str, columns: int = COLUMNS) -> Envel
                     np.where(np.isfinite(hi), hi, np.nan))
 
 
-def detail_range(record: Any, contact_time: float) -> tuple[int, int, str]:
+def detail_range(record: RunRecord, contact_time: float) -> tuple[int, int, str]:
     """
     Return (k0, k1, how): the periods [k0, k1) of the stick-slip detail.
 
@@ -184,7 +184,7 @@ def detail_range(record: Any, contact_time: float) -> tuple[int, int, str]:
     return max(k0, k1 - DETAIL_PERIODS), k1, 'kept'
 
 
-def window_record(record: Any, k0: int, k1: int) -> Any:
+def window_record(record: RunRecord, k0: int, k1: int) -> RunRecord:
     """Return an in-memory record of ticks k0..k1 and the steps of periods k0..k1-1."""
     sub = RunRecord()
     cols = {name: getattr(record, name).read(k0, k1 + 1) for name in

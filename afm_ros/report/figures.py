@@ -28,6 +28,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Sequence
 
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import ScalarFormatter
 import numpy as np
@@ -35,6 +36,7 @@ import numpy as np
 from afm_ros.model import dynamics
 from afm_ros.report.stickslip import Slip
 from afm_ros.report.timeline import Timeline
+from afm_ros.runrecord import RunRecord
 
 NM, NN, ANGSTROM, US, NS = 1e9, 1e9, 1e10, 1e6, 1e9
 DPI = 100
@@ -51,14 +53,14 @@ def _num(value: Any, scale: float, fmt: str, unit: str = '') -> str:
     return f'{value * scale:{fmt}}{unit}'
 
 
-def _plain(ax: Any) -> None:
+def _plain(ax: Axes) -> None:
     """Plain tick labels (no offset): 76.8000 nm, not 1e-4 + 7.68e1."""
     fmt = ScalarFormatter(useOffset=False)
     fmt.set_scientific(False)
     ax.yaxis.set_major_formatter(fmt)
 
 
-def _contact_line(ax: Any, contact_time: float) -> None:
+def _contact_line(ax: Axes, contact_time: float) -> None:
     if np.isfinite(contact_time):
         ax.axvline(contact_time * US, color='0.6', lw=0.8, ls=':', label='first contact')
 
@@ -69,7 +71,7 @@ def _settled(stats: dict, contact_time: float) -> float:
     return start if start is not None and np.isfinite(start) else contact_time
 
 
-def _contact_inset(ax: Any, t: np.ndarray, v: np.ndarray, contact_time: float,
+def _contact_inset(ax: Axes, t: np.ndarray, v: np.ndarray, contact_time: float,
                    scale: float, color: str) -> None:
     """Add an inset on the pushing phase (after the snap-in), where the ripple is."""
     if not np.isfinite(contact_time):
@@ -77,7 +79,7 @@ def _contact_inset(ax: Any, t: np.ndarray, v: np.ndarray, contact_time: float,
     sel = t >= contact_time
     if np.count_nonzero(sel) < 2:
         return
-    inset = ax.inset_axes([0.48, 0.12, 0.48, 0.42])
+    inset = ax.inset_axes((0.48, 0.12, 0.48, 0.42))
     inset.plot(t[sel] * US, v[sel] * scale, color=color, lw=0.6)
     inset.tick_params(labelsize=7)
     inset.set_title('pushing, after the snap-in (zoom)', fontsize=7)
@@ -93,7 +95,7 @@ def particle(line: Timeline) -> Particle:
     return line.t, line.x[:, dynamics.YP], line.x[:, dynamics.YP_DOT]
 
 
-def fig7(line: Timeline, record: Any, metrics: dict, stats: dict,
+def fig7(line: Timeline, record: RunRecord, metrics: dict, stats: dict,
          part: Particle | None = None) -> Figure:
     """Draw Fig. 7: (a) apex height, (b) control force, (c) particle, (d) separation."""
     t = line.t
@@ -162,7 +164,7 @@ def klq_grid(si: list[str], scaled: list[str]) -> tuple[Figure, np.ndarray, list
     return fig, axes, columns, rows
 
 
-def fig8(record: Any, controller: str) -> Figure:
+def fig8(record: RunRecord, controller: str) -> Figure:
     """Draw Fig. 8: the K_LQ coefficients over time (or say that there are none)."""
     diags = record.diagnostics
     si, scaled = klq_keys(diags.keys)
@@ -217,7 +219,7 @@ def fig9(line: Timeline, metrics: dict, stats: dict) -> Figure:
     return fig
 
 
-def _detail_column(axes: Sequence[Any], line: Timeline, part: Particle, t0: float,
+def _detail_column(axes: Sequence[Axes], line: Timeline, part: Particle, t0: float,
                    t1: float, origin: float, scale: float, unit: str,
                    ticks: np.ndarray) -> None:
     sel = (line.t >= t0) & (line.t <= t1)
@@ -248,7 +250,7 @@ def _detail_column(axes: Sequence[Any], line: Timeline, part: Particle, t0: floa
         ax.grid(alpha=0.3)
 
 
-def stickslip_detail(line: Timeline, record: Any, slips: list[Slip],
+def stickslip_detail(line: Timeline, record: RunRecord, slips: list[Slip],
                      part: Particle | None = None, window: str | None = None) -> Figure:
     """
     Draw the stick-slip detail: three slips (us) and one slip (ns), forces, velocity.
@@ -282,7 +284,7 @@ def stickslip_detail(line: Timeline, record: Any, slips: list[Slip],
     return fig
 
 
-def write_figures(line: Timeline, record: Any, controller: str, metrics: dict, stats: dict,
+def write_figures(line: Timeline, record: RunRecord, controller: str, metrics: dict, stats: dict,
                   slips: list[Slip], out_dir: Path, warning: str | None = None,
                   part: Particle | None = None) -> list[Path]:
     """

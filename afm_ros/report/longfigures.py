@@ -24,18 +24,18 @@ its title says which).
 """
 from __future__ import annotations
 
-from typing import Any
-
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 import numpy as np
 
 from afm_ros.report.decimate import diagnostics_envelope, Envelope
 from afm_ros.report.figures import _num, _plain, ANGSTROM, DPI, klq_grid, klq_keys, NM, NN
+from afm_ros.runrecord import RunRecord
 
 MS = 1e3
 
 
-def _band(ax: Any, env: Envelope, scale: float, label: str, color: str = 'C0',
+def _band(ax: Axes, env: Envelope, scale: float, label: str, color: str = 'C0',
           time_scale: float = MS) -> None:
     t = env.t * time_scale
     ax.fill_between(t, env.lo * scale, env.hi * scale, step='post', color=color, alpha=0.5,
@@ -97,7 +97,7 @@ def fig9(env: dict[str, Envelope], metrics: dict, note: str) -> Figure:
                    'Fig. 9: JKR contact deformations', note)
 
 
-def fig8(record: Any, controller: str) -> Figure:
+def fig8(record: RunRecord, controller: str) -> Figure:
     """Draw Fig. 8 of a long run: the K_LQ coefficients' envelopes (or say there are none)."""
     si, scaled = klq_keys(record.diagnostics.keys)
     if not si and not scaled:

@@ -27,12 +27,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Any
 
 import numpy as np
 
 from afm_ros.model import dynamics
 from afm_ros.report.timeline import Timeline
+from afm_ros.runrecord import RunRecord
 
 #: Default slip threshold as a multiple of the largest stage speed of the run.
 THRESHOLD_FACTOR = 20.0
@@ -111,7 +111,7 @@ def detect_slips(t: np.ndarray, y: np.ndarray, threshold: float,
     return slips
 
 
-def default_threshold(record: Any) -> float:
+def default_threshold(record: RunRecord) -> float:
     """Return :data:`THRESHOLD_FACTOR` times the largest stage speed of ``record``."""
     speeds = np.abs(np.asarray(record.stage_velocity, dtype=float))
     speeds = speeds[np.isfinite(speeds)]
@@ -132,7 +132,7 @@ def _window_mean(t: np.ndarray, v: np.ndarray, start: float) -> tuple[float, flo
 Series = tuple[np.ndarray, np.ndarray]
 
 
-def statistics(line: Timeline, record: Any, contact_time: float,
+def statistics(line: Timeline, record: RunRecord, contact_time: float,
                threshold: float | None = None, merge_gap: float = MERGE_GAP,
                trajectory: Series | None = None, separation: Series | None = None
                ) -> tuple[dict[str, float], list[Slip]]:

@@ -29,13 +29,16 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import Any
+from typing import Iterable, TYPE_CHECKING
 
 import numpy as np
 
 from afm_ros.model import dynamics
 from afm_ros.model.plant import Plant
-from afm_ros.runrecord import SubstepLog
+from afm_ros.runrecord import RunRecord, SubstepLog
+
+if TYPE_CHECKING:  # annotations only
+    from afm_ros.config import WorkcellConfig
 
 #: A re-integration reproduces the recording when every period ends within this of the
 #: recorded next tick's y_p [m] (the integrator's length tolerance is 1e-15 m).
@@ -72,12 +75,12 @@ class Timeline:
         return self.outputs[:, dynamics.OUTPUT_NAMES.index(name)]
 
 
-def n_periods(record: Any) -> int:
+def n_periods(record: RunRecord) -> int:
     """Return the number of complete control periods in ``record`` (ticks minus one)."""
     return max(0, len(record.t) - 1)
 
 
-def has_full_substeps(record: Any) -> bool:
+def has_full_substeps(record: RunRecord) -> bool:
     """Whether ``record`` holds finite full sub-step states for every period."""
     n = n_periods(record)
     log = getattr(record, 'substeps', None)
@@ -86,7 +89,7 @@ def has_full_substeps(record: Any) -> bool:
     return all(np.isfinite(xs).all() for _, xs in log.x.blocks())
 
 
-def recorded_path(record: Any) -> tuple[np.ndarray, np.ndarray] | None:
+def recorded_path(record: RunRecord) -> tuple[np.ndarray, np.ndarray] | None:
     """Return (t, y_p) between the ticks as recorded (with tick 0), or None if none was."""
     if getattr(record, 'path', None) is not None:
         return record.path
@@ -98,10 +101,12 @@ def recorded_path(record: Any) -> tuple[np.ndarray, np.ndarray] | None:
     return t, y
 
 
-def _resimulate(record: Any, config: Any) -> tuple[list, list, float]:
+def _resimulate(record: RunRecord, config: WorkcellConfig
+                ) -> tuple[list[np.ndarray], list[np.ndarray], float]:
     """Re-integrate every period from its recorded tick state; return (ts, xs, max dev)."""
     plant = Plant(config.plant)
-    times, states = [], []
+    times: list[np.ndarray] = []
+    states: list[np.ndarray] = []
     deviation = 0.0
     arr = record.arrays()
     tick_t, tick_x = arr['t'], arr['state']
@@ -120,11 +125,13 @@ def _resimulate(record: Any, config: Any) -> tuple[list, list, float]:
     return times, states, deviation
 
 
-def timeline(record: Any, config: Any) -> Timeline:
+def timeline(record: RunRecord, config: WorkcellConfig) -> Timeline:
     """Return the run of ``record`` (ran with ``config``) at integrator resolution."""
     if len(record.t) == 0:
         raise ValueError('the record has no ticks')
     packed = Plant(config.plant).packed
+    times: Iterable[np.ndarray]
+    states: Iterable[np.ndarray]
     if has_full_substeps(record):
         times, states, source, deviation = record.substep_t, record.substep_x, 'record', 0.0
     else:
@@ -153,7 +160,7 @@ def timeline(record: Any, config: Any) -> Timeline:
                     max_deviation=float(deviation))
 
 
-def full_record(record: Any, line: Timeline) -> Any:
+def full_record(record: RunRecord, line: Timeline) -> RunRecord:
     """
     Return a copy of ``record`` with the sub-steps of ``line``, one array per period.
 

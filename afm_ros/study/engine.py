@@ -45,13 +45,17 @@ import os
 from pathlib import Path
 import sys
 import time
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping, TextIO, TYPE_CHECKING
 
 from afm_ros.config import from_parameters
 from afm_ros.embedded import run_embedded
 from afm_ros.metrics import METRICS, summary_metrics
 from afm_ros.model.plant import warm_up
 from afm_ros.study.spec import Run, Study
+
+if TYPE_CHECKING:  # dask is imported when a study runs on it
+    from distributed import Client, Future, Worker
+    from distributed.diagnostics.plugin import WorkerPlugin
 
 #: Columns every run returns besides the metrics.
 RUN_FIELDS = ('physics_time', 'wall_time', 'error', 'code')
@@ -132,7 +136,7 @@ def warm_up_worker(base: Mapping[str, Any], controllers: Iterable[str]) -> None:
         execute_run(raw, name)  # a failure here is the run's business, not the warm-up's
 
 
-def _worker_plugin(base: Mapping[str, Any], controllers: tuple[str, ...]) -> Any:
+def _worker_plugin(base: Mapping[str, Any], controllers: tuple[str, ...]) -> WorkerPlugin:
     from distributed.diagnostics.plugin import WorkerPlugin
 
     class WarmUp(WorkerPlugin):
@@ -140,7 +144,7 @@ def _worker_plugin(base: Mapping[str, Any], controllers: tuple[str, ...]) -> Any
 
         idempotent = True
 
-        def setup(self, worker: Any) -> None:
+        def setup(self, worker: Worker) -> None:
             try:
                 warm_up_worker(base, controllers)
             except Exception:  # noqa: BLE001 - each run then reports its own error row
@@ -187,7 +191,7 @@ class Outcome:
 class Progress:
     """A plain progress line: runs done of total, failed, ETA (a line per 10 % off a tty)."""
 
-    def __init__(self, total: int, stream: Any = None) -> None:
+    def __init__(self, total: int, stream: TextIO | None = None) -> None:
         self.total, self.done, self.failed = total, 0, 0
         self.stream = stream or sys.stderr
         self.start = time.perf_counter()
@@ -221,7 +225,7 @@ def run_study(study: Study, out_dir: str | Path, workers: int | None = None,
               scheduler: str | None = None, fresh: bool = False, progress: bool = True,
               on_result: Callable[[Run, dict[str, Any]], None] | None = None,
               task: Callable[..., dict[str, Any]] = execute_run,
-              on_client: Callable[[Any], None] | None = None) -> Outcome:
+              on_client: Callable[[Client], None] | None = None) -> Outcome:
     """
     Run every run of ``study`` not stored yet and return every row, in study order.
 
@@ -274,7 +278,7 @@ def run_study(study: Study, out_dir: str | Path, workers: int | None = None,
 
 def _run_on_dask(study: Study, todo: Mapping[str, Run], workers: int | None,
                  scheduler: str | None, task: Callable[..., dict[str, Any]],
-                 finished: Callable[..., None], on_client: Callable[[Any], None] | None
+                 finished: Callable[..., None], on_client: Callable[[Client], None] | None
                  ) -> None:
     from distributed import as_completed, Client, LocalCluster
 
@@ -283,7 +287,7 @@ def _run_on_dask(study: Study, todo: Mapping[str, Run], workers: int | None,
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                processes=True, dashboard_address=None)
     client = Client(scheduler or cluster)
-    futures: dict[Any, Run] = {}
+    futures: dict[Future, Run] = {}
     try:
         client.register_plugin(_worker_plugin(study.base, study.controllers),
                                name='afm-ros-warm-up')

@@ -103,7 +103,7 @@ def apply_sample(nominal: Mapping[str, Any], uncertain: tuple[Uncertain, ...],
     ``deviations``: one d per entry of ``uncertain`` (:meth:`Uncertain.draw`, in order);
     ``nominal`` (the swept configuration) is left unchanged.
     """
-    raw = copy.deepcopy(nominal)
+    raw = dict(copy.deepcopy(nominal))  # a mutable copy (set_path writes into it)
     had_model = 'model' in raw['controller']
     model = raw['controller'].setdefault('model', {})
     drawn = {}

@@ -250,10 +250,10 @@ def _resolve(study: Study, grid: list[list[Any]]) -> list[Run]:
     for s in range(study.samples):
         rng = np.random.default_rng([study.seed, s])
         draws.append([u.draw(rng) for u in study.uncertain])
-    runs = []
+    runs: list[Run] = []
     for point, values in enumerate(itertools.product(*grid)):
         swept = dict(zip(study.sweep_paths, values))
-        nominal = copy.deepcopy(study.base)
+        nominal = dict(copy.deepcopy(study.base))  # a mutable copy for set_path
         for sweep_path, value in swept.items():
             set_path(nominal, sweep_path, value)
         for name in study.controllers:
