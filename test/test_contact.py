@@ -28,7 +28,8 @@ from scipy.optimize import minimize_scalar
 
 from afm_ros.model import contact
 
-# Table 1 tip/particle values and their derived effective properties (MODEL_NOTES).
+# Table 1 tip/particle values and their derived effective properties (docs/MODEL.md,
+# Parameters).
 HAMAKER = 33.6e-20       # J
 RADIUS = 25e-9 * 150e-9 / 175e-9
 MODULUS = 4.4657e9       # Pa, E*

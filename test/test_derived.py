@@ -13,11 +13,11 @@
 # limitations under the License.
 
 """
-Derived constants of the shipped configuration against the table in MODEL_NOTES.
+Derived constants of the shipped configuration against docs/MODEL.md (Parameters: table).
 
 The reference values were computed independently (by hand from Table 1) and are typed in
 here, not recomputed, so a changed formula, unit or default fails the test (rtol 1e-4,
-5e-4 for the values the notes give to four digits only).
+5e-4 for the values the table gives to four digits only).
 """
 import copy
 import math

@@ -70,7 +70,7 @@ def test_linearized_modes_at_rest(zeta_z, zeta_theta):
     eig = np.linalg.eigvals(_jacobian(dynamics.pack(p, d), np.zeros(dynamics.N_STATES)))
     w_z = math.sqrt(d.k_z / (p.cantilever.tip_mass + d.m_c))
     w_th = math.sqrt(d.k_theta / (p.cantilever.tip_inertia + d.i_c))
-    assert w_z == pytest.approx(2.4117e4, rel=1e-4)   # MODEL_NOTES
+    assert w_z == pytest.approx(2.4117e4, rel=1e-4)   # docs/MODEL.md, Parameters
     assert w_th == pytest.approx(1.0491e6, rel=1e-4)
     fr = p.friction
     w_b = math.sqrt(fr.bristle_stiffness / d.m_p)

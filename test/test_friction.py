@@ -123,7 +123,7 @@ def _far_particle_packed(friction_sign):
 @pytest.mark.parametrize('v', [3e-5, -3e-5])
 def test_plant_friction_decelerates_and_the_papers_sign_does_not_for_v_below_zero(v):
     # In steady sliding the bristle sits at g(v) sign(v); the particle's acceleration is
-    # -F_LuGre / m_p (MODEL_NOTES item 6).
+    # -F_LuGre / m_p (docs/MODEL.md, item 6).
     x = np.zeros(dynamics.N_STATES)
     x[dynamics.YP_DOT] = v
     x[dynamics.BP] = math.copysign(F_C + (F_S - F_C) * math.exp(-(v / V_S) ** 2), v) / SIGMA0
