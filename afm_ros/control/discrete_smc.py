@@ -107,7 +107,6 @@ class DiscreteSmcController(OptimalSmcController):
 
     name = 'discrete_smc'
     Params = DiscreteSmcParams
-    gains: DiscreteSmcParams
 
     def __init__(self, gains: DiscreteSmcParams, model: PlantParams, period: float,
                  saturation: float) -> None:

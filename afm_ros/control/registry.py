@@ -88,7 +88,7 @@ def _entry(name: str, factory: Any, schema: Any, origin: str) -> Entry:
         raise PluginError(f'{what}: the parameter schema {schema!r} is not a dataclass '
                           f'(give one, or a factory with a Params attribute)')
     bare = [f.name for f in dataclasses.fields(schema) if 'unit' not in f.metadata]
-    if not schema.__dataclass_params__.frozen or bare:
+    if not getattr(schema, '__dataclass_params__').frozen or bare:
         raise PluginError(f'{what}: the parameter schema {schema.__qualname__} must be a '
                           f'frozen dataclass whose fields are declared with '
                           f'afm_ros.params.param (unit, check, doc); '
@@ -245,7 +245,7 @@ def controller_config(data: Mapping[str, Any]) -> ControllerConfig:
             or not saturation > 0 or saturation == float('inf'):
         raise ParameterError(f'controller.saturation: must be a finite number > 0 [N], '
                              f'got {saturation!r}')
-    gains = {}
+    gains: dict[str, Any] = {}
     for cname in names:
         if cname in data:
             gains[cname] = from_mapping(lookup(cname).schema, data[cname],

@@ -37,6 +37,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import logging
 import math
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -109,8 +110,8 @@ class OptimalSmcController(Controller):
     """Optimal sliding mode with successive linearization; see the module docstring."""
 
     name = 'smc'
-    Params = SmcParams
-    gains: SmcParams
+    Params: ClassVar[type] = SmcParams
+    gains: Any    #: SmcParams here, DiscreteSmcParams in the subclass
 
     def __init__(self, gains: SurfaceParams, model: PlantParams, period: float,
                  saturation: float) -> None:
