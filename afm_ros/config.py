@@ -36,7 +36,14 @@ import yaml
 from afm_ros.control.base import Controller
 from afm_ros.control.registry import controller_config, ControllerConfig, create
 from afm_ros.model.params import PlantParams
-from afm_ros.params import flatten, from_mapping, param, ParameterError, RosYamlLoader
+from afm_ros.params import (
+    flatten,
+    from_mapping,
+    param,
+    ParameterError,
+    ros_scalar,
+    RosYamlLoader,
+)
 from afm_ros.scenario import Scenario
 
 #: Sections of a parameters file that afm_ros reads (merged in this order).
@@ -213,7 +220,12 @@ def read_parameters_file(path: str | os.PathLike) -> dict[str, Any]:
                              f'{exc.object[exc.start]:#04x} at offset {exc.start})') from None
     try:
         # Scalars typed as rcl types them (1e-6 is a double): the nodes get these values.
-        doc = yaml.load(text, Loader=RosYamlLoader)  # noqa: S506 (a SafeLoader)
+        loader = RosYamlLoader(text)
+        loader.name = str(path)  # the marks of its errors name the file, not '<unicode string>'
+        try:
+            doc = loader.get_single_data()
+        finally:
+            loader.dispose()
     except yaml.YAMLError as exc:
         raise ParameterError(f'{path}: not valid YAML: {exc}') from None
     if not isinstance(doc, Mapping):
@@ -229,6 +241,30 @@ def read_parameters_file(path: str | os.PathLike) -> dict[str, Any]:
                                  f'"ros__parameters"')
         _deep_update(merged, body['ros__parameters'] or {})
     return merged
+
+
+class _RosDumper(yaml.SafeDumper):
+    """Quote exactly the strings rcl would otherwise read as another type ('n', 'inf')."""
+
+
+def _represent_str(dumper: yaml.SafeDumper, text: str) -> yaml.ScalarNode:
+    style = None if ros_scalar(text) == text else "'"
+    return dumper.represent_scalar('tag:yaml.org,2002:str', text, style=style)
+
+
+_RosDumper.add_representer(str, _represent_str)
+
+
+def parameters_document(params: Mapping[str, Any]) -> str:
+    """
+    Return a ROS parameters file holding ``params`` under ``/**``.
+
+    Every node (rcl) and :func:`read_parameters_file` read it back as ``params``;
+    ``yaml.safe_dump`` would leave a string such as ``n``, ``inf`` or ``1e-6`` unquoted,
+    which rcl reads as a boolean or a double.
+    """
+    return yaml.dump({'/**': {'ros__parameters': dict(params)}}, Dumper=_RosDumper,
+                     sort_keys=False)
 
 
 def _deep_update(base: dict, new: Mapping[str, Any]) -> None:

@@ -28,6 +28,7 @@ import pytest
 import rclpy
 from rclpy.node import Node
 from rosutil import executable, REPO_ROOT, ros_test_env, run_domain
+import yaml
 
 from afm_ros import config as config_module
 from afm_ros.config import load_config, read_parameters_file
@@ -217,10 +218,12 @@ def test_scalars_are_typed_as_rcl_types_them(tmp_path):
 
 
 def test_a_key_given_twice_is_an_error_naming_it_and_the_line(tmp_path):
-    path = _write(tmp_path, _shipped_with('        width: 48.0e-6              # m\n',
-                                          '        width: 48.0e-6\n        width: 1.0\n'))
+    text = _shipped_with('        width: 48.0e-6              # m\n',
+                         '        width: 48.0e-6\n        width: 1.0\n')
+    line = text.splitlines().index('        width: 1.0') + 1
+    path = _write(tmp_path, text)
     with pytest.raises(ParameterError, match=rf"^{path}: not valid YAML: key 'width' given "
-                       r'twice in one mapping\n\s+in .*line 11'):
+                       rf'twice in one mapping\n\s+in "{path}", line {line}, column 9'):
         read_parameters_file(path)
 
 
@@ -254,3 +257,23 @@ def test_a_misspelled_key_in_a_scenario_overlay_names_the_key_and_the_file(tmp_p
     with pytest.raises(ParameterError, match=rf'^unknown parameter scenario\.segment_duration '
                        rf'.*\(set in {overlay}\)$'):
         load_config(SHIPPED, 'typo')
+
+
+@pytest.mark.ros
+def test_a_written_parameters_file_reads_back_alike_in_rcl_and_here(tmp_path):
+    raw = read_parameters_file(SHIPPED)
+    # Strings rcl would type otherwise if left unquoted: a boolean, doubles.
+    raw['scenario']['segment_names'] = ['n', 'inf']
+    raw['controller']['smc']['design'] = 'reduced'
+    path = _write(tmp_path, config_module.parameters_document(raw))
+    assert read_parameters_file(path) == raw
+    got = _rcl_reads(path, DOMAIN + 2)
+    assert list(got['scenario.segment_names']) == ['n', 'inf']
+    flat = config_module.flatten(raw)
+    for key, value in flat.items():
+        theirs = list(got[key]) if isinstance(value, list) else got[key]
+        assert theirs == value and type(theirs) is type(value), (key, theirs, value)
+    # What yaml.safe_dump writes (as the launcher's params.yaml did): rcl reads n as false.
+    plain = _write(tmp_path, yaml.safe_dump({'/**': {'ros__parameters': raw}}), 'plain.yaml')
+    with pytest.raises(Exception, match='Sequence should be of same type'):
+        _rcl_reads(plain, DOMAIN + 2)
