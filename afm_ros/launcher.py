@@ -17,12 +17,14 @@ workcell: start the nodes as separate processes, run one scenario, stop, summari
 
 A Python launcher (ROS launch files need ``launch``, which users may lack): validates the
 configuration (a parameters file, optionally a shipped scenario overlay on it:
-``--scenario NAME``) before anything starts, gives every node the files ROS merges in order
-(``--params-file`` base, overlay, then the launcher's own settings), isolates the run
-(``--domain-id``, discovery on localhost), starts the recorder first and the nodes each in
-its own process group, shows progress in simulated time, stops every node with SIGINT
-(escalating to SIGKILL), exits non-zero naming the node that failed, and prints a summary
-read back from the bag.
+``--scenario NAME``) and the command line before anything starts, gives every node the
+files ROS merges in order (``--params-file`` base, overlay, then the launcher's own
+settings), isolates the run (a domain ID of its own, picked unless ``--domain-id`` names
+one; discovery on localhost unless ``--discovery`` widens it; afm_ros.isolation), starts
+the recorder first and the nodes each in its own process group (they die with the
+launcher: afm_ros.processes), shows progress in simulated time, stops every node with
+SIGINT (escalating to SIGKILL), removes the stale shared memory of killed nodes, and says
+how the run ended (:data:`RUN_CODES`), with a summary read back from the bag.
 """
 from __future__ import annotations
 
@@ -32,10 +34,9 @@ import datetime
 import os
 from pathlib import Path
 import queue
+import re
 import signal
-import subprocess
 import sys
-import threading
 import time
 from typing import Any
 
@@ -55,7 +56,15 @@ from afm_ros.config import (
     scenario_path,
 )
 from afm_ros.control.registry import available, check_names
+from afm_ros.isolation import (
+    check_domain_id,
+    discovery_environment,
+    DISCOVERY_RANGES,
+    pick_domain,
+)
+from afm_ros.nodes.runtime import describe_exit, EXIT_SIGNAL, EXIT_WATCHDOG
 from afm_ros.params import ParameterError
+from afm_ros.processes import Process, remove_stale_shm, shm_files, STOP_TIMEOUT
 
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
 #: What a replay feeds the controller, and what it records of the controller.
@@ -69,7 +78,14 @@ REPLAY_GRACE = 1.0
 RECORDER_NICENESS = 0
 #: The Fast DDS profile next to the shipped parameters file.
 FASTDDS_PROFILE = 'fastdds.xml'
-STOP_TIMEOUT = 10.0
+#: The launcher's exit codes: how the run ended.
+RUN_COMPLETE, RUN_FAILED, RUN_CONFIG, RUN_WATCHDOG, RUN_STOPPED = 0, 1, 2, 3, 4
+RUN_CODES = {RUN_COMPLETE: 'complete (and the post-run checks passed)',
+             RUN_FAILED: 'a node failed, or a post-run check did',
+             RUN_CONFIG: 'rejected before anything started',
+             RUN_WATCHDOG: 'a watchdog ended it (a peer stopped answering)',
+             RUN_STOPPED: 'stopped early: a node got a signal'}
+__all__ = ['main', 'run_environment', 'STOP_TIMEOUT', 'RUN_CODES']
 
 
 def executable(name: str) -> list[str]:
@@ -82,12 +98,23 @@ def executable(name: str) -> list[str]:
     return [sys.executable, '-m', f'afm_ros.nodes.{name}']
 
 
-def run_environment(domain_id: int | None) -> dict[str, str]:
-    """Environment of the nodes: own domain, localhost discovery, ament index set."""
+def run_environment(domain_id: int | None, log_dir: Path | None = None,
+                    discovery: str = 'localhost',
+                    static_peers: str | None = None) -> dict[str, str]:
+    """
+    Environment of the nodes: own domain, localhost discovery, own log folder, ament index.
+
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is ``discovery`` and ``ROS_STATIC_PEERS`` is
+    ``static_peers`` (unset when None) whatever the caller's environment holds
+    (:func:`afm_ros.isolation.discovery_environment`); ``ROS_LOG_DIR`` is ``log_dir``, so
+    that the nodes' rcl log files stay with the run instead of ``~/.ros/log``.
+    """
     env = dict(os.environ)
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    discovery_environment(env, discovery, static_peers)
+    if log_dir is not None:
+        env['ROS_LOG_DIR'] = str(Path(log_dir).resolve())
     prefixes = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     if sys.prefix not in prefixes:
         prefixes.append(sys.prefix)
@@ -106,62 +133,29 @@ def run_environment(domain_id: int | None) -> dict[str, str]:
     return env
 
 
-class Process:
-    """One node process in its own process group, its output teed to a log file."""
+def _domain_id(text: str) -> int:
+    """Parse ``--domain-id`` (argparse type: a bad value is exit 2 with the reason)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
+    try:
+        warning = check_domain_id(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix('--domain-id ')) from None
+    if warning:
+        print(f'warning: {warning}', file=sys.stderr)
+    return value
 
-    def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_dir: Path,
-                 lines: queue.Queue | None = None, niceness: int = 0) -> None:
-        self.name = name
-        self.log_path = log_dir / f'{name}.log'
-        self._log = open(self.log_path, 'w')
-        self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     start_new_session=True, text=True, bufsize=1,
-                                     preexec_fn=(lambda: os.nice(niceness)) if niceness
-                                     else None)
-        self._interrupted = False
-        self._thread = threading.Thread(target=self._pump, args=(lines,), daemon=True)
-        self._thread.start()
 
-    def _pump(self, lines: queue.Queue | None) -> None:
-        for line in self.proc.stdout:
-            self._log.write(line)
-            self._log.flush()
-            if lines is not None:
-                lines.put((self.name, line.rstrip('\n')))
-
-    def poll(self) -> int | None:
-        return self.proc.poll()
-
-    def interrupt(self) -> None:
-        """Send SIGINT to the group once (if it still runs); :meth:`stop` waits for it."""
-        if self.proc.poll() is None and not self._interrupted:
-            self._interrupted = True
-            try:
-                os.killpg(self.proc.pid, signal.SIGINT)
-            except ProcessLookupError:
-                pass
-
-    def stop(self, timeout: float = STOP_TIMEOUT) -> int:
-        """SIGINT the group, then SIGKILL after ``timeout``; return the exit code."""
-        if self.proc.poll() is None:
-            try:
-                self.interrupt()
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait()
-            except ProcessLookupError:
-                pass
-        self._thread.join(timeout=2.0)
-        self._log.close()
-        return self.proc.returncode
-
-    def tail(self, n: int = 5) -> str:
-        try:
-            return '\n'.join(self.log_path.read_text().splitlines()[-n:])
-        except OSError:
-            return ''
+def _run_name(text: str) -> str:
+    """Parse ``--name``: one path component, so the bag and logs stay in --bag-dir."""
+    if not text or text in ('.', '..') or '/' in text or '\\' in text or '\0' in text \
+            or text.startswith('-'):
+        raise argparse.ArgumentTypeError(
+            f'{text!r} is not a run name: one path component (no "/", not "." or "..", not '
+            f'starting with "-"); the bag goes to --bag-dir/NAME')
+    return text
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -175,11 +169,22 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--controller', default=None,
                         help=f'controller by name (default: controller.name); one of '
                         f'{", ".join(available())}')
-    parser.add_argument('--domain-id', type=int, default=None,
-                        help="ROS_DOMAIN_ID of the run (default: the environment's)")
+    parser.add_argument('--domain-id', type=_domain_id, default=None,
+                        help='ROS_DOMAIN_ID of the run, 0-232 (0-101 and 215-232 safe on '
+                        'Linux; default: one nobody on this machine uses, picked and '
+                        'printed; ROS_DOMAIN_ID of the environment is not used)')
+    parser.add_argument('--discovery', choices=DISCOVERY_RANGES, default='localhost',
+                        help='ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (default: '
+                        'localhost, whatever the environment says; subnet lets other '
+                        'machines see and publish to the run)')
+    parser.add_argument('--static-peers', default=None, metavar='HOSTS',
+                        help='ROS_STATIC_PEERS of the nodes (default: none, whatever the '
+                        'environment says)')
     parser.add_argument('--bag-dir', type=Path, default=Path('bags'),
                         help="folder receiving the run's bag (default: bags/)")
-    parser.add_argument('--name', default=None, help='run name (default: run_<time>)')
+    parser.add_argument('--name', default=None, type=_run_name,
+                        help='run name: the bag folder and <name>.logs inside --bag-dir, '
+                        'one path component (default: run_<time>)')
     parser.add_argument('--no-record', action='store_true', help='do not record a bag')
     parser.add_argument('--compression', choices=('none', 'zstd'), default='none')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
@@ -263,30 +268,58 @@ def parameters_args(log_dir: Path, raw: dict[str, Any], files: list[Path],
     return ['--ros-args'] + [arg for f in files for arg in ('--params-file', str(f))]
 
 
+class _LauncherSignal(Exception):
+    """The launcher itself got SIGINT or SIGTERM: stop the run."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _on_signal(signum: int, _frame: Any) -> None:
+    # Once: a second signal while the nodes are being stopped must not abort the stop.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    raise _LauncherSignal(signum)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``ros2 run afm_ros workcell``; returns the exit code."""
+    """Entry point of ``ros2 run afm_ros workcell``; returns the exit code (RUN_CODES)."""
     opts = parse_args(argv)
     try:
         raw, source, files, overrides = prepare(opts)
     except (ParameterError, FileNotFoundError) as exc:
         print(f'error: {exc}', file=sys.stderr)
-        return 2
+        return RUN_CONFIG
     name = opts.name or datetime.datetime.now().strftime('run_%Y%m%d_%H%M%S')
     bag = opts.bag_dir / name
     if bag.exists():
         print(f'error: {bag} exists; choose another --name', file=sys.stderr)
-        return 2
+        return RUN_CONFIG
+    domain, lease = opts.domain_id, None
+    if domain is None:
+        try:
+            domain, lease = pick_domain()
+        except RuntimeError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return RUN_CONFIG
     opts.bag_dir.mkdir(parents=True, exist_ok=True)
     log_dir = opts.bag_dir / f'{name}.logs'
     log_dir.mkdir(exist_ok=True)
     ros_args = parameters_args(log_dir, raw, files, overrides)
-    env = run_environment(opts.domain_id)
+    env = run_environment(domain, log_dir, opts.discovery, opts.static_peers)
+    if not opts.quiet or lease is not None:
+        how = 'picked: unused on this machine' if lease is not None else '--domain-id'
+        print(f'domain: ROS_DOMAIN_ID={domain} ({how}), discovery '
+              f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}', flush=True)
     lines: queue.Queue = queue.Queue()
     procs: dict[str, Process] = {}
+    finisher = 'player_node' if opts.replay else 'plant_node'
     start = started = time.monotonic()
-    code = 0
     failed: list[str] = []
-    interrupted = False
+    stopped_by: int | None = None
+    shm_before = shm_files()
+    handlers = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if not opts.no_record:
             command = ['workcell'] + (argv if argv is not None else sys.argv[1:])
@@ -299,26 +332,35 @@ def main(argv: list[str] | None = None) -> int:
         started = time.monotonic()
         for node, cmd in _graph(opts, ros_args):
             procs[node] = Process(node, cmd, env, log_dir, lines)
-        code, failed = _monitor(procs, lines, opts.quiet,
-                                'player_node' if opts.replay else 'plant_node')
-        if opts.replay and code == 0:
+        failed = _monitor(procs, lines, opts.quiet, finisher)
+        if opts.replay and not failed:
             # The player is done; give the controller time to answer the last ticks it
             # received (the command count is checked against the source bag below).
             time.sleep(REPLAY_GRACE)
-    except KeyboardInterrupt:
-        interrupted = True
-        code = 130
-    except RuntimeError as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        code = 1
+    except _LauncherSignal as exc:
+        stopped_by = exc.signum
     finally:
-        if _stop_all(procs, failed, interrupted):
-            code = code or 1
+        try:
+            _stop_all(procs, failed, stopped_by is not None)
+        except _LauncherSignal:  # a signal between the handlers' reset and the stop
+            stopped_by = stopped_by or signal.SIGINT
+            _stop_all(procs, failed, True)
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    removed = remove_stale_shm(shm_before)
+    if removed:
+        print(f"removed {len(removed)} stale Fast DDS shared-memory files of the run's "
+              f'killed nodes from /dev/shm', flush=True)
     wall = time.monotonic() - start
     for node in failed:
         proc = procs[node]
-        print(f'error: {node} failed (exit code {proc.proc.returncode}); last lines of '
+        print(f'error: {node} failed (exit code {proc.proc.returncode}: '
+              f'{describe_exit(proc.proc.returncode)}); last lines of '
               f'{proc.log_path}:\n{proc.tail()}', file=sys.stderr)
+    code, ending = _ending(procs, failed, finisher, stopped_by)
+    print(f'run: {ending}', flush=True)
+    if code != RUN_COMPLETE:
+        print(f'error: run not complete: {ending}', file=sys.stderr)
     runsummary.print_summary(
         bag if not opts.no_record else None, log_dir, wall,
         time.monotonic() - started if procs else 0.0, metrics=opts.replay is None,
@@ -329,7 +371,44 @@ def main(argv: list[str] | None = None) -> int:
         code = runsummary.compare_runs(opts.from_bag, bag)
     if code == 0 and opts.replay is not None and not opts.no_record:
         code = runsummary.compare_commands(opts.replay, bag)
+    if lease is not None:
+        lease.close()
     return code
+
+
+def plant_progress(log: Path) -> str | None:
+    """Return the plant's "K of N periods" from its log (None if it never said)."""
+    try:
+        found = re.findall(r'^completed (\d+ of \d+) periods', log.read_text(), re.M)
+    except OSError:
+        return None
+    return found[-1] if found else None
+
+
+def _ending(procs: dict[str, Process], failed: list[str], finisher: str,
+            stopped_by: int | None) -> tuple[int, str]:
+    """Return the launcher's exit code and a sentence saying how the run ended."""
+    plant = procs.get('plant_node')
+    progress = plant_progress(plant.log_path) if plant is not None else None
+    done = f' after {progress} periods' if progress else ''
+    if stopped_by is not None:
+        return (EXIT_SIGNAL + stopped_by, f'stopped early: the launcher got '
+                f'{signal.Signals(stopped_by).name}{done}; every node stopped')
+    if not failed:
+        if finisher not in procs:
+            return RUN_FAILED, f'{finisher} never started'
+        return RUN_COMPLETE, f'complete{f" ({progress} periods)" if progress else ""}'
+    node = failed[0]
+    rc = procs[node].proc.returncode
+    what = describe_exit(rc)
+    if rc is not None and rc > EXIT_SIGNAL:
+        return RUN_STOPPED, f'stopped early: {node} got {what[len("stopped by "):]}{done} ' \
+            f'(exit {rc}; not sent by the launcher)'
+    if rc == EXIT_WATCHDOG:
+        return RUN_WATCHDOG, f'watchdog: {node} ended the run{done} (exit {rc})'
+    if rc == 0:
+        return RUN_FAILED, f'node failure: {node} exited before the run was done{done}'
+    return RUN_FAILED, f'node failure: {node} {what}{done} (exit {rc})'
 
 
 def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Path,
@@ -348,26 +427,24 @@ def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Pat
                                           '--compression', opts.compression] + topics
 
 
-def _stop_all(procs: dict[str, Process], failed: list[str], interrupted: bool) -> bool:
+def _stop_all(procs: dict[str, Process], failed: list[str], interrupted: bool) -> None:
     """
-    Stop every process; add to ``failed`` those that exit with an error; True if any did.
+    Stop every process; add to ``failed`` those that exit with an error.
 
     The nodes stop together (SIGINT to all, then each is waited for); the recorder after
-    them, so that it gets what they sent until they stopped. After a Ctrl-C of the
-    launcher (``interrupted``) no exit code counts as a failure.
+    them, so that it gets what they sent until they stopped. A node the launcher stopped
+    may exit 0 or with SIGINT's code (nodes/runtime.signal_exit_code); after a signal to
+    the launcher (``interrupted``) no exit code counts as a failure.
     """
-    new_failure = False
     peers = [n for n in ['player_node'] + list(NODES) if n in procs]
     for group in (peers, ['recorder_node'] if 'recorder_node' in procs else []):
         for node in group:
             procs[node].interrupt()
         for node in group:
             rc = procs[node].stop()
-            if rc not in (0, None, -signal.SIGINT) and node not in failed and \
-                    not interrupted:
+            if rc not in (0, None, -signal.SIGINT, EXIT_SIGNAL + signal.SIGINT) and \
+                    node not in failed and not interrupted:
                 failed.append(node)
-                new_failure = True
-    return new_failure
 
 
 def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, list[str]]]:
@@ -382,8 +459,8 @@ def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, lis
 
 
 def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
-             finisher: str = 'plant_node') -> tuple[int, list[str]]:
-    """Wait for ``finisher`` to finish; a node that exits first fails the run."""
+             finisher: str = 'plant_node') -> list[str]:
+    """Wait for ``finisher`` to finish; return the failed node (a node that exits first)."""
     shown = -1
     while True:
         try:
@@ -399,11 +476,10 @@ def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
             pass
         done_rc = procs[finisher].poll()
         if done_rc is not None:
-            return (0, []) if done_rc == 0 else (1, [finisher])
+            return [] if done_rc == 0 else [finisher]
         for node, proc in procs.items():
-            rc = proc.poll()
-            if rc is not None and node != finisher:
-                return 1, [node]
+            if node != finisher and proc.poll() is not None:
+                return [node]
 
 
 if __name__ == '__main__':

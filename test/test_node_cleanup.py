@@ -40,6 +40,12 @@ def _segments() -> set[str]:
     return {p.name for p in SHM.iterdir() if SEGMENT.match(p.name)}
 
 
+def _stale(names: set[str]) -> set[str]:
+    """Return the segments of ``names`` no live process holds (Fast DDS's owner lock)."""
+    from afm_ros.processes import _held
+    return {n for n in names if (SHM / f'{n}_el').exists() and not _held(SHM / f'{n}_el')}
+
+
 @pytest.fixture
 def params(tmp_path):
     raw = yaml.safe_load((REPO_ROOT / 'config' / 'default.yaml').read_text())
@@ -55,7 +61,8 @@ def test_a_node_that_exits_by_itself_removes_its_segment(params):
     proc = subprocess.run([str(executable('plant_node'))] + params, env=ros_test_env(78),
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 3, proc.stderr  # nobody answered: the start-up watchdog
-    assert _segments() - before == set()
+    # Segments other processes on the machine create meanwhile are held by them.
+    assert _stale(_segments() - before) == set()
 
 
 @pytest.mark.skipif(not SHM.is_dir(), reason='no /dev/shm: Fast DDS uses no shared memory')
@@ -68,15 +75,15 @@ def test_a_node_stopped_with_sigint_removes_its_segment(params):
             assert time.monotonic() < deadline and proc.poll() is None
             time.sleep(0.05)
         time.sleep(1.0)
-    assert proc.returncode == 0
-    assert _segments() - before == set()
+    assert proc.returncode == 128 + signal.SIGINT  # stopped by the signal (runtime.py)
+    assert _stale(_segments() - before) == set()
 
 
 def test_a_signal_stops_a_node_at_its_next_spin(monkeypatch):
-    """SIGINT is only recorded; the node's next spin_once raises StopRequested: exit 0."""
+    """SIGINT is only recorded; the node's next spin_once raises StopRequested: exit 130."""
     from types import SimpleNamespace
 
-    from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once
+    from afm_ros.nodes.runtime import run_node, signal_exit_code, spin_once
     monkeypatch.setenv('ROS_DOMAIN_ID', str(run_domain(80)))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     seen = []
@@ -92,7 +99,7 @@ def test_a_signal_stops_a_node_at_its_next_spin(monkeypatch):
     handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         assert run_node('stop_probe', lambda node: SimpleNamespace(run=lambda: body(node)),
-                        []) == EXIT_OK
+                        []) == signal_exit_code(signal.SIGINT) == 130
     finally:
         for sig, handler in handlers.items():
             signal.signal(sig, handler)

@@ -132,7 +132,7 @@ def test_installed_node_rejects_a_misspelled_parameter(tmp_path):
 
 @pytest.mark.parametrize('how, domain', [('kill_controller', 86), ('sigint_plant', 89)])
 def test_run_stopped_midway_gives_clear_end_and_intact_bag(tmp_path, how, domain):
-    """A killed controller (watchdog, exit 3) or a Ctrl-C to the plant (exit 0)."""
+    """A killed controller (watchdog, exit 3) or a Ctrl-C to the plant (exit 130)."""
     from afm_ros.bag.reader import read_messages
     raw = read_parameters_file(REPO_ROOT / 'config' / 'default.yaml')
     raw['workcell']['watchdog_timeout'] = 3.0
@@ -176,7 +176,8 @@ def test_run_stopped_midway_gives_clear_end_and_intact_bag(tmp_path, how, domain
             assert 'watchdog' in text and '/piezo_force' in text, text
             assert len(unacked) == 1 and '/tip_state' in unacked[0], text
         else:
-            assert rc == 0, text  # stopped at its next wait, not inside a kernel
+            # Stopped at its next wait, not inside a kernel; exit 128 + SIGINT: not "done".
+            assert rc == 130, text
             assert 'Traceback' not in text, text
             assert unacked == [], text
         recorder.send_signal(subprocess.signal.SIGINT)

@@ -13,16 +13,24 @@
 # limitations under the License.
 
 """
-How every workcell node runs: rclpy set-up, executor, signals, stop, exit codes.
+How every workcell node runs: arguments, rclpy set-up, executor, signals, stop, exit codes.
 
-:func:`run_node` builds a node's application from a factory and maps how it ends to an
-exit code; :func:`spin_once` is the only place a node waits for callbacks and notices a
-stop request.
+:func:`run_node` checks a node's command line (``--help``, unknown arguments, the
+parameters files) before rclpy starts, builds the node's application from a factory and
+maps how it ends to an exit code; :func:`spin_once` is the only place a node waits for
+callbacks and notices a stop request. A watcher thread (:class:`_StopWatcher`) sees a
+signal the moment it arrives, wakes the executor, stops the node when its parent (the
+launcher) dies, and ends a node whose main thread does not notice a stop in time.
 """
 from __future__ import annotations
 
+import argparse
+import faulthandler
+import os
+import select
 import signal
 import sys
+import threading
 import time
 from typing import Any, Callable, Protocol
 
@@ -31,11 +39,27 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+import yaml
 
 from afm_ros.config import WorkcellParams
 
 #: Exit codes of the nodes (the launcher names them in its summary).
 EXIT_OK, EXIT_CONFIG, EXIT_WATCHDOG, EXIT_BAD_INPUT, EXIT_FAILURE = 0, 2, 3, 4, 5
+#: A node stopped by signal N exits with EXIT_SIGNAL + N (130 for SIGINT, 143 for
+#: SIGTERM), the shell's convention: distinct from every code above, so that a launcher
+#: (or a user) tells "stopped early" from "done".
+EXIT_SIGNAL = 128
+#: What each exit code means, for usage texts and the launcher's summary.
+EXIT_MEANINGS = {EXIT_OK: 'done', EXIT_CONFIG: 'configuration or command-line error',
+                 EXIT_WATCHDOG: 'watchdog (a peer or reader missing)',
+                 EXIT_BAD_INPUT: 'bad input message', EXIT_FAILURE: 'failure'}
+#: Seconds from a stop signal to the end of the process: a node that has not stopped by
+#: then (its main thread blocked where it cannot notice the request, or a teardown that
+#: hangs) is ended by its watcher (exit EXIT_SIGNAL + N) with every thread's stack in its
+#: log, before the launcher's SIGKILL (launcher.STOP_TIMEOUT, 10 s) would leave an empty
+#: log and no reason. More than the stop's own bounded waits (STOP_FLUSH_TIMEOUT).
+STOP_DEADLINE = 8.0
 
 #: Seconds, in all, a stopping node waits for its readers to acknowledge what it published
 #: (:func:`flush_publishers`): a recorder whose side of discovery completed late still
@@ -86,6 +110,99 @@ def stop_on_signals(stop: list[int] | None = None) -> list[int]:
     return stop
 
 
+def signal_exit_code(signum: int) -> int:
+    """Exit code of a node stopped by signal ``signum``: :data:`EXIT_SIGNAL` + ``signum``."""
+    return EXIT_SIGNAL + int(signum)
+
+
+def describe_exit(code: int | None) -> str:
+    """Say what a node's exit status means (a negative one: killed by that signal)."""
+    if code is None:
+        return 'still running'
+    if code < 0:
+        return f'killed by {_signal_name(-code)}'
+    if code > EXIT_SIGNAL:
+        return f'stopped by {_signal_name(code - EXIT_SIGNAL)}'
+    return EXIT_MEANINGS.get(code, 'error')
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f'signal {signum}'
+
+
+class _StopWatcher:
+    """
+    A thread that sees SIGINT/SIGTERM at once, and a dead parent, while the node runs.
+
+    Python runs a signal handler only when the main thread is between two bytecodes: a
+    main thread blocked in C (an executor wait that misses its timeout, a DDS call) never
+    notices the stop, and the launcher's SIGKILL then leaves an empty log. The C-level
+    handler also writes the signal number to a wakeup fd (``signal.set_wakeup_fd``); this
+    thread reads it, records the stop, wakes every executor until the main thread noticed,
+    and if the process has not stopped within :data:`STOP_DEADLINE`, dumps every thread's
+    stack to stderr and exits with :func:`signal_exit_code`. A parent that changes (the
+    launcher died, the node was reparented) counts as SIGTERM: the node stops its run, as
+    with the launcher's ``PR_SET_PDEATHSIG``, also where that was not set.
+    """
+
+    def __init__(self, stop: list[int]) -> None:
+        self._stop = stop
+        self._parent = os.getppid()
+        self._read, write = os.pipe()
+        os.set_blocking(write, False)
+        self._write = write
+        self._previous = signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+        self._done = threading.Event()
+        self.noticed = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name='stop_watcher', daemon=True)
+        self._thread.start()
+
+    def _watch(self) -> None:
+        requested_at = None
+        while not self._done.is_set():
+            ready, _, _ = select.select([self._read], [], [], 0.2)
+            if ready:
+                for signum in os.read(self._read, 64):
+                    if signum in (signal.SIGINT, signal.SIGTERM) and signum not in self._stop:
+                        self._stop.append(signum)
+            elif os.getppid() != self._parent and not self._stop:
+                print(f'parent process {self._parent} is gone: stopping', file=sys.stderr,
+                      flush=True)
+                self._stop.append(signal.SIGTERM)
+            if self._stop and requested_at is None:
+                requested_at = time.monotonic()
+            if requested_at is None:
+                continue
+            if not self.noticed.is_set():
+                for executor in list(_EXECUTORS.values()):
+                    try:
+                        executor.wake()
+                    except Exception:  # noqa: BLE001 - an executor being shut down
+                        pass
+            if time.monotonic() - requested_at > STOP_DEADLINE:
+                code = signal_exit_code(self._stop[0])
+                where = 'stopping' if self.noticed.is_set() else 'noticing the request'
+                print(f'error: {_signal_name(self._stop[0])} {STOP_DEADLINE:g} s ago and '
+                      f'the node is still {where}; exiting with {code}. Stacks:',
+                      file=sys.stderr, flush=True)
+                faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+                os._exit(code)
+
+    def close(self) -> None:
+        self._done.set()
+        self._thread.join(timeout=1.0)
+        signal.set_wakeup_fd(self._previous)
+        os.close(self._read)
+        os.close(self._write)
+
+
+#: The watcher of the node :func:`run_node` runs (None outside it).
+_WATCHER: list[_StopWatcher] = []
+
+
 def spin_once(node: Node, timeout_sec: float) -> None:
     """
     Handle ready callbacks of ``node`` (or wait up to ``timeout_sec``).
@@ -107,7 +224,9 @@ def spin_once(node: Node, timeout_sec: float) -> None:
     if not _STOP:
         executor.spin_once(timeout_sec=timeout_sec)
     if _STOP:
-        raise StopRequested(f'stopped by signal {_STOP[0]}')
+        for watcher in _WATCHER:
+            watcher.noticed.set()
+        raise StopRequested(f'stopped by {_signal_name(_STOP[0])}')
 
 
 def wait_for_subscribers(node: Node, pubs: dict[str, Any], peers: dict[str, int],
@@ -159,21 +278,120 @@ def make_node(name: str) -> Node:
                 automatically_declare_parameters_from_overrides=True)
 
 
+def usage_parser(name: str, factory: Callable[[Node], App]) -> argparse.ArgumentParser:
+    """
+    Return the command-line parser of node ``name``: ``--help`` only, the rest ROS's.
+
+    The description is the first paragraph of the factory's module docstring (what the
+    node does); the epilog says how to give parameters and what the exit codes mean.
+    """
+    module = sys.modules.get(getattr(factory, '__module__', '') or '')
+    doc = (getattr(module, '__doc__', None) or '').strip().split('\n\n')[0]
+    codes = ', '.join(f'{code} {text}' for code, text in EXIT_MEANINGS.items())
+    return argparse.ArgumentParser(
+        prog=name, description=' '.join(doc.split()) or None,
+        usage=f'{name} [-h] [--ros-args [--params-file FILE ...] [-p NAME:=VALUE ...] ...]',
+        epilog=f'Parameters: the afm_ros parameters file (config/default.yaml of the '
+        f'package), given as --ros-args --params-file FILE. Exit codes: {codes}, '
+        f'{EXIT_SIGNAL}+N stopped by signal N (130 SIGINT, 143 SIGTERM).')
+
+
+def params_files(argv: list[str]) -> list[str]:
+    """Return the files ``argv`` passes with ``--params-file`` inside ``--ros-args``."""
+    files, inside = [], False
+    for i, arg in enumerate(argv):
+        if arg == '--ros-args':
+            inside = True
+        elif arg == '--':
+            inside = False
+        elif inside and arg == '--params-file' and i + 1 < len(argv):
+            files.append(argv[i + 1])
+    return files
+
+
+def check_params_file(path: str) -> None:
+    """Raise :class:`NodeExit` (``EXIT_CONFIG``) naming ``path`` if rcl could not load it."""
+    try:
+        text = open(path, 'rb').read().decode('utf-8')
+    except FileNotFoundError:
+        raise NodeExit(EXIT_CONFIG, f'parameters file not found: {path}') from None
+    except IsADirectoryError:
+        raise NodeExit(EXIT_CONFIG, f'parameters file {path} is a directory') from None
+    except OSError as exc:
+        raise NodeExit(EXIT_CONFIG, f'parameters file {path}: {exc.strerror}') from None
+    except UnicodeDecodeError as exc:
+        raise NodeExit(EXIT_CONFIG, f'parameters file {path} is not UTF-8 text '
+                       f'(byte {exc.start})') from None
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        where = getattr(exc, 'problem_mark', None)
+        line = f' at line {where.line + 1}' if where is not None else ''
+        raise NodeExit(EXIT_CONFIG, f'parameters file {path} is not valid YAML{line}: '
+                       f'{getattr(exc, "problem", None) or exc}') from None
+    if not isinstance(document, dict):
+        raise NodeExit(EXIT_CONFIG, f'parameters file {path} holds no mapping of node '
+                       f'names to ros__parameters')
+
+
+def check_arguments(name: str, factory: Callable[[Node], App], argv: list[str],
+                    own_options: bool) -> None:
+    """
+    Check a node's command line before rclpy starts; exit 0 after ``--help``.
+
+    Without ``own_options`` (the node has no options of its own) anything outside
+    ``--ros-args`` other than ``--help`` is an error naming it (argparse's, exit 2); with
+    them, the caller parsed its options already. Every ``--params-file`` must be readable
+    UTF-8 YAML (:func:`check_params_file`): rcl would raise an ``RCLError`` traceback.
+    """
+    for path in params_files(argv):
+        check_params_file(path)
+    try:
+        rest = remove_ros_args(argv)
+    except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError: e.g. -p without :=
+        raise NodeExit(EXIT_CONFIG, f'ROS arguments rejected: {_rcl_reason(exc)}') from None
+    if not own_options:
+        usage_parser(name, factory).parse_args(rest[1:])
+
+
+def _rcl_reason(exc: Exception) -> str:
+    """Return an rcl error message without its source-file trail."""
+    return ' '.join(str(exc).split(', at /')[0].split())
+
+
 def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None = None) -> int:
     """
-    Init rclpy, build node ``name`` and its app (``factory``), run it; return the exit code.
+    Check the arguments, init rclpy, build node ``name`` and its app, run it; return the code.
+
+    ``args`` is the full command line (``sys.argv`` when None). When None the node has no
+    options of its own: ``--help`` prints its usage and exits 0, any other argument outside
+    ``--ros-args`` is an error (exit 2); a caller that passes ``args`` parsed its own
+    options. A parameters file that is missing, not UTF-8 or not YAML, or ROS arguments
+    rcl rejects, give one ``error:`` line and exit 2 (:data:`EXIT_CONFIG`).
 
     SIGINT and SIGTERM only record a stop request (rclpy's own handlers would raise
     KeyboardInterrupt wherever the main thread is, e.g. inside a numba kernel, which then
     fails with a SystemError); :func:`spin_once` raises :class:`StopRequested` at its next
-    call, and the node stops cleanly (exit 0). A :class:`NodeExit` (from the factory or
-    the run) gives its code and is logged. However it stops, the node first waits up to
-    :data:`STOP_FLUSH_TIMEOUT` for its readers (:func:`flush_publishers`), so that a stop
-    loses nothing it published.
+    call, and the node stops cleanly, with exit code :func:`signal_exit_code` (130 for
+    SIGINT, 143 for SIGTERM) unless its run had already returned. A :class:`NodeExit`
+    (from the factory or the run) gives its code and is logged. However it stops, the node
+    first waits up to :data:`STOP_FLUSH_TIMEOUT` for its readers (:func:`flush_publishers`),
+    so that a stop loses nothing it published.
     """
+    argv = list(sys.argv if args is None else args)
+    try:
+        check_arguments(name, factory, argv, own_options=args is not None)
+    except NodeExit as exc:
+        print(f'error: {name}: {exc}', file=sys.stderr)
+        return exc.code
     _STOP.clear()
     stop_on_signals(_STOP)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as exc:  # rclpy.RCLError, e.g. a malformed -p NAME:=VALUE
+        print(f'error: {name}: ROS arguments rejected: {_rcl_reason(exc)}', file=sys.stderr)
+        return EXIT_CONFIG
+    _WATCHER.append(_StopWatcher(_STOP))
     node = None
     code = EXIT_OK
     try:
@@ -186,8 +404,14 @@ def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None =
         else:
             print(f'error: {exc}', file=sys.stderr)
     except (StopRequested, KeyboardInterrupt, ExternalShutdownException):
-        code = EXIT_OK  # SIGINT from the launcher or Ctrl-C: a clean stop
+        # Stopped before its run was done: the launcher tells that from "done".
+        code = signal_exit_code(_STOP[0] if _STOP else signal.SIGINT)
+        if node is not None:
+            node.get_logger().info(f'stopped by {_signal_name(code - EXIT_SIGNAL)} '
+                                      f'before its run was done (exit {code})')
     finally:
+        for watcher in _WATCHER:
+            watcher.noticed.set()  # stopping now: no more wake-ups
         if node is not None and rclpy.ok():
             late = flush_publishers(node, STOP_FLUSH_TIMEOUT)
             if late:
@@ -205,4 +429,6 @@ def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None =
         if rclpy.ok():
             rclpy.shutdown()
         rclpy.get_default_context().destroy()
+        while _WATCHER:
+            _WATCHER.pop().close()
     return code
