@@ -217,6 +217,24 @@ def test_stage_velocity_step_conserves_the_generalized_momenta(approach):
     assert after[dynamics.THETA_DOT] - x[dynamics.THETA_DOT] == pytest.approx(kick, rel=1e-6)
 
 
+def test_restart_is_the_three_setters_and_in_place_keeps_the_warm_start(approach):
+    config, rec = approach
+    k = 19
+    plants = [Plant(config.plant) for _ in range(4)]
+    for plant in plants:  # the same warm history for all
+        plant.advance(PERIOD, rec.force[0], 5e-5)
+    jump, setters, in_place, untouched = plants
+    jump.restart(rec.t[k], rec.state[k].copy(), rec.stage_position[k])
+    setters.t, setters.state = rec.t[k], rec.state[k].copy()
+    setters.stage_position = rec.stage_position[k]
+    in_place.restart(in_place.t, in_place.state.copy(), in_place.stage_position)
+    results = [plant.advance(PERIOD, rec.force[k], 5e-5) for plant in plants]
+    np.testing.assert_array_equal(results[0].log_x, results[1].log_x)
+    assert results[0].n_rhs == results[1].n_rhs
+    np.testing.assert_array_equal(results[2].log_x, results[3].log_x)
+    assert in_place.n_jacobians == untouched.n_jacobians
+
+
 def _scaled_error(plant, x, ref):
     return np.abs(x - ref) / (plant.atol + plant.rtol * np.abs(ref))
 

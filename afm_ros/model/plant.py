@@ -60,7 +60,7 @@ class PeriodResult:
     n_steps: int
     n_rejected: int
     n_rhs: int
-    extremes: dict
+    extremes: dict[str, float]
 
 
 class Plant:
@@ -134,6 +134,17 @@ class Plant:
         if value != self._stage_position:
             radau.invalidate(self._work)
         self._stage_position = float(value)
+
+    def restart(self, t: float, state: np.ndarray, stage_position: float) -> None:
+        """
+        Put the plant at time ``t`` [s], ``state`` (7,) and stage position [m] in one jump.
+
+        What setting the three properties does (a cold start of the integrator if any of
+        them changes), for a replay that restarts every period from recorded ticks.
+        """
+        self.t = t
+        self.state = state
+        self.stage_position = stage_position
 
     def outputs(self) -> np.ndarray:
         """Interaction outputs at the current state (:data:`dynamics.OUTPUT_NAMES`)."""

@@ -115,9 +115,7 @@ def _resimulate(record: RunRecord, config: WorkcellConfig
         if not (np.isfinite(force) and np.isfinite(velocity)):
             raise ValueError(f'period {k} (t = {tick_t[k] * 1e6:.3f} us) has no recorded '
                              f'force or stage velocity; cannot recover its sub-steps')
-        plant.t = float(tick_t[k])
-        plant.state = tick_x[k].copy()
-        plant.stage_position = float(arr['stage_position'][k])
+        plant.restart(float(tick_t[k]), tick_x[k].copy(), float(arr['stage_position'][k]))
         result = plant.advance(float(tick_t[k + 1] - tick_t[k]), force, velocity)
         times.append(result.log_t[1:])
         states.append(result.log_x[1:])
@@ -173,15 +171,3 @@ def full_record(record: RunRecord, line: Timeline) -> RunRecord:
         sel = line.period == k
         full.substeps.add(line.t[sel], line.x[sel])
     return full
-
-
-def period_extremes(line: Timeline, name: str, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Return (min, max) of output ``name`` over each of the ``n`` periods (nan if empty)."""
-    values = line.output(name)
-    lo = np.full(n, np.nan)
-    hi = np.full(n, np.nan)
-    for k in range(n):
-        sel = values[line.period == k]
-        if len(sel):
-            lo[k], hi[k] = sel.min(), sel.max()
-    return lo, hi
