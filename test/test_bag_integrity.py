@@ -25,6 +25,7 @@ from pathlib import Path
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import rosutil
 from test_bag_errors import _flip, assert_clean_error, make_bag, run_cli
@@ -32,6 +33,7 @@ import yaml
 
 from afm_ros.bag import BagError, reader
 from afm_ros.bag.decode import decode
+from afm_ros.bag.order import ROOM, StampOrder
 
 #: Every path into a bag's messages; each must apply the same checks.
 READERS = {
@@ -133,3 +135,46 @@ def test_verify_names_the_corrupt_chunk_before_any_use(tmp_path):
         reader.verify(bag)
     # Cheap readers (summary only) do not see it; verify is what a source bag goes through.
     assert reader.topics(bag) == {'/clock': 'rosgraph_msgs/msg/Clock'}
+
+
+def test_stamp_order_keeps_receive_times_in_order_and_moves_only_late_samples():
+    order = StampOrder()
+    # Ticks 0..29, 10 us of receive time apart; ticks 5 and 6 repaired late, after tick 14.
+    arrivals = [k for k in range(15) if k not in (5, 6)] + [5, 6] + list(range(15, 30))
+    logs = {}
+    for n, k in enumerate(arrivals):
+        logs[k] = order.log_time('/tip_state', k * 1000, 10_000 * n)
+    assert order.moved == 2
+    for k in set(range(30)) - {5, 6}:
+        assert logs[k] == 10_000 * arrivals.index(k)  # untouched: the receive time
+    # The late ones go right after their predecessor (tick 4), before tick 7.
+    assert (logs[5], logs[6]) == (logs[4] + 1, logs[4] + 2)
+    assert logs[6] < logs[7]
+    assert [logs[k] for k in range(30)] == sorted(logs.values())
+
+
+def test_stamp_order_is_per_topic_and_never_decreases():
+    rng = np.random.default_rng(3)
+    order = StampOrder(history=50)
+    for topic in ('/a', '/b'):
+        stamps = np.arange(400)
+        # Local shuffles (a late sample within 12 places), receive times increasing; a
+        # topic's first sample comes first.
+        for start in range(1, 400, 12):
+            rng.shuffle(stamps[start:start + 12])
+        pairs = [(int(s), order.log_time(topic, int(s), 1000 * n)) for n, s in
+                 enumerate(stamps)]
+        by_log = [s for s, _ in sorted(pairs, key=lambda p: (p[1], p[0]))]
+        assert by_log == sorted(by_log), topic
+    # Equal stamps (a duplicate) are allowed an equal log time, not a smaller one.
+    assert order.log_time('/c', 5, 100) == 100
+    assert order.log_time('/c', 5, 90) == 100
+
+
+def test_stamp_order_logs_a_late_sample_not_before_it_was_sent():
+    order = StampOrder()
+    assert order.log_time('/t', 1, 100) == 100
+    assert order.log_time('/t', 3, 500) == 500
+    assert order.log_time('/t', 2, 900, sent_ns=300) == 300  # sent at 300: room until 499
+    assert order.log_time('/t', 0, 950, sent_ns=10) == 10  # before 1's 100, when sent
+    assert order.log_time('/t', -1, 990) == 9 - ROOM  # no predecessor: room for more

@@ -496,3 +496,55 @@ def test_player_lockstep_without_answers_fails_naming_the_tick(tmp_path):
     assert 'error: no answer on /piezo_force for 1.0 s: 0 of 2 published ticks answered; ' \
         'first unanswered t=0 ns' in result.stderr, result.stderr
     assert 'Traceback' not in result.stderr
+
+
+def test_recorder_records_a_default_qos_outside_publisher_once(tmp_path, monkeypatch):
+    """Record a default-QoS (volatile) outside writer of a contract topic, and our own."""
+    with ros_node(102, monkeypatch) as (node, executor), \
+            recorder(tmp_path, 102) as (proc, bag, log):
+        outside = node.create_publisher(WrenchStamped, '/piezo_force', 10)  # volatile
+        own = node.create_publisher(WrenchStamped, '/piezo_force',
+                                    profile_for_topic('/piezo_force'))
+        # The recorder adapts: a volatile subscription of its own for the outside writer.
+        rosutil.wait_until(lambda: outside.get_subscription_count() >= 1
+                           and own.get_subscription_count() >= 1, 20,
+                           what='the recorder matching both writers')
+        time.sleep(0.5)  # the recorder's side of the volatile match
+        for i in range(30):
+            outside.publish(make_message('/piezo_force', i))
+            own.publish(make_message('/piezo_force', 100 + i))
+            time.sleep(0.002)
+        for pub in (outside, own):
+            assert pub.wait_for_all_acked(Duration(seconds=10))
+        assert stop(proc, signal.SIGINT) == 0, log.read_text()
+    stamps = sorted(convert.stamp_ns(deserialize_message(m.data, WrenchStamped).header.stamp)
+                    for m in reader.read_messages(bag, ['/piezo_force']))
+    expected = sorted(convert.stamp_ns(make_message('/piezo_force', i).header.stamp)
+                      for i in list(range(30)) + list(range(100, 130)))
+    assert stamps == expected  # each once: the two subscriptions split the writers
+    assert 'recording it through a reliable, volatile subscription' in log.read_text()
+
+
+def test_recorder_logs_a_late_sample_in_stamp_order(tmp_path, monkeypatch):
+    """A sample received after later-stamped ones (a repair) is logged in stamp order."""
+    order = [i for i in range(40) if i not in (10, 11)]
+    order[20:20] = [10, 11]  # received ten samples late
+    with ros_node(103, monkeypatch) as (node, _), recorder(tmp_path, 103) as (proc, bag, log):
+        pub = node.create_publisher(JointState, '/tip_state', profile_for_topic('/tip_state'))
+        rosutil.wait_until(lambda: pub.get_subscription_count() >= 1, 20, what='recorder')
+        for i in order:
+            pub.publish(make_message('/tip_state', i))
+            time.sleep(0.002)
+        assert pub.wait_for_all_acked(Duration(seconds=10))
+        assert stop(proc, signal.SIGINT) == 0, log.read_text()
+    msgs = list(reader.read_messages(bag, ['/tip_state']))
+    stamps = [convert.stamp_ns(deserialize_message(m.data, JointState).header.stamp)
+              for m in msgs]
+    assert stamps == sorted(stamps) and len(stamps) == 40
+    late = {convert.stamp_ns(make_message('/tip_state', i).header.stamp) for i in (10, 11)}
+    for m, s in zip(msgs, stamps):
+        if s not in late:  # at their receive time: after they were sent
+            assert m.log_time_ns >= m.publish_time_ns
+    # The late ones sit between their neighbours (stamps 9 and 12) in log time.
+    times = [m.log_time_ns for m in msgs]
+    assert times == sorted(times)

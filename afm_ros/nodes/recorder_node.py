@@ -22,6 +22,14 @@ clock instead (rosbag2's ``--use-sim-time``): sim time at receipt, 0 before the 
 ``/clock``. SIGINT and SIGTERM finalize the bag; see :mod:`afm_ros.bag.writer` for what a
 SIGKILL leaves. Prints ``recorder ready`` once every subscription exists.
 
+QoS adapts to the writers, as ``ros2 bag record`` does: a contract topic is subscribed with
+the contract's profile (reliable, transient local: it matches the workcell's writers and
+gets the samples they sent before the match completed); a writer that profile cannot match
+(volatile, as rclpy's default ``create_publisher(..., 10)``, or best effort) is recorded
+through a second, volatile subscription of its reliability that keeps only that writer's
+messages (by publisher GID), so every writer is recorded exactly once. Log times increase
+with the stamps per topic (:mod:`afm_ros.bag.order`).
+
 Usage: ``recorder_node [--output PATH] [--topics T ...] [--compression none|zstd]
 [--config FILE] [--ros-args ...]``.
 """
@@ -36,6 +44,7 @@ import time
 from typing import Any
 
 import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -43,6 +52,8 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from afm_ros.bag import BagError
+from afm_ros.bag.decode import header_stamp_ns
+from afm_ros.bag.order import StampOrder
 from afm_ros.bag.writer import BagWriter, parse_config, qos_dict
 from afm_ros.nodes.background import memory_line, reset_peak_memory
 from afm_ros.nodes.convert import message_class
@@ -63,6 +74,22 @@ DISCOVERY_PERIOD = 0.5
 BATCH_PERIOD = 0.005
 
 
+def serves(offered: QoSProfile, requested: QoSProfile) -> bool:
+    """Whether a writer offering ``offered`` matches a reader requesting ``requested``."""
+    reliable_ok = requested.reliability != ReliabilityPolicy.RELIABLE or \
+        offered.reliability == ReliabilityPolicy.RELIABLE
+    durable_ok = requested.durability != DurabilityPolicy.TRANSIENT_LOCAL or \
+        offered.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    return reliable_ok and durable_ok
+
+
+def _gid(value: Any) -> bytes:
+    """Return a publisher GID (endpoint info: a list of ints; message info: a dict) as bytes."""
+    if isinstance(value, dict):
+        value = value.get('data', b'')
+    return bytes(value or b'')
+
+
 class RecorderNode(Node):
     """Subscribe (raw) to the given topics and append every message to ``writer``."""
 
@@ -73,6 +100,13 @@ class RecorderNode(Node):
         self.pending = list(dict.fromkeys(topics))
         self.received = 0
         self._subs: dict[str, Any] = {}
+        self._qos: dict[str, QoSProfile] = {}
+        #: Per topic: publisher GID -> the subscription that records it (None: primary).
+        self._writers: dict[str, dict[bytes, str | None]] = {}
+        #: (topic, reliability name) -> volatile subscription for writers the primary misses.
+        self._fallbacks: dict[tuple[str, str], Any] = {}
+        self._publisher_counts: dict[str, int] = {}
+        self.order = StampOrder()
         self._announced = False
         self._last_warning = time.monotonic()
         self.create_timer(FLUSH_PERIOD, self.writer.flush_if_due)
@@ -93,8 +127,12 @@ class RecorderNode(Node):
             self._last_warning = time.monotonic()
             self.get_logger().warning(f'waiting for publishers of {", ".join(self.pending)}')
         if not self.pending and not self._announced:
-            self._discovery.cancel()
             self._announce()
+        for topic in self._subs:
+            count = self.count_publishers(topic)
+            if count != self._publisher_counts.get(topic):
+                self._publisher_counts[topic] = count
+                self._adapt(topic)
 
     def _subscribe_discovered(self, topic: str, types: list[str]) -> None:
         if len(types) != 1:
@@ -121,10 +159,51 @@ class RecorderNode(Node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
                          reliability=offered.reliability, durability=offered.durability)
         self.writer.add_topic(topic, msgtype, offered_dicts)
+        events = SubscriptionEventCallbacks(
+            incompatible_qos=lambda _event, t=topic: self._adapt(t))
+        self._qos[topic] = qos
+        self._writers[topic] = {}
         self._subs[topic] = self.create_subscription(
             message_class(msgtype), topic, functools.partial(self._on_message, topic), qos,
-            raw=True)
+            raw=True, event_callbacks=events)
         self.pending.remove(topic)
+        self._adapt(topic)
+
+    def _adapt(self, topic: str) -> None:
+        """Give each writer of ``topic`` the primary subscription finds incompatible its own."""
+        known = self._writers[topic]
+        for info in self.get_publishers_info_by_topic(topic):
+            gid = _gid(info.endpoint_gid)
+            if gid in known:
+                continue
+            offered = info.qos_profile
+            if serves(offered, self._qos[topic]):
+                known[gid] = None
+                continue
+            kind = offered.reliability.name.lower()
+            if (topic, kind) not in self._fallbacks:
+                qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                                 reliability=offered.reliability,
+                                 durability=DurabilityPolicy.VOLATILE)
+                self._fallbacks[topic, kind] = self.create_subscription(
+                    self._subs[topic].msg_type, topic,
+                    functools.partial(self._on_fallback, topic, kind), qos, raw=True)
+            known[gid] = kind
+            self.get_logger().info(
+                f'{topic}: a publisher offers {kind}, {offered.durability.name.lower()}; '
+                f'recording it through a {kind}, volatile subscription')
+
+    def _on_fallback(self, topic: str, kind: str, data: bytes, info: Any) -> None:
+        self._accept(topic, kind, data, info)
+        self._take_waiting()
+
+    def _accept(self, topic: str, kind: str, data: bytes, info: Any) -> None:
+        """Record a fallback subscription's message if its writer is assigned to it."""
+        gid = _gid(info.get('publisher_gid'))
+        if gid not in self._writers[topic]:
+            self._adapt(topic)  # a writer the graph had not shown yet
+        if self._writers[topic].get(gid) == kind:
+            self._record(topic, data, info)
 
     def _announce(self) -> None:
         self._announced = True
@@ -154,12 +233,25 @@ class RecorderNode(Node):
                 if taken is None:
                     break
                 self._record(topic, *taken)
+        for (topic, kind), sub in self._fallbacks.items():
+            for _ in range(DEPTH):
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    break
+                self._accept(topic, kind, *taken)
 
     def _record(self, topic: str, data: bytes, info: Any) -> None:
         if self.get_clock().ros_time_is_active:
             log_time = self.get_clock().now().nanoseconds
         else:
             log_time = info['received_timestamp'] or time.time_ns()
+        if topic in self.contract:  # every contract message starts with its stamp
+            try:
+                log_time = self.order.log_time(topic, header_stamp_ns(data), log_time,
+                                                info['source_timestamp'])
+            except BagError:
+                pass  # too short to hold a stamp: logged at its receive time
         self.writer.write(topic, data, log_time, info['source_timestamp'])
         self.received += 1
 
