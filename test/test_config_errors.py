@@ -277,3 +277,24 @@ def test_a_written_parameters_file_reads_back_alike_in_rcl_and_here(tmp_path):
     plain = _write(tmp_path, yaml.safe_dump({'/**': {'ros__parameters': raw}}), 'plain.yaml')
     with pytest.raises(Exception, match='Sequence should be of same type'):
         _rcl_reads(plain, DOMAIN + 2)
+
+
+def _workcell(tmp_path: Path, domain: int, name: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([str(executable('workcell')), '--bag-dir', str(tmp_path / 'bags'),
+                           '--name', name, '--quiet', *args], env=ros_test_env(domain),
+                          cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.ros
+def test_the_workcell_runs_a_file_with_exponents_and_rejects_a_mixed_list(tmp_path):
+    # The launcher and every node agree on both files (16.10, 16.14).
+    short = _write(tmp_path, _shipped_with('control_period: 1.0e-6', 'control_period: 1e-6'),
+                   'short.yaml')
+    proc = _workcell(tmp_path, DOMAIN + 3, 'short', '--params', str(short), '--no-record')
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    mixed = _write(tmp_path, _shipped_with('segment_velocities: [5.0e-5, 5.0e-5]',
+                                           'segment_velocities: [5.0e-5, 0]'), 'mixed.yaml')
+    proc = _workcell(tmp_path, DOMAIN + 3, 'mixed', '--params', str(mixed))
+    assert proc.returncode == 2
+    assert 'scenario.segment_velocities[1]: the integer 0 in a list of doubles' in proc.stderr
+    assert 'Traceback' not in proc.stderr and not (tmp_path / 'bags' / 'mixed').exists()
