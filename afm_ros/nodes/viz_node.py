@@ -1,0 +1,407 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+viz_node: the workcell for RViz and Foxglove: markers, diagnostics, and TF where it can.
+
+Watches the run, never takes part in it: its subscriptions are best effort, keep-last-1
+(the plant's reliable writers never wait for them) and exist only once the lockstep's
+peers are in the graph (the plant counts ``/tip_state`` readers before its first tick).
+At most ``--rate`` times a wall second (default 30) it publishes the newest tick:
+
+- ``/visualization/markers`` (``visualization_msgs/MarkerArray``, frame ``substrate``):
+  substrate, particle, tip apex and shank, cantilever, a label; drawn at
+  :data:`afm_ros.scene.DRAW_SCALE` (1 nm as 1 cm);
+- ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, :meth:`WorkcellView.statuses`):
+  the lockstep (tick rate, wall time since the last tick against the watchdog timeout),
+  the controller (|u| against its saturation) and the contact (separation, forces);
+- ``/tf`` and ``/tf_static`` (the frames of :mod:`afm_ros.scene`, true metres) when
+  ``tf2_msgs`` is installed; where it is not (the PyPI wheels have no tf2_msgs), one log
+  line says so.
+
+Every message is stamped with the simulation time of the tick it shows.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+import math
+import sys
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import TransformStamped, WrenchStamped
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
+
+from afm_ros import scene
+from afm_ros.nodes.convert import header, stamp_ns
+from afm_ros.nodes.parameters import node_config
+from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once
+from afm_ros.topics import channel_names
+
+try:  # tf2_msgs is part of every ROS install, not of the PyPI wheels this venv uses
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the install
+    TFMessage = None
+
+#: Default wall-clock rate of the published views [Hz].
+DEFAULT_RATE = 30.0
+#: Marker namespace.
+NAMESPACE = 'afm_workcell'
+_MARKER_TYPES = {'cube': Marker.CUBE, 'sphere': Marker.SPHERE, 'cylinder': Marker.CYLINDER,
+                 'text': Marker.TEXT_VIEW_FACING}
+_LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+           'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
+#: The views' QoS: reliable, volatile (RViz's default for markers and /diagnostics).
+VIEW_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+#: tf2's QoS: /tf reliable volatile depth 100, /tf_static reliable transient-local depth 1.
+TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+TF_STATIC_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+#: What the view reads: best effort, keep last 1, volatile; a reliable writer never waits
+#: for such a reader, and a late one gets no history (the newest tick is all it shows).
+WATCH_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+#: Wall seconds between two lines saying which peers the view still waits for.
+WAIT_LOG_INTERVAL = 5.0
+#: Particle states kept to pair with the /tip_state of the same stamp.
+PAIR_WINDOW = 8
+
+
+@dataclass(frozen=True)
+class Status:
+    """One diagnostic status: name, level ('ok', 'warn', 'error', 'stale'), values."""
+
+    name: str
+    level: str
+    message: str
+    values: tuple[tuple[str, str], ...]
+
+
+def _keep(store: dict[int, Any], t_ns: int, msg: Any) -> None:
+    """Store ``msg`` under its stamp, keeping the newest :data:`PAIR_WINDOW` stamps."""
+    store[t_ns] = msg
+    while len(store) > PAIR_WINDOW:
+        del store[min(store)]
+
+
+def _g(value: float) -> str:
+    return f'{value:.17g}'  # round-trips a float64 exactly
+
+
+class WorkcellView:
+    """
+    The newest tick of a running workcell, read without taking part in the lockstep.
+
+    Shared by :class:`VizNode` and :mod:`afm_ros.nodes.live_node`. The callbacks only
+    store the newest messages; the views are built from them at the caller's rate.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        cfg = node_config(node)
+        self.config = cfg
+        self.geometry = scene.Geometry.from_params(cfg.plant)
+        self.period_ns = cfg.scenario.tick_time_ns(1)
+        self.n_ticks = cfg.scenario.n_ticks
+        self.jkr = cfg.plant.options.jkr_feedback
+        #: The newest /tip_state and /particle_state messages by stamp.
+        self.tips: dict[int, Any] = {}
+        self.particles: dict[int, Any] = {}
+        self.interaction: Any = None
+        self.force: tuple[int, float] | None = None
+        self.controller: Any = None
+        #: Stamp of the newest /tip_state, and the wall time it arrived.
+        self.last_stamp = 0
+        self.last_wall = math.nan
+        #: (wall time, stamp) of the first /tip_state seen, for the mean tick rate.
+        self.first: tuple[float, int] | None = None
+        #: Commands seen, and those at the saturation limit.
+        self.commands = 0
+        self.saturated = 0
+        self._shown = -1
+        self._published_wall = -math.inf
+
+    def wait_for_peers(self) -> None:
+        """
+        Return once the plant, the trajectory node and the controller are in the graph.
+
+        The plant starts on the count of ``/tip_state`` readers: a view subscribed before
+        the peers would be counted as one of them.
+        """
+        node = self.node
+        next_log = time.monotonic() + WAIT_LOG_INTERVAL
+        while True:
+            missing = [what for what, ok in (
+                ('the plant (/tip_state publisher)', node.count_publishers('/tip_state')),
+                ('the controller (/piezo_force publisher)',
+                 node.count_publishers('/piezo_force')),
+                ('the trajectory node (/stage_velocity publisher)',
+                 node.count_publishers('/stage_velocity')),
+                ('both lockstep readers of /tip_state',
+                 node.count_subscribers('/tip_state') >= 2)) if not ok]
+            if not missing:
+                break
+            if time.monotonic() > next_log:
+                node.get_logger().info(f'waiting for {", ".join(missing)}; start the '
+                                       f'workcell (ros2 run afm_ros workcell)')
+                next_log = time.monotonic() + WAIT_LOG_INTERVAL
+            spin_once(node, timeout_sec=0.1)
+        for topic, tp, callback in (
+                ('/particle_state', JointState, self._on_particle),
+                ('/interaction', JointState, self._on_interaction),
+                ('/piezo_force', WrenchStamped, self._on_force),
+                ('/controller/diagnostics', JointState, self._on_controller),
+                ('/tip_state', JointState, self._on_tip)):
+            node.create_subscription(tp, topic, callback, WATCH_QOS)
+
+    def _on_tip(self, msg: JointState) -> None:
+        t_ns = stamp_ns(msg.header.stamp)
+        now = time.monotonic()
+        if self.first is None or t_ns < self.last_stamp:  # a new run restarts the rate
+            self.first = (now, t_ns)
+        if t_ns < self.last_stamp:
+            self.tips.clear()
+            self.particles.clear()
+            self._shown = -1
+        self.last_stamp, self.last_wall = t_ns, now
+        _keep(self.tips, t_ns, msg)
+
+    def _on_particle(self, msg: JointState) -> None:
+        _keep(self.particles, stamp_ns(msg.header.stamp), msg)
+
+    def _on_interaction(self, msg: JointState) -> None:
+        self.interaction = msg
+
+    def _on_force(self, msg: WrenchStamped) -> None:
+        u = float(msg.wrench.force.z)
+        self.force = (stamp_ns(msg.header.stamp), u)
+        self.commands += 1
+        self.saturated += abs(u) >= self.config.controller.saturation
+
+    def _on_controller(self, msg: JointState) -> None:
+        self.controller = msg
+
+    def tick(self, t_ns: int) -> int:
+        """Return the tick index of stamp ``t_ns``."""
+        return round(t_ns / self.period_ns)
+
+    def due(self, period: float) -> bool:
+        """Tell whether a view is due: a new tick after ``period`` s, or 1 s without one."""
+        now = time.monotonic()
+        fresh = bool(self.tips) and self.last_stamp != self._shown
+        if (fresh and now - self._published_wall >= period) or \
+                now - self._published_wall >= 1.0:
+            self._published_wall = now
+            return True
+        return False
+
+    def newest(self) -> tuple[scene.SceneState, str] | None:
+        """
+        Return the newest tick's scene state and label, or None if there is none new.
+
+        The newest tick for which both ``/tip_state`` and ``/particle_state`` arrived (a
+        best-effort reader may lose either); a tick is returned once.
+        """
+        pairs = [t for t in self.tips if t in self.particles and t > self._shown]
+        if not pairs:
+            return None
+        t_ns = max(pairs)
+        inter = self.interaction_values(t_ns)
+        delta = inter.get('jkr_depth_ps', 0.0) if self.jkr else 0.0
+        state = scene.state_from_messages(self.tips[t_ns], self.particles[t_ns], delta)
+        label = scene.label_text(state, inter['separation'], inter['normal_force']) \
+            if inter else ''
+        self._shown = t_ns
+        return state, label
+
+    def interaction_values(self, t_ns: int | None = None) -> dict[str, float]:
+        """Return /interaction by channel name ({} if none, or not stamped ``t_ns``)."""
+        msg = self.interaction
+        if msg is None or (t_ns is not None and stamp_ns(msg.header.stamp) != t_ns):
+            return {}
+        return dict(zip(msg.name, (float(v) for v in msg.position)))
+
+    def statuses(self) -> list[Status]:
+        """Return the lockstep, controller and contact statuses of the newest values."""
+        return [self._lockstep(), self._controller(), self._contact()]
+
+    def _lockstep(self) -> Status:
+        timeout = self.config.workcell.watchdog_timeout
+        if self.first is None:
+            return Status('afm_ros: lockstep', 'stale', 'no tick seen yet', ())
+        k = self.tick(self.last_stamp)
+        since = time.monotonic() - self.last_wall
+        wall0, t0 = self.first
+        span = self.last_wall - wall0
+        rate = (self.tick(self.last_stamp) - self.tick(t0)) / span if span > 0 else 0.0
+        if k >= self.n_ticks:
+            level, text = 'ok', f'run complete: tick {k} of {self.n_ticks}'
+        elif since > timeout:
+            level, text = 'error', f'no tick for {since:.1f} s: past the watchdog ({timeout:g} s)'
+        elif since > timeout / 2:
+            level, text = 'warn', f'no tick for {since:.1f} s (watchdog {timeout:g} s)'
+        else:
+            level, text = 'ok', f'tick {k} of {self.n_ticks}, {rate:.0f} ticks/s'
+        return Status('afm_ros: lockstep', level, text, (
+            ('tick', str(k)), ('ticks', str(self.n_ticks)), ('sim_time_s', _g(k * self.period_ns
+                                                                              * 1e-9)),
+            ('tick_rate_hz', f'{rate:.3f}'), ('wall_since_last_tick_s', f'{since:.3f}'),
+            ('watchdog_timeout_s', _g(timeout)),
+            ('watchdog_margin_s', f'{timeout - since:.3f}')))
+
+    def _controller(self) -> Status:
+        limit = self.config.controller.saturation
+        if self.force is None:
+            return Status('afm_ros: controller', 'stale', 'no command seen yet', ())
+        t_ns, u = self.force
+        at_limit = abs(u) >= limit
+        values = [('tick', str(self.tick(t_ns))), ('u_N', _g(u)), ('abs_u_N', _g(abs(u))),
+                  ('saturation_N', _g(limit)), ('saturated', str(at_limit).lower()),
+                  ('commands_seen', str(self.commands)),
+                  ('saturated_seen', str(self.saturated))]
+        msg = self.controller
+        if msg is not None and stamp_ns(msg.header.stamp) == t_ns:
+            values += [(f'diag.{n}', _g(float(v))) for n, v in zip(msg.name, msg.position)]
+        text = (f'saturated: |u| = {abs(u):.3g} N at the limit' if at_limit
+                else f'|u| = {abs(u):.3g} N ({abs(u) / limit:.0%} of the limit)')
+        return Status('afm_ros: controller', 'warn' if at_limit else 'ok', text, tuple(values))
+
+    def _contact(self) -> Status:
+        msg = self.interaction
+        if msg is None:
+            return Status('afm_ros: contact', 'stale', 'no /interaction seen yet', ())
+        t_ns = stamp_ns(msg.header.stamp)
+        v = self.interaction_values()
+        a0 = self.config.plant.interaction.interatomic_distance
+        touching = v['separation'] < a0  # the DMT contact branch (Eq. 13)
+        text = (f'in contact, F = {v["normal_force"] * 1e9:.3g} nN' if touching
+                else f'free, gap {v["separation"] * 1e9:.3g} nm')
+        values = [('tick', str(self.tick(t_ns))), ('in_contact', str(touching).lower())]
+        values += [(name, _g(v[name])) for name in channel_names('/interaction') if name in v]
+        return Status('afm_ros: contact', 'ok', text, tuple(values))
+
+
+def marker(t_ns: int, shape: scene.Shape) -> Marker:
+    """Return the visualization_msgs/Marker of a scene shape (frame substrate, drawn m)."""
+    msg = Marker(header=header(t_ns), ns=NAMESPACE, id=shape.id,
+                 type=_MARKER_TYPES[shape.kind], action=Marker.ADD, text=shape.text)
+    p, q = msg.pose.position, msg.pose.orientation
+    p.x, p.y, p.z = shape.position
+    q.x, q.y, q.z, q.w = shape.rotation
+    msg.scale.x, msg.scale.y, msg.scale.z = shape.scale
+    msg.color.r, msg.color.g, msg.color.b, msg.color.a = shape.color
+    return msg
+
+
+def transform(t_ns: int, frame: scene.Frame) -> TransformStamped:
+    """Return the geometry_msgs/TransformStamped of a scene frame (true metres)."""
+    msg = TransformStamped(header=header(t_ns, frame.parent), child_frame_id=frame.child)
+    tr, q = msg.transform.translation, msg.transform.rotation
+    tr.x, tr.y, tr.z = frame.translation
+    q.x, q.y, q.z, q.w = frame.rotation
+    return msg
+
+
+def diagnostic_array(t_ns: int, statuses: list[Status]) -> DiagnosticArray:
+    """Return the diagnostic_msgs/DiagnosticArray of the view's statuses."""
+    return DiagnosticArray(header=header(t_ns, ''), status=[
+        DiagnosticStatus(level=_LEVELS[s.level], name=s.name, message=s.message,
+                         hardware_id='afm_workcell',
+                         values=[KeyValue(key=k, value=v) for k, v in s.values])
+        for s in statuses])
+
+
+class VizNode:
+    """Publishes the newest tick as markers, diagnostics and (where possible) TF."""
+
+    def __init__(self, node: Node, rate: float) -> None:
+        self.node = node
+        self.view = WorkcellView(node)
+        self.period = 1.0 / rate if rate > 0 else 0.0
+        self.markers = node.create_publisher(MarkerArray, '/visualization/markers', VIEW_QOS)
+        self.diagnostics = node.create_publisher(DiagnosticArray, '/diagnostics', VIEW_QOS)
+        self.tf: Any = None
+        if TFMessage is None:
+            node.get_logger().info('tf2_msgs is not installed (the PyPI ROS wheels lack it): '
+                                   'no /tf or /tf_static; the markers are published')
+        else:
+            self.tf = node.create_publisher(TFMessage, '/tf', TF_QOS)
+            static = node.create_publisher(TFMessage, '/tf_static', TF_STATIC_QOS)
+            static.publish(TFMessage(transforms=[
+                transform(0, f) for f in scene.static_frames(self.view.geometry)]))
+        #: Views published so far (markers, diagnostics).
+        self.published = 0
+
+    def publish(self) -> None:
+        """Publish the newest tick's markers and TF (if new), and the diagnostics."""
+        shown = self.view.newest()
+        t_ns = self.view.last_stamp
+        if shown is not None:
+            state, label = shown
+            g = self.view.geometry
+            self.markers.publish(MarkerArray(markers=[
+                marker(state.t_ns, s) for s in scene.shapes(g, state, label)]))
+            if self.tf is not None:
+                self.tf.publish(TFMessage(transforms=[
+                    transform(state.t_ns, f) for f in scene.frames(g, state)]))
+        self.diagnostics.publish(diagnostic_array(t_ns, self.view.statuses()))
+        self.published += 1
+
+    def run(self) -> int:
+        self.view.wait_for_peers()
+        self.node.get_logger().info(
+            'viz ready: /visualization/markers, /diagnostics'
+            + (', /tf, /tf_static' if self.tf is not None else '')
+            + (f' at most {1.0 / self.period:g} per second' if self.period else ' per tick'))
+        while rclpy.ok():
+            spin_once(self.node, timeout_sec=self.period or 0.05)
+            if self.view.due(self.period):
+                self.publish()
+        return EXIT_OK
+
+
+def _parse(args: list[str] | None) -> tuple[float, list[str]]:
+    argv = list(sys.argv if args is None else args)
+    own = rclpy.utilities.remove_ros_args(argv)
+    parser = argparse.ArgumentParser(
+        prog='viz_node', description='afm_ros viz node: markers, /diagnostics and (with '
+        'tf2_msgs) /tf of a running workcell, throttled; never part of the lockstep')
+    parser.add_argument('--rate', type=float, default=DEFAULT_RATE, metavar='HZ',
+                        help='views per wall second at most (0: every tick it sees; '
+                        f'default {DEFAULT_RATE:g})')
+    opts = parser.parse_args(own[1:])
+    if opts.rate < 0:
+        parser.error('--rate must be >= 0')
+    return opts.rate, argv
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run afm_ros viz_node [--rate HZ]``."""
+    rate, argv = _parse(args)
+    sys.exit(run_node('viz_node', lambda node: VizNode(node, rate), argv))
+
+
+if __name__ == '__main__':
+    main()

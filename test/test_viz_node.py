@@ -1,0 +1,182 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+viz_node (a real process) beside a real workcell: markers and diagnostics of the run.
+
+The reference is the in-process run (:func:`afm_ros.embedded.run_embedded`), which the ROS
+run equals bit for bit (test_workcell): every MarkerArray stamped t_k must be
+:func:`afm_ros.scene.shapes` of tick k's state, and every diagnostic value that names its
+tick must be that tick's separation, force, command and saturation. The view must not
+take part in the lockstep: started first, it waits for the peers, and the plant does not
+start on its subscription.
+"""
+import subprocess
+import sys
+import threading
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosutil import executable, REPO_ROOT, ros_test_env, run_domain, running, wait_until
+from visualization_msgs.msg import Marker, MarkerArray
+
+from afm_ros import scene
+from afm_ros.config import load_config
+from afm_ros.embedded import run_embedded
+from afm_ros.model import dynamics
+from afm_ros.nodes.convert import stamp_ns
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(300)]
+DOMAIN = 91
+SHIPPED = REPO_ROOT / 'config' / 'default.yaml'
+PARAMS = ['--ros-args', '--params-file', str(SHIPPED)]
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.VOLATILE)
+
+
+@pytest.fixture(scope='module')
+def reference():
+    config = load_config(SHIPPED)
+    rec = run_embedded(config)
+    return config, {
+        'state': np.asarray(rec.state), 'stage': np.asarray(rec.stage_position),
+        'outputs': np.asarray(rec.outputs), 'force': np.asarray(rec.force)}
+
+
+def _read(path):
+    with open(path, encoding='utf-8', errors='replace') as handle:
+        return handle.read()
+
+
+def test_markers_and_diagnostics_follow_the_run(tmp_path, reference):
+    config, ref = reference
+    geometry = scene.Geometry.from_params(config.plant)
+    period_ns = config.scenario.tick_time_ns(1)
+    n = config.scenario.n_ticks
+    env = ros_test_env(DOMAIN)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=run_domain(DOMAIN))
+    arrays: list[MarkerArray] = []
+    diagnostics: list[DiagnosticArray] = []
+    lock = threading.Lock()
+
+    def keep(store):
+        def callback(msg):
+            with lock:
+                store.append(msg)
+        return callback
+
+    node = Node('viz_probe', context=context)
+    node.create_subscription(MarkerArray, '/visualization/markers', keep(arrays), QOS)
+    node.create_subscription(DiagnosticArray, '/diagnostics', keep(diagnostics), QOS)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    logs = {name: tmp_path / f'{name}.log' for name in ('viz', 'plant', 'controller')}
+    try:
+        with running([sys.executable, '-m', 'afm_ros.nodes.viz_node', '--rate', '0']
+                     + PARAMS, env, stdout=open(logs['viz'], 'w'),
+                     stderr=subprocess.STDOUT), \
+                running([str(executable('trajectory_node'))] + PARAMS, env,
+                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
+                running([str(executable('plant_node'))] + PARAMS, env,
+                        stdout=open(logs['plant'], 'w'), stderr=subprocess.STDOUT) as plant:
+            # Without a controller the view waits and says for what; the plant, which
+            # waits for two /tip_state readers, is not started by the view.
+            wait_until(lambda: 'waiting for the controller' in _read(logs['viz']), 30.0,
+                       what='viz_node to say it waits for the controller')
+            assert plant.poll() is None
+            assert 'plant ready' not in _read(logs['plant'])
+            with running([str(executable('controller_node'))] + PARAMS, env,
+                         stdout=open(logs['controller'], 'w'), stderr=subprocess.STDOUT):
+                rc = plant.wait(timeout=180)
+            assert rc == 0, _read(logs['plant'])
+            # The view's last diagnostics say the run is complete (within a second).
+            wait_until(lambda: any(s.message.startswith('run complete')
+                                   for d in diagnostics[-3:] for s in d.status),
+                       15.0, what='a "run complete" diagnostic')
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    viz_log = _read(logs['viz'])
+    assert 'completed 60 of 60 periods' in _read(logs['plant'])
+    assert 'tf2_msgs is not installed' in viz_log
+    assert 'viz ready' in viz_log
+
+    # Markers: each array is the scene of the tick it is stamped with.
+    assert len(arrays) >= 5, viz_log
+    seen = set()
+    for array in arrays:
+        t_ns = stamp_ns(array.markers[0].header.stamp)
+        k = t_ns // period_ns
+        assert k * period_ns == t_ns and 0 <= k <= n
+        seen.add(k)
+        x = ref['state'][k]
+        state = scene.SceneState(t_ns, x[dynamics.THETA], x[dynamics.Z], ref['stage'][k],
+                                 x[dynamics.YP])
+        out = ref['outputs'][k]
+        expected = {s.id: s for s in scene.shapes(geometry, state, scene.label_text(
+            state, out[dynamics.O_H], out[dynamics.O_F]))}
+        got = {m.id: m for m in array.markers}
+        assert set(got) - {scene.MARKER_IDS['label']} == set(expected) - {
+            scene.MARKER_IDS['label']}
+        for mid, m in got.items():
+            s = expected[mid]
+            assert m.header.frame_id == 'substrate' and m.ns == 'afm_workcell'
+            assert m.type == {'cube': Marker.CUBE, 'sphere': Marker.SPHERE,
+                              'cylinder': Marker.CYLINDER,
+                              'text': Marker.TEXT_VIEW_FACING}[s.kind]
+            p, q = m.pose.position, m.pose.orientation
+            assert (p.x, p.y, p.z) == pytest.approx(s.position, rel=1e-12, abs=1e-15)
+            assert (q.x, q.y, q.z, q.w) == pytest.approx(s.rotation, abs=1e-15)
+            assert (m.scale.x, m.scale.y, m.scale.z) == pytest.approx(s.scale, rel=1e-12)
+            assert m.text == s.text
+    assert len(seen) == len(arrays)  # one array per tick shown, never twice
+
+    # Diagnostics: every value that names its tick is that tick's.
+    limit = config.controller.saturation
+    a0 = config.plant.interaction.interatomic_distance
+    checked = {'afm_ros: controller': 0, 'afm_ros: contact': 0}
+    for array in diagnostics:
+        for status in array.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if 'tick' not in values or status.name == 'afm_ros: lockstep':
+                continue
+            k = int(values['tick'])
+            if status.name == 'afm_ros: controller':
+                if k == n:
+                    continue  # the controller answers t_n too; no period uses it
+                u = ref['force'][k]
+                assert float(values['u_N']) == u
+                assert values['saturated'] == str(bool(abs(u) >= limit)).lower()
+            elif status.name == 'afm_ros: contact':
+                out = ref['outputs'][k]
+                assert float(values['separation']) == out[dynamics.O_H]
+                assert float(values['normal_force']) == out[dynamics.O_F]
+                assert values['in_contact'] == str(bool(out[dynamics.O_H] < a0)).lower()
+            checked[status.name] += 1
+    assert min(checked.values()) >= 5, checked
+    lockstep = [s for d in diagnostics for s in d.status if s.name == 'afm_ros: lockstep']
+    last = {kv.key: kv.value for kv in lockstep[-1].values}
+    assert last['tick'] == str(n) and lockstep[-1].level == DiagnosticStatus.OK
+    assert float(last['watchdog_timeout_s']) == config.workcell.watchdog_timeout
+    rates = [float(kv.value) for s in lockstep for kv in s.values if kv.key == 'tick_rate_hz']
+    assert max(rates) > 0.0
