@@ -39,7 +39,7 @@ _F64 = np.dtype(np.float64)
 _SMALL = 1 << 16   # bytes: Column.extend buffers arrays up to this size like rows
 
 
-def put_floats(pending: array.array, values: Any) -> None:
+def put_floats(pending: array.array[float], values: Any) -> None:
     """
     Append the float64 values of ``values`` (an array or a sequence of numbers) to ``pending``.
 

@@ -28,7 +28,7 @@ memory.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Mapping, TYPE_CHECKING
 
 import numpy as np
 
@@ -46,6 +46,9 @@ if TYPE_CHECKING:  # config imports the controllers; the metrics need its type o
 VELOCITY_SETTLE = 5e-6
 #: Ticks read at a time.
 CHUNK = 16384
+
+#: A run's metrics as :func:`summary_metrics` returns them: name -> value (bools: flags).
+Metrics = Mapping[str, float | bool]
 
 #: Keys of :func:`summary_metrics`, with units, in table order.
 #: Effort is the total variation of u per ms and the RMS of du (:mod:`afm_ros.effort`),
@@ -65,7 +68,8 @@ METRICS = (
 )
 
 
-def _sign_changes(force: np.ndarray, last: tuple[float, float]) -> tuple[int, tuple]:
+def _sign_changes(force: np.ndarray, last: tuple[float, float]
+                  ) -> tuple[int, tuple[float, float]]:
     """Count sign changes of du; ``last`` = (previous command, previous nonzero sign)."""
     prev_u, prev_sign = last
     values = np.asarray(force, dtype=float)

@@ -104,7 +104,11 @@ LOG_COLUMNS = 1 + N_STATES
 N_WORK = 13
 
 
-def new_workspace(h0: float) -> tuple:
+#: (work, mats, lu_c, piv, z_prev): see :func:`new_workspace`.
+Workspace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def new_workspace(h0: float) -> Workspace:
     """
     Arrays :func:`integrate_period` keeps its state in from one period to the next.
 
@@ -120,7 +124,7 @@ def new_workspace(h0: float) -> tuple:
     return ws
 
 
-def invalidate(ws: tuple) -> None:
+def invalidate(ws: Workspace) -> None:
     """Cold start at the next period: J, factors, polynomial, controller memory dropped."""
     work = ws[0]
     work[W_HLU] = work[W_JAC] = work[W_POLY] = work[W_HACC] = work[W_ERRACC] = 0.0

@@ -30,9 +30,10 @@ from typing import Any, TYPE_CHECKING
 
 import numpy as np
 
-from afm_ros.metrics import METRICS, summary_metrics
+from afm_ros.metrics import METRICS, Metrics, summary_metrics
 from afm_ros.report import decimate, longfigures, stickslip
 from afm_ros.report.figures import FILES, stickslip_detail, write_figures
+from afm_ros.report.stickslip import Statistics
 from afm_ros.report.timeline import (
     full_record,
     has_full_substeps,
@@ -53,8 +54,8 @@ class Report:
     """What :func:`write_report` wrote and measured."""
 
     files: list[Path]
-    summary: dict[str, Any]
-    stick_slip: dict[str, Any]
+    summary: dict[str, float | bool]
+    stick_slip: dict[str, float]
     warnings: list[str]
 
 
@@ -119,7 +120,7 @@ def write_report(record: RunRecord, config: WorkcellConfig, out_dir: str | Path)
     return _finish(out, files, doc, summary, stats, warnings)
 
 
-def _document(name: str, summary: dict, stats: dict, source: str, line: Timeline,
+def _document(name: str, summary: Metrics, stats: Statistics, source: str, line: Timeline,
               contact: float, warnings: list[str]) -> dict[str, Any]:
     """Return the body of ``metrics.json``."""
     threshold = stats['velocity_threshold']
@@ -147,8 +148,8 @@ def _document(name: str, summary: dict, stats: dict, source: str, line: Timeline
     }
 
 
-def _finish(out: Path, files: list[Path], doc: dict, summary: dict, stats: dict,
-            warnings: list[str]) -> Report:
+def _finish(out: Path, files: list[Path], doc: dict[str, Any], summary: dict[str, float | bool],
+            stats: dict[str, float], warnings: list[str]) -> Report:
     metrics_path = out / METRICS_FILE
     metrics_path.write_text(json.dumps(doc, indent=2) + '\n')
     return Report(files=[*files, metrics_path], summary=summary, stick_slip=stats,

@@ -64,12 +64,14 @@ def is_long(record: RunRecord) -> bool:
     return n >= LONG_PERIODS or partial or bool(getattr(record, 'spooled', False))
 
 
-#: A channel: chunk of ticks (dict of arrays, see :func:`envelopes`) -> (lo, hi) per tick.
-Channel = Callable[[dict], tuple[np.ndarray, np.ndarray]]
+#: A chunk of ticks: column name -> its rows (see :func:`envelopes`).
+Chunk = dict[str, np.ndarray]
+#: A channel: chunk of ticks -> (lo, hi) per tick.
+Channel = Callable[[Chunk], tuple[np.ndarray, np.ndarray]]
 
 
 def _tick(column: str, index: int | None = None, scale: float = 1.0) -> Channel:
-    def channel(chunk: dict) -> tuple[np.ndarray, np.ndarray]:
+    def channel(chunk: Chunk) -> tuple[np.ndarray, np.ndarray]:
         v = chunk[column] if index is None else chunk[column][:, index]
         return v * scale, v * scale
     return channel
@@ -79,14 +81,14 @@ def _with_extremes(column: str, index: int, lo_key: str, hi_key: str) -> Channel
     """Return a tick channel widened by the extremes of the period starting at the tick."""
     lo, hi = EXTREME_INDEX[lo_key], EXTREME_INDEX[hi_key]
 
-    def channel(chunk: dict) -> tuple[np.ndarray, np.ndarray]:
+    def channel(chunk: Chunk) -> tuple[np.ndarray, np.ndarray]:
         v = chunk[column][:, index]
         ext = chunk['extremes']
         return np.fmin(v, ext[:, lo]), np.fmax(v, ext[:, hi])
     return channel
 
 
-def _particle_speed(chunk: dict) -> tuple[np.ndarray, np.ndarray]:
+def _particle_speed(chunk: Chunk) -> tuple[np.ndarray, np.ndarray]:
     """|y_p'| at the ticks, widened up by the fastest step of each period."""
     speed = np.abs(chunk['state'][:, dynamics.YP_DOT])
     return speed, np.fmax(speed, chunk['extremes'][:, EXTREME_INDEX['particle_velocity_max']])

@@ -26,7 +26,7 @@ Agg), never pyplot: no global backend is switched and no GUI is needed.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Sequence, TYPE_CHECKING
 
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
@@ -34,9 +34,12 @@ from matplotlib.ticker import ScalarFormatter
 import numpy as np
 
 from afm_ros.model import dynamics
-from afm_ros.report.stickslip import Slip
+from afm_ros.report.stickslip import Slip, Statistics
 from afm_ros.report.timeline import Timeline
 from afm_ros.runrecord import RunRecord
+
+if TYPE_CHECKING:  # annotations only
+    from afm_ros.metrics import Metrics
 
 NM, NN, ANGSTROM, US, NS = 1e9, 1e9, 1e10, 1e6, 1e9
 DPI = 100
@@ -65,7 +68,7 @@ def _contact_line(ax: Axes, contact_time: float) -> None:
         ax.axvline(contact_time * US, color='0.6', lw=0.8, ls=':', label='first contact')
 
 
-def _settled(stats: dict, contact_time: float) -> float:
+def _settled(stats: Statistics, contact_time: float) -> float:
     """Return the start of the pushing window (after the snap-in), else first contact."""
     start = stats.get('window_start')
     return start if start is not None and np.isfinite(start) else contact_time
@@ -95,7 +98,7 @@ def particle(line: Timeline) -> Particle:
     return line.t, line.x[:, dynamics.YP], line.x[:, dynamics.YP_DOT]
 
 
-def fig7(line: Timeline, record: RunRecord, metrics: dict, stats: dict,
+def fig7(line: Timeline, record: RunRecord, metrics: Metrics, stats: Statistics,
          part: Particle | None = None) -> Figure:
     """Draw Fig. 7: (a) apex height, (b) control force, (c) particle, (d) separation."""
     t = line.t
@@ -154,7 +157,8 @@ def klq_keys(names: Sequence[str]) -> tuple[list[str], list[str]]:
             [k for k in keys if k.startswith('K_LQ_scaled')])
 
 
-def klq_grid(si: list[str], scaled: list[str]) -> tuple[Figure, np.ndarray, list, int]:
+def klq_grid(si: list[str], scaled: list[str]
+             ) -> tuple[Figure, np.ndarray, list[list[str]], int]:
     """Return (figure, axes, columns, rows) of Fig. 8: a column per non-empty key list."""
     columns = [col for col in (si, scaled) if col]
     rows = max(len(col) for col in columns)
@@ -195,7 +199,7 @@ def fig8(record: RunRecord, controller: str) -> Figure:
     return fig
 
 
-def fig9(line: Timeline, metrics: dict, stats: dict) -> Figure:
+def fig9(line: Timeline, metrics: Metrics, stats: Statistics) -> Figure:
     """Draw Fig. 9: (a) tip-particle and (b) particle-substrate JKR depths."""
     t = line.t
     contact = metrics.get('contact_time', np.nan)
@@ -284,8 +288,8 @@ def stickslip_detail(line: Timeline, record: RunRecord, slips: list[Slip],
     return fig
 
 
-def write_figures(line: Timeline, record: RunRecord, controller: str, metrics: dict, stats: dict,
-                  slips: list[Slip], out_dir: Path, warning: str | None = None,
+def write_figures(line: Timeline, record: RunRecord, controller: str, metrics: Metrics,
+                  stats: Statistics, slips: list[Slip], out_dir: Path, warning: str | None = None,
                   part: Particle | None = None) -> list[Path]:
     """
     Write every figure of :data:`FILES` into ``out_dir``; return their paths.

@@ -24,6 +24,8 @@ its title says which).
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 import numpy as np
@@ -31,6 +33,10 @@ import numpy as np
 from afm_ros.report.decimate import diagnostics_envelope, Envelope
 from afm_ros.report.figures import _num, _plain, ANGSTROM, DPI, klq_grid, klq_keys, NM, NN
 from afm_ros.runrecord import RunRecord
+
+if TYPE_CHECKING:  # annotations only
+    from afm_ros.metrics import Metrics
+    from afm_ros.report.stickslip import Statistics
 
 MS = 1e3
 
@@ -43,7 +49,7 @@ def _band(ax: Axes, env: Envelope, scale: float, label: str, color: str = 'C0',
     ax.plot(t, 0.5 * (env.lo + env.hi) * scale, color=color, lw=0.5, drawstyle='steps-post')
 
 
-def _finish(fig: Figure, axes: list, contact: float, title: str, note: str) -> Figure:
+def _finish(fig: Figure, axes: list[Axes], contact: float, title: str, note: str) -> Figure:
     for ax in axes:
         if np.isfinite(contact):
             ax.axvline(contact * MS, color='0.6', lw=0.8, ls=':', label='first contact')
@@ -54,7 +60,7 @@ def _finish(fig: Figure, axes: list, contact: float, title: str, note: str) -> F
     return fig
 
 
-def fig7(env: dict[str, Envelope], metrics: dict, stats: dict, note: str) -> Figure:
+def fig7(env: dict[str, Envelope], metrics: Metrics, stats: Statistics, note: str) -> Figure:
     """Draw Fig. 7 of a long run: apex height, control force, particle, separation."""
     fig = Figure(figsize=(11, 8), dpi=DPI, layout='constrained')
     (a, b), (c, d) = fig.subplots(2, 2)
@@ -82,7 +88,7 @@ def fig7(env: dict[str, Envelope], metrics: dict, stats: dict, note: str) -> Fig
                    'Fig. 7: nanoparticle pushing under height control', note)
 
 
-def fig9(env: dict[str, Envelope], metrics: dict, note: str) -> Figure:
+def fig9(env: dict[str, Envelope], metrics: Metrics, note: str) -> Figure:
     """Draw Fig. 9 of a long run: the JKR depths (at the ticks)."""
     fig = Figure(figsize=(11, 4.5), dpi=DPI, layout='constrained')
     a, b = fig.subplots(1, 2)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Mapping
 
 import numpy as np
 
@@ -52,6 +53,8 @@ STATISTICS = (
     ('mean_separation_contact', 'm'), ('separation_min_contact', 'm'),
     ('separation_max_contact', 'm'),
 )
+#: The statistics of :func:`statistics`: a name of :data:`STATISTICS` -> its value.
+Statistics = Mapping[str, float]
 
 
 @dataclass(frozen=True)

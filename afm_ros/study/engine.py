@@ -287,7 +287,7 @@ def _run_on_dask(study: Study, todo: Mapping[str, Run], workers: int | None,
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                processes=True, dashboard_address=None)
     client = Client(scheduler or cluster)
-    futures: dict[Future, Run] = {}
+    futures: dict[Future[dict[str, Any]], Run] = {}
     try:
         client.register_plugin(_worker_plugin(study.base, study.controllers),
                                name='afm-ros-warm-up')

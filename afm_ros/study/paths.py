@@ -59,7 +59,7 @@ def get_path(raw: Mapping[str, Any], path: str) -> Any:
     return node
 
 
-def set_path(raw: dict, path: str, value: Any) -> None:
+def set_path(raw: dict[str, Any], path: str, value: Any) -> None:
     """Set dotted ``path``; a scalar on a list path sets every element (every segment)."""
     parts, index = split_path(path)
     node = raw

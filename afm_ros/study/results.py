@@ -97,7 +97,7 @@ def table_rows(study: Study, rows: Sequence[Mapping[str, Any]]) -> list[dict[str
 def summarize(rows: Iterable[Mapping[str, Any]],
               by: Sequence[str]) -> list[dict[str, Any]]:
     """Return one summary row per distinct value of the ``by`` columns (first-seen order)."""
-    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
     for row in rows:
         groups.setdefault(tuple(row[c] for c in by), []).append(row)
     out = []

@@ -125,7 +125,7 @@ def apply_sample(nominal: Mapping[str, Any], uncertain: tuple[Uncertain, ...],
     return raw, drawn
 
 
-def _pin_model(model: dict, path: str, value: float) -> None:
+def _pin_model(model: dict[str, Any], path: str, value: float) -> None:
     parts = path.split('.')
     node = model
     for part in parts[:-1]:
