@@ -19,7 +19,9 @@ Every other module of the package (model, control, bag, parameters, topics, ...)
 Python + numpy/scipy: it must import no rclpy, no rosidl module and no message package,
 neither directly nor through another module. Checked twice: statically, over every import
 statement (also those inside functions), and by importing the pure modules in a fresh
-interpreter and looking at ``sys.modules``.
+interpreter and looking at ``sys.modules``. And the pure modules import no module that
+imports them back (no import cycle, counting imports inside functions, not the
+``if TYPE_CHECKING:`` ones).
 """
 
 import ast
