@@ -239,7 +239,11 @@ def read_parameters_file(path: str | os.PathLike) -> dict[str, Any]:
         if not isinstance(body, Mapping) or set(body) != {'ros__parameters'}:
             raise ParameterError(f'{path}: section {section!r} must hold exactly '
                                  f'"ros__parameters"')
-        _deep_update(merged, body['ros__parameters'] or {})
+        params = body['ros__parameters'] or {}
+        if not isinstance(params, Mapping):
+            raise ParameterError(f'{path}: ros__parameters of section {section!r} must be a '
+                                 f'mapping of parameter names, got {params!r}')
+        _deep_update(merged, _nested(params, f'{path}: ', ''))
     return merged
 
 
@@ -265,6 +269,37 @@ def parameters_document(params: Mapping[str, Any]) -> str:
     """
     return yaml.dump({'/**': {'ros__parameters': dict(params)}}, Dumper=_RosDumper,
                      sort_keys=False)
+
+
+def _nested(params: Mapping[str, Any], where: str, prefix: str) -> dict[str, Any]:
+    """
+    Return ``params`` with dotted keys split into groups, as rcl names parameters.
+
+    ``plant.tip.radius: 2.0e-8`` and ``plant: {tip: {radius: 2.0e-8}}`` are one parameter
+    to rcl; one name given twice in a section is an error (rcl would keep the later).
+    """
+    out: dict[str, Any] = {}
+    for key, value in params.items():
+        node = out
+        *groups, last = str(key).split('.')
+        for i, group in enumerate(groups):
+            node = node.setdefault(group, {})
+            if not isinstance(node, dict):
+                raise ParameterError(f'{where}{prefix}{".".join(groups[:i + 1])} is both a '
+                                     f'value and a group')
+        dotted = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            value = _nested(value, where, dotted + '.')
+            if isinstance(node.get(last), dict):
+                for inner in flatten(value):
+                    if inner in flatten(node[last]):
+                        raise ParameterError(f'{where}parameter {dotted}.{inner} given twice')
+                _deep_update(node[last], value)
+                continue
+        if last in node:
+            raise ParameterError(f'{where}parameter {dotted} given twice')
+        node[last] = value
+    return out
 
 
 def _deep_update(base: dict, new: Mapping[str, Any]) -> None:

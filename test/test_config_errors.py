@@ -298,3 +298,32 @@ def test_the_workcell_runs_a_file_with_exponents_and_rejects_a_mixed_list(tmp_pa
     assert proc.returncode == 2
     assert 'scenario.segment_velocities[1]: the integer 0 in a list of doubles' in proc.stderr
     assert 'Traceback' not in proc.stderr and not (tmp_path / 'bags' / 'mixed').exists()
+
+
+@pytest.mark.ros
+def test_dotted_names_are_parameters_as_rcl_names_them(tmp_path):
+    # An overlay may write `plant.tip.radius: 2.0e-8`: one parameter for rcl, and here.
+    text = SHIPPED.read_text() + '/**:\n  ros__parameters:\n    plant.tip.radius: 2.0e-8\n'
+    text = text.replace('/**:\n  ros__parameters:\n    plant:', 'plant_node:\n  '
+                        'ros__parameters:\n    plant:', 1)
+    path = _write(tmp_path, text)
+    assert load_config(path).plant.tip.radius == 2.0e-8
+    assert _rcl_reads(path, DOMAIN + 4)['plant.tip.radius'] == 2.0e-8
+
+
+def test_one_name_twice_in_a_section_is_an_error_naming_it(tmp_path):
+    path = _write(tmp_path, _shipped_with('    scenario:\n', '    scenario.control_period: '
+                                          '2.0e-6\n    scenario:\n'))
+    with pytest.raises(ParameterError, match=rf'^{path}: parameter scenario\.control_period '
+                       r'given twice$'):
+        read_parameters_file(path)
+    path = _write(tmp_path, '/**:\n  ros__parameters:\n    plant: 1.0\n    plant.tip: 2.0\n')
+    with pytest.raises(ParameterError, match=rf'^{path}: plant is both a value and a group'):
+        read_parameters_file(path)
+
+
+def test_ros_parameters_that_are_not_a_mapping_are_an_error_naming_the_file(tmp_path):
+    path = _write(tmp_path, '/**:\n  ros__parameters: [1, 2]\n')
+    with pytest.raises(ParameterError, match=rf"^{path}: ros__parameters of section '/\*\*' "
+                       r'must be a mapping'):
+        read_parameters_file(path)
