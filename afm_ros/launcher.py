@@ -34,7 +34,6 @@ import datetime
 import os
 from pathlib import Path
 import queue
-import re
 import signal
 import sys
 import time
@@ -62,11 +61,24 @@ from afm_ros.isolation import (
     DISCOVERY_RANGES,
     pick_domain,
 )
-from afm_ros.nodes.runtime import describe_exit, EXIT_SIGNAL, EXIT_WATCHDOG
 from afm_ros.params import ParameterError
-from afm_ros.processes import Process, remove_stale_shm, shm_files, STOP_TIMEOUT
+from afm_ros.processes import (
+    describe_exit,
+    monitor,
+    Process,
+    remove_stale_shm,
+    RUN_CODES,
+    RUN_COMPLETE,
+    RUN_CONFIG,
+    run_ending,
+    shm_files,
+    stop_all,
+    STOP_TIMEOUT,
+)
 
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
+#: Stopped together first at the end of a run; the recorder after them.
+PEERS = ['player_node'] + list(NODES)
 #: What a replay feeds the controller, and what it records of the controller.
 REPLAYED = ('/tip_state', '/particle_state', '/height_setpoint')
 REPLAY_OUTPUTS = ('/piezo_force', '/controller/diagnostics')
@@ -78,13 +90,6 @@ REPLAY_GRACE = 1.0
 RECORDER_NICENESS = 0
 #: The Fast DDS profile next to the shipped parameters file.
 FASTDDS_PROFILE = 'fastdds.xml'
-#: The launcher's exit codes: how the run ended.
-RUN_COMPLETE, RUN_FAILED, RUN_CONFIG, RUN_WATCHDOG, RUN_STOPPED = 0, 1, 2, 3, 4
-RUN_CODES = {RUN_COMPLETE: 'complete (and the post-run checks passed)',
-             RUN_FAILED: 'a node failed, or a post-run check did',
-             RUN_CONFIG: 'rejected before anything started',
-             RUN_WATCHDOG: 'a watchdog ended it (a peer stopped answering)',
-             RUN_STOPPED: 'stopped early: a node got a signal'}
 __all__ = ['main', 'run_environment', 'STOP_TIMEOUT', 'RUN_CODES']
 
 
@@ -332,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
         started = time.monotonic()
         for node, cmd in _graph(opts, ros_args):
             procs[node] = Process(node, cmd, env, log_dir, lines)
-        failed = _monitor(procs, lines, opts.quiet, finisher)
+        failed = monitor(procs, lines, opts.quiet, finisher)
         if opts.replay and not failed:
             # The player is done; give the controller time to answer the last ticks it
             # received (the command count is checked against the source bag below).
@@ -341,12 +346,18 @@ def main(argv: list[str] | None = None) -> int:
         stopped_by = exc.signum
     finally:
         try:
-            _stop_all(procs, failed, stopped_by is not None)
+            stop_all(procs, PEERS, failed, stopped_by is not None)
         except _LauncherSignal:  # a signal between the handlers' reset and the stop
             stopped_by = stopped_by or signal.SIGINT
-            _stop_all(procs, failed, True)
+            stop_all(procs, PEERS, failed, True)
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
+    for node, proc in procs.items():
+        # The node's stop watcher ended it (nodes/runtime.STOP_DEADLINE): say where it hung.
+        hung = [ln for ln in proc.tail(200).splitlines() if 'and the node is still' in ln]
+        if hung:
+            print(f'warning: {node} did not stop by itself: {hung[-1].removeprefix("error: ")} '
+                  f'(stacks in {proc.log_path})', file=sys.stderr)
     removed = remove_stale_shm(shm_before)
     if removed:
         print(f"removed {len(removed)} stale Fast DDS shared-memory files of the run's "
@@ -357,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'error: {node} failed (exit code {proc.proc.returncode}: '
               f'{describe_exit(proc.proc.returncode)}); last lines of '
               f'{proc.log_path}:\n{proc.tail()}', file=sys.stderr)
-    code, ending = _ending(procs, failed, finisher, stopped_by)
+    code, ending = run_ending(procs, failed, finisher, stopped_by)
     print(f'run: {ending}', flush=True)
     if code != RUN_COMPLETE:
         print(f'error: run not complete: {ending}', file=sys.stderr)
@@ -376,41 +387,6 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
-def plant_progress(log: Path) -> str | None:
-    """Return the plant's "K of N periods" from its log (None if it never said)."""
-    try:
-        found = re.findall(r'^completed (\d+ of \d+) periods', log.read_text(), re.M)
-    except OSError:
-        return None
-    return found[-1] if found else None
-
-
-def _ending(procs: dict[str, Process], failed: list[str], finisher: str,
-            stopped_by: int | None) -> tuple[int, str]:
-    """Return the launcher's exit code and a sentence saying how the run ended."""
-    plant = procs.get('plant_node')
-    progress = plant_progress(plant.log_path) if plant is not None else None
-    done = f' after {progress} periods' if progress else ''
-    if stopped_by is not None:
-        return (EXIT_SIGNAL + stopped_by, f'stopped early: the launcher got '
-                f'{signal.Signals(stopped_by).name}{done}; every node stopped')
-    if not failed:
-        if finisher not in procs:
-            return RUN_FAILED, f'{finisher} never started'
-        return RUN_COMPLETE, f'complete{f" ({progress} periods)" if progress else ""}'
-    node = failed[0]
-    rc = procs[node].proc.returncode
-    what = describe_exit(rc)
-    if rc is not None and rc > EXIT_SIGNAL:
-        return RUN_STOPPED, f'stopped early: {node} got {what[len("stopped by "):]}{done} ' \
-            f'(exit {rc}; not sent by the launcher)'
-    if rc == EXIT_WATCHDOG:
-        return RUN_WATCHDOG, f'watchdog: {node} ended the run{done} (exit {rc})'
-    if rc == 0:
-        return RUN_FAILED, f'node failure: {node} exited before the run was done{done}'
-    return RUN_FAILED, f'node failure: {node} {what}{done} (exit {rc})'
-
-
 def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Path,
                       command: list[str], bag: Path, log_dir: Path) -> list[str]:
     """Write ``run_config.yaml`` (stored in the bag); return the recorder's command."""
@@ -427,26 +403,6 @@ def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Pat
                                           '--compression', opts.compression] + topics
 
 
-def _stop_all(procs: dict[str, Process], failed: list[str], interrupted: bool) -> None:
-    """
-    Stop every process; add to ``failed`` those that exit with an error.
-
-    The nodes stop together (SIGINT to all, then each is waited for); the recorder after
-    them, so that it gets what they sent until they stopped. A node the launcher stopped
-    may exit 0 or with SIGINT's code (nodes/runtime.signal_exit_code); after a signal to
-    the launcher (``interrupted``) no exit code counts as a failure.
-    """
-    peers = [n for n in ['player_node'] + list(NODES) if n in procs]
-    for group in (peers, ['recorder_node'] if 'recorder_node' in procs else []):
-        for node in group:
-            procs[node].interrupt()
-        for node in group:
-            rc = procs[node].stop()
-            if rc not in (0, None, -signal.SIGINT, EXIT_SIGNAL + signal.SIGINT) and \
-                    node not in failed and not interrupted:
-                failed.append(node)
-
-
 def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, list[str]]]:
     """Return the nodes to start after the recorder, in order, with their commands."""
     if opts.replay is None:
@@ -456,30 +412,6 @@ def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, lis
             ('player_node', executable('player_node') + [
                 str(opts.replay), '--rate', '0', '--topics', *REPLAYED,
                 '--wait-subscribers', subscribers, '--delay', '0.5'])]
-
-
-def _monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
-             finisher: str = 'plant_node') -> list[str]:
-    """Wait for ``finisher`` to finish; return the failed node (a node that exits first)."""
-    shown = -1
-    while True:
-        try:
-            name, line = lines.get(timeout=0.1)
-            if name == 'plant_node' and line.startswith('progress ') and not quiet:
-                _, now, end = line.split()
-                pct = int(100 * int(now) / max(int(end), 1))
-                if pct // 10 > shown:
-                    shown = pct // 10
-                    print(f'  t = {int(now) * 1e-3:8.1f} us of {int(end) * 1e-3:.1f} us '
-                          f'({pct:3d} %)', flush=True)
-        except queue.Empty:
-            pass
-        done_rc = procs[finisher].poll()
-        if done_rc is not None:
-            return [] if done_rc == 0 else [finisher]
-        for node, proc in procs.items():
-            if node != finisher and proc.poll() is not None:
-                return [node]
 
 
 if __name__ == '__main__':

@@ -15,6 +15,11 @@
 """
 The launcher's node processes: start, tee, stop, die with the launcher, clean up (pure).
 
+The exit codes of the nodes (:data:`EXIT_MEANINGS`, :func:`signal_exit_code`; the nodes
+take them from nodes/runtime.py) and of the launcher (:data:`RUN_CODES`), and how a run
+ended (:func:`run_ending`): complete, stopped early by a signal (naming the node, the
+signal and the plant's tick), a watchdog, or a node failure.
+
 Each node runs in its own process group, its output teed to a log file. A node gets
 SIGTERM the moment the launcher dies, however it dies (``prctl(PR_SET_PDEATHSIG)``, set
 between fork and exec), so that a SIGKILLed launcher leaves no node running (the recorder
@@ -36,6 +41,25 @@ import subprocess
 import threading
 
 STOP_TIMEOUT = 10.0
+#: Seconds between the SIGUSR1 (stack dump) and the SIGKILL of a node that did not stop.
+STACK_DUMP_WAIT = 1.5
+#: Exit codes of the nodes (the launcher names them in its summary).
+EXIT_OK, EXIT_CONFIG, EXIT_WATCHDOG, EXIT_BAD_INPUT, EXIT_FAILURE = 0, 2, 3, 4, 5
+#: A node stopped by signal N exits with EXIT_SIGNAL + N (130 for SIGINT, 143 for
+#: SIGTERM), the shell's convention: distinct from every code above, so that a launcher
+#: (or a user) tells "stopped early" from "done".
+EXIT_SIGNAL = 128
+#: What each exit code means, for usage texts and the launcher's summary.
+EXIT_MEANINGS = {EXIT_OK: 'done', EXIT_CONFIG: 'configuration or command-line error',
+                 EXIT_WATCHDOG: 'watchdog (a peer or reader missing)',
+                 EXIT_BAD_INPUT: 'bad input message', EXIT_FAILURE: 'failure'}
+#: The launcher's exit codes: how the run ended.
+RUN_COMPLETE, RUN_FAILED, RUN_CONFIG, RUN_WATCHDOG, RUN_STOPPED = 0, 1, 2, 3, 4
+RUN_CODES = {RUN_COMPLETE: 'complete (and the post-run checks passed)',
+             RUN_FAILED: 'a node failed, or a post-run check did',
+             RUN_CONFIG: 'rejected before anything started',
+             RUN_WATCHDOG: 'a watchdog ended it (a peer stopped answering)',
+             RUN_STOPPED: 'stopped early: a node got a signal'}
 #: linux/prctl.h.
 PR_SET_PDEATHSIG = 1
 SHM = Path('/dev/shm')
@@ -58,13 +82,18 @@ def _prctl():
 _PRCTL = _prctl()
 
 
+def set_parent_death_signal(signum: int) -> bool:
+    """Have this process get ``signum`` when its parent dies (Linux); True if set."""
+    return _PRCTL is not None and _PRCTL(PR_SET_PDEATHSIG, int(signum), 0, 0, 0) == 0
+
+
 def die_with_parent(parent: int, niceness: int = 0):
     """
     Return a ``preexec_fn`` for a child that gets SIGTERM when ``parent`` dies.
 
     A parent that died before the call (the child then already belongs to another
-    process) makes the child exit at once. Without prctl (not Linux) the nodes' own
-    parent check (nodes/runtime.py) still stops them, within a fraction of a second.
+    process) makes the child exit at once. The nodes also set it themselves
+    (nodes/runtime.run_node, :func:`set_parent_death_signal`), for any parent.
     """
     def setup() -> None:
         if _PRCTL is not None:
@@ -74,6 +103,30 @@ def die_with_parent(parent: int, niceness: int = 0):
         if niceness:
             os.nice(niceness)
     return setup
+
+
+def signal_exit_code(signum: int) -> int:
+    """Exit code of a node stopped by signal ``signum``: :data:`EXIT_SIGNAL` + ``signum``."""
+    return EXIT_SIGNAL + int(signum)
+
+
+def describe_exit(code: int | None) -> str:
+    """Say what a node's exit status means (a negative one: killed by that signal)."""
+    if code is None:
+        return 'still running'
+    if code < 0:
+        return f'killed by {signal_name(-code)}'
+    if code > EXIT_SIGNAL:
+        return f'stopped by {signal_name(code - EXIT_SIGNAL)}'
+    return EXIT_MEANINGS.get(code, 'error')
+
+
+def signal_name(signum: int) -> str:
+    """Return the name of signal ``signum`` (SIGTERM), or "signal N"."""
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f'signal {signum}'
 
 
 class Process:
@@ -117,11 +170,21 @@ class Process:
         return self._interrupted
 
     def stop(self, timeout: float = STOP_TIMEOUT) -> int:
-        """SIGINT the group, then SIGKILL after ``timeout``; return the exit code."""
+        """
+        SIGINT the group, then SIGKILL after ``timeout``; return the exit code.
+
+        Before the SIGKILL the node gets SIGUSR1 (:data:`STACK_DUMP_WAIT` ahead): a node
+        run by nodes/runtime.run_node then writes every thread's stack to its log, from C
+        (faulthandler), even when it hangs with the GIL held, so that its log says where.
+        """
         if self.proc.poll() is None:
             try:
                 self.interrupt()
-                self.proc.wait(timeout)
+                try:
+                    self.proc.wait(max(0.0, timeout - STACK_DUMP_WAIT))
+                except subprocess.TimeoutExpired:
+                    os.kill(self.proc.pid, signal.SIGUSR1)
+                    self.proc.wait(STACK_DUMP_WAIT)
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
@@ -136,6 +199,86 @@ class Process:
             return '\n'.join(self.log_path.read_text().splitlines()[-n:])
         except OSError:
             return ''
+
+
+def stop_all(procs: dict[str, Process], peers: list[str], failed: list[str],
+             interrupted: bool) -> None:
+    """
+    Stop every process; add to ``failed`` those that exit with an error.
+
+    The nodes stop together (SIGINT to all, then each is waited for); the recorder after
+    them, so that it gets what they sent until they stopped. A node the launcher stopped
+    may exit 0 or with SIGINT's code (:func:`signal_exit_code`); after a signal to
+    the launcher (``interrupted``) no exit code counts as a failure.
+    """
+    peers = [n for n in peers if n in procs]
+    for group in (peers, ['recorder_node'] if 'recorder_node' in procs else []):
+        for node in group:
+            procs[node].interrupt()
+        for node in group:
+            rc = procs[node].stop()
+            if rc not in (0, None, -signal.SIGINT, EXIT_SIGNAL + signal.SIGINT) and \
+                    node not in failed and not interrupted:
+                failed.append(node)
+
+
+def monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
+             finisher: str = 'plant_node') -> list[str]:
+    """Wait for ``finisher`` to finish; return the failed node (a node that exits first)."""
+    shown = -1
+    while True:
+        try:
+            name, line = lines.get(timeout=0.1)
+            if name == 'plant_node' and line.startswith('progress ') and not quiet:
+                _, now, end = line.split()
+                pct = int(100 * int(now) / max(int(end), 1))
+                if pct // 10 > shown:
+                    shown = pct // 10
+                    print(f'  t = {int(now) * 1e-3:8.1f} us of {int(end) * 1e-3:.1f} us '
+                          f'({pct:3d} %)', flush=True)
+        except queue.Empty:
+            pass
+        done_rc = procs[finisher].poll()
+        if done_rc is not None:
+            return [] if done_rc == 0 else [finisher]
+        for node, proc in procs.items():
+            if node != finisher and proc.poll() is not None:
+                return [node]
+
+
+def plant_progress(log: Path) -> str | None:
+    """Return the plant's "K of N periods" from its log (None if it never said)."""
+    try:
+        found = re.findall(r'^completed (\d+ of \d+) periods', log.read_text(), re.M)
+    except OSError:
+        return None
+    return found[-1] if found else None
+
+
+def run_ending(procs: dict[str, Process], failed: list[str], finisher: str,
+               stopped_by: int | None) -> tuple[int, str]:
+    """Return the launcher's exit code and a sentence saying how the run ended."""
+    plant = procs.get('plant_node')
+    progress = plant_progress(plant.log_path) if plant is not None else None
+    done = f' after {progress} periods' if progress else ''
+    if stopped_by is not None:
+        return (EXIT_SIGNAL + stopped_by, f'stopped early: the launcher got '
+                f'{signal.Signals(stopped_by).name}{done}; every node stopped')
+    if not failed:
+        if finisher not in procs:
+            return RUN_FAILED, f'{finisher} never started'
+        return RUN_COMPLETE, f'complete{f" ({progress} periods)" if progress else ""}'
+    node = failed[0]
+    rc = procs[node].proc.returncode
+    what = describe_exit(rc)
+    if rc is not None and rc > EXIT_SIGNAL:
+        return RUN_STOPPED, f'stopped early: {node} got {what[len("stopped by "):]}{done} ' \
+            f'(exit {rc}; not sent by the launcher)'
+    if rc == EXIT_WATCHDOG:
+        return RUN_WATCHDOG, f'watchdog: {node} ended the run{done} (exit {rc})'
+    if rc == 0:
+        return RUN_FAILED, f'node failure: {node} exited before the run was done{done}'
+    return RUN_FAILED, f'node failure: {node} {what}{done} (exit {rc})'
 
 
 def shm_files(folder: Path = SHM) -> set[str]:

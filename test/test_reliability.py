@@ -160,12 +160,14 @@ def test_a_sigkilled_launcher_takes_its_nodes_and_leaves_a_readable_bag(tmp_path
     bag = tmp_path / 'bags' / 'run'
     counts = {name: t.message_count for name, t in bag_info(bag).topics.items()}
     ticks = list(read_messages(bag, ['/tip_state']))
+    # Finalized: the recorder closed the bag on the SIGTERM (its metadata and the MCAP
+    # summary written; its log ends earlier, the launcher's tee died with it).
+    assert (bag / 'metadata.yaml').is_file()
     assert len(ticks) == counts['/tip_state'] > 1
-    assert 'recorder closed' in (logs / 'recorder_node.log').read_text()
 
 
 @pytest.mark.slow
-def test_a_sigkilled_node_leaves_no_shared_memory_and_the_run_says_watchdog(tmp_path):
+def test_a_sigkilled_node_leaves_no_shared_memory_and_is_named(tmp_path):
     """Issue 16 item 18: a SIGKILLed node's Fast DDS files stayed in /dev/shm."""
     from afm_ros.processes import _held, shm_files, SHM_LOCK
     before = shm_files()
@@ -178,9 +180,9 @@ def test_a_sigkilled_node_leaves_no_shared_memory_and_the_run_says_watchdog(tmp_
     finally:
         ctx.__exit__(None, None, None)
     text = (tmp_path / 'launcher.out').read_text()
-    assert rc == 3, text  # RUN_WATCHDOG: the plant's watchdog ended the run
-    assert 'run: watchdog: plant_node ended the run after' in text, text
-    assert 'controller_node failed' not in text or 'killed by SIGKILL' in text
+    assert rc == 1, text  # RUN_FAILED: the launcher saw the controller die first
+    assert re.search(r'run: node failure: controller_node killed by SIGKILL after \d+ of '
+                     r'600 periods \(exit -9\)', text), text
     left = {n for n in shm_files() & mine if SHM_LOCK.match(n) and not _held(Path('/dev/shm')
                                                                               / n)}
     assert left == set(), left
@@ -265,6 +267,45 @@ def test_a_node_that_cannot_notice_a_stop_is_ended_with_its_stacks(tmp_path):
     assert STOP_DEADLINE <= took < STOP_DEADLINE + 3.0, took
     assert 'SIGTERM 8 s ago and the node is still noticing the request' in text, text
     assert 'in run' in text and 'Current thread' in text, text  # the main thread's stack
+
+
+GIL_HELD = """
+import ctypes, sys
+from afm_ros.nodes.runtime import run_node
+
+class Hung:
+    def __init__(self, node):
+        pass
+
+    def run(self):
+        libc, mutex = ctypes.PyDLL(None), ctypes.create_string_buffer(64)  # zero: unlocked
+        libc.pthread_mutex_lock(mutex)
+        print('hung', flush=True)
+        libc.pthread_mutex_lock(mutex)  # a deadlock in C with the GIL held, as DDS's can be
+        return 0
+
+sys.exit(run_node('hung_node', Hung, sys.argv))
+"""
+
+
+def test_a_node_hung_with_the_gil_held_leaves_its_stacks_before_the_sigkill(tmp_path):
+    """Issue 16 item 3: the trajectory node's log was empty when it was SIGKILLed."""
+    from afm_ros.processes import Process, STACK_DUMP_WAIT
+    proc = Process('hung_node', [sys.executable, '-c', GIL_HELD], ros_test_env(11), tmp_path)
+    try:
+        wait_until(lambda: 'hung' in proc.log_path.read_text(), 60, what='the node to start')
+        start = time.monotonic()
+        rc = proc.stop(timeout=STACK_DUMP_WAIT + 2.0)
+        took = time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.proc.pid, signal.SIGKILL)
+            proc.proc.wait()
+    text = proc.log_path.read_text()
+    assert rc == -signal.SIGKILL, text  # neither SIGINT nor the watcher could act
+    assert took < STACK_DUMP_WAIT + 2.0 + 2.0, took
+    # The stack faulthandler wrote from C on SIGUSR1, the blocked frame named.
+    assert 'Current thread' in text and 'line 13 in run' in text, text
 
 
 def _executables() -> list[str]:

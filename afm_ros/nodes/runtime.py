@@ -20,14 +20,13 @@ parameters files) before rclpy starts, builds the node's application from a fact
 maps how it ends to an exit code; :func:`spin_once` is the only place a node waits for
 callbacks and notices a stop request. A watcher thread (:class:`_StopWatcher`) sees a
 signal the moment it arrives, wakes the executor, stops the node when its parent (the
-launcher) dies, and ends a node whose main thread does not notice a stop in time.
+launcher) dies (``PR_SET_PDEATHSIG``), and ends a node that does not stop in time.
 """
 from __future__ import annotations
 
 import argparse
 import faulthandler
 import os
-import select
 import signal
 import sys
 import threading
@@ -44,16 +43,27 @@ import yaml
 
 from afm_ros.config import WorkcellParams
 
-#: Exit codes of the nodes (the launcher names them in its summary).
-EXIT_OK, EXIT_CONFIG, EXIT_WATCHDOG, EXIT_BAD_INPUT, EXIT_FAILURE = 0, 2, 3, 4, 5
-#: A node stopped by signal N exits with EXIT_SIGNAL + N (130 for SIGINT, 143 for
-#: SIGTERM), the shell's convention: distinct from every code above, so that a launcher
-#: (or a user) tells "stopped early" from "done".
-EXIT_SIGNAL = 128
-#: What each exit code means, for usage texts and the launcher's summary.
-EXIT_MEANINGS = {EXIT_OK: 'done', EXIT_CONFIG: 'configuration or command-line error',
-                 EXIT_WATCHDOG: 'watchdog (a peer or reader missing)',
-                 EXIT_BAD_INPUT: 'bad input message', EXIT_FAILURE: 'failure'}
+# The exit codes are defined with the launcher's process handling (pure), and are the
+# nodes' API here.
+from afm_ros.processes import (
+    describe_exit,
+    EXIT_BAD_INPUT,
+    EXIT_CONFIG,
+    EXIT_FAILURE,
+    EXIT_MEANINGS,
+    EXIT_OK,
+    EXIT_SIGNAL,
+    EXIT_WATCHDOG,
+    set_parent_death_signal,
+    signal_exit_code,
+    signal_name,
+)
+
+__all__ = ['describe_exit', 'EXIT_BAD_INPUT', 'EXIT_CONFIG', 'EXIT_FAILURE', 'EXIT_MEANINGS',
+           'EXIT_OK', 'EXIT_SIGNAL', 'EXIT_WATCHDOG', 'flush_publishers', 'make_node',
+           'NodeExit', 'run_node', 'signal_exit_code', 'signal_name', 'spin_once',
+           'stop_on_signals', 'StopRequested', 'wait_for_subscribers']
+
 #: Seconds from a stop signal to the end of the process: a node that has not stopped by
 #: then (its main thread blocked where it cannot notice the request, or a teardown that
 #: hangs) is ended by its watcher (exit EXIT_SIGNAL + N) with every thread's stack in its
@@ -110,47 +120,23 @@ def stop_on_signals(stop: list[int] | None = None) -> list[int]:
     return stop
 
 
-def signal_exit_code(signum: int) -> int:
-    """Exit code of a node stopped by signal ``signum``: :data:`EXIT_SIGNAL` + ``signum``."""
-    return EXIT_SIGNAL + int(signum)
-
-
-def describe_exit(code: int | None) -> str:
-    """Say what a node's exit status means (a negative one: killed by that signal)."""
-    if code is None:
-        return 'still running'
-    if code < 0:
-        return f'killed by {_signal_name(-code)}'
-    if code > EXIT_SIGNAL:
-        return f'stopped by {_signal_name(code - EXIT_SIGNAL)}'
-    return EXIT_MEANINGS.get(code, 'error')
-
-
-def _signal_name(signum: int) -> str:
-    try:
-        return signal.Signals(signum).name
-    except ValueError:
-        return f'signal {signum}'
-
-
 class _StopWatcher:
     """
-    A thread that sees SIGINT/SIGTERM at once, and a dead parent, while the node runs.
+    A thread that sees SIGINT/SIGTERM at once and ends a node that does not stop in time.
 
     Python runs a signal handler only when the main thread is between two bytecodes: a
-    main thread blocked in C (an executor wait that misses its timeout, a DDS call) never
-    notices the stop, and the launcher's SIGKILL then leaves an empty log. The C-level
-    handler also writes the signal number to a wakeup fd (``signal.set_wakeup_fd``); this
-    thread reads it, records the stop, wakes every executor until the main thread noticed,
-    and if the process has not stopped within :data:`STOP_DEADLINE`, dumps every thread's
-    stack to stderr and exits with :func:`signal_exit_code`. A parent that changes (the
-    launcher died, the node was reparented) counts as SIGTERM: the node stops its run, as
-    with the launcher's ``PR_SET_PDEATHSIG``, also where that was not set.
+    main thread blocked in C never notices the stop, and the launcher's SIGKILL then left
+    an empty log. The C-level handler also writes the signal number to a wakeup fd
+    (``signal.set_wakeup_fd``); this thread, blocked in ``os.read`` on it (in C, without
+    the GIL: it costs the node nothing until a signal arrives), records the stop, and if
+    the process has not stopped within :data:`STOP_DEADLINE`, dumps every thread's stack to
+    stderr and exits with :func:`signal_exit_code`. (A main thread blocked in C *holding*
+    the GIL stops every Python thread, this one too: the launcher's SIGUSR1 then dumps the
+    stacks from C, see :func:`run_node`.)
     """
 
     def __init__(self, stop: list[int]) -> None:
         self._stop = stop
-        self._parent = os.getppid()
         self._read, write = os.pipe()
         os.set_blocking(write, False)
         self._write = write
@@ -161,38 +147,28 @@ class _StopWatcher:
         self._thread.start()
 
     def _watch(self) -> None:
-        requested_at = None
-        while not self._done.is_set():
-            ready, _, _ = select.select([self._read], [], [], 0.2)
-            if ready:
-                for signum in os.read(self._read, 64):
-                    if signum in (signal.SIGINT, signal.SIGTERM) and signum not in self._stop:
-                        self._stop.append(signum)
-            elif os.getppid() != self._parent and not self._stop:
-                print(f'parent process {self._parent} is gone: stopping', file=sys.stderr,
-                      flush=True)
-                self._stop.append(signal.SIGTERM)
-            if self._stop and requested_at is None:
-                requested_at = time.monotonic()
-            if requested_at is None:
-                continue
-            if not self.noticed.is_set():
-                for executor in list(_EXECUTORS.values()):
-                    try:
-                        executor.wake()
-                    except Exception:  # noqa: BLE001 - an executor being shut down
-                        pass
-            if time.monotonic() - requested_at > STOP_DEADLINE:
-                code = signal_exit_code(self._stop[0])
-                where = 'stopping' if self.noticed.is_set() else 'noticing the request'
-                print(f'error: {_signal_name(self._stop[0])} {STOP_DEADLINE:g} s ago and '
-                      f'the node is still {where}; exiting with {code}. Stacks:',
-                      file=sys.stderr, flush=True)
-                faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
-                os._exit(code)
+        while not self._stop:
+            data = os.read(self._read, 64)  # blocks in C until a signal or close()
+            if self._done.is_set():
+                return
+            for signum in data:
+                if signum in (signal.SIGINT, signal.SIGTERM) and signum not in self._stop:
+                    self._stop.append(signum)
+        if self._done.wait(STOP_DEADLINE):
+            return
+        code = signal_exit_code(self._stop[0])
+        where = 'stopping' if self.noticed.is_set() else 'noticing the request'
+        print(f'error: {signal_name(self._stop[0])} {STOP_DEADLINE:g} s ago and the node '
+              f'is still {where}; exiting with {code}. Stacks:', file=sys.stderr, flush=True)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        os._exit(code)
 
     def close(self) -> None:
         self._done.set()
+        try:
+            os.write(self._write, b'\0')  # wakes the blocked read
+        except OSError:
+            pass
         self._thread.join(timeout=1.0)
         signal.set_wakeup_fd(self._previous)
         os.close(self._read)
@@ -223,10 +199,15 @@ def spin_once(node: Node, timeout_sec: float) -> None:
         executor.add_node(node)
     if not _STOP:
         executor.spin_once(timeout_sec=timeout_sec)
+    _check_stop()
+
+
+def _check_stop() -> None:
+    """Raise :class:`StopRequested` if a stop signal arrived."""
     if _STOP:
         for watcher in _WATCHER:
             watcher.noticed.set()
-        raise StopRequested(f'stopped by {_signal_name(_STOP[0])}')
+        raise StopRequested(f'stopped by {signal_name(_STOP[0])}')
 
 
 def wait_for_subscribers(node: Node, pubs: dict[str, Any], peers: dict[str, int],
@@ -251,7 +232,13 @@ def wait_for_subscribers(node: Node, pubs: dict[str, Any], peers: dict[str, int]
                                short.items())
             raise NodeExit(EXIT_WATCHDOG, f'startup: subscribers missing after '
                            f'{workcell.startup_timeout} s: {detail}')
-        spin_once(node, timeout_sec=0.02)
+        # Polled, not spun: the executor's first spin registers the node's entities with
+        # the middleware holding the GIL, and during discovery a Fast DDS listener thread
+        # holding its own lock can need the GIL (a lock inversion, cf. ros2/rclpy#1722):
+        # 4 of 18 start/stop cycles of the trajectory node hung in that spin, the GIL held,
+        # deaf to SIGINT (test_reliability.py). The peers' subscriptions need no callback.
+        _check_stop()
+        time.sleep(0.02)
 
 
 def flush_publishers(node: Node, timeout: float) -> list[str]:
@@ -386,6 +373,12 @@ def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None =
         return exc.code
     _STOP.clear()
     stop_on_signals(_STOP)
+    # SIGUSR1 dumps every thread's Python stack to stderr from C, without the GIL: what a
+    # process hung in C code (the GIL held, so no Python thread runs) was doing. The
+    # launcher sends it before its SIGKILL (processes.Process.stop).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    # SIGTERM when the parent (the launcher, ``ros2 run``) dies: the node stops its run.
+    set_parent_death_signal(signal.SIGTERM)
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except RuntimeError as exc:  # rclpy.RCLError, e.g. a malformed -p NAME:=VALUE
@@ -407,7 +400,7 @@ def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None =
         # Stopped before its run was done: the launcher tells that from "done".
         code = signal_exit_code(_STOP[0] if _STOP else signal.SIGINT)
         if node is not None:
-            node.get_logger().info(f'stopped by {_signal_name(code - EXIT_SIGNAL)} '
+            node.get_logger().info(f'stopped by {signal_name(code - EXIT_SIGNAL)} '
                                       f'before its run was done (exit {code})')
     finally:
         for watcher in _WATCHER:
