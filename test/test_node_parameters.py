@@ -59,6 +59,10 @@ def expected_names(flat: dict) -> dict[str, set[str]]:
     }
 
 
+def _double(x: float) -> ParameterValue:
+    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=x)
+
+
 class Probe:
     """A node in the test process calling other nodes' parameter services."""
 
@@ -138,6 +142,14 @@ def test_each_node_declares_only_what_it_uses_with_the_shipped_values(monkeypatc
                     names = p.names(target)
                     assert names == own[target], (target, names ^ own[target])
                     _values_match(p.get(target, sorted(names)), expected)
+                if 'trajectory_node' in group:
+                    result = p.set('trajectory_node', 'workcell.watchdog_timeout',
+                                   _double(1.0))
+                    assert not result.successful
+                    assert result.reason.startswith(
+                        'workcell.watchdog_timeout is not a parameter of trajectory_node: it '
+                        'does not use it (its parameters: scenario.*, '
+                        'workcell.startup_timeout, workcell.record)'), result.reason
     # The complaint of issue 15.3: the plant declared all 22 controller.* parameters.
     assert not any(k.startswith('controller.') for k in own['plant_node'])
 
@@ -152,10 +164,6 @@ def test_a_node_started_without_parameters_runs_the_shipped_default(monkeypatch)
         names = p.names('controller_node')
         assert names == expected_names(expected)['controller_node']
         _values_match(p.get('controller_node', sorted(names)), expected)
-
-
-def _double(x: float) -> ParameterValue:
-    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=x)
 
 
 def test_descriptors_and_every_set_refused_with_its_reason(tmp_path, monkeypatch):
@@ -212,6 +220,8 @@ def test_descriptors_and_every_set_refused_with_its_reason(tmp_path, monkeypatch
                                                       'plant.cantilever.lenght (known in '
                                                       'plant.cantilever:'),
             'frobnicate': (_double(1.0), "unknown parameter group 'frobnicate'"),
+            'use_sim_time': (ParameterValue(type=ParameterType.PARAMETER_BOOL,
+                                            bool_value=True), 'never reads its clock'),
         }
         for name, (value, reason) in cases.items():
             result = p.set('controller_node', name, value)
@@ -229,23 +239,13 @@ def test_descriptors_and_every_set_refused_with_its_reason(tmp_path, monkeypatch
     log.close()
 
 
-def test_trajectory_refuses_what_only_the_plant_uses_and_pid_declares_its_gains(
-        monkeypatch):
+def test_pid_controller_declares_the_gains_of_the_controller_it_runs(monkeypatch):
     domain = 82
     env = ros_test_env(domain)
     expected = flatten(read_parameters_file(SHIPPED))
-    args = ['--ros-args', '--params-file', str(SHIPPED)]
     with probe(domain, monkeypatch) as p, \
-            running([str(executable('trajectory_node'))] + args, env,
-                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
-            running([str(executable('pid_controller'))] + args, env,
-                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL):
-        result = p.set('trajectory_node', 'workcell.watchdog_timeout', _double(1.0))
-        assert not result.successful
-        assert result.reason.startswith('workcell.watchdog_timeout is not a parameter of '
-                                        'trajectory_node: it does not use it (its parameters: '
-                                        'scenario.*, workcell.startup_timeout, '
-                                        'workcell.record)'), result.reason
+            running([str(executable('pid_controller')), '--ros-args', '--params-file',
+                     str(SHIPPED)], env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL):
         # pid_controller runs pid whatever controller.name says (smc): pid's gains are its
         # parameters, smc's are not.
         names = p.names('controller_node')

@@ -218,6 +218,11 @@ class NodeParameters:
         if self._declaring:
             return SetParametersResult(successful=True)
         for p in parameters:
+            if p.name == 'use_sim_time':
+                # rclpy's own, and it would switch the node clock: nothing here reads it.
+                return SetParametersResult(successful=False, reason=(
+                    f'use_sim_time: {self.node.get_name()} stamps every message by its tick '
+                    f'(t_k = k T) and never reads its clock; a change would have no effect'))
             if p.name in RCLPY_BUILTIN_PARAMETERS:
                 continue
             return SetParametersResult(successful=False, reason=self.refusal(p.name))
