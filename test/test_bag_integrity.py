@@ -24,9 +24,12 @@ import os
 from pathlib import Path
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
 import rosutil
 from test_bag_errors import _flip, assert_clean_error, make_bag, run_cli
 import yaml
@@ -34,6 +37,8 @@ import yaml
 from afm_ros.bag import BagError, reader
 from afm_ros.bag.decode import decode
 from afm_ros.bag.order import ROOM, StampOrder
+from afm_ros.bag.writer import BagWriter
+from afm_ros.config import default_config_path, read_parameters_file
 
 #: Every path into a bag's messages; each must apply the same checks.
 READERS = {
@@ -178,3 +183,39 @@ def test_stamp_order_logs_a_late_sample_not_before_it_was_sent():
     assert order.log_time('/t', 2, 900, sent_ns=300) == 300  # sent at 300: room until 499
     assert order.log_time('/t', 0, 950, sent_ns=10) == 10  # before 1's 100, when sent
     assert order.log_time('/t', -1, 990) == 9 - ROOM  # no predecessor: room for more
+
+
+def _source_bag(path: Path) -> Path:
+    """Write a bag storing the default run configuration, as the launcher does, 300 msgs."""
+    raw = read_parameters_file(default_config_path())
+    config = {'controller': raw['controller']['name'],
+              'parameters': {'/**': {'ros__parameters': raw}}}
+    with BagWriter(path, config=config, chunk_size=1024) as writer:
+        writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+        for i in range(300):
+            msg = Clock()
+            msg.clock.nanosec = 1000 * i
+            writer.write('/clock', serialize_message(msg), 10**9 + i * 10**6, 10**9 + i)
+    return path
+
+
+@pytest.mark.ros
+@pytest.mark.xfail(strict=True, reason='needs launcher.prepare to call reader.verify on '
+                   'the --from-bag/--replay source (launcher.py is owned elsewhere)')
+@pytest.mark.parametrize('flag', ['--from-bag', '--replay'])
+def test_workcell_rejects_a_corrupt_source_bag_before_running(tmp_path, flag):
+    bag = _source_bag(tmp_path / 'src')
+    file = bag / 'src_0.mcap'
+    data = file.read_bytes()
+    file.write_bytes(_flip(data, len(data) // 2))
+    start = time.monotonic()
+    env = rosutil.ros_test_env(104)
+    result = subprocess.run([str(rosutil.EXECUTABLE_DIR / 'workcell'), flag, str(bag),
+                             '--bag-dir', str(tmp_path / 'out'), '--name', 'r',
+                             '--no-report', '--quiet'],
+                            env=env, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert 'src_0.mcap is corrupt in chunk' in result.stderr
+    assert 'Traceback' not in result.stderr + result.stdout
+    assert not (tmp_path / 'out' / 'r').exists()  # nothing ran, nothing recorded
+    assert time.monotonic() - start < 30
