@@ -19,8 +19,8 @@ The reference is the in-process run (:func:`afm_ros.embedded.run_embedded`), whi
 run equals bit for bit (test_workcell): every MarkerArray stamped t_k must be
 :func:`afm_ros.scene.shapes` of tick k's state, and every diagnostic value that names its
 tick must be that tick's separation, force, command and saturation. The view must not
-take part in the lockstep: started first, it waits for the peers, and the plant does not
-start on its subscription.
+take part in the lockstep: started first, it is not taken for a peer (the plant does not
+start on its subscription), and it shows the run from its first tick.
 """
 import subprocess
 import sys
@@ -98,10 +98,10 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, reference):
                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
                 running([str(executable('plant_node'))] + PARAMS, env,
                         stdout=open(logs['plant'], 'w'), stderr=subprocess.STDOUT) as plant:
-            # Without a controller the view waits and says for what; the plant, which
-            # waits for two /tip_state readers, is not started by the view.
-            wait_until(lambda: 'waiting for the controller' in _read(logs['viz']), 30.0,
-                       what='viz_node to say it waits for the controller')
+            # Without a controller the view says that no tick came; the plant, which
+            # finds its peers by role, does not take the view's /tip_state reader for one.
+            wait_until(lambda: 'no tick yet: the plant waits for its peers' in
+                       _read(logs['viz']), 30.0, what='viz_node to say it has no tick')
             assert plant.poll() is None
             assert 'plant ready' not in _read(logs['plant'])
             with running([str(executable('controller_node'))] + PARAMS, env,
@@ -150,6 +150,7 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, reference):
             assert (m.scale.x, m.scale.y, m.scale.z) == pytest.approx(s.scale, rel=1e-12)
             assert m.text == s.text
     assert len(seen) == len(arrays)  # one array per tick shown, never twice
+    assert min(seen) <= 5, sorted(seen)  # started first, it sees the run's beginning
 
     # Diagnostics: every value that names its tick is that tick's.
     limit = config.controller.saturation

@@ -16,8 +16,9 @@
 viz_node: the workcell for RViz and Foxglove: markers, diagnostics, and TF where it can.
 
 Watches the run, never takes part in it: its subscriptions are best effort, keep-last-1
-(the plant's reliable writers never wait for them) and exist only once the lockstep's
-peers are in the graph (the plant counts ``/tip_state`` readers before its first tick).
+(the plant's reliable writers never wait for them), and the plant finds its peers by role
+(publishers of ``/piezo_force`` and ``/stage_velocity``), so a view started before the
+workcell is not taken for one and sees the run from its first tick.
 At most ``--rate`` times a wall second (default 30) it publishes the newest tick:
 
 - ``/visualization/markers`` (``visualization_msgs/MarkerArray``, frame ``substrate``):
@@ -39,10 +40,10 @@ from dataclasses import dataclass
 import math
 import sys
 import time
-from typing import Any
+from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import TransformStamped, WrenchStamped
+from geometry_msgs.msg import PointStamped, TransformStamped, WrenchStamped
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -118,8 +119,11 @@ class WorkcellView:
     store the newest messages; the views are built from them at the caller's rate.
     """
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node,
+                 forward: Callable[[str, Any], None] | None = None) -> None:
         self.node = node
+        #: Called with (topic, message) for every message read (the live view's streams).
+        self.forward = forward
         cfg = node_config(node)
         self.config = cfg
         self.geometry = scene.Geometry.from_params(cfg.plant)
@@ -142,39 +146,46 @@ class WorkcellView:
         self.saturated = 0
         self._shown = -1
         self._published_wall = -math.inf
+        self._next_idle_log = 0.0
+        self.subscribe()
 
-    def wait_for_peers(self) -> None:
+    def subscribe(self) -> None:
         """
-        Return once the plant, the trajectory node and the controller are in the graph.
+        Subscribe to the workcell's topics (best effort, keep last 1, volatile).
 
-        The plant starts on the count of ``/tip_state`` readers: a view subscribed before
-        the peers would be counted as one of them.
+        At once, before or during a run: the plant finds its peers by role (a node that
+        publishes /piezo_force or /stage_velocity and reads /tip_state), so a reader that
+        publishes neither is never taken for one, and it waits for no reader but those.
         """
         node = self.node
-        next_log = time.monotonic() + WAIT_LOG_INTERVAL
-        while True:
-            missing = [what for what, ok in (
-                ('the plant (/tip_state publisher)', node.count_publishers('/tip_state')),
-                ('the controller (/piezo_force publisher)',
-                 node.count_publishers('/piezo_force')),
-                ('the trajectory node (/stage_velocity publisher)',
-                 node.count_publishers('/stage_velocity')),
-                ('both lockstep readers of /tip_state',
-                 node.count_subscribers('/tip_state') >= 2)) if not ok]
-            if not missing:
-                break
-            if time.monotonic() > next_log:
-                node.get_logger().info(f'waiting for {", ".join(missing)}; start the '
-                                       f'workcell (ros2 run afm_ros workcell)')
-                next_log = time.monotonic() + WAIT_LOG_INTERVAL
-            spin_once(node, timeout_sec=0.1)
         for topic, tp, callback in (
+                ('/height_setpoint', PointStamped, None),
                 ('/particle_state', JointState, self._on_particle),
                 ('/interaction', JointState, self._on_interaction),
                 ('/piezo_force', WrenchStamped, self._on_force),
                 ('/controller/diagnostics', JointState, self._on_controller),
                 ('/tip_state', JointState, self._on_tip)):
-            node.create_subscription(tp, topic, callback, WATCH_QOS)
+            node.create_subscription(tp, topic, self._reader(topic, callback), WATCH_QOS)
+
+    def log_idle(self) -> None:
+        """Say every WAIT_LOG_INTERVAL s that no tick came yet, and what starts one."""
+        now = time.monotonic()
+        if self.first is None and now >= self._next_idle_log:
+            if self._next_idle_log > 0:
+                plant = self.node.count_publishers('/tip_state')
+                self.node.get_logger().info(
+                    'no tick yet: ' + ('the plant waits for its peers' if plant else
+                                       'no plant (/tip_state publisher) in the graph')
+                    + '; start the workcell, e.g. ros2 run afm_ros workcell')
+            self._next_idle_log = now + WAIT_LOG_INTERVAL
+
+    def _reader(self, topic: str, store: Callable[[Any], None] | None) -> Callable[[Any], None]:
+        def callback(msg: Any) -> None:
+            if store is not None:
+                store(msg)
+            if self.forward is not None:
+                self.forward(topic, msg)
+        return callback
 
     def _on_tip(self, msg: JointState) -> None:
         t_ns = stamp_ns(msg.header.stamp)
@@ -370,13 +381,13 @@ class VizNode:
         self.published += 1
 
     def run(self) -> int:
-        self.view.wait_for_peers()
         self.node.get_logger().info(
             'viz ready: /visualization/markers, /diagnostics'
             + (', /tf, /tf_static' if self.tf is not None else '')
             + (f' at most {1.0 / self.period:g} per second' if self.period else ' per tick'))
         while rclpy.ok():
             spin_once(self.node, timeout_sec=self.period or 0.05)
+            self.view.log_idle()
             if self.view.due(self.period):
                 self.publish()
         return EXIT_OK
