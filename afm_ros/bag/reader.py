@@ -36,6 +36,7 @@ from mcap.summary import Summary
 import yaml
 
 from afm_ros.bag import BagError
+from afm_ros.bag.integrity import check_counts, chunk_at, confined, problem, summary_counts
 from afm_ros.bag.writer import CONFIG_KEY, CONFIG_RECORD, parse_config, ROSBAG2_RECORD
 
 MAGIC = b'\x89MCAP0\r\n'
@@ -95,20 +96,11 @@ def _metadata_yaml(folder: Path) -> dict[str, Any] | None:
         if not isinstance(info, dict):
             raise TypeError('not a mapping')
     except (yaml.YAMLError, UnicodeDecodeError, KeyError, TypeError) as exc:
-        raise BagError(f'{meta} is not a rosbag2 metadata file ({_problem(exc)})') from None
+        raise BagError(f'{meta} is not a rosbag2 metadata file ({problem(exc)})') from None
     storage = info.get('storage_identifier')
     if storage != 'mcap':
         raise BagError(f'{folder} uses storage {storage!r}; only mcap bags are supported')
     return info
-
-
-def _problem(exc: Exception) -> str:
-    """Return a one-line description of a parse error."""
-    if isinstance(exc, yaml.MarkedYAMLError) and exc.problem_mark is not None:
-        return f'{exc.problem} at line {exc.problem_mark.line + 1}'
-    if isinstance(exc, KeyError):
-        return f'no key {exc}'
-    return ' '.join(str(exc).split())
 
 
 def mcap_files(path: str | Path) -> list[Path]:
@@ -137,28 +129,6 @@ def mcap_files(path: str | Path) -> list[Path]:
         if not file.is_file():
             raise BagError(f'{path / "metadata.yaml"} lists {file.name}, which is missing')
     return files
-
-
-def confined(folder: Path, name: object) -> Path:
-    """
-    Return ``folder / name`` for an entry of ``relative_file_paths``; BagError if outside.
-
-    rosbag2 names the files of a bag relative to its folder; an absolute path, a ``..``
-    component or a symbolic link that leads out of the folder would make every reader
-    (info, player, re-simulation, replay, report) read a file that is not the bag's.
-    """
-    meta = folder / 'metadata.yaml'
-    text = str(name)
-    if not isinstance(name, str) or not text or Path(text).is_absolute() or \
-            '..' in Path(text).parts:
-        raise BagError(f'{meta} lists {text!r}: bag files must be paths inside the bag '
-                       'folder (relative, no "..")')
-    file = folder / text
-    root = folder.resolve()
-    if file.exists() and not file.resolve().is_relative_to(root):
-        raise BagError(f'{meta} lists {text!r}, which leads outside the bag folder '
-                       f'({file.resolve()})')
-    return file
 
 
 def _check_complete(stream: BinaryIO, path: Path) -> int:
@@ -292,29 +262,16 @@ def read_messages(path: str | Path,
         for mcap in opened:
             known.update(mcap.topics())
         check_topics(wanted, known, path)
-        expected = _summary_counts(opened)
+        expected = summary_counts([m.summary for m in opened])
         folder = Path(path)
         meta = _metadata_yaml(folder) if folder.is_dir() else None
         if meta is not None and expected is not None:
-            _check_counts(meta, expected, folder, 'the MCAP summary says')
+            check_counts(meta, expected, folder, 'the MCAP summary says')
     except BagError:
         for mcap in opened:
             mcap.close()
         raise
     return _iterate(opened, wanted, expected)
-
-
-def _summary_counts(opened: list[_McapFile]) -> dict[str, int] | None:
-    """Return the messages per topic the files' summary statistics give (None: absent)."""
-    counts: dict[str, int] = {}
-    for mcap in opened:
-        stats = mcap.summary.statistics
-        if stats is None:
-            return None
-        for channel in mcap.summary.channels.values():
-            counts[channel.topic] = counts.get(channel.topic, 0) + \
-                stats.channel_message_counts.get(channel.id, 0)
-    return counts
 
 
 def _iterate(opened: list[_McapFile], wanted: list[str] | None,
@@ -417,7 +374,7 @@ def bag_info(path: str | Path) -> BagInfo:
             except BagError:
                 raise
             except Exception as exc:  # see _McapFile
-                where = _chunk_at(mcap.summary, stream.tell())
+                where = chunk_at(mcap.summary, stream.tell())
                 raise BagError(f'{file} is corrupt{where}: {exc}') from None
     topics_info = {
         name: TopicInfo(name, _type_name(sch), counts[name],
@@ -428,20 +385,10 @@ def bag_info(path: str | Path) -> BagInfo:
     meta = _metadata_yaml(folder) if folder.is_dir() else None
     if meta is not None:
         distro = str(meta.get('ros_distro') or distro)
-        _check_counts(meta, counts, folder)
+        check_counts(meta, counts, folder)
         config = config or (meta.get('custom_data') or {}).get(CONFIG_RECORD)
     return BagInfo(Path(path), tuple(files), size, distro, ','.join(sorted(kinds)) or 'none',
                    topics_info, sum(counts.values()), start or 0, end or 0, config)
-
-
-def _chunk_at(summary: Summary, position: int) -> str:
-    """Name the chunk that ends at or after byte ``position`` (the one being read)."""
-    indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-    for number, index in enumerate(indexes):
-        if position <= index.chunk_start_offset + index.chunk_length:
-            return (f' in chunk {number + 1} of {len(indexes)} (byte {index.chunk_start_offset},'
-                    f' log times {index.message_start_time}..{index.message_end_time} ns)')
-    return ''
 
 
 def verify(path: str | Path) -> BagInfo:
@@ -471,29 +418,3 @@ def _distro(record: Metadata) -> str:
         return str(data.get('ros_distro', ''))
     except (yaml.YAMLError, AttributeError):
         return ''
-
-
-def _check_counts(meta: dict[str, Any], counts: dict[str, int], folder: Path,
-                  source: str = 'the MCAP holds') -> None:
-    """
-    Raise BagError unless ``metadata.yaml`` counts what the data holds.
-
-    Per topic (every topic of either side) and in total (``message_count``), so that no
-    reader trusts a ``metadata.yaml`` that another reader would reject.
-    """
-    listed: dict[str, int] = {}
-    try:
-        for entry in meta.get('topics_with_message_count') or []:
-            listed[str(entry['topic_metadata']['name'])] = int(entry['message_count'])
-        total = int(meta.get('message_count', sum(listed.values())))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise BagError(f'{folder / "metadata.yaml"} has a malformed topic entry '
-                       f'({_problem(exc)})') from None
-    for name in sorted(set(listed) | set(counts)):
-        if listed.get(name, 0) != counts.get(name, 0):
-            raise BagError(f'{folder} is inconsistent: metadata.yaml says '
-                           f'{listed.get(name, 0)} messages on {name}, {source} '
-                           f'{counts.get(name, 0)}')
-    if total != sum(counts.values()):
-        raise BagError(f'{folder} is inconsistent: metadata.yaml says {total} messages in '
-                       f'total (message_count), {source} {sum(counts.values())}')
