@@ -247,13 +247,14 @@ def test_a_missing_file_or_a_folder_is_an_error_naming_it(path):
         read_parameters_file(path)
 
 
-def test_a_misspelled_key_in_a_scenario_overlay_names_the_key_and_the_file(tmp_path,
-                                                                         monkeypatch):
+def test_a_misspelled_key_in_a_scenario_overlay_names_the_key_and_the_file(
+        tmp_path, monkeypatch):
     overlay = _write(tmp_path, '/**:\n  ros__parameters:\n    scenario:\n'
                      '      segment_duration: [1.0e-5, 1.0e-5]\n', 'typo.yaml')
-    monkeypatch.setattr(config_module, 'shipped_config_dirs',
-                        lambda sub='': [tmp_path] if sub == 'scenarios' else [REPO_ROOT /
-                                                                             'config'])
+
+    def dirs(sub: str = '') -> list[Path]:
+        return [tmp_path] if sub == 'scenarios' else [REPO_ROOT / 'config']
+    monkeypatch.setattr(config_module, 'shipped_config_dirs', dirs)
     with pytest.raises(ParameterError, match=rf'^unknown parameter scenario\.segment_duration '
                        rf'.*\(set in {overlay}\)$'):
         load_config(SHIPPED, 'typo')

@@ -97,7 +97,7 @@ class Probe:
                            DescribeParameters.Request(names=names))
         return {d.name: d for d in result.descriptors}
 
-    def set(self, target: str, name: str, value: ParameterValue):
+    def set_one(self, target: str, name: str, value: ParameterValue):
         result = self.call(target, SetParameters, 'set_parameters', SetParameters.Request(
             parameters=[Parameter(name=name, value=value)]))
         return result.results[0]
@@ -143,7 +143,7 @@ def test_each_node_declares_only_what_it_uses_with_the_shipped_values(monkeypatc
                     assert names == own[target], (target, names ^ own[target])
                     _values_match(p.get(target, sorted(names)), expected)
                 if 'trajectory_node' in group:
-                    result = p.set('trajectory_node', 'workcell.watchdog_timeout',
+                    result = p.set_one('trajectory_node', 'workcell.watchdog_timeout',
                                    _double(1.0))
                     assert not result.successful
                     assert result.reason.startswith(
@@ -224,7 +224,7 @@ def test_descriptors_and_every_set_refused_with_its_reason(tmp_path, monkeypatch
                                             bool_value=True), 'never reads its clock'),
         }
         for name, (value, reason) in cases.items():
-            result = p.set('controller_node', name, value)
+            result = p.set_one('controller_node', name, value)
             assert not result.successful, name
             assert name in result.reason and reason in result.reason, (name, result.reason)
         # Nothing changed, nothing was added.
