@@ -15,14 +15,16 @@
 """
 trajectory_node (a real process) publishes one tick ahead of the plant's state, no further.
 
-Ticks 0 and 1 go out once the plant listens; each ``/tip_state`` stamped t_k releases tick
-k+1; nothing is published past the scenario's last tick. Values: the scenario's commands.
+Ticks 0 and 1 go out on the plant's ``/tip_state`` stamped t_0 (once a controller is
+seen); each ``/tip_state`` stamped t_k releases tick k+1; nothing is published past the
+scenario's last tick. A ``/tip_state`` from a publisher that is not the plant, or at a
+stamp that is not the next tick, releases nothing. Values: the scenario's commands.
 """
 import subprocess
 import threading
 import time
 
-from geometry_msgs.msg import PointStamped, TwistStamped
+from geometry_msgs.msg import PointStamped, TwistStamped, WrenchStamped
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -60,6 +62,7 @@ def test_publishes_one_tick_ahead_of_the_state_and_stops_at_the_last_tick(monkey
             return sorted(got[topic])
 
     node = Node('plant_probe', context=context)
+    stranger = Node('stranger', context=context)  # publishes /tip_state, no plant
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -71,24 +74,35 @@ def test_publishes_one_tick_ahead_of_the_state_and_stops_at_the_last_tick(monkey
                                  keep('/height_setpoint', lambda m: m.point.z),
                                  profile_for_topic('/height_setpoint'))
         tip = node.create_publisher(JointState, '/tip_state', profile_for_topic('/tip_state'))
+        # The probe is also the controller the trajectory node waits for (by its role).
+        node.create_publisher(WrenchStamped, '/piezo_force', 10)
+        node.create_subscription(JointState, '/tip_state', lambda msg: None, 10)
+        other = stranger.create_publisher(JointState, '/tip_state', 10)
         spinner.start()
 
-        def send_state(k):
+        def send_state(k, pub=tip, t_ns=None):
             msg = JointState()
-            msg.header.stamp = stamp(scenario.tick_time_ns(k))
-            tip.publish(msg)
+            msg.header.stamp = stamp(scenario.tick_time_ns(k) if t_ns is None else t_ns)
+            pub.publish(msg)
 
         t = [scenario.tick_time_ns(k) for k in range(n + 2)]
         with running([str(executable('trajectory_node')), '--ros-args', '--params-file',
                       str(SHIPPED)], env, stdout=subprocess.DEVNULL,
                      stderr=subprocess.DEVNULL):
-            wait_until(lambda: len(ticks('/stage_velocity')) >= 2, 60, what='ticks 0 and 1')
-            wait_until(lambda: tip.get_subscription_count() >= 1, 30, what='its /tip_state')
+            # The probe's own /tip_state reader, then the trajectory node's (it is volatile:
+            # a state sent before the match would not reach it).
+            wait_until(lambda: tip.get_subscription_count() >= 2, 60, what='its /tip_state')
+            wait_until(lambda: other.get_subscription_count() >= 2, 30, what='the stranger')
+            send_state(0, pub=other)  # not the plant: releases nothing
             time.sleep(0.5)
-            assert ticks('/stage_velocity') == t[:2]  # no state yet: one tick ahead only
+            assert ticks('/stage_velocity') == []
             send_state(0)
+            wait_until(lambda: len(ticks('/stage_velocity')) >= 2, 30, what='ticks 0 and 1')
+            send_state(5)  # a tick not next: released nothing
+            send_state(0, t_ns=t[1] // 2)  # no tick's stamp
+            send_state(40, pub=other)  # the stranger's far-future tick
             time.sleep(0.5)
-            assert ticks('/stage_velocity') == t[:2]  # tick 1 was already out
+            assert ticks('/stage_velocity') == t[:2]  # one tick ahead, no further
             for k in range(1, n + 1):
                 send_state(k)
                 wait_until(lambda k=k: len(ticks('/stage_velocity')) >= min(k + 2, n + 1),
@@ -102,5 +116,6 @@ def test_publishes_one_tick_ahead_of_the_state_and_stops_at_the_last_tick(monkey
             assert got['/height_setpoint'][t[k]] == height
     finally:
         executor.shutdown()
+        stranger.destroy_node()
         node.destroy_node()
         rclpy.shutdown(context=context)

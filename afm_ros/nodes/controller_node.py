@@ -19,6 +19,13 @@ For each tick it waits for /tip_state, /particle_state and /height_setpoint stam
 then publishes /piezo_force stamped t_k and /controller/diagnostics. The controller is
 ``controller.name`` from the parameters, or ``--controller NAME`` (the per-controller
 executables, e.g. ``smc_controller``, fix it).
+
+Only inputs for ticks still to come are kept: the next tick to answer and up to
+:data:`WINDOW` ticks after it (a replayed bag delivers many at once). A message at a
+stamp that is no tick of the scenario, for a tick already answered or too far ahead
+(a stranger on the domain, a repeat) is dropped and logged (rate-limited), and the node
+keeps answering. An input for tick 0 once the last tick was answered starts a new run
+(a replay, the plant restarted): the controller is reset first.
 """
 from __future__ import annotations
 
@@ -36,7 +43,8 @@ from afm_ros.control.registry import available
 from afm_ros.model.plant import warm_up
 from afm_ros.nodes.convert import diagnostics_msg, stamp_ns, state_from_msgs, wrench_msg
 from afm_ros.nodes.parameters import node_config
-from afm_ros.nodes.qos import profile_for_topic
+from afm_ros.nodes.peers import RateLimitedLog, readers_matched
+from afm_ros.nodes.qos import incompatible_qos_events, profile_for_topic, subscription_profile
 from afm_ros.nodes.runtime import (
     EXIT_BAD_INPUT,
     EXIT_CONFIG,
@@ -47,6 +55,15 @@ from afm_ros.nodes.runtime import (
     wait_for_subscribers,
 )
 from afm_ros.params import ParameterError
+from afm_ros.topics import QOS
+
+#: Ticks after the next one whose inputs are kept: as many as a lockstep reader's history
+#: holds (a replay at full speed runs that far ahead at most); the inbox stays bounded.
+WINDOW = QOS['lockstep'][2]
+#: The inputs, subscribed in this order: the plant publishes its first tick once it sees
+#: the /tip_state reader, so the readers of the other inputs exist (and are announced) first.
+INPUTS = (('/height_setpoint', PointStamped), ('/particle_state', JointState),
+          ('/tip_state', JointState))
 
 
 class ControllerNode:
@@ -61,32 +78,73 @@ class ControllerNode:
         except ParameterError as exc:
             raise NodeExit(EXIT_CONFIG, str(exc)) from None
         self.pubs = {
-            '/piezo_force': node.create_publisher(WrenchStamped, '/piezo_force',
-                                                  profile_for_topic('/piezo_force')),
-            '/controller/diagnostics': node.create_publisher(
-                JointState, '/controller/diagnostics',
-                profile_for_topic('/controller/diagnostics')),
-        }
-        self.inbox: dict[str, dict[int, object]] = {'/tip_state': {}, '/particle_state': {},
-                                                    '/height_setpoint': {}}
-        self.answered: set[int] = set()
+            name: node.create_publisher(tp, name, profile_for_topic(name),
+                                        event_callbacks=self._qos_events(name, True))
+            for name, tp in (('/piezo_force', WrenchStamped),
+                             ('/controller/diagnostics', JointState))}
+        self.inbox: dict[str, dict[int, object]] = {topic: {} for topic, _ in INPUTS}
+        #: Index of the next tick to answer.
+        self.next_tick = 0
+        #: True once the command writers matched their readers (checked before tick 0).
+        self.outputs_matched = False
+        self.log = RateLimitedLog(node.get_logger())
+
+    def _qos_events(self, topic: str, publisher: bool = False):
+        return incompatible_qos_events(topic, self.node.get_logger().warning, publisher)
+
+    def _tick_of(self, t_ns: int) -> int | None:
+        """
+        Return the tick index stamped ``t_ns``, or None if it is no tick's stamp.
+
+        Any k >= 0 on the period's grid: a replayed bag may be longer than the scenario
+        this node was configured with.
+        """
+        sc = self.config.scenario
+        k = round(t_ns / (sc.control_period * 1e9))
+        return k if k >= 0 and sc.tick_time_ns(k) == t_ns else None
 
     def _inbox_cb(self, topic: str):
         def callback(msg) -> None:
-            self.inbox[topic][stamp_ns(msg.header.stamp)] = msg
+            t_ns = stamp_ns(msg.header.stamp)
+            k = self._tick_of(t_ns)
+            if k == 0 and self.next_tick > self.config.scenario.n_ticks:
+                self._new_run()
+            if k is None or not self.next_tick <= k <= self.next_tick + WINDOW:
+                kind, why = (('stamp', 'is on no tick of the period grid') if k is None else
+                             ('past', 'is for a tick already answered') if k < self.next_tick
+                             else ('ahead', f'is more than {WINDOW} ticks ahead'))
+                self.log.warn(f'{topic}:{kind}', f'{topic}: ignored a message stamped '
+                              f't={t_ns} ns: it {why} (next tick: {self.next_tick}, '
+                              f't={self.config.scenario.tick_time_ns(self.next_tick)} ns)')
+                return
+            self.inbox[topic][t_ns] = msg
         return callback
 
+    def _new_run(self) -> None:
+        """Start answering a new run from tick 0, with a controller as new."""
+        self.node.get_logger().info(f'tick 0 after the last tick ({self.next_tick - 1}) '
+                                    f'was answered: a new run; controller reset')
+        reset = getattr(self.controller, 'reset', None)
+        if reset is not None:
+            reset()
+        self.next_tick = 0
+        self.outputs_matched = False
+        for box in self.inbox.values():
+            box.clear()
+
     def _try_answer(self) -> None:
-        complete = set.intersection(*(set(box) for box in self.inbox.values()))
-        ready = sorted(complete - self.answered)
-        if not ready:
-            return
-        # Every tick in order (a replayed bag delivers many at once); a tick whose inputs
-        # are not all here yet holds back the later ones (topics may arrive reordered).
-        incomplete = set().union(*(set(box) for box in self.inbox.values())) - complete
-        if incomplete:
-            ready = [t for t in ready if t < min(incomplete)]
-        for t_ns in ready:
+        sc = self.config.scenario
+        # Every tick in order (a replayed bag delivers many at once); the next tick's
+        # inputs not all here yet hold back the later ones (topics may arrive reordered).
+        while all(sc.tick_time_ns(self.next_tick) in box for box in self.inbox.values()):
+            if not self.outputs_matched:
+                # The readers are volatile: a command sent before its writer matched the
+                # plant's reader would be lost (what transient-local readers got from the
+                # writer's history). Checked once, when the first tick is ready.
+                if not all(readers_matched(self.node, p) for p in self.pubs.values()):
+                    return
+                self.outputs_matched = True
+            t_ns = sc.tick_time_ns(self.next_tick)
             tip = self.inbox['/tip_state'].pop(t_ns)
             particle = self.inbox['/particle_state'].pop(t_ns)
             setpoint = self.inbox['/height_setpoint'].pop(t_ns)
@@ -105,19 +163,20 @@ class ControllerNode:
             self.pubs['/piezo_force'].publish(wrench_msg(t_ns, u))
             self.pubs['/controller/diagnostics'].publish(
                 diagnostics_msg(t_ns, self.controller.diagnostics()))
-            self.answered.add(t_ns)
+            self.next_tick += 1
 
     def run(self) -> int:
         warm_up(self.controller.model)
-        # No wait for the plant: its reader exists before it publishes a tick, and the
-        # lockstep topics are transient-local. Only a recorder must be there first.
+        # No wait for the plant: it publishes a tick only once it matched this node's
+        # readers, and the first command waits for the plant's reader (_try_answer).
+        # Only a recorder must be there first.
         wait_for_subscribers(self.node, self.pubs, {}, self.config.workcell)
         # Subscribe only once able to answer (warm, outputs matched): the graph starts when
         # the plant and the trajectory node see this node's subscriptions.
-        for topic, tp in (('/tip_state', JointState), ('/particle_state', JointState),
-                          ('/height_setpoint', PointStamped)):
+        for topic, tp in INPUTS:
             self.node.create_subscription(tp, topic, self._inbox_cb(topic),
-                                          profile_for_topic(topic))
+                                          subscription_profile(topic),
+                                          event_callbacks=self._qos_events(topic))
         self.node.get_logger().info(f'controller {self.controller.name} ready')
         while rclpy.ok():
             spin_once(self.node, timeout_sec=0.1)

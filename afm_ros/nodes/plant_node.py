@@ -19,6 +19,12 @@ Lockstep (afm_ros/topics.py): publish the state stamped t_k, wait for /piezo_for
 /stage_velocity stamped t_k, integrate [t_k, t_k+1], repeat. A watchdog ends the run with
 a clear error when an answer does not arrive within ``workcell.watchdog_timeout``.
 
+Peers (:mod:`afm_ros.nodes.peers`): at start-up the plant waits, logging what is missing
+every :data:`STATUS_INTERVAL` s, for one controller (the node that publishes
+/piezo_force and subscribes /tip_state) and one trajectory node (publishes
+/stage_velocity, subscribes /tip_state), and then takes answers only from their
+publishers (by GID) and only for the ticks awaited; anything else is logged and dropped.
+
 Only the tick (``/particle_state``, ``/tip_state``) is published from the lockstep loop;
 the stream topics of t_k go out from a worker thread (:mod:`afm_ros.nodes.background`)
 while the next period is integrated. ``/plant/substeps`` (every integrator step of period
@@ -27,9 +33,9 @@ k, stamped t_k+1) goes out only for the periods ``workcell.keeps_substeps`` keep
 lockstep topic go out every tick.
 
 Memory does not grow with the run's length: per tick, the node holds the answers it waits
-for (at most :data:`MAX_PENDING` per topic), the one held stream job, the worker's bounded
-backlog, the publishers' KEEP_LAST histories (``afm_ros.topics.QOS`` depths) and
-fixed-size counters.
+for (the tick awaited, and the next one of /stage_velocity), the one held stream job, the
+worker's bounded backlog, the publishers' KEEP_LAST histories (``afm_ros.topics.QOS``
+depths) and fixed-size counters.
 """
 from __future__ import annotations
 
@@ -58,7 +64,16 @@ from afm_ros.nodes.convert import (
     tip_state_msg,
 )
 from afm_ros.nodes.parameters import node_config
-from afm_ros.nodes.qos import profile_for_topic
+from afm_ros.nodes.peers import (
+    AnswerBox,
+    publisher_gid,
+    RateLimitedLog,
+    readers_matched,
+    role_publishers,
+    subscribe_with_info,
+    subscriber_nodes,
+)
+from afm_ros.nodes.qos import incompatible_qos_events, profile_for_topic, subscription_profile
 from afm_ros.nodes.runtime import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
@@ -69,7 +84,6 @@ from afm_ros.nodes.runtime import (
     run_node,
     spin_once,
     StopRequested,
-    wait_for_subscribers,
 )
 from afm_ros.timing import LoopTimes
 
@@ -86,9 +100,19 @@ STREAM_HOLD = 0.01
 #: Wall seconds between ``progress`` lines on stdout (the launcher shows them; a line per
 #: tick cost 0.1 ms of the lockstep thread's time, and as many log lines as ticks).
 PROGRESS_INTERVAL = 0.1
-#: Answers buffered per topic at most: a peer answers the tick it was sent, so more than a
-#: few pending answers means a misbehaving publisher, stopped before it grows the buffer.
-MAX_PENDING = 16
+#: Wall seconds between the start-up status lines (what the plant still waits for).
+STATUS_INTERVAL = 3.0
+#: The peers the plant waits for: (role, topic it publishes, how to start one). Each also
+#: subscribes /tip_state; the answers on its topic are taken from it alone.
+PEERS = (('controller', '/piezo_force', 'start a controller, e.g. ros2 run afm_ros '
+          "smc_controller --ros-args --params-file <the plant's parameters file>"),
+         ('trajectory node', '/stage_velocity', 'start ros2 run afm_ros trajectory_node '
+          "--ros-args --params-file <the plant's parameters file>"))
+#: Ticks a peer's answers may run ahead of the tick awaited (the trajectory node publishes
+#: tick k+1 on /tip_state t_k; the controller answers the tick it was sent).
+AHEAD = {'/piezo_force': 0, '/stage_velocity': 1}
+#: Node name of the launcher's recorder (awaited on every topic when workcell.record).
+RECORDER = '/recorder_node'
 
 
 class PlantNode:
@@ -99,18 +123,25 @@ class PlantNode:
         self.config = node_config(node)
         self.plant = Plant(self.config.plant)
         self.period = self.config.scenario.control_period
-        self.pubs = {name: node.create_publisher(tp, name, profile_for_topic(name))
+        #: Incompatible-QoS reports by topic (the start-up and watchdog messages name them).
+        self.incompatible: dict[str, str] = {}
+        self.pubs = {name: node.create_publisher(tp, name, profile_for_topic(name),
+                                                 event_callbacks=self._qos_events(name, True))
                      for name, tp in (('/clock', Clock), ('/tip_state', JointState),
                                       ('/particle_state', JointState),
                                       ('/particle_pose', PoseStamped),
                                       ('/plant/substeps', PointCloud2),
                                       ('/interaction', JointState))}
-        self.forces: dict[int, float] = {}
-        self.velocities: dict[int, float] = {}
-        node.create_subscription(WrenchStamped, '/piezo_force', self._on_force,
-                                 profile_for_topic('/piezo_force'))
-        node.create_subscription(TwistStamped, '/stage_velocity', self._on_velocity,
-                                 profile_for_topic('/stage_velocity'))
+        self.log = RateLimitedLog(node.get_logger())
+        self.answers = {topic: AnswerBox(topic, role, self.log) for role, topic, _ in PEERS}
+        self.forces = self.answers['/piezo_force'].values
+        self.velocities = self.answers['/stage_velocity'].values
+        subscribe_with_info(node, WrenchStamped, '/piezo_force', self._on_force,
+                            subscription_profile('/piezo_force'),
+                            event_callbacks=self._qos_events('/piezo_force'))
+        subscribe_with_info(node, TwistStamped, '/stage_velocity', self._on_velocity,
+                            subscription_profile('/stage_velocity'),
+                            event_callbacks=self._qos_events('/stage_velocity'))
         #: The error an answer callback found, raised by the loop (callbacks cannot stop it).
         self.error: NodeExit | None = None
         self.published = dict.fromkeys(TICK_TOPICS, 0)
@@ -123,32 +154,33 @@ class PlantNode:
         self.completed = 0
         #: Seconds waiting, integrating and publishing, and the long waits.
         self.times = LoopTimes()
-        #: Stamp of the tick whose answers the loop waits for (older answers are dropped).
+        #: Index of the tick whose answers the loop waits for (others are dropped).
         self.awaiting = 0
+
+    def _qos_events(self, topic: str, publisher: bool = False):
+        def report(text: str) -> None:
+            self.incompatible[topic] = text
+            self.node.get_logger().warning(text)
+        return incompatible_qos_events(topic, report, publisher)
 
     def _send(self, name: str, msg) -> None:
         self.pubs[name].publish(msg)
         self.published[name] += 1
 
-    def _on_force(self, msg: WrenchStamped) -> None:
-        self._store('/piezo_force', self.forces, stamp_ns(msg.header.stamp), msg.wrench.force.z)
+    def _on_force(self, msg: WrenchStamped, info: dict | None = None) -> None:
+        self._store('/piezo_force', stamp_ns(msg.header.stamp), msg.wrench.force.z, info)
 
-    def _on_velocity(self, msg: TwistStamped) -> None:
-        self._store('/stage_velocity', self.velocities, stamp_ns(msg.header.stamp),
-                    msg.twist.linear.y)
+    def _on_velocity(self, msg: TwistStamped, info: dict | None = None) -> None:
+        self._store('/stage_velocity', stamp_ns(msg.header.stamp), msg.twist.linear.y, info)
 
-    def _store(self, topic: str, buf: dict, t_ns: int, value: float) -> None:
-        if not np.isfinite(value):
-            self.error = NodeExit(EXIT_BAD_INPUT, f'{topic} at t={t_ns} ns carries a '
-                                  f'non-finite value {value!r}; stopping the run')
-        if t_ns < self.awaiting:
-            return  # a repeat of an answered tick (e.g. a transient-local replay)
-        if t_ns not in buf and len(buf) >= MAX_PENDING:
-            self.error = NodeExit(EXIT_BAD_INPUT, f'{topic}: {len(buf)} answers for ticks '
-                                  f'not yet reached (t={min(buf)}..{t_ns} ns, waiting for '
-                                  f't={self.awaiting} ns); stopping the run')
-            return
-        buf[t_ns] = float(value)
+    def _store(self, topic: str, t_ns: int, value: float, info: dict | None) -> None:
+        sc = self.config.scenario
+        k = self.awaiting
+        allowed = tuple(sc.tick_time_ns(k + i) for i in range(AHEAD[topic] + 1)
+                        if k + i <= sc.n_ticks)
+        error = self.answers[topic].offer(t_ns, value, publisher_gid(info), allowed)
+        if error is not None and self.error is None:
+            self.error = NodeExit(EXIT_BAD_INPUT, error)
 
     def _publish_tick(self, t_ns: int, last_velocity: float,
                       period: PeriodResult | None = None, keep: bool = False) -> None:
@@ -196,11 +228,12 @@ class PlantNode:
         msgs.append(('/interaction', joint_state('/interaction', t_ns, values)))
         return msgs
 
-    def _wait_for_answers(self, t_ns: int) -> tuple[float, float]:
+    def _wait_for_answers(self, k: int) -> tuple[float, float]:
         # The first answers may wait for peers still starting (discovery under load).
         wc = self.config.workcell
-        timeout = wc.startup_timeout if t_ns == 0 else wc.watchdog_timeout
-        self.awaiting = t_ns
+        t_ns = self.config.scenario.tick_time_ns(k)
+        timeout = wc.startup_timeout if k == 0 else wc.watchdog_timeout
+        self.awaiting = k
         start = time.monotonic()
         deadline = start + timeout
         while t_ns not in self.forces or t_ns not in self.velocities:
@@ -209,16 +242,87 @@ class PlantNode:
             if self.error is not None:
                 raise self.error
             if time.monotonic() > deadline:
-                missing = [n for n, b in (('/piezo_force', self.forces),
-                                          ('/stage_velocity', self.velocities))
-                           if t_ns not in b]
-                raise NodeExit(EXIT_WATCHDOG, f'watchdog: no {" and no ".join(missing)} '
-                               f'stamped t={t_ns} ns within {timeout} s (wall clock); is '
-                               f'the publisher running?')
+                raise NodeExit(EXIT_WATCHDOG, self._watchdog_text(t_ns, timeout))
             spin_once(self.node, timeout_sec=0.05)
         if self.error is not None:
             raise self.error
-        return self.forces.pop(t_ns), self.velocities.pop(t_ns)
+        return (self.answers['/piezo_force'].take(t_ns),
+                self.answers['/stage_velocity'].take(t_ns))
+
+    def _watchdog_text(self, t_ns: int, timeout: float) -> str:
+        """Say which answers are missing, from whom, and whether that peer is still there."""
+        missing = []
+        for role, topic, _ in PEERS:
+            box = self.answers[topic]
+            if t_ns in box.values:
+                continue
+            alive = {e.gid for e in role_publishers(self.node, topic, '/tip_state')}
+            state = 'still in the graph' if box.gids & alive else 'gone from the graph'
+            missing.append(f'no {topic} from the {role} {box.peer} ({state})')
+            if topic in self.incompatible:
+                missing.append(self.incompatible[topic])
+        return (f'watchdog: {"; ".join(missing)} stamped t={t_ns} ns within {timeout} s '
+                f'(wall clock)')
+
+    def _missing_peers(self) -> list[str]:
+        """
+        Return what the run still waits for at start-up, each with what starts it.
+
+        Peers by role (:data:`PEERS`), not by subscriber count: ``ros2 topic echo`` on
+        /tip_state is no controller. Then the tick publishers must have matched every
+        reader they know of (their readers are volatile: a tick published before the
+        match would be lost), and with ``workcell.record`` the recorder must read every
+        topic.
+        """
+        missing = []
+        for role, topic, hint in PEERS:
+            found = role_publishers(self.node, topic, '/tip_state')
+            box = self.answers[topic]
+            if len(found) == 1:
+                box.match(found)
+                continue
+            box.gids = None
+            if not found:
+                why = f'; {self.incompatible[topic]}' if topic in self.incompatible else ''
+                missing.append(f'a {role} (a node that publishes {topic} and subscribes '
+                               f'/tip_state): {hint}{why}')
+            else:
+                names = ', '.join(sorted({e.node for e in found}))
+                missing.append(f'one {role}, not {len(found)} publishers of {topic} that '
+                               f'subscribe /tip_state ({names}): stop all but one')
+        if self.config.workcell.record:
+            absent = [n for n in self.pubs if RECORDER not in subscriber_nodes(self.node, n)]
+            if absent:
+                missing.append(f'the recorder ({RECORDER}) on {", ".join(absent)}: the '
+                               f'launcher starts it (workcell.record is true)')
+        if not missing:
+            late = [n for n in (TICK_TOPICS if not self.config.workcell.record
+                                else self.pubs) if not readers_matched(self.node, self.pubs[n])]
+            if late:
+                missing.append(f'the readers of {", ".join(late)} to match (discovery)')
+        return missing
+
+    def _wait_for_peers(self) -> None:
+        """Block until :meth:`_missing_peers` is empty; log it every STATUS_INTERVAL s."""
+        log = self.node.get_logger()
+        timeout = self.config.workcell.startup_timeout
+        start = time.monotonic()
+        shown = start
+        while True:
+            missing = self._missing_peers()
+            if not missing:
+                break
+            now = time.monotonic()
+            if now - start > timeout:
+                raise NodeExit(EXIT_WATCHDOG, f'startup: after {timeout} s still waiting '
+                               f'for: {"; ".join(missing)}')
+            if now - shown >= STATUS_INTERVAL:
+                log.info(f'waiting ({now - start:.0f} s of {timeout:g}) for: '
+                         f'{"; ".join(missing)}')
+                shown = now
+            spin_once(self.node, timeout_sec=0.05)
+        peers = ', '.join(f'{role} {self.answers[topic].peer}' for role, topic, _ in PEERS)
+        log.info(f'peers matched: {peers}; answers from other publishers are dropped')
 
     def _close_streams(self) -> None:
         try:
@@ -244,8 +348,7 @@ class PlantNode:
         log = self.node.get_logger()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         warm_up(self.config.plant)
-        wait_for_subscribers(self.node, self.pubs, {
-            '/tip_state': 2}, self.config.workcell)
+        self._wait_for_peers()
         log.info(f'plant ready: {sc.n_ticks} periods of {self.period:g} s')
         reset_peak_memory()  # the exit figure is then the run's own peak
         print(f'ready {memory_line()}', flush=True)
@@ -280,8 +383,7 @@ class PlantNode:
         times = self.times = LoopTimes()
         shown = -math.inf  # the first period is shown, then one line per PROGRESS_INTERVAL
         for k in range(sc.n_ticks):
-            t_ns = sc.tick_time_ns(k)
-            force, velocity = self._wait_for_answers(t_ns)
+            force, velocity = self._wait_for_answers(k)
             times.charge('waiting')
             self._release_streams()  # published while the kernel runs (it releases the GIL)
             # Period k = [t_k, t_k+1]: its integrator log is kept only when it is published.
@@ -299,6 +401,7 @@ class PlantNode:
                       flush=True)
                 shown = clock
             times.charge('publishing')
+        self.awaiting = sc.n_ticks  # the answers to the last state are expected, not used
         self._release_streams()
 
 

@@ -12,12 +12,27 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""rclpy QoS profiles from the topic contract (``afm_ros.topics.QOS``), in one place."""
+"""
+rclpy QoS profiles from the topic contract (``afm_ros.topics.QOS``), in one place.
+
+Publishers offer the contract's profile (:func:`profile_for_topic`). The lockstep
+subscriptions request :func:`subscription_profile`: reliable and volatile, which a
+volatile writer (rclpy's default ``create_publisher(..., 10)``) matches as well as a
+transient-local one. An incompatible writer or reader is reported by
+:func:`incompatible_qos_events` naming the topic and the policy.
+"""
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    qos_policy_name_from_kind,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 
 from afm_ros.topics import QOS, TOPICS
 
@@ -47,6 +62,46 @@ def profile_for_topic(topic_name: str) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEFAULT_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+def subscription_profile(topic_name: str) -> QoSProfile:
+    """
+    Return what a lockstep subscription requests: the contract's, but volatile.
+
+    A volatile reader matches volatile and transient-local writers (a reader may request
+    less than a writer offers, never more), so an outside node that publishes with
+    rclpy's defaults connects. What transient-local gave the readers, the history of
+    ticks published before a late reader matched, is kept by the publishers instead:
+    none publishes a tick before the readers it knows of are matched
+    (:func:`afm_ros.nodes.peers.readers_matched`).
+    """
+    profile = profile_for_topic(topic_name)
+    profile.durability = DurabilityPolicy.VOLATILE
+    return profile
+
+
+def incompatible_qos_events(topic_name: str, report: Callable[[str], None],
+                            publisher: bool = False) -> Any:
+    """
+    Return event callbacks that ``report`` an incompatible QoS on ``topic_name``.
+
+    ``report`` gets one line naming the topic, the policy rmw found incompatible and
+    what this side uses (instead of rclpy's generic warning); for a subscription
+    (default) the peer is a publisher, for ``publisher=True`` a subscriber.
+    """
+    ours = (subscription_profile if not publisher else profile_for_topic)(topic_name)
+    mine = (f'{ours.reliability.name.lower()}, {ours.durability.name.lower()}')
+    peer, side = ('subscriber', 'offers') if publisher else ('publisher', 'requests')
+
+    def on_incompatible(info: Any) -> None:
+        policy = qos_policy_name_from_kind(int(info.last_policy_kind))
+        report(f'{topic_name}: a {peer} with incompatible QoS ({policy}) will not be '
+               f'connected; this node {side} {mine} (a reliable publisher, volatile or '
+               f'transient-local, connects to the lockstep)')
+
+    if publisher:
+        return PublisherEventCallbacks(incompatible_qos=on_incompatible)
+    return SubscriptionEventCallbacks(incompatible_qos=on_incompatible)
 
 
 def _duration(nanoseconds: int) -> dict[str, int]:

@@ -17,10 +17,16 @@ trajectory_node: publishes the stage velocity and set height one tick ahead of t
 
 The profile is the ``scenario`` group (segments of constant stage velocity and set
 height); after the last segment the stage stops. The commands depend on the tick index
-alone, so they need not wait for the state: the node publishes ticks 0 and 1 once the
-plant listens, then, on each ``/tip_state`` stamped t_k, tick k+1 (up to the scenario's
-last tick). The lockstep's critical path is then plant -> controller -> plant: this node
-no longer sits between the plant's tick and the controller's answer.
+alone, so they need not wait for the state: on ``/tip_state`` stamped t_0 the node
+publishes ticks 0 and 1, then on each ``/tip_state`` stamped t_k tick k+1 (up to the
+scenario's last tick). The lockstep's critical path is then plant -> controller -> plant:
+this node does not sit between the plant's tick and the controller's answer.
+
+Only the plant's ``/tip_state`` moves it on: a message from another publisher (by GID;
+the plant is the node that publishes ``/tip_state`` and subscribes ``/stage_velocity``),
+or for another tick than the one after the last it answered, is dropped and logged
+(rate-limited): a stranger's far-future stamp would otherwise send commands the plant
+does not wait for yet, and stall the run.
 """
 from __future__ import annotations
 
@@ -33,7 +39,14 @@ from sensor_msgs.msg import JointState
 
 from afm_ros.nodes.convert import point_msg, stamp_ns, twist_msg
 from afm_ros.nodes.parameters import node_config
-from afm_ros.nodes.qos import profile_for_topic
+from afm_ros.nodes.peers import (
+    publisher_gid,
+    RateLimitedLog,
+    readers_matched,
+    role_publishers,
+    subscribe_with_info,
+)
+from afm_ros.nodes.qos import incompatible_qos_events, profile_for_topic, subscription_profile
 from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once, wait_for_subscribers
 
 #: Ticks published ahead of the newest state (within the lockstep topics' depth, topics.QOS).
@@ -46,18 +59,57 @@ class TrajectoryNode:
     def __init__(self, node: Node) -> None:
         self.node = node
         self.config = node_config(node)
+        warn = node.get_logger().warning
         self.pubs = {
-            '/stage_velocity': node.create_publisher(
-                TwistStamped, '/stage_velocity', profile_for_topic('/stage_velocity')),
-            '/height_setpoint': node.create_publisher(
-                PointStamped, '/height_setpoint', profile_for_topic('/height_setpoint')),
-        }
+            name: node.create_publisher(tp, name, profile_for_topic(name),
+                                        event_callbacks=incompatible_qos_events(
+                                            name, warn, publisher=True))
+            for name, tp in (('/stage_velocity', TwistStamped),
+                             ('/height_setpoint', PointStamped))}
         self.next_tick = 0
+        #: The newest tick asked for by the plant's /tip_state (-1: none yet).
+        self.wanted = -1
+        #: GIDs of the plant's /tip_state publishers (looked up when a new one shows up).
+        self.plant_gids: set[bytes] = set()
+        self.log = RateLimitedLog(node.get_logger())
 
-    def _on_state(self, msg: JointState) -> None:
+    def _is_plant(self, gid: bytes | None) -> bool:
+        if gid not in self.plant_gids:
+            self.plant_gids = {e.gid for e in role_publishers(
+                self.node, '/tip_state', '/stage_velocity')}
+        return gid in self.plant_gids
+
+    def _on_state(self, msg: JointState, info: dict | None = None) -> None:
         sc = self.config.scenario
-        k = round(stamp_ns(msg.header.stamp) / (sc.control_period * 1e9))
-        self._publish_through(k + LOOKAHEAD)
+        t_ns = stamp_ns(msg.header.stamp)
+        expected = self.next_tick - LOOKAHEAD if self.next_tick else 0
+        gid = publisher_gid(info)
+        if not self._is_plant(gid):
+            self.log.warn('stranger', f'/tip_state: ignored a message stamped t={t_ns} ns '
+                          f'from publisher {gid.hex() if gid else "unknown"}: not the plant')
+        elif t_ns != sc.tick_time_ns(expected):
+            self.log.warn('tick', f'/tip_state: ignored a message stamped t={t_ns} ns: '
+                          f'waiting for tick {expected} (t={sc.tick_time_ns(expected)} ns)')
+        else:
+            self.wanted = expected + LOOKAHEAD
+            if self.next_tick:  # at once (in order); the first ticks wait in run()
+                self._publish_through(self.wanted)
+
+    def _first_ticks_may_go(self) -> bool:
+        """
+        Tell whether ticks 0 and 1 can go out: the controller's readers are matched.
+
+        The readers are volatile: a controller's /height_setpoint reader gets only what is
+        sent once both sides matched. The plant's /tip_state t_0 says that the plant saw
+        the controller's /tip_state reader, not that this node did: it waits until it sees
+        the controller (the node that publishes /piezo_force and subscribes /tip_state)
+        and has matched every reader it knows of. A participant announces its readers in
+        the order they were made, reliably, so a controller that subscribes /tip_state
+        last (as controller_node does) has its other readers known by then. A controller
+        that does not need the set height need not subscribe to it.
+        """
+        return bool(role_publishers(self.node, '/piezo_force', '/tip_state')) and all(
+            readers_matched(self.node, p) for p in self.pubs.values())
 
     def _publish_through(self, k_last: int) -> None:
         """Publish every tick not yet sent up to ``k_last`` (at most the last tick)."""
@@ -71,16 +123,19 @@ class TrajectoryNode:
             self.next_tick = k + 1
 
     def run(self) -> int:
-        # Commands go out only once the plant (and a recorder) listen; they are
-        # transient-local, so a controller that subscribes later still gets them (and a
-        # controller that does not need the set height need not subscribe at all).
+        # Subscribe once the plant (and a recorder) listen; the plant then sees this node.
         wait_for_subscribers(self.node, self.pubs, {'/stage_velocity': 1},
                              self.config.workcell)
-        self._publish_through(LOOKAHEAD)
-        self.node.create_subscription(JointState, '/tip_state', self._on_state,
-                                      profile_for_topic('/tip_state'))
+        subscribe_with_info(self.node, JointState, '/tip_state', self._on_state,
+                            subscription_profile('/tip_state'),
+                            event_callbacks=incompatible_qos_events(
+                                '/tip_state', self.node.get_logger().warning))
         while rclpy.ok():
             spin_once(self.node, timeout_sec=0.1)
+            if self.next_tick or self.wanted < 0:
+                continue
+            if self._first_ticks_may_go():
+                self._publish_through(self.wanted)
         return EXIT_OK
 
 

@@ -1,0 +1,220 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Lockstep peers: found by their role in the ROS graph, told apart by publisher GID.
+
+A peer is a node by what it does, not by its name (an outside controller has any name):
+the controller publishes ``/piezo_force`` and subscribes ``/tip_state``; the trajectory
+node publishes ``/stage_velocity`` and subscribes ``/tip_state``. ``ros2 topic echo
+/tip_state`` publishes neither, so it is never taken for one. Once matched, a peer's
+messages are recognised by the publisher GID that rmw puts in each message's info
+(:func:`subscribe_with_info`), and everything else on the topic is dropped.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import time
+from typing import Any, Callable
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
+
+#: Wall seconds between two log lines of one kind (:class:`RateLimitedLog`).
+LOG_INTERVAL = 2.0
+#: The node name rmw gives an endpoint whose node it does not know yet (the node's
+#: announcement on ros_discovery_info comes after the endpoint's own discovery).
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """One publisher in the graph: its node and its GID (bytes of rmw_gid_t.data)."""
+
+    node: str
+    gid: bytes
+
+
+def node_key(namespace: str, name: str) -> str:
+    """Return the fully qualified node name (``/ns/name``)."""
+    return f'{namespace.rstrip("/")}/{name}'
+
+
+def role_publishers(node: Node, publishes: str, subscribes: str) -> list[Endpoint]:
+    """
+    Return the publishers of ``publishes`` whose node also subscribes ``subscribes``.
+
+    The graph is this participant's view (discovery may still be under way); a node's
+    own endpoints are included, so the caller's node must not play the role itself.
+    """
+    readers = subscriber_nodes(node, subscribes)
+    found = []
+    for info in node.get_publishers_info_by_topic(publishes):
+        key = node_key(info.node_namespace, info.node_name)
+        if key in readers and info.node_name != UNKNOWN_NODE:
+            found.append(Endpoint(key, bytes(info.endpoint_gid)))
+    return found
+
+
+def subscriber_nodes(node: Node, topic: str) -> set[str]:
+    """
+    Return the fully qualified names of the nodes that subscribe ``topic``.
+
+    Endpoints whose node is not known yet are left out: two of them would otherwise
+    look like one node (e.g. a stranger's publisher and the plant's reader).
+    """
+    return {node_key(s.node_namespace, s.node_name)
+            for s in node.get_subscriptions_info_by_topic(topic)
+            if s.node_name != UNKNOWN_NODE}
+
+
+def readers_matched(node: Node, pub: Any) -> bool:
+    """
+    Tell whether ``pub`` has matched every reader of its topic that this node discovered.
+
+    A reader seen in the graph but not yet matched by the writer would miss what is
+    published now: a volatile reader gets only what the writer sends after the match.
+    """
+    return pub.get_subscription_count() >= len(
+        node.get_subscriptions_info_by_topic(pub.topic_name))
+
+
+def publisher_gid(info: dict | None) -> bytes | None:
+    """Return the publisher GID of a message's info (rclpy ``MessageInfo``), if any."""
+    gid = (info or {}).get('publisher_gid')
+    return None if gid is None else bytes(gid['data'])
+
+
+def subscribe_with_info(node: Node, msg_type: Any, topic: str,
+                        callback: Callable[[Any, dict | None], None], qos: QoSProfile,
+                        **kwargs: Any) -> Subscription:
+    """
+    Create a subscription whose ``callback(msg, info)`` gets each message's info.
+
+    Both executors: rclpy's Python executors call a message-info callback as
+    ``callback(msg, info)``; the EventsExecutor of this rclpy (9.1) passes the
+    ``(msg, info)`` tuple as one argument instead (a two-argument callback then fails
+    with "SystemError: null argument to internal routine"). The wrapper takes either
+    form, and the subscription is marked as wanting the info by hand, since the
+    signature check of ``Subscription.callback`` would take a one-argument wrapper for
+    a message-only callback.
+    """
+    def receive(msg_or_pair: Any, info: dict | None = None) -> None:
+        if info is None and isinstance(msg_or_pair, tuple):
+            msg_or_pair, info = msg_or_pair
+        callback(msg_or_pair, info)
+
+    sub = node.create_subscription(msg_type, topic, receive, qos, **kwargs)
+    sub._callback_type = Subscription.CallbackType.WithMessageInfo
+    return sub
+
+
+class RateLimitedLog:
+    """
+    Warnings of one kind at most every :data:`LOG_INTERVAL` s, with the count left out.
+
+    A stranger flooding a topic must not flood the log (nor cost the lockstep a log
+    call per message); the first of each kind is logged at once.
+    """
+
+    def __init__(self, logger: Any, interval: float = LOG_INTERVAL) -> None:
+        self.logger = logger
+        self.interval = interval
+        self._last: dict[str, float] = {}
+        self._skipped: dict[str, int] = {}
+        #: Messages of each kind, logged or not.
+        self.counts: dict[str, int] = {}
+
+    def warn(self, kind: str, text: str) -> None:
+        """Log ``text`` unless a ``kind`` line went out less than ``interval`` s ago."""
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        now = time.monotonic()
+        if now - self._last.get(kind, -float('inf')) < self.interval:
+            self._skipped[kind] = self._skipped.get(kind, 0) + 1
+            return
+        skipped = self._skipped.pop(kind, 0)
+        more = f' ({skipped} more like it since the last line)' if skipped else ''
+        self._last[kind] = now
+        self.logger.warning(text + more)
+
+
+class AnswerBox:
+    """
+    The answers on one lockstep topic: from the matched peer, for the ticks awaited.
+
+    ``offer`` takes a message only from a publisher GID in :attr:`gids` (set when the
+    peer is matched at start-up; until then nothing is taken) and only for a stamp in
+    the ``allowed`` window the caller gives (the tick awaited, plus the ticks a peer
+    that runs ahead may send); anything else is dropped and logged (rate-limited). Two
+    different values for one tick from the peer are an error: neither can be trusted.
+    The box holds at most the window's ticks: memory does not grow with the run.
+    """
+
+    def __init__(self, topic: str, role: str, log: RateLimitedLog) -> None:
+        self.topic = topic
+        self.role = role
+        self.log = log
+        #: GIDs of the matched peer's publishers (None: no peer matched yet).
+        self.gids: frozenset[bytes] | None = None
+        #: Name of the matched peer's node.
+        self.peer = ''
+        self.values: dict[int, float] = {}
+        #: The last tick taken and its value (a repeat of it is harmless).
+        self.last: tuple[int, float] | None = None
+
+    def match(self, endpoints: list[Endpoint]) -> None:
+        """Take answers from ``endpoints`` (one node's publishers of the topic) from now on."""
+        self.gids = frozenset(e.gid for e in endpoints)
+        self.peer = endpoints[0].node if endpoints else ''
+
+    def offer(self, t_ns: int, value: float, gid: bytes | None,
+              allowed: tuple[int, ...]) -> str | None:
+        """Store ``value`` for ``t_ns`` if it is the peer's and awaited; return an error."""
+        if self.gids is None or gid not in self.gids:
+            who = 'before the peers were matched' if self.gids is None else (
+                f'not the {self.role} matched at start-up ({self.peer})')
+            self.log.warn(f'{self.topic}:stranger', f'{self.topic}: dropped a message '
+                          f'stamped t={t_ns} ns from publisher {_gid_text(gid)}: {who}')
+            return None
+        if not math.isfinite(value):
+            return (f'{self.topic} at t={t_ns} ns carries a non-finite value {value!r}; '
+                    f'stopping the run')
+        held = self.values.get(t_ns)
+        if held is None and self.last is not None and self.last[0] == t_ns:
+            held = self.last[1]
+        if held is not None:
+            if held != value:
+                return (f'{self.topic}: two different answers for t={t_ns} ns from the '
+                        f'{self.role} {self.peer} ({held!r}, then {value!r}); stopping '
+                        f'the run')
+            return None  # the same answer again (a writer's history resent): harmless
+        if t_ns not in allowed:
+            self.log.warn(f'{self.topic}:tick', f'{self.topic}: dropped an answer stamped '
+                          f't={t_ns} ns from the {self.role} {self.peer}: waiting for '
+                          f't={allowed[0]} ns')
+            return None
+        self.values[t_ns] = float(value)
+        return None
+
+    def take(self, t_ns: int) -> float:
+        """Return and forget the answer for ``t_ns`` (KeyError if there is none)."""
+        value = self.values.pop(t_ns)
+        self.last = (t_ns, value)
+        return value
+
+
+def _gid_text(gid: bytes | None) -> str:
+    return 'unknown' if gid is None else gid.hex()
