@@ -144,7 +144,7 @@ def test_each_node_declares_only_what_it_uses_with_the_shipped_values(monkeypatc
                     _values_match(p.get(target, sorted(names)), expected)
                 if 'trajectory_node' in group:
                     result = p.set_one('trajectory_node', 'workcell.watchdog_timeout',
-                                   _double(1.0))
+                                       _double(1.0))
                     assert not result.successful
                     assert result.reason.startswith(
                         'workcell.watchdog_timeout is not a parameter of trajectory_node: it '
