@@ -208,8 +208,11 @@ def read_parameters_file(path: str | os.PathLike) -> dict[str, Any]:
     if it is missing, unreadable, not UTF-8 text, not YAML or not a parameters file.
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise ParameterError(f'parameters file not found: {path}')
+    if not path.is_file():
+        raise ParameterError(f'{path}: not a parameters file (a folder or device, not a '
+                             f'regular file)')
     try:
         text = path.read_bytes().decode('utf-8')
     except OSError as exc:

@@ -241,10 +241,13 @@ def test_a_negative_radius_is_rejected_naming_the_key(tmp_path):
         load_config(path)
 
 
-@pytest.mark.parametrize('path', ['/nonexistent.yaml', '/tmp'])
-def test_a_missing_file_or_a_folder_is_an_error_naming_it(path):
-    with pytest.raises(ParameterError, match=rf'^parameters file not found: {path}$'):
-        read_parameters_file(path)
+def test_a_missing_file_a_folder_or_a_device_is_an_error_naming_it():
+    with pytest.raises(ParameterError, match=r'^parameters file not found: /nonexistent\.yaml$'):
+        read_parameters_file('/nonexistent.yaml')
+    for path in ('/tmp', '/dev/zero'):  # /dev/zero would be read for ever
+        with pytest.raises(ParameterError, match=rf'^{path}: not a parameters file \(a folder '
+                           r'or device'):
+            read_parameters_file(path)
 
 
 def test_a_misspelled_key_in_a_scenario_overlay_names_the_key_and_the_file(
