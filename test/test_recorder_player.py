@@ -48,6 +48,7 @@ import yaml
 
 from afm_ros import topics as contract
 from afm_ros.bag import reader
+from afm_ros.bag.decode import header_stamp_ns
 from afm_ros.bag.recover import recover
 from afm_ros.bag.writer import BagWriter
 from afm_ros.nodes import convert
@@ -548,3 +549,34 @@ def test_recorder_logs_a_late_sample_in_stamp_order(tmp_path, monkeypatch):
     # The late ones sit between their neighbours (stamps 9 and 12) in log time.
     times = [m.log_time_ns for m in msgs]
     assert times == sorted(times)
+
+
+def _hog(seconds):
+    """Start a process that keeps one core busy for ``seconds`` (the CPU load of a test)."""
+    return subprocess.Popen([sys.executable, '-c', 'import time\nend = time.monotonic() + '
+                             f'{seconds}\nwhile time.monotonic() < end:\n    pass'])
+
+
+@pytest.mark.slow
+def test_recorder_bag_is_in_stamp_order_under_cpu_load(tmp_path, monkeypatch):
+    """A burst on three stamped topics with both cores busy: complete, in stamp order."""
+    topics = ['/tip_state', '/piezo_force', '/height_setpoint']
+    hogs = []
+    try:
+        with ros_node(105, monkeypatch) as (node, _), \
+                recorder(tmp_path, 105) as (proc, bag, log):
+            hogs = [_hog(30), _hog(30)]
+            publish(node, topics, 2000)
+            assert stop(proc, signal.SIGINT) == 0, log.read_text()
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    last = dict.fromkeys(topics, -1)
+    counts = dict.fromkeys(topics, 0)
+    for msg in reader.read_messages(bag, topics):
+        t_ns = header_stamp_ns(msg.data)
+        assert t_ns > last[msg.topic], f'{msg.topic}: stamp {t_ns} after {last[msg.topic]}'
+        last[msg.topic] = t_ns
+        counts[msg.topic] += 1
+    assert counts == dict.fromkeys(topics, 2000)
