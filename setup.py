@@ -56,7 +56,9 @@ setup(
         ('share/' + PACKAGE + '/config/studies', glob('config/studies/*.yaml')),
     ],
     install_requires=['setuptools'],
-    zip_safe=True,
+    # PEP 561: the package's type hints are for its users too (afm_ros/py.typed).
+    package_data={PACKAGE: ['py.typed']},
+    zip_safe=False,
     maintainer='afm_ros maintainers',
     maintainer_email='maintainers@afm-ros.invalid',
     description='AFM nanomanipulation workcell simulator for ROS 2',

@@ -49,13 +49,16 @@ def run_embedded(config: WorkcellConfig, controller: Controller | None = None,
 
     Periods keep their integrator steps as ``config.workcell.keeps_substeps`` says (the
     plant node asks the same); ``spool_dir``: write the record's blocks (``block`` rows)
-    there, so memory stays flat in run length.
+    there, so memory stays flat in run length. A ``controller`` passed in is reset first
+    (``Controller.reset``), so a reused one runs as a new one would.
     """
     sc = config.scenario
     policy = config.workcell
     plant = Plant(config.plant)
     if controller is None:
         controller = config.create_controller()
+    else:
+        controller.reset()  # a run starts from the controller's initial state, as a node's
     n_ticks = sc.n_ticks if n_ticks is None else n_ticks
     rec = RunRecord(spool_dir, block)
     parts = getattr(controller, 'diagnostics_parts', None)

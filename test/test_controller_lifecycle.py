@@ -126,12 +126,22 @@ def test_a_reset_controller_repeats_a_new_one_bit_for_bit(config, name):
 
 
 @pytest.mark.parametrize('name', available())
-def test_a_reused_controller_without_reset_is_refused(config, name):
+def test_a_reused_controller_without_reset_is_refused(config, name, monkeypatch):
     """Without reset() the second run's first tick goes back in time: the base refuses it."""
     ctrl = config.create_controller(name)
     closed_loop(config, ctrl)
+    monkeypatch.setattr(ctrl, 'reset', lambda: None)  # run_embedded resets what it is given
     with pytest.raises(ControllerError, match='does not advance'):
         closed_loop(config, ctrl)
+
+
+def test_run_embedded_resets_the_controller_it_is_given(config):
+    ctrl = config.create_controller('pid')
+    first = run_embedded(config, ctrl, n_ticks=40)
+    second = run_embedded(config, ctrl, n_ticks=40)
+    fresh = run_embedded(config, config.create_controller('pid'), n_ticks=40)
+    for rec in (second, fresh):
+        assert np.asarray(rec.force).tobytes() == np.asarray(first.force).tobytes()
 
 
 def _stale_attributes(config, name: str) -> list[str]:

@@ -21,7 +21,7 @@ The optimal sliding-mode controller (paper Sec. 3) against independent reference
   (numpy only, not scipy's solver) for the same linearization, regular form and scaling,
   built here from the formulas of docs/CONTROL.md.
 - u_eq zeroes s_dot of the model (Eq. 28, checked by differentiating s along the model's
-  flow) and the switching term makes s s_dot < 0 (Eq. 30, MODEL_NOTES item 16).
+  flow) and the switching term makes s s_dot < 0 (Eq. 30, docs/CONTROL.md 1.1, item 16).
 - The reaching condition holds after the reaching phase of a run that starts off the
   surface; a too small switching gain violates it (the check can fail).
 - The paper's full-state design is reported as ill-posed and replaced, not crashed on.

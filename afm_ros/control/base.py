@@ -137,7 +137,9 @@ class Controller(ABC):
 
     def apex_rate(self, obs: Observation) -> float:
         """
-        Apex height rate dz_a/dt [m/s] = z_dot + H' sin(theta) theta_dot (MODEL_NOTES item 2).
+        Apex height rate dz_a/dt [m/s] = z_dot + H' sin(theta) theta_dot.
+
+        The actual apex height, not the set value (docs/MODEL.md, Deviations item 2).
 
         The time derivative of :meth:`apex_height` along the observed rates (H' the tip
         lever of the controller's model).

@@ -16,7 +16,7 @@
 Classical sliding mode on a fixed, hand-set surface of the apex height error.
 
 s = e_z_dot + lambda e_z, with e_z = z_a - h_ref, z_a = h_set + z + H'(1 - cos theta)
-(MODEL_NOTES item 2), so e_z_dot = z_dot + H' sin(theta) theta_dot. The equivalent
+(docs/MODEL.md, Deviations item 2), so e_z_dot = z_dot + H' sin(theta) theta_dot. The equivalent
 control makes s_dot = grad(s) . f(x, u) vanish for the controller's model at the observed
 state (u enters affinely, so this is exact for the model); the switching term is
 -M sat(s/phi) sign(grad(s) . B), which makes s s_dot < 0 outside the boundary layer.

@@ -37,7 +37,9 @@ def saturate(u: float, limit: float) -> float:
 def boundary_layer_switch(s: float, boundary_layer: float, gain: float, b_s: float
                           ) -> float:
     """
-    Return the switching term -M sat(s / phi) sign(b_s) [N] (paper Eq. 29, MODEL_NOTES 16).
+    Return the switching term -M sat(s / phi) sign(b_s) [N].
+
+    Paper Eq. 29, with the sign that opposes s (docs/CONTROL.md 1.1, item 16).
 
     ``s`` [m/s] the sliding variable, ``boundary_layer`` phi [m/s] > 0, ``gain`` M [N],
     ``b_s`` = ds_dot/du (or its sampled counterpart h . B), whose sign orients the term so

@@ -21,10 +21,10 @@ The controller's own model (its :class:`PlantParams`, packed for
 B(x) = f(x, 1) - f(x, 0) is exact.
 
 A :class:`DesignModel` brings a linearization into the regular form of Eq. 22 with the
-actuated rate x2 = z_dot last (MODEL_NOTES item 5) and the height coordinate replaced by
-the apex height error e_z = z_a - h_ref:
+actuated rate x2 = z_dot last (docs/MODEL.md, Deviations item 5) and the height
+coordinate replaced by the apex height error e_z = z_a - h_ref:
 
-- ``reduced`` (default, MODEL_NOTES items 16-17): singular perturbation, zeroth order:
+- ``reduced`` (default, docs/CONTROL.md 1.1-1.2, items 16-17): singular perturbation, zeroth order:
   the fast particle/bristle states (y_p, y_p_dot, b_p, modes at 1e9-1e11 rad/s) are
   replaced by their quasi-steady state. For a sticking particle that is "no deviation"
   (the bristles, sigma_0 = 1e5 N/m, are four decades stiffer than the tip contact), so
@@ -190,7 +190,7 @@ def design_model(lin: Linearization, model: PlantParams, derived: DerivedConstan
 def reference(lin: Linearization, kind: str, derived: DerivedConstants, model_set_height: float,
               set_height: float) -> np.ndarray:
     """
-    Return ref (len(kept)) for xi = T (x[kept] - ref) (MODEL_NOTES item 16).
+    Return ref (len(kept)) for xi = T (x[kept] - ref) (docs/CONTROL.md 1.2).
 
     Positions are deviations from the operating point, the height from the set height
     (so the e_z coordinate is the apex height error to first order), rates from rest.

@@ -20,7 +20,7 @@ state (Eq. 21) and brought to the regular form of Eq. 22 (:mod:`.linearize`); th
 the sliding surface s = x2 + K_LQ x1 (Eq. 23) come from the LQ problem of Eqs. 24-27,
 K_LQ = R1^-1 A12' P, solved on scaled coordinates. Between redesigns, each tick::
 
-    s    = g . (x[kept] - ref)                   g = [K_LQ, 1] T  (ref: MODEL_NOTES 16)
+    s    = g . (x[kept] - ref)                   g = [K_LQ, 1] T  (ref: docs/CONTROL.md 1.2)
     u_eq = -(g . f(x, 0)) / (g . B(x))           s_dot = 0, Eq. 28
     u    = u_eq - M sat(s / phi) sign(g . B)     Eq. 29 with the sign of item 16
 
@@ -142,7 +142,7 @@ class OptimalSmcController(Controller):
         self._p_last: dict[str, np.ndarray] = {}     #: last P per design kind (warm start)
         self._weights: dict[str, tuple[np.ndarray, np.ndarray]] = {}   #: (Q1, R1) per kind
         # Per surface, fixed between redesigns: g . ref = _ref_base + g_z h_ref (ref is
-        # affine in the set height, MODEL_NOTES 16), and for equivalent_control
+        # affine in the set height, docs/CONTROL.md 1.2), and for equivalent_control
         # 'linearized' g . f_lin(x) = _lin_base + (g A) . x, g . B.
         self._ref_base = 0.0
         self._g_z = 0.0
