@@ -96,6 +96,13 @@ def die_with_parent(parent: int, niceness: int = 0):
     (nodes/runtime.run_node, :func:`set_parent_death_signal`), for any parent.
     """
     def setup() -> None:
+        # Default dispositions: a launcher started in the background by a shell script
+        # inherits SIGINT ignored, and so did its nodes until their own handlers were
+        # installed: a stop during their start-up (imports, seconds) was lost, the node
+        # ran on, deaf, until the SIGKILL, with an empty log. With SIG_DFL, Python's
+        # KeyboardInterrupt ends it at once.
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_DFL)
         if _PRCTL is not None:
             _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
         if os.getppid() != parent:

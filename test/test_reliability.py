@@ -234,6 +234,32 @@ def test_a_node_stops_promptly_on_sigint_over_many_cycles(tmp_path):
     assert max(latencies) < 5.0, latencies
 
 
+def test_a_node_stopped_during_its_start_up_stops_even_if_the_launcher_ignored_sigint(
+        tmp_path):
+    """
+    Issue 16 item 3: a node deaf to SIGINT, SIGKILLed after 10 s with an empty log.
+
+    A launcher started in the background by a shell script inherits SIGINT ignored; its
+    nodes inherited that too until their handlers were installed, and a stop during their
+    start-up (imports: seconds) was lost (9 of 60 start/stop cycles, each a SIGKILL). The
+    launcher's children now start with the default dispositions.
+    """
+    from afm_ros.processes import Process
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a background job has it
+    try:
+        proc = Process('trajectory_node', [str(executable('trajectory_node')), '--ros-args',
+                                           '--params-file',
+                                           str(REPO_ROOT / 'config' / 'default.yaml')],
+                       ros_test_env(12), tmp_path)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    start = time.monotonic()
+    rc = proc.stop(timeout=6.0)  # at once: the node is still importing
+    took = time.monotonic() - start
+    assert rc in (-signal.SIGINT, 128 + signal.SIGINT), (rc, proc.log_path.read_text())
+    assert took < 3.0, took
+
+
 BLOCKED = """
 import sys, time
 from afm_ros.nodes.runtime import run_node

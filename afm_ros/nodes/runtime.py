@@ -232,13 +232,7 @@ def wait_for_subscribers(node: Node, pubs: dict[str, Any], peers: dict[str, int]
                                short.items())
             raise NodeExit(EXIT_WATCHDOG, f'startup: subscribers missing after '
                            f'{workcell.startup_timeout} s: {detail}')
-        # Polled, not spun: the executor's first spin registers the node's entities with
-        # the middleware holding the GIL, and during discovery a Fast DDS listener thread
-        # holding its own lock can need the GIL (a lock inversion, cf. ros2/rclpy#1722):
-        # 4 of 18 start/stop cycles of the trajectory node hung in that spin, the GIL held,
-        # deaf to SIGINT (test_reliability.py). The peers' subscriptions need no callback.
-        _check_stop()
-        time.sleep(0.02)
+        spin_once(node, timeout_sec=0.02)
 
 
 def flush_publishers(node: Node, timeout: float) -> list[str]:
