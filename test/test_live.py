@@ -294,7 +294,7 @@ class FoxgloveClient:
 # --- the test ------------------------------------------------------------------------
 
 TOPICS = ['/tip_state', '/interaction', '/workcell/height_error', '/visualization/scene',
-          '/tf']
+          '/tf', '/diagnostics']
 
 
 @pytest.fixture(scope='module')
@@ -366,12 +366,17 @@ def test_a_client_subscribes_during_a_run_and_decodes_each_channel(tmp_path, ref
             reader.start()
             with running([str(executable('trajectory_node'))] + PARAMS, env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
-                    running([str(executable('controller_node'))] + PARAMS, env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
                     running([str(executable('plant_node'))] + PARAMS, env,
                             stdout=open(logs['plant'], 'w'),
                             stderr=subprocess.STDOUT) as plant:
-                rc = plant.wait(timeout=200)
+                # The controller last, once the view has seen the waiting plant: a run of
+                # 60 ticks lasts less than participant discovery can take on a loaded
+                # machine, and the plant waits only for the readers it discovered.
+                wait_until(lambda: 'the plant waits for its peers' in _read(logs['live']),
+                           30.0, what='live_node to see the waiting plant')
+                with running([str(executable('controller_node'))] + PARAMS, env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL):
+                    rc = plant.wait(timeout=200)
             assert rc == 0, _read(logs['plant'])
             # The last tick reaches the client (or 10 s pass: then the counts below fail).
             last = {'stamp': {'sec': 0, 'nanosec': n * period_ns}}
@@ -384,12 +389,13 @@ def test_a_client_subscribes_during_a_run_and_decodes_each_channel(tmp_path, ref
     assert 'completed 60 of 60 periods' in _read(logs['plant'])
 
     counts = {topic: sum(t == topic for t, _, _ in received) for topic in TOPICS}
+    # /diagnostics goes out with each scene update and once a second when idle.
     assert min(counts.values()) >= 5, (counts, _read(logs['live']))
     stamps = [log_time for _, log_time, _ in received]
     assert stamps == sorted(stamps)  # log times: the server's wall clock, in order
     names = channel_names('/interaction')
     n_outputs = len(dynamics.OUTPUT_NAMES)
-    labels = 0
+    labels = contacts = 0
     for topic, _, value in received:
         if topic == '/tip_state':
             stamp = value['header']['stamp']
@@ -410,6 +416,14 @@ def test_a_client_subscribes_during_a_run_and_decodes_each_channel(tmp_path, ref
             assert value['apex_height'] == apex
             assert value['set_height'] == ref['set_height'][k]
             assert value['height_error'] == apex - ref['set_height'][k]
+        elif topic == '/diagnostics':
+            for status in value['status']:
+                values = {kv['key']: kv['value'] for kv in status['values']}
+                if status['name'] == 'afm_ros: contact' and 'tick' in values:
+                    out = ref['outputs'][int(values['tick'])]
+                    assert float(values['separation']) == out[dynamics.O_H]
+                    assert status['level'] == 0 and status['hardware_id'] == 'afm_workcell'
+                    contacts += 1
         elif topic == '/tf':
             frames = value['transforms']
             t_ns = _stamp_ns(frames[-1].get('timestamp', {}))
@@ -444,4 +458,4 @@ def test_a_client_subscribes_during_a_run_and_decodes_each_channel(tmp_path, ref
                 out = ref['outputs'][k]
                 assert label == scene.label_text(state, out[dynamics.O_H], out[dynamics.O_F])
                 labels += 1
-    assert labels >= 1
+    assert labels >= 1 and contacts >= 1

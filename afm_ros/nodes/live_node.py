@@ -28,6 +28,8 @@ effort, keep last 1), so it never takes part in the lockstep, and serves:
   :data:`STREAMED`, each message as it is read, only while a client subscribes;
 - ``/workcell/height_error``: apex centre height minus set height at each tick [m]
   (``/interaction`` apex_height and ``/height_setpoint``), with ``t`` [s];
+- ``/diagnostics``: viz_node's ``diagnostic_msgs/DiagnosticArray`` as JSON (lockstep,
+  controller, contact), with the 3D scene;
 - ``/visualization/scene`` (``foxglove.SceneUpdate``, frame ``substrate``, the markers of
   :mod:`afm_ros.scene` drawn at 1 nm = 1 cm) and ``/tf`` (``foxglove.FrameTransforms``,
   the scene's frames in true metres), at most ``--rate`` times a wall second.
@@ -39,6 +41,7 @@ import json
 import sys
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 import foxglove
 from foxglove import channels as fc
 from foxglove import messages as fm
@@ -48,7 +51,7 @@ from rclpy.node import Node
 from afm_ros import scene
 from afm_ros.nodes.convert import stamp_ns
 from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once
-from afm_ros.nodes.viz_node import DEFAULT_RATE, WorkcellView
+from afm_ros.nodes.viz_node import DEFAULT_RATE, diagnostic_array, WorkcellView
 from afm_ros.topics import channel_names
 
 DEFAULT_PORT = 8765
@@ -93,8 +96,13 @@ def json_schema(msg_class: Any, title: str | None = None) -> dict[str, Any]:
 def to_json(msg: Any) -> Any:
     """Return a rosidl message as plain JSON values, field by field (ROS names)."""
     if hasattr(msg, 'get_fields_and_field_types'):
-        return {field: to_json(getattr(msg, field))
-                for field in msg.get_fields_and_field_types()}
+        out = {}
+        for field, tp in msg.get_fields_and_field_types().items():
+            value = getattr(msg, field)
+            # A single `byte` field (DiagnosticStatus.level) is a 1-byte bytes object.
+            out[field] = (int.from_bytes(value, 'little') if tp in ('octet', 'byte')
+                          else to_json(value))
+        return out
     if isinstance(msg, (str, bool, int, float)):
         return msg
     return [to_json(v) for v in msg]  # sequences: array.array, lists
@@ -166,6 +174,8 @@ class LiveNode:
             'type': 'object', 'title': 'afm_ros/HeightError', 'properties': {
                 't': {'type': 'number'}, 'height_error': {'type': 'number'},
                 'apex_height': {'type': 'number'}, 'set_height': {'type': 'number'}}})
+        self.diagnostics = foxglove.Channel('/diagnostics', schema=json_schema(
+            DiagnosticArray, 'diagnostic_msgs/msg/DiagnosticArray'))
         self.scene = fc.SceneUpdateChannel('/visualization/scene')
         self.tf = fc.FrameTransformsChannel('/tf')
         self.setpoints: dict[int, float] = {}
@@ -205,18 +215,25 @@ class LiveNode:
                                      + scene.frames(g, state)))
         self.sent['/visualization/scene'] = self.sent.get('/visualization/scene', 0) + 1
 
+    def _publish_diagnostics(self) -> None:
+        if self.diagnostics.has_sinks():
+            msg = diagnostic_array(self.view.last_stamp, self.view.statuses())
+            self.diagnostics.log(json.dumps(to_json(msg)).encode())
+
     def run(self) -> int:
         log = self.node.get_logger()
         log.info(f'live: Foxglove WebSocket server on ws://{self.server_address()} '
                  f'(subprotocol foxglove.sdk.v1)')
         try:
             log.info('live: streaming ' + ', '.join(
-                [*STREAMED, '/workcell/height_error', '/visualization/scene', '/tf']))
+                [*STREAMED, '/workcell/height_error', '/diagnostics', '/visualization/scene',
+                 '/tf']))
             while rclpy.ok():
                 spin_once(self.node, timeout_sec=self.period or 0.05)
                 self.view.log_idle()
                 if self.view.due(self.period):
                     self._publish_scene()
+                    self._publish_diagnostics()
         finally:
             self.server.stop()
         return EXIT_OK
