@@ -44,12 +44,14 @@ from afm_ros import scene
 from afm_ros.config import load_config
 from afm_ros.embedded import run_embedded
 from afm_ros.model import dynamics
+from afm_ros.nodes.convert import message_class
 from afm_ros.topics import channel_names
+from afm_ros.topics import topic as contract_topic
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(300)]
 DOMAIN = 92
 SHIPPED = REPO_ROOT / 'config' / 'default.yaml'
 PARAMS = ['--ros-args', '--params-file', str(SHIPPED)]
+LAYOUT = REPO_ROOT / 'config' / 'foxglove' / 'afm_workcell.json'
 
 PROTOCOLS = ('foxglove.sdk.v1', 'foxglove.websocket.v1')
 _GUID = b'258EAFA5-E914-47DA-95CA-C5AB0DC85B11'
@@ -325,6 +327,9 @@ def _scene_state(ref, k: int, period_ns: int) -> scene.SceneState:
                             x[dynamics.YP])
 
 
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(300)
 def test_a_client_subscribes_during_a_run_and_decodes_each_channel(tmp_path, reference):
     config, ref = reference
     geometry = scene.Geometry.from_params(config.plant)
@@ -459,3 +464,64 @@ def test_a_client_subscribes_during_a_run_and_decodes_each_channel(tmp_path, ref
                 assert label == scene.label_text(state, out[dynamics.O_H], out[dynamics.O_F])
                 labels += 1
     assert labels >= 1 and contacts >= 1
+
+
+# --- the shipped layout ---------------------------------------------------------------
+
+#: What each plotted series of the layout must show: (topic, channel or None).
+SERIES = {
+    'height error (live) [m]': ('/workcell/height_error', None),
+    'apex height [m]': ('/interaction', 'apex_height'),
+    'set height [m]': ('/height_setpoint', None),
+    'tip-particle force F [N]': ('/interaction', 'normal_force'),
+    'push force F n_y [N]': ('/interaction', 'push_force_y'),
+    'control force u [N]': ('/piezo_force', None),
+    'particle y_p [m]': ('/particle_state', 'particle'),
+    'stage y_c [m]': ('/tip_state', 'stage'),
+    'apex y_a [m]': ('/interaction', 'apex_y'),
+    'LuGre friction [N]': ('/interaction', 'friction_force'),
+    'bristle b_p [m]': ('/particle_state', 'bristle'),
+    'particle velocity [m/s]': ('/particle_state', 'particle'),
+    'period max |velocity| [m/s]': ('/interaction', 'particle_velocity_max'),
+}
+
+
+def _panels(item):
+    if item.get('type') == 'panel':
+        yield item
+    for child in item.get('items', ()):
+        yield from _panels(child['content'])
+
+
+def test_layout_paths_name_the_channels_their_labels_say():
+    panels = list(_panels(json.loads(LAYOUT.read_text(encoding='utf-8'))['content']))
+    assert sorted(p['panelType'] for p in panels) == [
+        'DiagnosticsSummary', 'Plot', 'Plot', 'Plot', 'Plot', 'ThreeDee']
+    plots = {p['title']: p['config']['paths'] for p in panels if p['panelType'] == 'Plot'}
+    assert set(plots) == {'Height error', 'Force', 'Particle position', 'Slip detail'}
+    (three,) = [p['config'] for p in panels if p['panelType'] == 'ThreeDee']
+    assert three['followTf'] == three['fixedFrame'] == 'substrate'
+    assert set(three['topics']) == {'/visualization/markers', '/visualization/scene'}
+    path = re.compile(r'^(/[a-z_/]+?)\.([a-z_]+)(?:\[(\d+)\])?((?:\.[a-z_]+)*)$')
+    labels = []
+    for series in (s for paths in plots.values() for s in paths):
+        labels.append(series['label'])
+        want_topic, channel = SERIES[series['label']]
+        name, field, index, rest = path.match(series['value']).groups()
+        assert name == want_topic, series
+        if name == '/workcell/height_error':
+            assert field == 'height_error'
+            continue
+        # Every field on the path exists in the topic's ROS type (the bag's messages).
+        cls = message_class(contract_topic(name).type)
+        for part in [field] + rest.split('.')[1:]:
+            types = cls.get_fields_and_field_types()
+            assert part in types, (series, sorted(types))
+            inner = types[part]
+            if '/' in inner:
+                package, _, type_name = inner.partition('/')
+                cls = message_class(f'{package}/msg/{type_name}')
+        if channel is not None:  # a JointState position/velocity index names the channel
+            assert field in ('position', 'velocity') and index is not None
+            assert channel_names(name)[int(index)] == channel, series
+    assert sorted(labels) == sorted(SERIES)
