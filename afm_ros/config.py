@@ -31,23 +31,23 @@ import os
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-import yaml
-
 from afm_ros.control.base import Controller
 from afm_ros.control.registry import controller_config, ControllerConfig, create
 from afm_ros.model.params import PlantParams
-from afm_ros.params import (
-    flatten,
-    from_mapping,
-    param,
-    ParameterError,
-    ros_scalar,
-    RosYamlLoader,
+from afm_ros.paramfile import (  # noqa: F401 - re-exported, see below
+    deep_update,
+    parameters_document,
+    read_parameters_file,
 )
+from afm_ros.params import flatten, from_mapping, param, ParameterError
 from afm_ros.scenario import Scenario
 
-#: Sections of a parameters file that afm_ros reads (merged in this order).
-SECTIONS = ('/**', 'plant_node', 'trajectory_node', 'controller_node', 'recorder_node')
+# Parameters files are read and written in afm_ros.paramfile; read_parameters_file and
+# parameters_document are re-exported here, where most callers read the configuration.
+__all__ = ['available_scenarios', 'default_config_path', 'from_parameters', 'load_config',
+           'merge_scenario', 'parameters_document', 'read_parameters_file',
+           'scenario_path', 'shipped_config_dirs', 'WorkcellConfig', 'WorkcellParams']
+
 GROUPS = ('plant', 'scenario', 'controller', 'workcell')
 #: Values of ``workcell.substeps``.
 SUBSTEP_POLICIES = ('all', 'windows', 'none', 'auto')
@@ -199,120 +199,6 @@ def default_config_path() -> Path:
                             'share/afm_ros/config of AMENT_PREFIX_PATH')
 
 
-def read_parameters_file(path: str | os.PathLike) -> dict[str, Any]:
-    """
-    Read a ROS parameters file and return the merged ``ros__parameters`` mapping.
-
-    Values are typed as the nodes' rcl parser types them (:class:`RosYamlLoader`), so a
-    file this accepts is one every node reads alike. Raises ParameterError naming the file
-    if it is missing, unreadable, not UTF-8 text, not YAML or not a parameters file.
-    """
-    path = Path(path)
-    if not path.exists():
-        raise ParameterError(f'parameters file not found: {path}')
-    if not path.is_file():
-        raise ParameterError(f'{path}: not a parameters file (a folder or device, not a '
-                             f'regular file)')
-    try:
-        text = path.read_bytes().decode('utf-8')
-    except OSError as exc:
-        raise ParameterError(f'{path}: cannot read the parameters file: '
-                             f'{exc.strerror or exc}') from None
-    except UnicodeDecodeError as exc:
-        raise ParameterError(f'{path}: not a parameters file (not UTF-8 text: byte '
-                             f'{exc.object[exc.start]:#04x} at offset {exc.start})') from None
-    try:
-        # Scalars typed as rcl types them (1e-6 is a double): the nodes get these values.
-        loader = RosYamlLoader(text)
-        loader.name = str(path)  # the marks of its errors name the file, not '<unicode string>'
-        try:
-            doc = loader.get_single_data()
-        finally:
-            loader.dispose()
-    except yaml.YAMLError as exc:
-        raise ParameterError(f'{path}: not valid YAML: {exc}') from None
-    if not isinstance(doc, Mapping):
-        raise ParameterError(f'{path}: expected a ROS parameters file (a mapping of node '
-                             f'names to ros__parameters)')
-    merged: dict[str, Any] = {}
-    for section, body in doc.items():
-        if section not in SECTIONS:
-            raise ParameterError(f'{path}: unknown section {section!r} (known: '
-                                 f'{", ".join(SECTIONS)})')
-        if not isinstance(body, Mapping) or set(body) != {'ros__parameters'}:
-            raise ParameterError(f'{path}: section {section!r} must hold exactly '
-                                 f'"ros__parameters"')
-        params = body['ros__parameters'] or {}
-        if not isinstance(params, Mapping):
-            raise ParameterError(f'{path}: ros__parameters of section {section!r} must be a '
-                                 f'mapping of parameter names, got {params!r}')
-        _deep_update(merged, _nested(params, f'{path}: ', ''))
-    return merged
-
-
-class _RosDumper(yaml.SafeDumper):
-    """Quote exactly the strings rcl would otherwise read as another type ('n', 'inf')."""
-
-
-def _represent_str(dumper: yaml.SafeDumper, text: str) -> yaml.ScalarNode:
-    style = None if ros_scalar(text) == text else "'"
-    return dumper.represent_scalar('tag:yaml.org,2002:str', text, style=style)
-
-
-_RosDumper.add_representer(str, _represent_str)
-
-
-def parameters_document(params: Mapping[str, Any]) -> str:
-    """
-    Return a ROS parameters file holding ``params`` under ``/**``.
-
-    Every node (rcl) and :func:`read_parameters_file` read it back as ``params``;
-    ``yaml.safe_dump`` would leave a string such as ``n``, ``inf`` or ``1e-6`` unquoted,
-    which rcl reads as a boolean or a double.
-    """
-    return yaml.dump({'/**': {'ros__parameters': dict(params)}}, Dumper=_RosDumper,
-                     sort_keys=False)
-
-
-def _nested(params: Mapping[str, Any], where: str, prefix: str) -> dict[str, Any]:
-    """
-    Return ``params`` with dotted keys split into groups, as rcl names parameters.
-
-    ``plant.tip.radius: 2.0e-8`` and ``plant: {tip: {radius: 2.0e-8}}`` are one parameter
-    to rcl; one name given twice in a section is an error (rcl would keep the later).
-    """
-    out: dict[str, Any] = {}
-    for key, value in params.items():
-        node = out
-        *groups, last = str(key).split('.')
-        for i, group in enumerate(groups):
-            node = node.setdefault(group, {})
-            if not isinstance(node, dict):
-                raise ParameterError(f'{where}{prefix}{".".join(groups[:i + 1])} is both a '
-                                     f'value and a group')
-        dotted = f'{prefix}{key}'
-        if isinstance(value, Mapping):
-            value = _nested(value, where, dotted + '.')
-            if isinstance(node.get(last), dict):
-                for inner in flatten(value):
-                    if inner in flatten(node[last]):
-                        raise ParameterError(f'{where}parameter {dotted}.{inner} given twice')
-                _deep_update(node[last], value)
-                continue
-        if last in node:
-            raise ParameterError(f'{where}parameter {dotted} given twice')
-        node[last] = value
-    return out
-
-
-def _deep_update(base: dict, new: Mapping[str, Any]) -> None:
-    for key, value in new.items():
-        if isinstance(value, Mapping) and isinstance(base.get(key), dict):
-            _deep_update(base[key], value)
-        else:
-            base[key] = value
-
-
 def from_parameters(raw: Mapping[str, Any]) -> WorkcellConfig:
     """Validate the nested parameter mapping; ParameterError names the first bad key."""
     unknown = sorted(set(raw) - set(GROUPS))
@@ -374,7 +260,7 @@ def load_config(path: str | os.PathLike | None = None,
         return from_parameters(raw)
     overlay_path = scenario_path(scenario)
     overlay = read_parameters_file(overlay_path)
-    _deep_update(raw, overlay)
+    deep_update(raw, overlay)
     try:
         return from_parameters(raw)
     except ParameterError as exc:
@@ -386,4 +272,4 @@ def load_config(path: str | os.PathLike | None = None,
 
 def merge_scenario(raw: dict[str, Any], scenario: str) -> None:
     """Merge the shipped overlay ``scenario`` over ``raw`` in place, key by key."""
-    _deep_update(raw, read_parameters_file(scenario_path(scenario)))
+    deep_update(raw, read_parameters_file(scenario_path(scenario)))

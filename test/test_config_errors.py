@@ -32,7 +32,8 @@ import yaml
 
 from afm_ros import config as config_module
 from afm_ros.config import load_config, read_parameters_file
-from afm_ros.params import ParameterError, ros_scalar
+from afm_ros.paramfile import ros_scalar
+from afm_ros.params import ParameterError
 from afm_ros.scenario import MAX_STAMP_NS
 
 SHIPPED = REPO_ROOT / 'config' / 'default.yaml'
