@@ -230,7 +230,7 @@ def stop_all(procs: dict[str, Process], peers: list[str], failed: list[str],
 
 
 def monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
-             finisher: str = 'plant_node') -> list[str]:
+            finisher: str = 'plant_node') -> list[str]:
     """Wait for ``finisher`` to finish; return the failed node (a node that exits first)."""
     shown = -1
     while True:

@@ -183,8 +183,8 @@ def test_a_sigkilled_node_leaves_no_shared_memory_and_is_named(tmp_path):
     assert rc == 1, text  # RUN_FAILED: the launcher saw the controller die first
     assert re.search(r'run: node failure: controller_node killed by SIGKILL after \d+ of '
                      r'600 periods \(exit -9\)', text), text
-    left = {n for n in shm_files() & mine if SHM_LOCK.match(n) and not _held(Path('/dev/shm')
-                                                                              / n)}
+    shm = Path('/dev/shm')
+    left = {n for n in shm_files() & mine if SHM_LOCK.match(n) and not _held(shm / n)}
     assert left == set(), left
     assert 'stale Fast DDS shared-memory files' in text, text
 
@@ -358,7 +358,7 @@ def test_every_executable_answers_help_without_starting_ros(name, tmp_path):
      'parameters file not found: /nonexistent.yaml'),
     (['--ros-args', '--params-file', '/bin/true'], 'parameters file /bin/true is not UTF-8'),
     (['--ros-args', '--params-file', 'BAD'], 'is not valid YAML at line 3'),
-    (['--ros-args', '-p', 'oops'], "ROS arguments rejected: Failed to parse ROS arguments: "
+    (['--ros-args', '-p', 'oops'], 'ROS arguments rejected: Failed to parse ROS arguments: '
      "Couldn't parse parameter override rule: '-p oops'"),
     (['--frobnicate'], 'unrecognized arguments: --frobnicate'),
 ])
@@ -382,8 +382,8 @@ def test_bad_node_arguments_are_a_clean_error(tmp_path, args, expected):
     (['--name', '/abs/x'], "'/abs/x' is not a run name"),
     (['--discovery', 'everywhere'], "invalid choice: 'everywhere'"),
 ])
-def test_bad_launcher_arguments_are_rejected_before_anything_starts(tmp_path, args,
-                                                                   expected):
+def test_bad_launcher_arguments_are_rejected_before_anything_starts(
+        tmp_path, args, expected):
     """Issue 16 items 12 and 15: domain 0 or a half-started run; a bag outside --bag-dir."""
     bags = tmp_path / 'bags'
     proc = subprocess.run([str(executable('workcell')), '--bag-dir', str(bags), *args],

@@ -395,7 +395,7 @@ def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None =
         code = signal_exit_code(_STOP[0] if _STOP else signal.SIGINT)
         if node is not None:
             node.get_logger().info(f'stopped by {signal_name(code - EXIT_SIGNAL)} '
-                                      f'before its run was done (exit {code})')
+                                   f'before its run was done (exit {code})')
     finally:
         for watcher in _WATCHER:
             watcher.noticed.set()  # stopping now: no more wake-ups
