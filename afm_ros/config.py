@@ -247,7 +247,7 @@ def scenario_path(name: str) -> Path:
                          f'{", ".join(available_scenarios()) or "none installed"})')
 
 
-def load_config(path: str | os.PathLike | None = None,
+def load_config(path: str | os.PathLike[str] | None = None,
                 scenario: str | None = None) -> WorkcellConfig:
     """
     Read and validate a parameters file (default: the shipped one).

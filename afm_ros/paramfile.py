@@ -94,7 +94,8 @@ class RosYamlLoader(yaml.SafeLoader):
     mapping is an error (YAML forbids it; PyYAML would keep the later value silently).
     """
 
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False
+                          ) -> dict[str, Any]:
         """Build a mapping with string keys, refusing a duplicate key."""
         out: dict[str, Any] = {}
         for key_node, value_node in node.value:
@@ -120,7 +121,7 @@ RosYamlLoader.add_constructor('!ros_plain', RosYamlLoader._construct_plain)
 RosYamlLoader.add_constructor('tag:yaml.org,2002:map', RosYamlLoader.construct_mapping)
 
 
-def read_parameters_file(path: str | os.PathLike) -> dict[str, Any]:
+def read_parameters_file(path: str | os.PathLike[str]) -> dict[str, Any]:
     """
     Read a ROS parameters file and return the merged ``ros__parameters`` mapping.
 

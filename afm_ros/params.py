@@ -26,9 +26,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from typing import Any, Mapping, TypeVar
+from typing import Any, Mapping, TYPE_CHECKING, TypeVar
 
-T = TypeVar('T')
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+#: A parameter group: a dataclass whose fields were declared with :func:`param`.
+T = TypeVar('T', bound='DataclassInstance')
 
 #: A ROS integer parameter is an int64.
 INT64_MIN, INT64_MAX = -2 ** 63, 2 ** 63 - 1
@@ -64,7 +68,7 @@ def check_text(check: str) -> str:
     return _CHECKS[check][1].replace('must be ', '').replace('must lie ', '')
 
 
-def param(unit: str, check: str = 'any', doc: str = '', choices: tuple = (),
+def param(unit: str, check: str = 'any', doc: str = '', choices: tuple[Any, ...] = (),
           default: Any = dataclasses.MISSING) -> Any:
     """Declare a parameter field with its SI unit, constraint name and description."""
     if check not in _CHECKS:
@@ -104,7 +108,7 @@ def _check_scalar(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any
         if not INT64_MIN <= value <= INT64_MAX:
             raise ParameterError(f'{key}: {value} does not fit a ROS integer parameter '
                                  f'(64 bits)')
-        number = value
+        number: float = value
     else:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ParameterError(f'{key}: expected a number [{meta["unit"]}], got {value!r}')
