@@ -338,8 +338,8 @@ def test_a_client_subscribes_during_a_run_and_decodes_each_channel(tmp_path, ref
     env = ros_test_env(DOMAIN)
     logs = {name: tmp_path / f'{name}.log' for name in ('live', 'plant')}
     received: list[tuple[str, int, Any]] = []
-    with running([sys.executable, '-m', 'afm_ros.nodes.live_node', '--port', '0',
-                  '--rate', '0'] + PARAMS, env, stdout=open(logs['live'], 'w'),
+    with running([sys.executable, '-m', 'afm_ros.nodes.live_node', '--port', '0', '--rate',
+                  '0', '--stream-rate', '0'] + PARAMS, env, stdout=open(logs['live'], 'w'),
                  stderr=subprocess.STDOUT):
         address = re.compile(r'ws://127\.0\.0\.1:(\d+)')
         wait_until(lambda: address.search(_read(logs['live'])), 60.0,

@@ -25,7 +25,8 @@ effort, keep last 1), so it never takes part in the lockstep, and serves:
 
 - the workcell's topics under their own names as JSON with the ROS field names
   (``/tip_state.position[1]`` is the same message path in a live run and in a bag):
-  :data:`STREAMED`, each message as it is read, only while a client subscribes;
+  :data:`STREAMED`, only while a client subscribes, at most ``--stream-rate`` messages a
+  wall second each (default 100; 0: every message read);
 - ``/workcell/height_error``: apex centre height minus set height at each tick [m]
   (``/interaction`` apex_height and ``/height_setpoint``), with ``t`` [s];
 - ``/diagnostics``: viz_node's ``diagnostic_msgs/DiagnosticArray`` as JSON (lockstep,
@@ -38,7 +39,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -55,6 +58,8 @@ from afm_ros.nodes.viz_node import DEFAULT_RATE, diagnostic_array, WorkcellView
 from afm_ros.topics import channel_names
 
 DEFAULT_PORT = 8765
+#: Default cap of each JSON stream [messages per wall second]; 0: every message read.
+DEFAULT_STREAM_RATE = 100.0
 DEFAULT_HOST = '127.0.0.1'
 #: Topics streamed as JSON, with their ROS types.
 STREAMED = {'/tip_state': 'sensor_msgs/msg/JointState',
@@ -159,8 +164,12 @@ def frame_transforms(t_ns: int, frames: list[scene.Frame]) -> fm.FrameTransforms
 class LiveNode:
     """A Foxglove WebSocket server fed from the running workcell's topics."""
 
-    def __init__(self, node: Node, host: str, port: int, rate: float) -> None:
+    def __init__(self, node: Node, host: str, port: int, rate: float,
+                 stream_rate: float = DEFAULT_STREAM_RATE) -> None:
         self.node = node
+        self.stream_period = 1.0 / stream_rate if stream_rate > 0 else 0.0
+        #: Wall time each JSON stream last logged a message.
+        self._streamed: dict[str, float] = {}
         self.view = WorkcellView(node, forward=self._forward)
         self.period = 1.0 / rate if rate > 0 else 0.0
         self.host = host
@@ -184,11 +193,15 @@ class LiveNode:
         self.sent: dict[str, int] = {}
 
     def _forward(self, topic: str, msg: Any) -> None:
-        if topic == '/height_setpoint':
+        if topic == '/height_setpoint':  # kept unthrottled: /interaction pairs with it
             self.setpoints[stamp_ns(msg.header.stamp)] = float(msg.point.z)
             while len(self.setpoints) > SETPOINT_WINDOW:
                 del self.setpoints[min(self.setpoints)]
-        elif topic == '/interaction':
+        now = time.monotonic()
+        if now - self._streamed.get(topic, -math.inf) < self.stream_period:
+            return
+        self._streamed[topic] = now
+        if topic == '/interaction':
             self._height_error(msg)
         channel = self.streams[topic]
         if channel.has_sinks():
@@ -256,17 +269,20 @@ def _parse(args: list[str] | None) -> tuple[argparse.Namespace, list[str]]:
     parser.add_argument('--rate', type=float, default=DEFAULT_RATE, metavar='HZ',
                         help=f'3D scene updates per wall second at most (0: every tick it '
                         f'sees; default {DEFAULT_RATE:g})')
+    parser.add_argument('--stream-rate', type=float, default=DEFAULT_STREAM_RATE,
+                        metavar='HZ', help='messages per wall second at most on each JSON '
+                        f'stream (0: every message read; default {DEFAULT_STREAM_RATE:g})')
     opts = parser.parse_args(own[1:])
-    if opts.rate < 0 or not 0 <= opts.port <= 65535:
-        parser.error('--rate must be >= 0 and --port in 0..65535')
+    if opts.rate < 0 or opts.stream_rate < 0 or not 0 <= opts.port <= 65535:
+        parser.error('--rate and --stream-rate must be >= 0, --port in 0..65535')
     return opts, argv
 
 
 def main(args: list[str] | None = None) -> None:
-    """Entry point of ``ros2 run afm_ros live_node [--port PORT] [--host H] [--rate HZ]``."""
+    """Entry point of ``ros2 run afm_ros live_node [--port P] [--host H] [--rate HZ] ...``."""
     opts, argv = _parse(args)
-    sys.exit(run_node('live_node', lambda node: LiveNode(node, opts.host, opts.port,
-                                                          opts.rate), argv))
+    sys.exit(run_node('live_node', lambda node: LiveNode(
+        node, opts.host, opts.port, opts.rate, opts.stream_rate), argv))
 
 
 if __name__ == '__main__':
