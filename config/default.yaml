@@ -66,7 +66,8 @@
       segment_velocities: [5.0e-5, 5.0e-5]    # m/s (Table 1 V_stage, item 14)
       segment_set_heights: [7.68e-8, 7.68e-8] # m
     controller:
-      name: smc                     # the paper's optimal sliding mode; see docs/CONTROL.md
+      name: discrete_smc            # the paper's LQ surface, sampled reaching law + disturbance
+                                    # estimate (CONTROL.md sec. 4-5); smc: the paper's own law
       saturation: 1.0e-7            # N, |u| limit
       pid:
         kp: 8.9                     # N/m (50 k_z)

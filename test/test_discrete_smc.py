@@ -22,8 +22,10 @@ The discrete-time optimal SMC (afm_ros.control.discrete_smc) against its design.
   sliding poles exp(lambda T) of the continuous design to first order in T.
 - A known constant disturbance force added to every command is estimated: d^ (with) -
   d^ (without) converges to h.B times that force.
-- Model error: the controller's H_tp off by +-20 % keeps e RMS <= 2 pm on the default
-  scenario (issue 13's target; the paper's continuous design gives ~12 pm).
+- Model error: with the controller's H_tp off by +-20 % the DEFAULT controller (whatever
+  ``controller.name`` of the shipped file says; discrete_smc since issue 13) keeps e RMS
+  <= 2 pm on the default scenario (issue 13, item 6; the paper's continuous ``smc`` gives
+  12.6 pm, so the check fails if the default goes back to it).
 """
 
 import copy
@@ -128,12 +130,17 @@ def test_disturbance_estimate_converges_on_a_constant_disturbance():
 
 
 @pytest.mark.parametrize('factor', [0.8, 1.2])
-def test_hamaker_error_keeps_the_height_error_small(factor):
-    nominal = read_parameters_file(default_config_path())['plant']['interaction']['hamaker_tp']
-    config = config_with(model={'interaction': {'hamaker_tp': nominal * factor}})
-    m = summary_metrics(run_embedded(config), config)
-    assert m['success']
-    assert m['height_error_rms'] <= 2e-12
+def test_the_default_controller_keeps_the_height_error_small_under_a_hamaker_error(factor):
+    # The shipped file as it is (no controller name set here): the default is under test.
+    raw = copy.deepcopy(read_parameters_file(default_config_path()))
+    nominal = raw['plant']['interaction']['hamaker_tp']
+    raw['controller']['model'] = {'interaction': {'hamaker_tp': nominal * factor}}
+    config = from_parameters(raw)
+    rec = run_embedded(config)
+    m = summary_metrics(rec, config)
+    assert m['success'], config.controller.name
+    # Measured (discrete_smc): 0.79 pm at 0.8, 0.98 pm at 1.2; smc: 11.8, 12.6 pm.
+    assert m['height_error_rms'] <= 2e-12, (config.controller.name, m['height_error_rms'])
 
 
 @pytest.mark.parametrize('key, value, message', [

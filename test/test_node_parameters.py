@@ -38,6 +38,8 @@ from afm_ros.params import flatten
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 DOMAIN = 75
 SHIPPED = REPO_ROOT / 'config' / 'default.yaml'
+#: The shipped default controller (controller.name): the controller node runs it.
+DEFAULT = read_parameters_file(SHIPPED)['controller']['name']
 BUILTIN = {'use_sim_time', 'start_type_description_service'}
 
 
@@ -52,8 +54,8 @@ def expected_names(flat: dict) -> dict[str, set[str]]:
         'plant_node': _own(keys, ('plant.', 'scenario.', 'workcell.')),
         'trajectory_node': _own(keys, ('scenario.',),
                                 ('workcell.startup_timeout', 'workcell.record')),
-        # The shipped controller is smc: its gains, not the other controllers'.
-        'controller_node': _own(keys, ('plant.', 'controller.smc.'), (
+        # The shipped controller's gains, not the other controllers'.
+        'controller_node': _own(keys, ('plant.', f'controller.{DEFAULT}.'), (
             'scenario.control_period', 'controller.name', 'controller.saturation',
             'workcell.startup_timeout', 'workcell.record')),
     }
@@ -185,7 +187,7 @@ def test_descriptors_and_every_set_refused_with_its_reason(tmp_path, monkeypatch
 
         d = p.describe('controller_node', [
             'plant.cantilever.length', 'plant.cantilever.poisson_ratio',
-            'plant.integrator.max_steps', 'controller.name', 'controller.smc.q1',
+            'plant.integrator.max_steps', 'controller.name', f'controller.{DEFAULT}.q1',
             'plant.friction.bristle_damping', 'scenario.control_period'])
         assert all(x.read_only for x in d.values())
         length = d['plant.cantilever.length']
@@ -203,7 +205,7 @@ def test_descriptors_and_every_set_refused_with_its_reason(tmp_path, monkeypatch
             (1, 2 ** 63 - 1)
         assert 'one of:' in d['controller.name'].additional_constraints and \
             'smc' in d['controller.name'].additional_constraints
-        assert d['controller.smc.q1'].type == ParameterType.PARAMETER_DOUBLE_ARRAY
+        assert d[f'controller.{DEFAULT}.q1'].type == ParameterType.PARAMETER_DOUBLE_ARRAY
         assert 'whole number of nanoseconds' in \
             d['scenario.control_period'].additional_constraints
 
@@ -211,7 +213,7 @@ def test_descriptors_and_every_set_refused_with_its_reason(tmp_path, monkeypatch
         cases = {
             'workcell.startup_timeout': (_double(5.0), 'read-only'),
             'plant.cantilever.length': (_double(-1.0), 'read-only'),
-            'controller.smc.r1': (_double(1.0), 'read-only'),
+            f'controller.{DEFAULT}.r1': (_double(1.0), 'read-only'),
             'controller.pid.kp': (_double(0.0), 'not a parameter of controller_node: it '
                                                 'does not use it'),
             'scenario.segment_durations': (_double(1.0), 'not a parameter of '
@@ -228,10 +230,11 @@ def test_descriptors_and_every_set_refused_with_its_reason(tmp_path, monkeypatch
             assert not result.successful, name
             assert name in result.reason and reason in result.reason, (name, result.reason)
         # Nothing changed, nothing was added.
-        after = p.get('controller_node', ['workcell.startup_timeout', 'controller.smc.r1',
+        after = p.get('controller_node', ['workcell.startup_timeout',
+                                          f'controller.{DEFAULT}.r1',
                                           'plant.cantilever.length'])
         assert after == {'workcell.startup_timeout': (ParameterType.PARAMETER_DOUBLE, 60.0),
-                         'controller.smc.r1': (ParameterType.PARAMETER_DOUBLE, 25.0),
+                         f'controller.{DEFAULT}.r1': (ParameterType.PARAMETER_DOUBLE, 25.0),
                          'plant.cantilever.length': (ParameterType.PARAMETER_DOUBLE,
                                                      225.0e-6)}
         names = p.names('controller_node')
@@ -246,8 +249,8 @@ def test_pid_controller_declares_the_gains_of_the_controller_it_runs(monkeypatch
     with probe(domain, monkeypatch) as p, \
             running([str(executable('pid_controller')), '--ros-args', '--params-file',
                      str(SHIPPED)], env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL):
-        # pid_controller runs pid whatever controller.name says (smc): pid's gains are its
-        # parameters, smc's are not.
+        # pid_controller runs pid whatever controller.name says (DEFAULT): pid's gains are
+        # its parameters, the default's are not.
         names = p.names('controller_node')
         gains = {n for n in names if n.startswith('controller.') and n.count('.') == 2}
         assert gains == {k for k in expected if k.startswith('controller.pid.')}, gains
