@@ -326,8 +326,8 @@ def test_register_refuses_the_name_of_an_installed_plugin(plugins):
 
 def test_a_plugin_with_a_builtin_name_is_an_error_naming_it(plugins):
     plugins(smc=f'{__name__}:HeldPid')
-    with pytest.raises(PluginError, match=r"controller plug-in 'smc' \(entry point smc = "
-                       rf"{__name__}:HeldPid in group afm_ros.controllers\) clashes with a "
+    with pytest.raises(PluginError, match=r'controller plug-in \'smc\' \(entry point smc = '
+                       rf'{__name__}:HeldPid in group afm_ros.controllers\) clashes with a '
                        r'built-in controller'):
         available()
 

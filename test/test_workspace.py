@@ -90,8 +90,8 @@ def test_colcon_build_and_test_in_an_ordinary_workspace(tmp_path):
     assert result.returncode == 0, report
     junit = ET.parse(ws / 'build' / 'afm_ros' / 'pytest.xml').getroot()
     suite = junit if junit.tag == 'testsuite' else junit.find('testsuite')
-    counts = {key: int(suite.get(key, '0')) for key in ('tests', 'failures', 'errors',
-                                                         'skipped')}
+    keys = ('tests', 'failures', 'errors', 'skipped')
+    counts = {key: int(suite.get(key, '0')) for key in keys}
     assert counts['failures'] == counts['errors'] == 0, (counts, report)
     # The install checks and the node test ran (only the two env.sh checks may skip).
     assert counts['tests'] - counts['skipped'] >= 20, (counts, report)
