@@ -140,7 +140,7 @@ class Shape:
 
     @property
     def id(self) -> int:  # noqa: A003  (visualization_msgs/Marker's field name)
-        """Return the marker id (:data:`MARKER_IDS`)."""
+        """Return the marker number, from :data:`MARKER_IDS`."""
         return MARKER_IDS[self.name]
 
 
