@@ -30,7 +30,7 @@ import time
 from typing import Any, Callable
 
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
 #: Wall seconds between two log lines of one kind (:class:`RateLimitedLog`).
@@ -58,12 +58,15 @@ def role_publishers(node: Node, publishes: str, subscribes: str) -> list[Endpoin
     Return the publishers of ``publishes`` whose node also subscribes ``subscribes``.
 
     The graph is this participant's view (discovery may still be under way); a node's
-    own endpoints are included, so the caller's node must not play the role itself.
+    own endpoints are included, so the caller's node must not play the role itself. A
+    best-effort publisher is left out: the lockstep's reliable readers never match it.
     """
     readers = subscriber_nodes(node, subscribes)
     found = []
     for info in node.get_publishers_info_by_topic(publishes):
         key = node_key(info.node_namespace, info.node_name)
+        if info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT:
+            continue
         if key in readers and info.node_name != UNKNOWN_NODE:
             found.append(Endpoint(key, bytes(info.endpoint_gid)))
     return found
@@ -186,7 +189,8 @@ class AnswerBox:
         if self.gids is None or gid not in self.gids:
             who = 'before the peers were matched' if self.gids is None else (
                 f'not the {self.role} matched at start-up ({self.peer})')
-            self.log.warn(f'{self.topic}:stranger', f'{self.topic}: dropped a message '
+            kind = 'early' if self.gids is None else 'stranger'
+            self.log.warn(f'{self.topic}:{kind}', f'{self.topic}: dropped a message '
                           f'stamped t={t_ns} ns from publisher {_gid_text(gid)}: {who}')
             return None
         if not math.isfinite(value):

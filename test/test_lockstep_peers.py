@@ -1,0 +1,325 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The lockstep accepts only its own peers (issue 16 items 6, 7; issue 15 item 1).
+
+Real nodes in real processes, with strangers on the same domain: plain rclpy processes
+that publish on the lockstep topics. The plant takes answers only from the controller and
+the trajectory node it matched at start-up and only for the tick it waits for; the
+controller ignores inputs that are not for a tick still to come; the plant waits for its
+peers by role (``ros2 topic echo /tip_state`` is none) and says what is missing.
+"""
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from rosutil import executable, REPO_ROOT, ros_test_env, run_domain, running, wait_until
+
+from afm_ros.bag.record import record_from_bag
+from afm_ros.config import load_config
+from afm_ros.embedded import run_embedded
+from afm_ros.nodes.peers import AnswerBox, RateLimitedLog
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
+DEFAULT = REPO_ROOT / 'config' / 'default.yaml'
+PARAMS = ['--ros-args', '--params-file', str(DEFAULT)]
+
+#: Strangers for the tests, one process (plain rclpy, default QoS unless said):
+#: ``forces``: node force_stranger publishes /piezo_force stamped for ticks 1 to 5 with a
+#: wrong value, every 20 ms until the run starts (its first /particle_state);
+#: transient-local with the history of them all, so that a plant got them even from
+#: before it subscribed. (A few ticks only: the recorder records them too, and the bag
+#: reader assembles ticks within a window of REORDER_WINDOW stamps.)
+#: ``states``: node state_stranger watches the controller's answers and, once tick 5 is
+#: answered, publishes /tip_state for tick 3 (a past tick) and at 5.5 us (no tick's
+#: stamp), each also with /particle_state.
+#: ``echo``: a /tip_state subscriber (as ros2 topic echo) and a best-effort /piezo_force
+#: publisher (incompatible with the plant's reliable reader).
+#: ``twice``: a controller that answers every /tip_state twice, the second time with a
+#: different force.
+STRANGER = """
+import sys, time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import WrenchStamped
+from sensor_msgs.msg import JointState
+
+mode, n_ticks = sys.argv[1], int(sys.argv[2])
+rclpy.init()
+nodes = []
+
+def stamped(cls, t_ns):
+    msg = cls()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+    return msg
+
+tl = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+if mode == 'forces':
+    a = Node('force_stranger')
+    nodes.append(a)
+    force = a.create_publisher(WrenchStamped, '/piezo_force', tl)
+    started = []
+    a.create_subscription(JointState, '/particle_state', started.append, 10)
+
+    def flood():
+        if started:
+            return
+        for k in range(1, 6):
+            msg = stamped(WrenchStamped, k * 1000)
+            msg.wrench.force.z = 1.0e-7
+            force.publish(msg)
+    a.create_timer(0.02, flood)
+elif mode == 'states':
+    b = Node('state_stranger')
+    nodes.append(b)
+    tip = b.create_publisher(JointState, '/tip_state', tl)
+    particle = b.create_publisher(JointState, '/particle_state', tl)
+    sent = []
+
+    def on_answer(msg):
+        t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if t >= 5000 and not sent:
+            sent.append(t)
+            for t_ns in (3000, 5500):
+                state = stamped(JointState, t_ns)
+                state.name = ['torsion', 'deflection', 'stage']
+                state.position = [0.0, 0.0, 0.0]
+                state.velocity = [0.0, 0.0, 0.0]
+                tip.publish(state)
+                bead = stamped(JointState, t_ns)
+                bead.name = ['particle', 'bristle']
+                bead.position = [0.0, 0.0]
+                bead.velocity = [0.0, 0.0]
+                particle.publish(bead)
+            print('stranger sent states', flush=True)
+    b.create_subscription(WrenchStamped, '/piezo_force', on_answer, 10)
+elif mode == 'echo':
+    a = Node('echo')
+    b = Node('best_effort_stranger')
+    nodes += [a, b]
+    got = []
+    a.create_subscription(JointState, '/tip_state', got.append, 10)
+    best = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    b.create_publisher(WrenchStamped, '/piezo_force', best)
+    a.create_timer(0.5, lambda: print(f'echo got {len(got)}', flush=True))
+elif mode == 'twice':
+    a = Node('twice_controller')
+    nodes.append(a)
+    pub = a.create_publisher(WrenchStamped, '/piezo_force', 10)
+
+    def answer(tip):
+        for value in (1.0e-9, 2.0e-9):
+            msg = WrenchStamped()
+            msg.header = tip.header
+            msg.wrench.force.z = value
+            pub.publish(msg)
+    a.create_subscription(JointState, '/tip_state', answer, 10)
+
+from rclpy.executors import SingleThreadedExecutor
+executor = SingleThreadedExecutor()
+for node in nodes:
+    executor.add_node(node)
+try:
+    executor.spin()
+except BaseException:  # stopped by the test (SIGINT)
+    pass
+"""
+
+
+def _stranger(tmp_path: Path, mode: str, n_ticks: int) -> list[str]:
+    script = tmp_path / 'stranger.py'
+    script.write_text(STRANGER)
+    return [sys.executable, str(script), mode, str(n_ticks)]
+
+
+def _long_params(tmp_path: Path, push_us: int) -> Path:
+    """Return the shipped parameters with a push of ``push_us`` periods (a longer run)."""
+    text = DEFAULT.read_text()
+    assert 'segment_durations: [20.0e-6, 40.0e-6]' in text
+    path = tmp_path / 'long.yaml'
+    path.write_text(text.replace('segment_durations: [20.0e-6, 40.0e-6]',
+                                 f'segment_durations: [20.0e-6, {push_us}.0e-6]'))
+    return path
+
+
+@pytest.mark.slow
+def test_stranger_answers_beforehand_change_nothing(tmp_path):
+    """
+    16.7: a stranger's /piezo_force stamped for the run's ticks is dropped and logged.
+
+    Before: the plant's transient-local reader took the stranger's answers (published
+    before the run) for ticks not yet reached, instead of the controller's.
+    """
+    params = _long_params(tmp_path, 280)
+    config = load_config(params)
+    n = config.scenario.n_ticks
+    env = ros_test_env(60)
+    with running(_stranger(tmp_path, 'forces', n), env, stdout=subprocess.DEVNULL,
+                 stderr=subprocess.DEVNULL):
+        time.sleep(1.0)  # its forces are out before the workcell starts
+        run = subprocess.run([str(executable('workcell')), '--params', str(params),
+                              '--bag-dir', str(tmp_path), '--name', 'run', '--quiet',
+                              '--domain-id', str(run_domain(60))], env=env, cwd=REPO_ROOT,
+                             capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    plant = (tmp_path / 'run.logs' / 'plant_node.log').read_text()
+    assert '/piezo_force: dropped a message stamped t=' in plant, plant
+    record, _ = record_from_bag(tmp_path / 'run')
+    states = np.asarray(record.state)
+    embedded = np.asarray(run_embedded(config).state)
+    assert states.shape == embedded.shape == (n + 1, embedded.shape[1])
+    assert np.array_equal(states, embedded), np.abs(states - embedded).max(axis=0)
+
+
+@pytest.mark.slow
+def test_controller_ignores_past_and_off_grid_states_and_keeps_answering(tmp_path):
+    """
+    16.6: a stranger's /tip_state for a past tick or at no tick's stamp is logged, ignored.
+
+    Before: either held back every later tick in the controller's inbox; it stopped
+    answering without a word until the plant's watchdog ended the run (exit 3).
+    """
+    params = _long_params(tmp_path, 280)
+    n = load_config(params).scenario.n_ticks
+    args = ['--ros-args', '--params-file', str(params)]
+    env = ros_test_env(63)
+    logs = {name: open(tmp_path / f'{name}.log', 'w+') for name in ('plant', 'ctrl', 'st')}
+    with running([str(executable('trajectory_node'))] + args, env,
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
+            running(_stranger(tmp_path, 'states', n), env, stdout=logs['st'],
+                    stderr=subprocess.STDOUT), \
+            running([str(executable('lqr_controller'))] + args, env, stdout=logs['ctrl'],
+                    stderr=subprocess.STDOUT), \
+            running([str(executable('plant_node'))] + args, env, stdout=logs['plant'],
+                    stderr=subprocess.STDOUT) as plant:
+        rc = plant.wait(timeout=200)
+    text = {name: (f.seek(0), f.read())[1] for name, f in logs.items()}
+    assert rc == 0, text['plant']
+    assert f'completed {n} of {n} periods' in text['plant']
+    assert 'stranger sent states' in text['st']
+    ctrl = text['ctrl']
+    assert ('/tip_state: ignored a message stamped t=3000 ns: it is for a tick already '
+            'answered') in ctrl, ctrl
+    assert '/tip_state: ignored a message stamped t=5500 ns: it is on no tick' in ctrl
+    assert '/particle_state: ignored a message stamped t=3000 ns' in ctrl
+
+
+def test_plant_waits_for_its_peers_by_role_and_says_what_is_missing(tmp_path):
+    """
+    15.1 and 15.2: an echo of /tip_state is no controller; the wait names what starts one.
+
+    Before: the plant counted subscribers of /tip_state, so the echo and the trajectory
+    node made two and the run started without a controller, silently.
+    """
+    env = ros_test_env(61)
+    plant_log = open(tmp_path / 'plant.log', 'w+')
+    echo_log = open(tmp_path / 'echo.log', 'w+')
+    with running([str(executable('trajectory_node'))] + PARAMS, env,
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
+            running(_stranger(tmp_path, 'echo', 60), env, stdout=echo_log,
+                    stderr=subprocess.STDOUT), \
+            running([str(executable('plant_node'))] + PARAMS, env, stdout=plant_log,
+                    stderr=subprocess.STDOUT) as plant:
+
+        def text() -> str:
+            plant_log.seek(0)
+            return plant_log.read()
+        wait_until(lambda: 'waiting (' in text(), 60, what='a waiting line')
+        time.sleep(1.0)
+        assert plant.poll() is None, text()
+        assert 'plant ready' not in text()
+        assert ('a controller (a node that publishes /piezo_force and subscribes '
+                '/tip_state): start a controller, e.g. ros2 run afm_ros smc_controller'
+                in text())
+        assert ('/piezo_force: a publisher with incompatible QoS (RELIABILITY) will not be '
+                'connected') in text()
+        with running([str(executable('lqr_controller'))] + PARAMS, env,
+                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL):
+            rc = plant.wait(timeout=200)
+    assert rc == 0, text()
+    assert 'peers matched: controller /controller_node, trajectory node /trajectory_node' \
+        in text()
+    assert 'completed 60 of 60 periods' in text()
+
+
+def test_two_different_answers_for_one_tick_stop_the_run(tmp_path):
+    env = ros_test_env(62)
+    log = open(tmp_path / 'plant.log', 'w+')
+    with running([str(executable('trajectory_node'))] + PARAMS, env,
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
+            running(_stranger(tmp_path, 'twice', 60), env, stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL), \
+            running([str(executable('plant_node'))] + PARAMS, env, stdout=log,
+                    stderr=subprocess.STDOUT) as plant:
+        rc = plant.wait(timeout=120)
+    log.seek(0)
+    text = log.read()
+    assert rc == 4, text
+    assert ('/piezo_force: two different answers for t=0 ns from the controller '
+            '/twice_controller (1e-09, then 2e-09); stopping the run') in text
+    assert 'Traceback' not in text
+
+
+class _Lines:
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def warning(self, text: str) -> None:
+        self.lines.append(text)
+
+
+def test_answer_box_takes_the_peer_and_the_window_only():
+    lines = _Lines()
+    box = AnswerBox('/piezo_force', 'controller', RateLimitedLog(lines, interval=60.0))
+    peer, other = b'\x01' * 16, b'\x02' * 16
+    assert box.offer(0, 1.0, peer, (0,)) is None and box.values == {}  # nobody matched yet
+    box.match([type('E', (), {'gid': peer, 'node': '/ctrl'})()])
+    assert box.offer(0, 1.0, other, (0,)) is None and box.values == {}
+    assert box.offer(5000, 1.0, peer, (0,)) is None and box.values == {}  # not awaited
+    assert box.offer(0, 1.5, peer, (0, 1000)) is None
+    assert box.offer(0, 1.5, peer, (0, 1000)) is None  # the same again: harmless
+    assert box.offer(1000, 2.0, peer, (0, 1000)) is None
+    assert box.values == {0: 1.5, 1000: 2.0}
+    assert box.take(0) == 1.5
+    assert box.offer(0, 1.5, peer, (1000,)) is None  # a repeat of the taken one
+    assert 'two different answers for t=0 ns' in box.offer(0, 9.0, peer, (1000,))
+    assert 'two different answers for t=1000 ns' in box.offer(1000, 3.0, peer, (1000,))
+    assert 'non-finite' in box.offer(1000, float('nan'), peer, (1000,))
+    assert len(box.values) <= 2
+    # One line per kind within the interval; the counts keep every drop.
+    assert len(lines.lines) == 3, lines.lines
+    assert 'before the peers were matched' in lines.lines[0]
+    assert 'not the controller matched at start-up (/ctrl)' in lines.lines[1]
+    assert 'waiting for t=0 ns' in lines.lines[2]
+    assert sum(box.log.counts.values()) == 3
+
+
+def test_rate_limited_log_says_how_many_it_left_out(monkeypatch):
+    lines = _Lines()
+    log = RateLimitedLog(lines, interval=2.0)
+    now = [100.0]
+    from afm_ros.nodes import peers
+    monkeypatch.setattr(peers, 'time', type('Clock', (), {'monotonic': lambda: now[0]}))
+    for _ in range(5):
+        log.warn('a', 'x')
+    now[0] += 2.5
+    log.warn('a', 'y')
+    log.warn('b', 'z')
+    assert lines.lines == ['x', 'y (4 more like it since the last line)', 'z']
+    assert log.counts == {'a': 6, 'b': 1}
