@@ -525,3 +525,19 @@ def test_layout_paths_name_the_channels_their_labels_say():
             assert field in ('position', 'velocity') and index is not None
             assert channel_names(name)[int(index)] == channel, series
     assert sorted(labels) == sorted(SERIES)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_a_taken_port_is_refused_with_the_reason():
+    with socket.socket() as taken:
+        taken.bind(('127.0.0.1', 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = subprocess.run(
+            [sys.executable, '-m', 'afm_ros.nodes.live_node', '--port', str(port)] + PARAMS,
+            env=ros_test_env(DOMAIN), capture_output=True, text=True, timeout=100)
+    assert result.returncode == 2, result.stderr
+    assert f'cannot serve ws://127.0.0.1:{port}' in result.stderr
+    assert 'Address already in use' in result.stderr
+    assert 'Traceback' not in result.stderr

@@ -53,7 +53,7 @@ from rclpy.node import Node
 
 from afm_ros import scene
 from afm_ros.nodes.convert import stamp_ns
-from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once
+from afm_ros.nodes.runtime import EXIT_CONFIG, EXIT_OK, NodeExit, run_node, spin_once
 from afm_ros.nodes.viz_node import DEFAULT_RATE, diagnostic_array, WorkcellView
 from afm_ros.topics import channel_names
 
@@ -173,7 +173,11 @@ class LiveNode:
         self.view = WorkcellView(node, forward=self._forward)
         self.period = 1.0 / rate if rate > 0 else 0.0
         self.host = host
-        self.server = foxglove.start_server(name='afm_ros workcell', host=host, port=port)
+        try:
+            self.server = foxglove.start_server(name='afm_ros workcell', host=host, port=port)
+        except RuntimeError as exc:  # FoxgloveError: e.g. the port is taken
+            raise NodeExit(EXIT_CONFIG, f'cannot serve ws://{host}:{port}: {exc}; choose '
+                           f'another --port (0: any free one)') from None
         self.streams: dict[str, foxglove.Channel] = {}
         for topic, ros_type in STREAMED.items():
             package, _, name = ros_type.partition('/msg/')
