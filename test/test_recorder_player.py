@@ -462,9 +462,11 @@ def test_player_lockstep_replays_every_tick_to_a_real_controller(tmp_path, monke
             open(ctrl_log, 'w') as out, \
             rosutil.running(ctrl, env, stdout=out, stderr=subprocess.STDOUT) as proc:
         answers = set()
+        # Deeper than the bag: this process may take its messages late, none is replaced.
+        deep = profile_for_topic('/piezo_force')
+        deep.depth = 2 * LOCKSTEP_TICKS
         node.create_subscription(WrenchStamped, '/piezo_force',
-                                 lambda m: answers.add(convert.stamp_ns(m.header.stamp)),
-                                 profile_for_topic('/piezo_force'))
+                                 lambda m: answers.add(convert.stamp_ns(m.header.stamp)), deep)
         _wait_for_line(ctrl_log, 'ready', proc, timeout=60)
         log = tmp_path / 'player.log'
         cmd = [sys.executable, '-m', 'afm_ros.nodes.player_node', str(tmp_path / 'bag'),
@@ -479,8 +481,9 @@ def test_player_lockstep_replays_every_tick_to_a_real_controller(tmp_path, monke
         assert player.returncode == 0, log.read_text()
         # When the player ends, the controller has answered every tick: the player waited.
         assert f'{LOCKSTEP_TICKS} ticks answered on /piezo_force' in log.read_text()
-        rosutil.wait_until(lambda: executor.spin_once(timeout_sec=0.01) or
-                           len(answers) == LOCKSTEP_TICKS, 10, what='answers in the test')
+        deadline = time.monotonic() + 10
+        while len(answers) < LOCKSTEP_TICKS and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
         assert proc.poll() is None, ctrl_log.read_text()
     assert answers == {k * 1000 for k in range(LOCKSTEP_TICKS)}
     print(f'lockstep replay of {LOCKSTEP_TICKS} ticks: {took:.1f} s')

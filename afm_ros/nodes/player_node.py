@@ -89,9 +89,11 @@ class Lockstep:
                                             lambda *_: None, profile_for_topic(answers),
                                             raw=True)
         self.answers = answers
-        self.sent: list[int] = []
-        self.answered: set[int] = set()
-        self.open: set[int] = set()
+        self.sent = 0
+        self.open: set[int] = set()  # published ticks not answered yet
+        # Answers to ticks not (yet) published: strays, kept so a later tick is not awaited
+        # in vain. Memory stays bounded by the window, not by the length of the bag.
+        self.early: set[int] = set()
 
     def take(self) -> None:
         """Take every answer already queued."""
@@ -101,15 +103,19 @@ class Lockstep:
             if taken is None:
                 return
             t_ns = header_stamp_ns(taken[0])
-            self.answered.add(t_ns)
-            self.open.discard(t_ns)
+            if t_ns in self.open:
+                self.open.remove(t_ns)
+            else:
+                self.early.add(t_ns)
 
     def published(self, topic: str, data: bytes) -> None:
         """Note a published message; a tick's stamp is then awaited."""
         if topic == self.ticks:
             t_ns = header_stamp_ns(data)
-            self.sent.append(t_ns)
-            if t_ns not in self.answered:
+            self.sent += 1
+            if t_ns in self.early:
+                self.early.remove(t_ns)
+            else:
                 self.open.add(t_ns)
 
     def wait(self, limit: int, stop: list[int]) -> None:
@@ -124,8 +130,8 @@ class Lockstep:
             elif time.monotonic() - last > self.timeout:
                 raise BagError(
                     f'no answer on {self.answers} for {self.timeout} s: '
-                    f'{len(self.sent) - len(self.open)} of {len(self.sent)} published ticks '
-                    f'answered; first unanswered t={min(self.open)} ns')
+                    f'{self.sent - len(self.open)} of {self.sent} published ticks answered; '
+                    f'first unanswered t={min(self.open)} ns')
 
 
 def split_remap_args(argv: list[str]) -> tuple[list[str], list[str]]:
@@ -334,7 +340,7 @@ def main(args: list[str] | None = None) -> int:
                 break
         node.wait_delivered()
         answered = '' if node.lockstep is None else \
-            f', {len(node.lockstep.sent)} ticks answered on {node.lockstep.answers}'
+            f', {node.lockstep.sent} ticks answered on {node.lockstep.answers}'
         print(f'player done ({node.published} messages{answered})', flush=True)
         return 0
     except BagError as exc:
