@@ -23,13 +23,15 @@ when it fails, 0 otherwise.
 """
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 import sys
 import tempfile
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
+from afm_ros.bag import BagError
 from afm_ros.bag.decode import decode
 from afm_ros.bag.reader import bag_info, read_config
 from afm_ros.bag.record import load_run, record_from_bag, stored_config
@@ -37,6 +39,19 @@ from afm_ros.messages import stamp_ns
 from afm_ros.metrics import METRICS, summary_metrics
 
 
+def _bag_errors_fail(check: Callable[..., int]) -> Callable[..., int]:
+    """Turn a BagError of ``check`` into ``error: ...`` and 1 (the run is over: no traceback)."""
+    @functools.wraps(check)
+    def wrapper(*args: Any) -> int:
+        try:
+            return check(*args)
+        except BagError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 1
+    return wrapper
+
+
+@_bag_errors_fail
 def compare_commands(original: Path, new: Path) -> int:
     """Check one command per replayed tick; report whether they equal the recorded ones."""
     def forces(bag: Path) -> dict[int, float]:
@@ -65,6 +80,7 @@ def compare_commands(original: Path, new: Path) -> int:
     return 0
 
 
+@_bag_errors_fail
 def check_recorded(bag: Path, plant_log: Path) -> int:
     """
     Check that the bag holds every message the plant published; 1 (and why) if not.
@@ -91,6 +107,7 @@ def check_recorded(bag: Path, plant_log: Path) -> int:
     return 0
 
 
+@_bag_errors_fail
 def compare_runs(original: Path, new: Path) -> int:
     """Compare the per-tick states of two bags; 0 when identical."""
     a = np.asarray(record_from_bag(original)[0].state)

@@ -31,14 +31,17 @@ import pytest
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 import rosutil
+from sensor_msgs.msg import JointState
 from test_bag_errors import _flip, assert_clean_error, make_bag, run_cli
 import yaml
 
+from afm_ros import runsummary
 from afm_ros.bag import BagError, reader
 from afm_ros.bag.decode import decode
 from afm_ros.bag.order import ROOM, StampOrder
 from afm_ros.bag.writer import BagWriter
 from afm_ros.config import default_config_path, read_parameters_file
+from afm_ros.topics import channel_names
 
 #: Every path into a bag's messages; each must apply the same checks.
 READERS = {
@@ -186,16 +189,25 @@ def test_stamp_order_logs_a_late_sample_not_before_it_was_sent():
 
 
 def _source_bag(path: Path) -> Path:
-    """Write a bag storing the default run configuration, as the launcher does, 300 msgs."""
+    """Write a bag storing the default run configuration, as the launcher does: 100 ticks."""
     raw = read_parameters_file(default_config_path())
     config = {'controller': raw['controller']['name'],
               'parameters': {'/**': {'ros__parameters': raw}}}
     with BagWriter(path, config=config, chunk_size=1024) as writer:
         writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
-        for i in range(300):
+        for topic in ('/tip_state', '/particle_state'):
+            writer.add_topic(topic, 'sensor_msgs/msg/JointState')
+        for i in range(100):
+            log = 10**9 + i * 10**6
             msg = Clock()
             msg.clock.nanosec = 1000 * i
-            writer.write('/clock', serialize_message(msg), 10**9 + i * 10**6, 10**9 + i)
+            writer.write('/clock', serialize_message(msg), log, log)
+            for topic in ('/tip_state', '/particle_state'):
+                names = channel_names(topic)
+                state = JointState(name=list(names), position=[1e-9 * i] * len(names),
+                                   velocity=[0.0] * len(names), effort=[0.0] * len(names))
+                state.header.stamp.nanosec = 1000 * i
+                writer.write(topic, serialize_message(state), log + 1, log + 1)
     return path
 
 
@@ -219,3 +231,15 @@ def test_workcell_rejects_a_corrupt_source_bag_before_running(tmp_path, flag):
     assert 'Traceback' not in result.stderr + result.stdout
     assert not (tmp_path / 'out' / 'r').exists()  # nothing ran, nothing recorded
     assert time.monotonic() - start < 30
+
+
+@pytest.mark.parametrize('check', ['compare_runs', 'compare_commands'])
+def test_run_checks_report_a_damaged_source_bag_without_a_traceback(tmp_path, check, capsys):
+    good = _source_bag(tmp_path / 'good')
+    bad = _source_bag(tmp_path / 'bad')
+    file = bad / 'bad_0.mcap'
+    data = file.read_bytes()
+    file.write_bytes(_flip(data, len(data) // 2))
+    assert getattr(runsummary, check)(bad, good) == 1
+    err = capsys.readouterr().err
+    assert err.startswith('error: ') and 'bad_0.mcap is corrupt' in err, err
