@@ -169,13 +169,13 @@ def test_stranger_answers_beforehand_change_nothing(tmp_path):
     params = _long_params(tmp_path, 280)
     config = load_config(params)
     n = config.scenario.n_ticks
-    env = ros_test_env(60)
+    env = ros_test_env(93)
     with running(_stranger(tmp_path, 'forces', n), env, stdout=subprocess.DEVNULL,
                  stderr=subprocess.DEVNULL):
         time.sleep(1.0)  # its forces are out before the workcell starts
         run = subprocess.run([str(executable('workcell')), '--params', str(params),
                               '--bag-dir', str(tmp_path), '--name', 'run', '--quiet',
-                              '--domain-id', str(run_domain(60))], env=env, cwd=REPO_ROOT,
+                              '--domain-id', str(run_domain(93))], env=env, cwd=REPO_ROOT,
                              capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
     plant = (tmp_path / 'run.logs' / 'plant_node.log').read_text()
@@ -198,7 +198,7 @@ def test_controller_ignores_past_and_off_grid_states_and_keeps_answering(tmp_pat
     params = _long_params(tmp_path, 280)
     n = load_config(params).scenario.n_ticks
     args = ['--ros-args', '--params-file', str(params)]
-    env = ros_test_env(63)
+    env = ros_test_env(96)
     logs = {name: open(tmp_path / f'{name}.log', 'w+') for name in ('plant', 'ctrl', 'st')}
     with running([str(executable('trajectory_node'))] + args, env,
                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
@@ -227,7 +227,7 @@ def test_plant_waits_for_its_peers_by_role_and_says_what_is_missing(tmp_path):
     Before: the plant counted subscribers of /tip_state, so the echo and the trajectory
     node made two and the run started without a controller, silently.
     """
-    env = ros_test_env(61)
+    env = ros_test_env(94)
     plant_log = open(tmp_path / 'plant.log', 'w+')
     echo_log = open(tmp_path / 'echo.log', 'w+')
     with running([str(executable('trajectory_node'))] + PARAMS, env,
@@ -259,7 +259,7 @@ def test_plant_waits_for_its_peers_by_role_and_says_what_is_missing(tmp_path):
 
 
 def test_two_different_answers_for_one_tick_stop_the_run(tmp_path):
-    env = ros_test_env(62)
+    env = ros_test_env(95)
     log = open(tmp_path / 'plant.log', 'w+')
     with running([str(executable('trajectory_node'))] + PARAMS, env,
                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \

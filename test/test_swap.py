@@ -63,6 +63,24 @@ def test_external_controller_from_the_contract_alone(tmp_path):
     assert 'completed 60 of 60 periods' in text
 
 
+def test_readme_recipe_with_rclpy_default_qos_connects(tmp_path):
+    """
+    The README's outside controller with rclpy's default QoS (reliable, volatile) runs.
+
+    ``create_publisher(WrenchStamped, '/piezo_force', 10)`` and subscriptions alike:
+    before, the plant's transient-local reader never matched a volatile writer.
+    """
+    source = (Path(__file__).parent / 'fixtures' / 'external_controller.py').read_text()
+    contract = ('    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,\n'
+                '                     durability=DurabilityPolicy.TRANSIENT_LOCAL)\n')
+    assert contract in source
+    script = tmp_path / 'default_qos_controller.py'
+    script.write_text(source.replace(contract, '    qos = 10  # rclpy default\n'))
+    text = _run_graph(tmp_path, 97, [sys.executable, str(script)], 1.0)
+    assert 'peers matched: controller /external_controller' in text
+    assert 'completed 60 of 60 periods' in text
+
+
 def test_nan_command_stops_the_plant_with_a_clear_error(tmp_path):
     env = ros_test_env(73)
     script = Path(__file__).parent / 'fixtures' / 'nan_controller.py'
