@@ -29,7 +29,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 import math
 import time
-from typing import Any, ClassVar
+from typing import ClassVar, TYPE_CHECKING
 
 import numpy as np
 
@@ -37,6 +37,9 @@ from afm_ros.control.common import saturate
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive, DerivedConstants
 from afm_ros.model.params import PlantParams
+
+if TYPE_CHECKING:   # typeshed's protocol of a dataclass instance (no run-time module)
+    from _typeshed import DataclassInstance
 
 _STATE_SHAPE = (dynamics.N_STATES,)
 
@@ -90,7 +93,9 @@ class Controller(ABC):
 
     Parameters
     ----------
-    gains : the controller's own validated parameter group (its ``Params`` class).
+    gains : the controller's own validated parameter group, an instance of its ``Params``
+        (a frozen dataclass); a subclass declares ``gains: ItsParams`` in its body, which
+        is the type its methods see.
     model : the plant parameters the controller believes (may differ from the plant's).
     period : control period [s].
     saturation : |u| limit [N].
@@ -100,9 +105,11 @@ class Controller(ABC):
     #: Registry name; set by subclasses.
     name: ClassVar[str] = ''
     #: The frozen dataclass of the controller's parameters (``controller.<name>.*``).
-    Params: ClassVar[type]
+    Params: ClassVar[type[DataclassInstance]]
+    #: An instance of ``Params``; narrowed to it by each subclass (``gains: PidParams``).
+    gains: DataclassInstance
 
-    def __init__(self, gains: Any, model: PlantParams, period: float,
+    def __init__(self, gains: DataclassInstance, model: PlantParams, period: float,
                  saturation: float) -> None:
         self.gains = gains
         self.model = model

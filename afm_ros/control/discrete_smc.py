@@ -53,7 +53,7 @@ import numpy as np
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.common import boundary_layer_switch, saturate
-from afm_ros.control.smc import OptimalSmcController, Surface, SurfaceParams
+from afm_ros.control.smc import Surface, SurfaceController, SurfaceParams
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param
 
@@ -102,11 +102,12 @@ def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
     return gamma * sigma[:, None] / sigma[None, :]
 
 
-class DiscreteSmcController(OptimalSmcController):
+class DiscreteSmcController(SurfaceController):
     """Sampled reaching law and disturbance estimate on the paper's surface; see the module."""
 
     name = 'discrete_smc'
     Params = DiscreteSmcParams
+    gains: DiscreteSmcParams
 
     def __init__(self, gains: DiscreteSmcParams, model: PlantParams, period: float,
                  saturation: float) -> None:
@@ -132,9 +133,7 @@ class DiscreteSmcController(OptimalSmcController):
     def _compute(self, obs: Observation) -> float:
         g = self.gains
         x = obs.state
-        if self._due(obs.t):
-            self.redesign(obs)
-        sf = self.surface
+        sf = self._surface_at(obs)
         index = sf._index
         x_kept = x[index]
         g_kept = sf._g_kept

@@ -34,10 +34,10 @@ The ``full`` design (the paper's) is tried as asked and, when it is ill-posed, r
 
 from __future__ import annotations
 
+from abc import abstractmethod
 from dataclasses import dataclass
 import logging
 import math
-from typing import Any, ClassVar
 
 import numpy as np
 
@@ -106,12 +106,18 @@ class Surface:
         return float(self._g_kept @ (x[self._index] - ref))
 
 
-class OptimalSmcController(Controller):
-    """Optimal sliding mode with successive linearization; see the module docstring."""
+class SurfaceController(Controller):
+    """
+    The LQ-designed sliding surface of Eqs. 21-27, redesigned every relinearization period.
 
-    name = 'smc'
-    Params: ClassVar[type] = SmcParams
-    gains: Any    #: SmcParams here, DiscreteSmcParams in the subclass
+    What the optimal SMC (:class:`OptimalSmcController`) and the discrete SMC
+    (:class:`afm_ros.control.discrete_smc.DiscreteSmcController`) share: the design, its
+    fallbacks and reports, the K_LQ diagnostics and the reaching check of Eq. 30. A
+    subclass gives the reaching law (``_compute``, ending with :meth:`_end_tick`) and what
+    it precomputes per surface (``_cache_surface``).
+    """
+
+    gains: SurfaceParams
 
     def __init__(self, gains: SurfaceParams, model: PlantParams, period: float,
                  saturation: float) -> None:
@@ -152,7 +158,14 @@ class OptimalSmcController(Controller):
         self._prev_gx = 0.0     #: g . x of the previous tick on the current surface
 
     # -- design ---------------------------------------------------------------------
-    def _solve(self, lin: lz.Linearization, kind: str, q1: np.ndarray):
+    def _solve(self, lin: lz.Linearization, kind: str, q1: np.ndarray
+               ) -> tuple[lz.DesignModel, tuple[np.ndarray, np.ndarray] | None, list[str]]:
+        """
+        Return (design model, (K~, P) or None, problems) of design ``kind`` at ``lin``.
+
+        K~ (1, n1) the scaled LQ slopes of Eq. 27, P (n1, n1) the Riccati solution; None
+        with the ``problems`` that make the design ill-posed.
+        """
         dm = lz.design_model(lin, self.model, self.derived, kind)
         a11, a12 = dm.partition()
         problems = []
@@ -174,10 +187,10 @@ class OptimalSmcController(Controller):
         k, p, more = lz.lq_gain(a11, a12, weights[0], weights[1], dm.names[:-1],
                                 p0=self._p_last.get(kind), fast=kind == 'reduced')
         problems += more
-        if problems:
-            return dm, None, None, problems
+        if problems or k is None or p is None:   # lq_gain: K and P None iff problems
+            return dm, None, problems
         self._p_last[kind] = p
-        return dm, k, p, problems
+        return dm, (k, p), problems
 
     def redesign(self, obs: Observation) -> Surface:
         """Linearize at ``obs`` and design the surface; keep the last one if that fails."""
@@ -185,11 +198,10 @@ class OptimalSmcController(Controller):
         lin = lz.linearize(self.packed, obs.t, obs.state, self._last_u, obs.stage_position)
         self.relinearizations += 1
         q1 = np.asarray(g.q1, dtype=float)
-        full_ok = False
+        gain: tuple[np.ndarray, np.ndarray] | None = None
         if g.design == 'full':
-            dm, k, p, problems = self._solve(lin, 'full', q1)
-            full_ok = k is not None
-            if not full_ok:
+            dm, gain, problems = self._solve(lin, 'full', q1)
+            if gain is None:
                 self.design_fallbacks += 1
                 self._report(obs.t, 'full-state design (paper) is ill-posed: '
                              + '; '.join(problems) + '. Falling back to the reduced design '
@@ -197,9 +209,10 @@ class OptimalSmcController(Controller):
                              'coordinates, K = 0 for y_p, y_p_dot, b_p')
                 kept = ('theta', 'e_z', 'theta_dot')
                 q1 = q1[[lz.COORDINATES['full'].index(c) for c in kept]]
-        if not full_ok:
-            dm, k, p, problems = self._solve(lin, 'reduced', q1)
-            if k is None:
+        full_ok = gain is not None
+        if gain is None:
+            dm, gain, problems = self._solve(lin, 'reduced', q1)
+            if gain is None:
                 self.design_fallbacks += 1
                 if self.surface is not None:
                     self._report(obs.t, 'reduced design failed: ' + '; '.join(problems)
@@ -210,7 +223,8 @@ class OptimalSmcController(Controller):
                              + '. Using the height-only surface s = z_dot + K e_z')
                 k = np.zeros((1, 3))
                 k[0, 1] = math.sqrt(q1[1] / g.r1)
-                p = np.diag([0.0, math.sqrt(q1[1] * g.r1), 0.0])
+                gain = k, np.diag([0.0, math.sqrt(q1[1] * g.r1), 0.0])
+        k, p = gain
         k_scaled = np.asarray(k).ravel()
         k_si = dm.to_physical(k_scaled)
         gradient = np.zeros(len(obs.state))
@@ -255,46 +269,17 @@ class OptimalSmcController(Controller):
         if self._prev_state is not None:   # the reaching check compares on one surface
             self._prev_gx = float(sf.gradient @ self._prev_state)
 
+    @abstractmethod
     def _cache_surface(self, sf: Surface) -> None:
-        """Precompute what each tick needs of a new surface (see ``reset``)."""
-        self._cache_reference(sf)
-        if self.gains.equivalent_control == 'linearized':
-            g, lin = sf.gradient, sf.lin
-            self._g_a = g @ lin.a
-            self._lin_base = float(g @ (lin.f0 - lin.b * lin.u0) - self._g_a @ lin.x0)
-            self._g_b = float(g @ lin.b)
+        """Precompute what each tick of the reaching law needs of a new surface ``sf``."""
 
     # -- control --------------------------------------------------------------------
-    def _due(self, t: float) -> bool:
-        last = None if self.surface is None else self.surface.lin.t
-        return redesign_due(t, last, self.gains.relinearization_period)
-
-    def _compute(self, obs: Observation) -> float:
-        g = self.gains
-        x = obs.state
-        if self._due(obs.t):
-            self.redesign(obs)
-        # ndarray.dot, not @: the same inner product (BLAS ddot) without the matmul
-        # dispatch (~0.15 us less each; three per tick).
-        dot = self.surface.gradient.dot
-        g_ref = self._ref_base + self._g_z * obs.set_height
-        gx = float(dot(x))
-        s = gx - g_ref
-        if g.equivalent_control == 'linearized':
-            g_f = self._lin_base + float(self._g_a.dot(x))
-            b_s = self._g_b
-        else:
-            f_zero, b_vec = lz.drift_and_input(self.packed, x, obs.stage_position)
-            g_f = float(dot(f_zero))
-            b_s = float(dot(b_vec))
-        u_eq = -g_f / b_s
-        switching = boundary_layer_switch(s, g.boundary_layer, g.switching_gain, b_s)
-        d = self._diagnostics
-        d['s'] = s
-        d['u_eq'] = u_eq
-        d['switching'] = switching
-        d['b_s'] = b_s
-        return self._end_tick(x, s, gx, g_ref, u_eq + switching)
+    def _surface_at(self, obs: Observation) -> Surface:
+        """Return the surface of tick ``obs.t``: redesigned when none is or one is due."""
+        sf = self.surface
+        if sf is None or redesign_due(obs.t, sf.lin.t, self.gains.relinearization_period):
+            return self.redesign(obs)
+        return sf
 
     def _end_tick(self, x: np.ndarray, s: float, gx: float, g_ref: float, u: float) -> float:
         """
@@ -327,3 +312,45 @@ class OptimalSmcController(Controller):
                 self.violations += 1
         if abs(s) <= phi:
             self.reached = True
+
+
+class OptimalSmcController(SurfaceController):
+    """Optimal sliding mode with successive linearization; see the module docstring."""
+
+    name = 'smc'
+    Params = SmcParams
+    gains: SmcParams
+
+    def _cache_surface(self, sf: Surface) -> None:
+        """Precompute what each tick needs of a new surface (see ``reset``)."""
+        self._cache_reference(sf)
+        if self.gains.equivalent_control == 'linearized':
+            g, lin = sf.gradient, sf.lin
+            self._g_a = g @ lin.a
+            self._lin_base = float(g @ (lin.f0 - lin.b * lin.u0) - self._g_a @ lin.x0)
+            self._g_b = float(g @ lin.b)
+
+    def _compute(self, obs: Observation) -> float:
+        g = self.gains
+        x = obs.state
+        # ndarray.dot, not @: the same inner product (BLAS ddot) without the matmul
+        # dispatch (~0.15 us less each; three per tick).
+        dot = self._surface_at(obs).gradient.dot
+        g_ref = self._ref_base + self._g_z * obs.set_height
+        gx = float(dot(x))
+        s = gx - g_ref
+        if g.equivalent_control == 'linearized':
+            g_f = self._lin_base + float(self._g_a.dot(x))
+            b_s = self._g_b
+        else:
+            f_zero, b_vec = lz.drift_and_input(self.packed, x, obs.stage_position)
+            g_f = float(dot(f_zero))
+            b_s = float(dot(b_vec))
+        u_eq = -g_f / b_s
+        switching = boundary_layer_switch(s, g.boundary_layer, g.switching_gain, b_s)
+        d = self._diagnostics
+        d['s'] = s
+        d['u_eq'] = u_eq
+        d['switching'] = switching
+        d['b_s'] = b_s
+        return self._end_tick(x, s, gx, g_ref, u_eq + switching)
