@@ -243,7 +243,7 @@ def lq_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
             return solution.k, solution.p, []
     problems = []
     n = a.shape[0]
-    norm = max(np.linalg.norm(np.hstack([a, b]), 2), 1.0)
+    norm = max(float(np.linalg.norm(np.hstack([a, b]), 2)), 1.0)
     for lam in np.linalg.eigvals(a):
         if lam.real < -1e-9 * norm or lam.imag < 0:
             continue   # stable modes need no control; report a complex pair once
@@ -265,7 +265,7 @@ def lq_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
         return None, None, ['Riccati solution is not finite']
     k = np.linalg.solve(r, b.T @ p)
     residual = p @ a + a.T @ p - p @ b @ k + q
-    scale = max(np.linalg.norm(p @ a, 2), np.linalg.norm(q, 2), 1e-300)
+    scale = max(float(np.linalg.norm(p @ a, 2)), float(np.linalg.norm(q, 2)), 1e-300)
     if np.linalg.norm(residual, 2) / scale > RESIDUAL_TOLERANCE:
         problems.append(f'Riccati residual {np.linalg.norm(residual, 2) / scale:.1e} '
                         f'(relative) exceeds {RESIDUAL_TOLERANCE:.0e}: ill-conditioned')

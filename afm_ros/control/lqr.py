@@ -112,16 +112,16 @@ class LqrController(Controller):
             if self.dm is None:
                 raise ControllerError(self.design_report)
             # keep the previous gain (and its coordinates), about the new operating point
+            dm = self.dm
         else:
             self.dm = dm
             self._p = p
             self.k = self.force_scale * k.ravel() / dm.sigma
             self._k_new = True
-        self._cache()
+        self._cache(lin, dm)
 
-    def _cache(self) -> None:
-        """Precompute the affine maps of each tick for the current lin, dm and K."""
-        lin, dm = self.lin, self.dm
+    def _cache(self, lin: lz.Linearization, dm: lz.DesignModel) -> None:
+        """Precompute the affine maps of each tick for ``lin``, ``dm`` and the current K."""
         kept = list(dm.kept)
         ref0 = lz.reference(lin, 'reduced', self.derived, self.model.geometry.set_height, 0.0)
         dref = np.zeros(len(kept))

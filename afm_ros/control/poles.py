@@ -40,11 +40,19 @@ from afm_ros.config import load_config, WorkcellConfig
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.discrete_smc import DiscreteSmcController
+from afm_ros.control.smc import Surface, SurfaceController
 from afm_ros.embedded import run_embedded
 
 #: Default design times [s]: mid-approach, and mid-push (contact at ~20.2 us by default).
 APPROACH_TIME = 10e-6
 CONTACT_TIME = 40e-6
+
+
+def _surface(ctrl: SurfaceController) -> Surface:
+    """Return the controller's current surface; ValueError before its first design."""
+    if ctrl.surface is None:
+        raise ValueError(f'{ctrl.name}: no surface designed yet (call redesign first)')
+    return ctrl.surface
 
 
 def sampled_poles(ctrl: DiscreteSmcController) -> np.ndarray:
@@ -58,7 +66,7 @@ def sampled_poles(ctrl: DiscreteSmcController) -> np.ndarray:
     the estimate d^_k+1 = (1 - L) d^_k (no model error: the innovation is -d^_k). The
     state is [x, d^]; eigenvalues are computed on the scaled states (similar matrix).
     """
-    sf = ctrl.surface
+    sf = _surface(ctrl)
     g = ctrl.gains
     index = lz.INDEX[sf.design.kind]
     a = sf.lin.a[np.ix_(index, index)]
@@ -80,9 +88,9 @@ def sampled_poles(ctrl: DiscreteSmcController) -> np.ndarray:
     return np.linalg.eigvals(loop * sigma[None, :] / sigma[:, None])
 
 
-def continuous_poles(ctrl: DiscreteSmcController) -> tuple[np.ndarray, float]:
+def continuous_poles(ctrl: SurfaceController) -> tuple[np.ndarray, float]:
     """Return (eig(A11 - A12 K) [1/s], the boundary-layer reaching rate M |g . B| / phi)."""
-    sf = ctrl.surface
+    sf = _surface(ctrl)
     a11, a12 = sf.design.partition()
     sliding = np.linalg.eigvals(a11 - a12 @ sf.k_scaled[None, :]) * sf.design.omega
     g_b = float(sf.gradient @ sf.lin.b)
@@ -100,6 +108,8 @@ def regime_poles(config: WorkcellConfig, times: dict[str, float]) -> dict[str, d
         if not 0 < k < len(t) - 1:
             raise ValueError(f'{regime}: t = {when} s is outside the run')
         ctrl = config.create_controller('discrete_smc')
+        if not isinstance(ctrl, DiscreteSmcController):   # a built-in name: no plug-in
+            raise TypeError(f'discrete_smc is a {type(ctrl).__name__}')
         ctrl._last_u = float(rec.force[k - 1])
         velocity, height, _ = config.scenario.command(k)
         ctrl.redesign(Observation(t=float(t[k]), state=np.asarray(rec.state[k]),

@@ -209,7 +209,8 @@ class ControllerConfig:
         return from_mapping(PlantParams, merged, 'controller.model')
 
 
-def _merge(base: dict, overrides: Mapping[str, Any], prefix: str) -> dict:
+def _merge(base: dict[str, Any], overrides: Mapping[str, Any], prefix: str
+           ) -> dict[str, Any]:
     for key, value in overrides.items():
         if key not in base:
             raise ParameterError(f'unknown parameter {prefix}.{key}')
