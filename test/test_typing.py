@@ -34,7 +34,7 @@ CONFIG = REPO_ROOT / 'pyproject.toml'
 REQUIRED = ('afm_ros/model', 'afm_ros/report', 'afm_ros/study', 'afm_ros/runrecord.py',
             'afm_ros/columns.py', 'afm_ros/metrics.py', 'afm_ros/effort.py',
             'afm_ros/timing.py', 'afm_ros/embedded.py', 'afm_ros/compare.py',
-            'afm_ros/robustness.py')
+            'afm_ros/robustness.py', 'afm_ros/control', 'afm_ros/scenario.py')
 
 
 def _mypy(*args: str, cwd: Path = REPO_ROOT) -> subprocess.CompletedProcess:
@@ -79,6 +79,8 @@ def test_pure_layers_type_check():
 BAD = """
 import numpy as np
 
+from afm_ros.control.pid import PidController
+from afm_ros.control.smc import OptimalSmcController
 from afm_ros.runrecord import RunRecord
 
 
@@ -92,13 +94,22 @@ def untyped(x):             # no annotations: disallow_untyped_defs
 
 def state(record: RunRecord) -> np.ndarray:
     return record.no_such_column
+
+
+def kp(ctrl: PidController) -> str:
+    return ctrl.gains.kp       # gains: PidParams, kp a float
+
+
+def rho(ctrl: OptimalSmcController) -> float:
+    return ctrl.gains.reaching_ratio   # the discrete SMC's gain, not the SMC's
 """
 
 
 @pytest.mark.linter
 def test_type_check_catches_errors(tmp_path):
-    # The same configuration on a module with three errors must report each of them (it
-    # checks the package's own types: RunRecord's columns are declared).
+    # The same configuration on a module with five errors must report each of them (it
+    # checks the package's own types: RunRecord's columns are declared, and a controller's
+    # gains are its own Params, not Any).
     probe = tmp_path / 'probe.py'
     probe.write_text(BAD, encoding='utf-8')
     result = _mypy('--cache-dir', str(tmp_path / 'cache'), str(probe))
@@ -107,3 +118,5 @@ def test_type_check_catches_errors(tmp_path):
     assert 'Incompatible return value type (got "Column", expected "int")' in out, out
     assert 'Function is missing a type annotation' in out, out
     assert '"RunRecord" has no attribute "no_such_column"' in out, out
+    assert 'Incompatible return value type (got "float", expected "str")' in out, out
+    assert '"SmcParams" has no attribute "reaching_ratio"' in out, out
