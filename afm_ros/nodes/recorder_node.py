@@ -248,10 +248,11 @@ class RecorderNode(Node):
             log_time = info['received_timestamp'] or time.time_ns()
         if topic in self.contract:  # every contract message starts with its stamp
             try:
-                log_time = self.order.log_time(topic, header_stamp_ns(data), log_time,
-                                                info['source_timestamp'])
+                stamp = header_stamp_ns(data)
             except BagError:
-                pass  # too short to hold a stamp: logged at its receive time
+                stamp = None  # too short to hold a stamp: logged at its receive time
+            if stamp is not None:
+                log_time = self.order.log_time(topic, stamp, log_time, info['source_timestamp'])
         self.writer.write(topic, data, log_time, info['source_timestamp'])
         self.received += 1
 
