@@ -276,6 +276,86 @@ def test_two_different_answers_for_one_tick_stop_the_run(tmp_path):
     assert 'Traceback' not in text
 
 
+def test_controller_answers_a_new_run_after_the_last_tick_as_a_new_controller(
+        tmp_path, monkeypatch):
+    """
+    16.6: tick 0 again mid-run is ignored; after the last tick it starts a new run.
+
+    The new run's first command equals the first run's (the controller was reset: a pid
+    with its integral carried over would answer otherwise). Before: a repeated stamp was
+    never answered again.
+    """
+    from geometry_msgs.msg import PointStamped, WrenchStamped
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from afm_ros.model.plant import Plant
+    from afm_ros.nodes import convert
+    from afm_ros.nodes.qos import profile_for_topic
+
+    params = tmp_path / 'short.yaml'
+    params.write_text(DEFAULT.read_text().replace(
+        'segment_durations: [20.0e-6, 40.0e-6]', 'segment_durations: [2.0e-6, 3.0e-6]'))
+    config = load_config(params)
+    n = config.scenario.n_ticks
+    assert n == 5
+    plant = Plant(config.plant)
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=run_domain(98))
+    node = Node('plant_probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    answers: list[tuple[int, float]] = []
+    node.create_subscription(WrenchStamped, '/piezo_force', lambda m: answers.append(
+        (convert.stamp_ns(m.header.stamp), m.wrench.force.z)), 100)
+    pubs = {t: node.create_publisher(tp, t, profile_for_topic(t)) for t, tp in (
+        ('/height_setpoint', PointStamped), ('/particle_state', JointState),
+        ('/tip_state', JointState))}
+
+    def send(k: int) -> None:
+        t_ns = config.scenario.tick_time_ns(k)
+        pubs['/height_setpoint'].publish(convert.point_msg(t_ns, 7.68e-8 + 1.0e-9))
+        pubs['/particle_state'].publish(convert.particle_state_msg(t_ns, plant.state,
+                                                                    plant.packed))
+        pubs['/tip_state'].publish(convert.tip_state_msg(t_ns, plant.state, 0.0, 0.0))
+
+    def spin_until(count: int, what: str) -> None:
+        wait_until(lambda: executor.spin_once(timeout_sec=0.01) or len(answers) >= count,
+                   30, what=what)
+
+    log = open(tmp_path / 'controller.log', 'w+')
+    try:
+        with running([str(executable('pid_controller')), '--ros-args', '--params-file',
+                      str(params)], ros_test_env(98), stdout=log, stderr=subprocess.STDOUT):
+            wait_until(lambda: executor.spin_once(timeout_sec=0.01) or all(
+                p.get_subscription_count() >= 1 for p in pubs.values()), 60,
+                what='the controller subscribed')
+            for k in range(n + 1):
+                send(k)
+                spin_until(k + 1, f'the answer to tick {k}')
+                if k == 2:
+                    send(0)  # tick 0 again mid-run: ignored
+            send(0)  # after the last tick: a new run
+            spin_until(n + 2, "the new run's first answer")
+            time.sleep(0.3)
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    log.seek(0)
+    text = log.read()
+    stamps = [t for t, _ in answers]
+    assert stamps == [config.scenario.tick_time_ns(k) for k in range(n + 1)] + [0], text
+    assert answers[-1] == answers[0]  # a reset controller answers as a new one
+    assert len({u for _, u in answers[:n + 1]}) > 1  # its state did change over the run
+    assert 'ignored a message stamped t=0 ns: it is for a tick already answered' in text
+    assert 'a new run; controller reset' in text
+
+
 class _Lines:
     def __init__(self) -> None:
         self.lines: list[str] = []

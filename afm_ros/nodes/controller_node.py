@@ -124,9 +124,7 @@ class ControllerNode:
         """Start answering a new run from tick 0, with a controller as new."""
         self.node.get_logger().info(f'tick 0 after the last tick ({self.next_tick - 1}) '
                                     f'was answered: a new run; controller reset')
-        reset = getattr(self.controller, 'reset', None)
-        if reset is not None:
-            reset()
+        self.controller.reset()
         self.next_tick = 0
         self.outputs_matched = False
         for box in self.inbox.values():
