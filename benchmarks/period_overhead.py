@@ -21,8 +21,8 @@ of ``Plant.advance`` (input checks, extremes, outputs, the result), the controll
 (``Controller.update``), the record (``RunRecord.add_tick``/``add_period``/``end`` and
 fetching the controller diagnostics) and the loop itself (commands, the sub-step policy,
 the observation). This benchmark times each part on the first ``--periods`` periods of a
-shipped scenario (default: the 100 nm push at 1 um/s, default SMC, spooled record), for
-the code of this tree (*new*) and the code of a base commit (*old*, default
+shipped scenario (default: the 100 nm push at 1 um/s, the paper's ``smc``, spooled
+record), for the code of this tree (*new*) and the code of a base commit (*old*, default
 :data:`BASE`), in one process, interleaved, ``--repeats`` times.
 
 The old code is the base commit's text of the files the period overhead lives in
