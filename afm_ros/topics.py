@@ -35,14 +35,18 @@ from dataclasses import dataclass
 from afm_ros.model import dynamics
 from afm_ros.runrecord import EXTREME_KEYS
 
-#: QoS profiles by name: (reliability, durability, depth). ``clock``: a reliable writer
-#: serves best-effort readers (rclpy's use_sim_time subscription) as well as a recorder.
-#: ``lockstep``: reliable and transient-local, so that a node that joins late (a controller
-#: swapped in with ``ros2 run`` while the plant waits) still receives the state the plant
-#: is waiting on; the depth keeps a slow recorder from losing a tick: the lockstep does not
-#: wait for the recorder, so the writer's history is all that covers a recorder starved of
-#: CPU (depth 100 lost 18-198 samples in 3 of ~20 long recorded runs at load 5-10 on 2
-#: cores; 1000: none in the runs since; the plant's memory grew by ~1 MB).
+#: QoS profiles by name: (reliability, durability, depth), as the publishers offer them.
+#: ``clock``: a reliable writer serves best-effort readers (rclpy's use_sim_time
+#: subscription) as well as a recorder. ``lockstep``: reliable and transient-local offered;
+#: the nodes' lockstep subscriptions request reliable and volatile
+#: (:func:`afm_ros.nodes.qos.subscription_profile`), which matches both, so a peer that
+#: publishes with rclpy's default QoS connects. A late joiner (a controller swapped in with
+#: ``ros2 run`` while the plant waits) is covered by the order of the start-up instead: no
+#: node publishes a tick before its writer matched the readers it waits for
+#: (:mod:`afm_ros.nodes.peers`). The depth keeps a slow recorder from losing a tick: the
+#: lockstep does not wait for the recorder, so the writer's history is all that covers a
+#: recorder starved of CPU (depth 100 lost 18-198 samples in 3 of ~20 long recorded runs
+#: at load 5-10 on 2 cores; 1000: none in the runs since; the plant's memory grew by ~1 MB).
 QOS = {
     'lockstep': ('reliable', 'transient_local', 1000),
     'stream': ('reliable', 'transient_local', 1000),
