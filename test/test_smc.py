@@ -227,7 +227,7 @@ def test_reaching_violations_are_counted_when_the_switching_gain_is_too_small():
 def test_full_design_is_reported_ill_posed_and_replaced(caplog):
     config = config_with({'design': 'full', 'q1': [1e-4, 1e-4, 1.0, 1e-4, 1e-4, 1e-4]})
     ctrl = smc_controller(config)
-    with caplog.at_level(logging.WARNING, logger='afm_ros.control.smc'):
+    with caplog.at_level(logging.WARNING, logger='afm_ros.control.surface'):
         rec = run_embedded(config, ctrl)
     diag = rec.diagnostics[-1]
     assert diag['design_fallbacks'] == diag['relinearizations'] == 6

@@ -53,7 +53,7 @@ import numpy as np
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.common import boundary_layer_switch, saturate
-from afm_ros.control.smc import Surface, SurfaceController, SurfaceParams
+from afm_ros.control.surface import Surface, SurfaceController, SurfaceParams
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param
 

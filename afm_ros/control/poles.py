@@ -40,7 +40,7 @@ from afm_ros.config import load_config, WorkcellConfig
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.discrete_smc import DiscreteSmcController
-from afm_ros.control.smc import Surface, SurfaceController
+from afm_ros.control.surface import Surface, SurfaceController
 from afm_ros.embedded import run_embedded
 
 #: Default design times [s]: mid-approach, and mid-push (contact at ~20.2 us by default).
