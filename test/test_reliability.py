@@ -220,8 +220,11 @@ def test_a_node_stops_promptly_on_sigint_over_many_cycles(tmp_path):
                 stderr=subprocess.STDOUT) as proc:
             # Once its participant exists (imports done: a signal during them is Python's
             # KeyboardInterrupt), at times through discovery and the wait for peers.
-            wait_until(lambda: domain_in_use(int(env['ROS_DOMAIN_ID'])), 60,
-                       what='the node to join its domain')
+            def joined() -> bool:
+                assert proc.poll() is None, log.read_text()  # it must not end by itself
+                return domain_in_use(int(env['ROS_DOMAIN_ID']))
+            # Generous: a numba cache invalidated by an edit recompiles at import.
+            wait_until(joined, 180, what='the node to join its domain')
             time.sleep(2.0 * i / cycles)
             start = time.monotonic()
             os.killpg(proc.pid, signal.SIGINT)
