@@ -285,7 +285,9 @@ def run_ending(procs: dict[str, Process], failed: list[str], finisher: str,
         return RUN_WATCHDOG, f'watchdog: {node} ended the run{done} (exit {rc})'
     if rc == 0:
         return RUN_FAILED, f'node failure: {node} exited before the run was done{done}'
-    return RUN_FAILED, f'node failure: {node} {what}{done} (exit {rc})'
+    if rc is not None and rc < 0:
+        return RUN_FAILED, f'node failure: {node} {what}{done} (exit {rc})'
+    return RUN_FAILED, f'node failure: {node} exited with {rc} ({what}){done}'
 
 
 def shm_files(folder: Path = SHM) -> set[str]:

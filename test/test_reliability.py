@@ -447,3 +447,33 @@ def test_pick_domain_skips_a_domain_in_use_and_one_leased(tmp_path):
     again, lease = pick_domain(tmp_path, (first,))
     lease.close()
     assert again == first
+
+
+@pytest.mark.parametrize('failed, codes, stopped_by, expected', [
+    ([], {'plant_node': 0}, None, (0, 'complete (7 of 9 periods)')),
+    (['plant_node'], {'plant_node': 143}, None,
+     (4, 'stopped early: plant_node got SIGTERM after 7 of 9 periods (exit 143; not sent by '
+         'the launcher)')),
+    (['plant_node'], {'plant_node': 3}, None,
+     (3, 'watchdog: plant_node ended the run after 7 of 9 periods (exit 3)')),
+    (['controller_node'], {'plant_node': 130, 'controller_node': 5}, None,
+     (1, 'node failure: controller_node exited with 5 (failure) after 7 of 9 periods')),
+    (['controller_node'], {'plant_node': 130, 'controller_node': -9}, None,
+     (1, 'node failure: controller_node killed by SIGKILL after 7 of 9 periods (exit -9)')),
+    (['controller_node'], {'plant_node': 130, 'controller_node': 0}, None,
+     (1, 'node failure: controller_node exited before the run was done after 7 of 9 '
+         'periods')),
+    ([], {'plant_node': 130}, signal.SIGINT,
+     (130, 'stopped early: the launcher got SIGINT after 7 of 9 periods; every node '
+           'stopped')),
+])
+def test_the_run_ending_names_how_it_ended(tmp_path, failed, codes, stopped_by, expected):
+    """The launcher's exit code and sentence for each way a run ends (issue 16 item 1)."""
+    from types import SimpleNamespace
+
+    from afm_ros.processes import run_ending
+    (tmp_path / 'plant_node.log').write_text('progress 1 9\ncompleted 7 of 9 periods\n')
+    procs = {name: SimpleNamespace(proc=SimpleNamespace(returncode=rc),
+                                   log_path=tmp_path / f'{name}.log')
+             for name, rc in codes.items()}
+    assert run_ending(procs, failed, 'plant_node', stopped_by) == expected
