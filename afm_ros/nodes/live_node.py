@@ -53,7 +53,7 @@ from rclpy.node import Node
 
 from afm_ros import scene
 from afm_ros.nodes.convert import stamp_ns
-from afm_ros.nodes.runtime import EXIT_CONFIG, EXIT_OK, NodeExit, run_node, spin_once
+from afm_ros.nodes.runtime import EXIT_CONFIG, EXIT_OK, NodeExit, run_node
 from afm_ros.nodes.viz_node import DEFAULT_RATE, diagnostic_array, WorkcellView
 from afm_ros.topics import channel_names
 
@@ -202,7 +202,7 @@ class LiveNode:
             while len(self.setpoints) > SETPOINT_WINDOW:
                 del self.setpoints[min(self.setpoints)]
         now = time.monotonic()
-        if now - self._streamed.get(topic, -math.inf) < self.stream_period:
+        if now - self._streamed.get(topic, -math.inf) < 0.5 * self.stream_period:
             return
         self._streamed[topic] = now
         if topic == '/interaction':
@@ -246,9 +246,11 @@ class LiveNode:
                 [*STREAMED, '/workcell/height_error', '/diagnostics', '/visualization/scene',
                  '/tf']))
             while rclpy.ok():
-                spin_once(self.node, timeout_sec=self.period or 0.05)
+                # Read at the faster of the two rates; the slower output is due less often.
+                read = min(self.period, self.stream_period)
+                self.view.pump(read)
                 self.view.log_idle()
-                if self.view.due(self.period):
+                if self.view.due(self.period, read):
                     self._publish_scene()
                     self._publish_diagnostics()
         finally:

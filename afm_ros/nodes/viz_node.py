@@ -45,12 +45,14 @@ from typing import Any, Callable
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, TransformStamped, WrenchStamped
 import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
 from afm_ros import scene
+from afm_ros.nodes import runtime
 from afm_ros.nodes.convert import header, stamp_ns
 from afm_ros.nodes.parameters import node_config
 from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once
@@ -147,6 +149,8 @@ class WorkcellView:
         self._shown = -1
         self._published_wall = -math.inf
         self._next_idle_log = 0.0
+        self._next_pump = 0.0
+        self._readers = 0
         self.subscribe()
 
     def subscribe(self) -> None:
@@ -166,6 +170,31 @@ class WorkcellView:
                 ('/controller/diagnostics', JointState, self._on_controller),
                 ('/tip_state', JointState, self._on_tip)):
             node.create_subscription(tp, topic, self._reader(topic, callback), WATCH_QOS)
+            self._readers += 1
+
+    def pump(self, period: float) -> None:
+        """
+        Read what came, once every ``period`` wall seconds (0: each message as it comes).
+
+        Between two reads the view sleeps: a keep-last-1 reader's middleware cache keeps
+        only the newest sample, so the messages in between are dropped in C++ and never
+        deserialized in Python, and the view's CPU scales with its rate, not the run's
+        tick rate. The node spins a wait-set executor (level-triggered: a reader is ready
+        once, whatever it missed); the lockstep nodes' EventsExecutor queues one event per
+        arriving message, which a view that sleeps would let pile up.
+        """
+        if self.node not in runtime._EXECUTORS:  # the executor runtime.spin_once uses
+            executor = runtime._EXECUTORS[self.node] = SingleThreadedExecutor()
+            executor.add_node(self.node)
+        if period <= 0.0:
+            spin_once(self.node, timeout_sec=0.05)
+            return
+        now = time.monotonic()
+        if now < self._next_pump:
+            time.sleep(self._next_pump - now)
+        self._next_pump = max(now, self._next_pump) + period
+        for _ in range(self._readers + 1):  # each ready reader once, and a service
+            spin_once(self.node, timeout_sec=0.0)
 
     def log_idle(self) -> None:
         """Say every WAIT_LOG_INTERVAL s that no tick came yet, and what starts one."""
@@ -218,11 +247,17 @@ class WorkcellView:
         """Return the tick index of stamp ``t_ns``."""
         return round(t_ns / self.period_ns)
 
-    def due(self, period: float) -> bool:
-        """Tell whether a view is due: a new tick after ``period`` s, or 1 s without one."""
+    def due(self, period: float, read_period: float | None = None) -> bool:
+        """
+        Tell whether a view is due: a new tick after ``period`` s, or 1 s without one.
+
+        ``read_period``: the interval of :meth:`pump` (default ``period``); half of it is
+        slack, since the reads come once per interval, with jitter.
+        """
         now = time.monotonic()
         fresh = bool(self.tips) and self.last_stamp != self._shown
-        if (fresh and now - self._published_wall >= period) or \
+        slack = 0.5 * (period if read_period is None else read_period)
+        if (fresh and now - self._published_wall >= period - slack) or \
                 now - self._published_wall >= 1.0:
             self._published_wall = now
             return True
@@ -386,7 +421,7 @@ class VizNode:
             + (', /tf, /tf_static' if self.tf is not None else '')
             + (f' at most {1.0 / self.period:g} per second' if self.period else ' per tick'))
         while rclpy.ok():
-            spin_once(self.node, timeout_sec=self.period or 0.05)
+            self.view.pump(self.period)
             self.view.log_idle()
             if self.view.due(self.period):
                 self.publish()
