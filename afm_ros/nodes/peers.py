@@ -222,3 +222,86 @@ class AnswerBox:
 
 def _gid_text(gid: bytes | None) -> str:
     return 'unknown' if gid is None else gid.hex()
+
+
+#: The plant's peers: (role, topic it publishes, how to start one). Each also subscribes
+#: /tip_state; the answers on its topic are taken from it alone.
+PLANT_PEERS = (('controller', '/piezo_force', 'start a controller, e.g. ros2 run afm_ros '
+                "smc_controller --ros-args --params-file <the plant's parameters file>"),
+               ('trajectory node', '/stage_velocity', 'start ros2 run afm_ros '
+                "trajectory_node --ros-args --params-file <the plant's parameters file>"))
+#: Node name of the launcher's recorder (awaited on every topic when workcell.record).
+RECORDER = '/recorder_node'
+
+
+class PlantPeers:
+    """
+    The plant's side of its peers: who they are, their answers, what start-up waits for.
+
+    Peers by role (:data:`PLANT_PEERS`), not by subscriber count: ``ros2 topic echo`` on
+    /tip_state is no controller.
+    """
+
+    def __init__(self, node: Node, log: RateLimitedLog) -> None:
+        self.node = node
+        #: Incompatible-QoS reports by topic (the start-up and watchdog lines name them).
+        self.incompatible: dict[str, str] = {}
+        self.answers = {topic: AnswerBox(topic, role, log) for role, topic, _ in PLANT_PEERS}
+
+    def names(self) -> str:
+        """Return the matched peers, e.g. ``controller /controller_node, ...``."""
+        return ', '.join(f'{role} {self.answers[topic].peer}'
+                         for role, topic, _ in PLANT_PEERS)
+
+    def missing(self, pubs: dict[str, Any], tick_topics: tuple[str, ...],
+                record: bool) -> list[str]:
+        """
+        Return what the run still waits for at start-up, each with what starts it.
+
+        Matches each peer found alone in its role. Then the tick publishers (every
+        publisher in ``pubs`` when recording) must have matched every reader they know of
+        (the readers are volatile: a tick published before the match would be lost), and
+        with ``record`` the recorder must read every topic of ``pubs``.
+        """
+        missing = []
+        for role, topic, hint in PLANT_PEERS:
+            found = role_publishers(self.node, topic, '/tip_state')
+            box = self.answers[topic]
+            if len(found) == 1:
+                box.match(found)
+                continue
+            box.gids = None
+            if not found:
+                why = f'; {self.incompatible[topic]}' if topic in self.incompatible else ''
+                missing.append(f'a {role} (a node that publishes {topic} and subscribes '
+                               f'/tip_state): {hint}{why}')
+            else:
+                names = ', '.join(sorted({e.node for e in found}))
+                missing.append(f'one {role}, not {len(found)} publishers of {topic} that '
+                               f'subscribe /tip_state ({names}): stop all but one')
+        if record:
+            absent = [n for n in pubs if RECORDER not in subscriber_nodes(self.node, n)]
+            if absent:
+                missing.append(f'the recorder ({RECORDER}) on {", ".join(absent)}: the '
+                               f'launcher starts it (workcell.record is true)')
+        if not missing:
+            late = [n for n in (pubs if record else tick_topics)
+                    if not readers_matched(self.node, pubs[n])]
+            if late:
+                missing.append(f'the readers of {", ".join(late)} to match (discovery)')
+        return missing
+
+    def watchdog_text(self, t_ns: int, timeout: float) -> str:
+        """Say which answers are missing, from whom, and whether that peer is still there."""
+        missing = []
+        for role, topic, _ in PLANT_PEERS:
+            box = self.answers[topic]
+            if t_ns in box.values:
+                continue
+            alive = {e.gid for e in role_publishers(self.node, topic, '/tip_state')}
+            state = 'still in the graph' if (box.gids or set()) & alive else 'gone from the graph'
+            missing.append(f'no {topic} from the {role} {box.peer} ({state})')
+            if topic in self.incompatible:
+                missing.append(self.incompatible[topic])
+        return (f'watchdog: {"; ".join(missing)} stamped t={t_ns} ns within {timeout} s '
+                f'(wall clock)')

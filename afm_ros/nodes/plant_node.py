@@ -64,15 +64,7 @@ from afm_ros.nodes.convert import (
     tip_state_msg,
 )
 from afm_ros.nodes.parameters import node_config
-from afm_ros.nodes.peers import (
-    AnswerBox,
-    publisher_gid,
-    RateLimitedLog,
-    readers_matched,
-    role_publishers,
-    subscribe_with_info,
-    subscriber_nodes,
-)
+from afm_ros.nodes.peers import PlantPeers, publisher_gid, RateLimitedLog, subscribe_with_info
 from afm_ros.nodes.qos import incompatible_qos_events, profile_for_topic, subscription_profile
 from afm_ros.nodes.runtime import (
     EXIT_BAD_INPUT,
@@ -102,17 +94,9 @@ STREAM_HOLD = 0.01
 PROGRESS_INTERVAL = 0.1
 #: Wall seconds between the start-up status lines (what the plant still waits for).
 STATUS_INTERVAL = 3.0
-#: The peers the plant waits for: (role, topic it publishes, how to start one). Each also
-#: subscribes /tip_state; the answers on its topic are taken from it alone.
-PEERS = (('controller', '/piezo_force', 'start a controller, e.g. ros2 run afm_ros '
-          "smc_controller --ros-args --params-file <the plant's parameters file>"),
-         ('trajectory node', '/stage_velocity', 'start ros2 run afm_ros trajectory_node '
-          "--ros-args --params-file <the plant's parameters file>"))
 #: Ticks a peer's answers may run ahead of the tick awaited (the trajectory node publishes
 #: tick k+1 on /tip_state t_k; the controller answers the tick it was sent).
 AHEAD = {'/piezo_force': 0, '/stage_velocity': 1}
-#: Node name of the launcher's recorder (awaited on every topic when workcell.record).
-RECORDER = '/recorder_node'
 
 
 class PlantNode:
@@ -123,8 +107,7 @@ class PlantNode:
         self.config = node_config(node)
         self.plant = Plant(self.config.plant)
         self.period = self.config.scenario.control_period
-        #: Incompatible-QoS reports by topic (the start-up and watchdog messages name them).
-        self.incompatible: dict[str, str] = {}
+        self.peers = PlantPeers(node, RateLimitedLog(node.get_logger()))
         self.pubs = {name: node.create_publisher(tp, name, profile_for_topic(name),
                                                  event_callbacks=self._qos_events(name, True))
                      for name, tp in (('/clock', Clock), ('/tip_state', JointState),
@@ -132,8 +115,7 @@ class PlantNode:
                                       ('/particle_pose', PoseStamped),
                                       ('/plant/substeps', PointCloud2),
                                       ('/interaction', JointState))}
-        self.log = RateLimitedLog(node.get_logger())
-        self.answers = {topic: AnswerBox(topic, role, self.log) for role, topic, _ in PEERS}
+        self.answers = self.peers.answers
         self.forces = self.answers['/piezo_force'].values
         self.velocities = self.answers['/stage_velocity'].values
         subscribe_with_info(node, WrenchStamped, '/piezo_force', self._on_force,
@@ -159,7 +141,7 @@ class PlantNode:
 
     def _qos_events(self, topic: str, publisher: bool = False):
         def report(text: str) -> None:
-            self.incompatible[topic] = text
+            self.peers.incompatible[topic] = text
             self.node.get_logger().warning(text)
         return incompatible_qos_events(topic, report, publisher)
 
@@ -242,65 +224,12 @@ class PlantNode:
             if self.error is not None:
                 raise self.error
             if time.monotonic() > deadline:
-                raise NodeExit(EXIT_WATCHDOG, self._watchdog_text(t_ns, timeout))
+                raise NodeExit(EXIT_WATCHDOG, self.peers.watchdog_text(t_ns, timeout))
             spin_once(self.node, timeout_sec=0.05)
         if self.error is not None:
             raise self.error
         return (self.answers['/piezo_force'].take(t_ns),
                 self.answers['/stage_velocity'].take(t_ns))
-
-    def _watchdog_text(self, t_ns: int, timeout: float) -> str:
-        """Say which answers are missing, from whom, and whether that peer is still there."""
-        missing = []
-        for role, topic, _ in PEERS:
-            box = self.answers[topic]
-            if t_ns in box.values:
-                continue
-            alive = {e.gid for e in role_publishers(self.node, topic, '/tip_state')}
-            state = 'still in the graph' if box.gids & alive else 'gone from the graph'
-            missing.append(f'no {topic} from the {role} {box.peer} ({state})')
-            if topic in self.incompatible:
-                missing.append(self.incompatible[topic])
-        return (f'watchdog: {"; ".join(missing)} stamped t={t_ns} ns within {timeout} s '
-                f'(wall clock)')
-
-    def _missing_peers(self) -> list[str]:
-        """
-        Return what the run still waits for at start-up, each with what starts it.
-
-        Peers by role (:data:`PEERS`), not by subscriber count: ``ros2 topic echo`` on
-        /tip_state is no controller. Then the tick publishers must have matched every
-        reader they know of (their readers are volatile: a tick published before the
-        match would be lost), and with ``workcell.record`` the recorder must read every
-        topic.
-        """
-        missing = []
-        for role, topic, hint in PEERS:
-            found = role_publishers(self.node, topic, '/tip_state')
-            box = self.answers[topic]
-            if len(found) == 1:
-                box.match(found)
-                continue
-            box.gids = None
-            if not found:
-                why = f'; {self.incompatible[topic]}' if topic in self.incompatible else ''
-                missing.append(f'a {role} (a node that publishes {topic} and subscribes '
-                               f'/tip_state): {hint}{why}')
-            else:
-                names = ', '.join(sorted({e.node for e in found}))
-                missing.append(f'one {role}, not {len(found)} publishers of {topic} that '
-                               f'subscribe /tip_state ({names}): stop all but one')
-        if self.config.workcell.record:
-            absent = [n for n in self.pubs if RECORDER not in subscriber_nodes(self.node, n)]
-            if absent:
-                missing.append(f'the recorder ({RECORDER}) on {", ".join(absent)}: the '
-                               f'launcher starts it (workcell.record is true)')
-        if not missing:
-            late = [n for n in (TICK_TOPICS if not self.config.workcell.record
-                                else self.pubs) if not readers_matched(self.node, self.pubs[n])]
-            if late:
-                missing.append(f'the readers of {", ".join(late)} to match (discovery)')
-        return missing
 
     def _wait_for_peers(self) -> None:
         """Block until :meth:`_missing_peers` is empty; log it every STATUS_INTERVAL s."""
@@ -309,7 +238,7 @@ class PlantNode:
         start = time.monotonic()
         shown = start
         while True:
-            missing = self._missing_peers()
+            missing = self.peers.missing(self.pubs, TICK_TOPICS, self.config.workcell.record)
             if not missing:
                 break
             now = time.monotonic()
@@ -321,8 +250,8 @@ class PlantNode:
                          f'{"; ".join(missing)}')
                 shown = now
             spin_once(self.node, timeout_sec=0.05)
-        peers = ', '.join(f'{role} {self.answers[topic].peer}' for role, topic, _ in PEERS)
-        log.info(f'peers matched: {peers}; answers from other publishers are dropped')
+        log.info(f'peers matched: {self.peers.names()}; answers from other publishers are '
+                 f'dropped')
 
     def _close_streams(self) -> None:
         try:
