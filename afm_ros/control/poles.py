@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 
@@ -46,6 +46,16 @@ from afm_ros.embedded import run_embedded
 #: Default design times [s]: mid-approach, and mid-push (contact at ~20.2 us by default).
 APPROACH_TIME = 10e-6
 CONTACT_TIME = 40e-6
+
+
+class RegimePoles(TypedDict):
+    """The poles of one regime (:func:`regime_poles`)."""
+
+    t: float                 #: design time [s]
+    sliding: np.ndarray      #: eig(A11 - A12 K) (n1,) [1/s], complex
+    reaching_rate: float     #: M |g . B| / phi [1/s]
+    sampled: np.ndarray      #: z-plane eigenvalues of the discrete SMC loop (n + 1,)
+    period: float            #: control period T [s]
 
 
 def _surface(ctrl: SurfaceController) -> Surface:
@@ -97,12 +107,12 @@ def continuous_poles(ctrl: SurfaceController) -> tuple[np.ndarray, float]:
     return sliding, ctrl.gains.switching_gain * abs(g_b) / ctrl.gains.boundary_layer
 
 
-def regime_poles(config: WorkcellConfig, times: dict[str, float]) -> dict[str, dict[str, Any]]:
+def regime_poles(config: WorkcellConfig, times: dict[str, float]) -> dict[str, RegimePoles]:
     """Redesign at the state of the default ``smc`` run at each of ``times`` [s]; poles."""
     period = config.scenario.control_period
     rec = run_embedded(config, config.create_controller('smc'))
     t = np.asarray(rec.t[:])
-    out = {}
+    out: dict[str, RegimePoles] = {}
     for regime, when in times.items():
         k = int(np.searchsorted(t, when - 1e-3 * period))
         if not 0 < k < len(t) - 1:
@@ -121,7 +131,7 @@ def regime_poles(config: WorkcellConfig, times: dict[str, float]) -> dict[str, d
     return out
 
 
-def format_table(poles: dict[str, dict[str, Any]]) -> str:
+def format_table(poles: dict[str, RegimePoles]) -> str:
     """Return the poles as a plain-text table (one block per regime)."""
     lines = []
     for regime, p in poles.items():

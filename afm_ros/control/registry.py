@@ -33,7 +33,7 @@ import dataclasses
 from dataclasses import dataclass
 import importlib.metadata
 from types import MappingProxyType
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence, TYPE_CHECKING
 
 from afm_ros.control.base import Controller
 from afm_ros.control.classical_smc import ClassicalSmcController
@@ -45,6 +45,9 @@ from afm_ros.control.super_twisting import SuperTwistingController
 from afm_ros.model.params import PlantParams
 from afm_ros.params import from_mapping, ParameterError
 
+if TYPE_CHECKING:   # typeshed's protocol of a dataclass instance (no run-time module)
+    from _typeshed import DataclassInstance
+
 #: The setuptools entry-point group outside distributions register controllers under: the
 #: entry point's name is the controller's name, its object a factory with a ``Params``
 #: attribute (a :class:`Controller` subclass is one).
@@ -52,7 +55,9 @@ ENTRY_POINT_GROUP = 'afm_ros.controllers'
 
 #: ``factory(gains, model, period, saturation) -> Controller``, the signature of
 #: :class:`Controller`: gains an instance of the schema, model the controller's
-#: :class:`PlantParams`, period [s], saturation [N].
+#: :class:`PlantParams`, period [s], saturation [N]. The gains are Any: each entry's factory
+#: takes its own schema (``LqrController`` an ``LqrParams``), which no one parameter type
+#: can name (a Callable's parameters are contravariant).
 Factory = Callable[[Any, PlantParams, float, float], Controller]
 
 
@@ -200,7 +205,7 @@ class ControllerConfig:
 
     name: str
     saturation: float
-    gains: Mapping[str, Any]          #: name -> validated Params of that controller
+    gains: Mapping[str, DataclassInstance]   #: name -> validated Params of that controller
     model_overrides: Mapping[str, Any]
 
     def model(self, plant: Mapping[str, Any]) -> PlantParams:
@@ -246,7 +251,7 @@ def controller_config(data: Mapping[str, Any]) -> ControllerConfig:
             or not saturation > 0 or saturation == float('inf'):
         raise ParameterError(f'controller.saturation: must be a finite number > 0 [N], '
                              f'got {saturation!r}')
-    gains: dict[str, Any] = {}
+    gains: dict[str, DataclassInstance] = {}
     for cname in names:
         if cname in data:
             gains[cname] = from_mapping(lookup(cname).schema, data[cname],
