@@ -44,7 +44,7 @@ import yaml
 import afm_ros
 from afm_ros import runsummary
 from afm_ros.bag import BagError
-from afm_ros.bag.reader import read_config
+from afm_ros.bag.reader import read_config, verify
 from afm_ros.bag.record import stored_parameters
 from afm_ros.config import (
     available_scenarios,
@@ -222,6 +222,12 @@ def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path, list[Path],
                              '--replay run the configuration stored in the bag')
     files: list[Path] = []
     if source_bag is not None:
+        try:
+            # Every chunk and count checked first: a re-simulation or replay must not run
+            # for minutes and then fail on a damaged source.
+            verify(source_bag)
+        except BagError as exc:
+            raise ParameterError(f'{source_bag}: {exc}') from None
         try:
             raw = stored_parameters(read_config(source_bag))
         except BagError as exc:
