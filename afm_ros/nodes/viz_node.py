@@ -162,13 +162,14 @@ class WorkcellView:
         publishes neither is never taken for one, and it waits for no reader but those.
         """
         node = self.node
-        for topic, tp, callback in (
-                ('/height_setpoint', PointStamped, None),
-                ('/particle_state', JointState, self._on_particle),
-                ('/interaction', JointState, self._on_interaction),
-                ('/piezo_force', WrenchStamped, self._on_force),
-                ('/controller/diagnostics', JointState, self._on_controller),
-                ('/tip_state', JointState, self._on_tip)):
+        readers = [('/particle_state', JointState, self._on_particle),
+                   ('/interaction', JointState, self._on_interaction),
+                   ('/piezo_force', WrenchStamped, self._on_force),
+                   ('/controller/diagnostics', JointState, self._on_controller),
+                   ('/tip_state', JointState, self._on_tip)]
+        if self.forward is not None:  # the set point only for the live streams
+            readers.insert(0, ('/height_setpoint', PointStamped, None))
+        for topic, tp, callback in readers:
             node.create_subscription(tp, topic, self._reader(topic, callback), WATCH_QOS)
             self._readers += 1
 
