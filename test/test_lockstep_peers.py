@@ -135,6 +135,7 @@ from rclpy.executors import SingleThreadedExecutor
 executor = SingleThreadedExecutor()
 for node in nodes:
     executor.add_node(node)
+print('stranger ready', flush=True)
 try:
     executor.spin()
 except BaseException:  # stopped by the test (SIGINT)
@@ -195,21 +196,27 @@ def test_controller_ignores_past_and_off_grid_states_and_keeps_answering(tmp_pat
     Before: either held back every later tick in the controller's inbox; it stopped
     answering without a word until the plant's watchdog ended the run (exit 3).
     """
-    params = _long_params(tmp_path, 280)
+    params = _long_params(tmp_path, 1980)  # seconds long: the stranger acts mid-run
     n = load_config(params).scenario.n_ticks
     args = ['--ros-args', '--params-file', str(params)]
     env = ros_test_env(96)
     logs = {name: open(tmp_path / f'{name}.log', 'w+') for name in ('plant', 'ctrl', 'st')}
-    with running([str(executable('trajectory_node'))] + args, env,
-                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
-            running(_stranger(tmp_path, 'states', n), env, stdout=logs['st'],
-                    stderr=subprocess.STDOUT), \
-            running([str(executable('lqr_controller'))] + args, env, stdout=logs['ctrl'],
-                    stderr=subprocess.STDOUT), \
-            running([str(executable('plant_node'))] + args, env, stdout=logs['plant'],
-                    stderr=subprocess.STDOUT) as plant:
-        rc = plant.wait(timeout=200)
-    text = {name: (f.seek(0), f.read())[1] for name, f in logs.items()}
+
+    def read(name: str) -> str:
+        logs[name].seek(0)
+        return logs[name].read()
+    with running(_stranger(tmp_path, 'states', n), env, stdout=logs['st'],
+                 stderr=subprocess.STDOUT):
+        # Its reader of the answers exists before the run starts (the run takes a second).
+        wait_until(lambda: 'stranger ready' in read('st'), 60, what='the stranger')
+        with running([str(executable('trajectory_node'))] + args, env,
+                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
+                running([str(executable('lqr_controller'))] + args, env,
+                        stdout=logs['ctrl'], stderr=subprocess.STDOUT), \
+                running([str(executable('plant_node'))] + args, env, stdout=logs['plant'],
+                        stderr=subprocess.STDOUT) as plant:
+            rc = plant.wait(timeout=200)
+    text = {name: read(name) for name in logs}
     assert rc == 0, text['plant']
     assert f'completed {n} of {n} periods' in text['plant']
     assert 'stranger sent states' in text['st']
