@@ -18,6 +18,10 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <!-- /tf and /tf_static of viz_node, published only where tf2_msgs is installed. -->
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
@@ -29,7 +33,8 @@
        under constraints.txt), as mcap below. -->
   <exec_depend>mcap-ros2-support</exec_depend>
   <!-- Also needed, installed from PyPI by scripts/setup.sh (no rosdep key on every
-       platform): mcap (bag writing/reading). -->
+       platform): mcap (bag writing/reading); foxglove-sdk (live_node, no rosdep key:
+       rosdep users skip it and pip install -r requirements.txt). -->
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

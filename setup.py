@@ -36,6 +36,8 @@ EXECUTABLES = {
     'discrete_smc_controller': 'afm_ros.nodes.controller_node:main_discrete_smc',
     'recorder_node': 'afm_ros.nodes.recorder_node:main',
     'player_node': 'afm_ros.nodes.player_node:main',
+    'viz_node': 'afm_ros.nodes.viz_node:main',
+    'live_node': 'afm_ros.nodes.live_node:main',
     'workcell': 'afm_ros.launcher:main',
     'afm_bag': 'afm_ros.bag.cli:main',
     'afm_report': 'afm_ros.report.cli:main',
@@ -54,6 +56,7 @@ setup(
         ('share/' + PACKAGE + '/config', glob('config/*.yaml') + glob('config/*.xml')),
         ('share/' + PACKAGE + '/config/scenarios', glob('config/scenarios/*.yaml')),
         ('share/' + PACKAGE + '/config/studies', glob('config/studies/*.yaml')),
+        ('share/' + PACKAGE + '/config/foxglove', glob('config/foxglove/*.json')),
     ],
     install_requires=['setuptools'],
     # PEP 561: the package's type hints are for its users too (afm_ros/py.typed).
