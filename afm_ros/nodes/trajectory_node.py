@@ -45,12 +45,16 @@ from afm_ros.nodes.peers import (
     readers_matched,
     role_publishers,
     subscribe_with_info,
+    UNKNOWN_NODE,
 )
 from afm_ros.nodes.qos import incompatible_qos_events, profile_for_topic, subscription_profile
 from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once, wait_for_subscribers
 
 #: Ticks published ahead of the newest state (within the lockstep topics' depth, topics.QOS).
 LOOKAHEAD = 1
+#: Publishers known not to be the plant, kept at most (a look-up of the graph each for a
+#: stranger's flood would cost the node a graph query per message).
+MAX_STRANGERS = 64
 
 
 class TrajectoryNode:
@@ -71,13 +75,26 @@ class TrajectoryNode:
         self.wanted = -1
         #: GIDs of the plant's /tip_state publishers (looked up when a new one shows up).
         self.plant_gids: set[bytes] = set()
+        #: GIDs of /tip_state publishers seen in the graph, with their node, and not the plant.
+        self.strangers: set[bytes] = set()
         self.log = RateLimitedLog(node.get_logger())
 
     def _is_plant(self, gid: bytes | None) -> bool:
-        if gid not in self.plant_gids:
-            self.plant_gids = {e.gid for e in role_publishers(
-                self.node, '/tip_state', '/stage_velocity')}
-        return gid in self.plant_gids
+        if gid in self.plant_gids:
+            return True
+        if gid is None or gid in self.strangers:
+            return False
+        self.plant_gids = {e.gid for e in role_publishers(
+            self.node, '/tip_state', '/stage_velocity')}
+        if gid in self.plant_gids:
+            return True
+        # A stranger for good only once its node is known (a plant whose node was not yet
+        # announced must get another look-up).
+        known = {bytes(i.endpoint_gid) for i in self.node.get_publishers_info_by_topic(
+            '/tip_state') if i.node_name != UNKNOWN_NODE}
+        if gid in known and len(self.strangers) < MAX_STRANGERS:
+            self.strangers.add(gid)
+        return False
 
     def _on_state(self, msg: JointState, info: dict | None = None) -> None:
         sc = self.config.scenario
