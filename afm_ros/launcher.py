@@ -51,6 +51,7 @@ from afm_ros.config import (
     default_config_path,
     from_parameters,
     load_config,
+    parameters_document,
     read_parameters_file,
     scenario_path,
 )
@@ -82,7 +83,6 @@ PEERS = ['player_node'] + list(NODES)
 #: What a replay feeds the controller, and what it records of the controller.
 REPLAYED = ('/tip_state', '/particle_state', '/height_setpoint')
 REPLAY_OUTPUTS = ('/piezo_force', '/controller/diagnostics')
-REPLAY_GRACE = 1.0
 #: The recorder's priority. It must keep up within the lockstep writers' history
 #: (afm_ros.topics.QOS): at nice 5, on 2 cores loaded by other work (load average ~4), with
 #: that history then 100 samples (~0.3 s of ticks), it lost 38 of 6001 and 198 of 3001
@@ -253,10 +253,6 @@ def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path, list[Path],
     return raw, path, files, overrides
 
 
-def _params_document(params: dict[str, Any]) -> str:
-    return yaml.safe_dump({'/**': {'ros__parameters': params}}, sort_keys=False)
-
-
 def parameters_args(log_dir: Path, raw: dict[str, Any], files: list[Path],
                     overrides: dict[str, Any]) -> list[str]:
     """
@@ -269,10 +265,10 @@ def parameters_args(log_dir: Path, raw: dict[str, Any], files: list[Path],
     in a bag (no ``files``) reaches them as ``params.yaml``.
     """
     params_file = log_dir / 'params.yaml'
-    params_file.write_text(_params_document(raw))
+    params_file.write_text(parameters_document(raw))
     if files:
         launcher_file = log_dir / 'launcher_params.yaml'
-        launcher_file.write_text(_params_document(overrides))
+        launcher_file.write_text(parameters_document(overrides))
         files = files + [launcher_file]
     else:
         files = [params_file]
@@ -343,11 +339,8 @@ def main(argv: list[str] | None = None) -> int:
         started = time.monotonic()
         for node, cmd in _graph(opts, ros_args):
             procs[node] = Process(node, cmd, env, log_dir, lines)
+        # The player (--answers) ends only once every tick is answered.
         failed = monitor(procs, lines, opts.quiet, finisher)
-        if opts.replay and not failed:
-            # The player is done; give the controller time to answer the last ticks it
-            # received (the command count is checked against the source bag below).
-            time.sleep(REPLAY_GRACE)
     except _LauncherSignal as exc:
         stopped_by = exc.signum
     finally:
@@ -381,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
     runsummary.print_summary(
         bag if not opts.no_record else None, log_dir, wall,
         time.monotonic() - started if procs else 0.0, metrics=opts.replay is None,
-        report=not opts.no_report)
+        report=not opts.no_report, complete=code == RUN_COMPLETE)
     if code == 0 and opts.replay is None and not opts.no_record:
         code = runsummary.check_recorded(bag, procs['plant_node'].log_path)
     if code == 0 and opts.from_bag is not None and not opts.no_record:
@@ -415,8 +408,10 @@ def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, lis
         return [(node, executable(node) + ros_args) for node in NODES]
     subscribers = '1' if opts.no_record else '2'  # the controller (+ the recorder)
     return [('controller_node', executable('controller_node') + ros_args),
+            # In lockstep with the controller's answers: a bag of any length replays whole.
             ('player_node', executable('player_node') + [
                 str(opts.replay), '--rate', '0', '--topics', *REPLAYED,
+                '--answers', '/piezo_force',
                 '--wait-subscribers', subscribers, '--delay', '0.5'])]
 
 

@@ -140,8 +140,13 @@ def human(value: Any, unit: str) -> str:
 
 
 def print_summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
-                  metrics: bool = True, report: bool = True) -> None:
-    """Print the run's wall times and files, then (``metrics``) its metrics and report."""
+                  metrics: bool = True, report: bool = True, complete: bool = True) -> None:
+    """
+    Print the run's wall times and files, then (``metrics``) its metrics and report.
+
+    ``complete`` False (the run stopped early): the metrics cover only the periods that
+    ran, say so, and ``success`` is False whatever they show.
+    """
     print(f'wall time: {wall:.2f} s (nodes running {run_wall:.2f} s)')
     print(f'logs: {log_dir}')
     if bag is None or not bag.exists():
@@ -152,16 +157,21 @@ def print_summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
     # A long run's record, read back from the bag, spools its blocks to a temporary
     # folder: a run of 1e6 periods is summarized and reported in bounded memory.
     with tempfile.TemporaryDirectory(prefix='afm_summary_') as spool:
-        _summarize(bag, Path(spool), report)
+        _summarize(bag, Path(spool), report, complete)
 
 
-def _summarize(bag: Path, spool: Path, report: bool) -> None:
+def _summarize(bag: Path, spool: Path, report: bool, complete: bool = True) -> None:
     try:
         record, config = load_run(bag, spool_dir=spool)
         values = summary_metrics(record, config)
     except Exception as exc:  # the run is over; a summary failure must not hide the bag
         print(f'summary unavailable: {exc}')
         return
+    if not complete:
+        ran = max(len(record.t) - 1, 0)
+        print(f'  partial run: metrics of the {ran} of {config.scenario.n_ticks} periods '
+              f'recorded; success False (the run did not complete)')
+        values['success'] = False
     for key, unit in METRICS:
         print(f'  {key:24s} {human(values[key], unit)}')
     if not report:

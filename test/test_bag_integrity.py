@@ -212,8 +212,6 @@ def _source_bag(path: Path) -> Path:
 
 
 @pytest.mark.ros
-@pytest.mark.xfail(strict=True, reason='needs launcher.prepare to call reader.verify on '
-                   'the --from-bag/--replay source (launcher.py is owned elsewhere)')
 @pytest.mark.parametrize('flag', ['--from-bag', '--replay'])
 def test_workcell_rejects_a_corrupt_source_bag_before_running(tmp_path, flag):
     bag = _source_bag(tmp_path / 'src')

@@ -128,6 +128,10 @@ def test_a_signal_to_the_plant_midrun_is_a_stopped_run_naming_it(tmp_path, sig):
     assert 0 < int(match.group(1)) < 600 and int(match.group(2)) == 128 + sig
     assert f'error: run not complete: stopped early: plant_node got {sig.name}' in text
     assert 'Traceback' not in text
+    # The summary says its metrics are of a partial run, and no success.
+    assert re.search(r'partial run: metrics of the \d+ of 600 periods recorded; success '
+                     r'False', text), text
+    assert re.search(r'^\s+success\s+False', text, re.MULTILINE), text
     # Isolation whatever the caller's environment said (item 8) ...
     picked = re.search(r'domain: ROS_DOMAIN_ID=(\d+) \(picked', text)
     assert picked and node_env['ROS_DOMAIN_ID'] == picked.group(1) != '0', text
