@@ -80,6 +80,8 @@ from afm_ros.processes import (
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
 #: Stopped together first at the end of a run; the recorder after them.
 PEERS = ['player_node'] + list(NODES)
+#: Nodes that only watch the run (--viz, --live): stopped with the peers.
+VIEWS = ['viz_node', 'live_node']
 #: What a replay feeds the controller, and what it records of the controller.
 REPLAYED = ('/tip_state', '/particle_state', '/height_setpoint')
 REPLAY_OUTPUTS = ('/piezo_force', '/controller/diagnostics')
@@ -191,6 +193,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help='run name: the bag folder and <name>.logs inside --bag-dir, '
                         'one path component (default: run_<time>)')
     parser.add_argument('--no-record', action='store_true', help='do not record a bag')
+    parser.add_argument('--viz', action='store_true',
+                        help='also run viz_node: /visualization/markers and /diagnostics '
+                        '(/tf where tf2_msgs is installed); docs/VISUALIZATION.md')
+    parser.add_argument('--live', nargs='?', type=int, const=8765, default=None,
+                        metavar='PORT',
+                        help='also serve the run to Foxglove on ws://127.0.0.1:PORT (default '
+                        '8765); layout config/foxglove/afm_workcell.json')
     parser.add_argument('--compression', choices=('none', 'zstd'), default='none')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     parser.add_argument('--no-report', action='store_true',
@@ -328,6 +337,10 @@ def main(argv: list[str] | None = None) -> int:
     shm_before = shm_files()
     handlers = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
+        # The views first: they are not peers of the lockstep, and must be discovered
+        # before tick 0 to see the whole run.
+        for node, cmd in _views(opts, ros_args):
+            procs[node] = Process(node, cmd, env, log_dir, lines)
         if not opts.no_record:
             command = ['workcell'] + (argv if argv is not None else sys.argv[1:])
             procs['recorder_node'] = Process(
@@ -345,10 +358,10 @@ def main(argv: list[str] | None = None) -> int:
         stopped_by = exc.signum
     finally:
         try:
-            stop_all(procs, PEERS, failed, stopped_by is not None)
+            stop_all(procs, PEERS + VIEWS, failed, stopped_by is not None)
         except _LauncherSignal:  # a signal between the handlers' reset and the stop
             stopped_by = stopped_by or signal.SIGINT
-            stop_all(procs, PEERS, failed, True)
+            stop_all(procs, PEERS + VIEWS, failed, True)
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
     for node, proc in procs.items():
@@ -400,6 +413,17 @@ def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Pat
     topics = ['--topics'] + list(REPLAYED + REPLAY_OUTPUTS) if opts.replay else []
     return executable('recorder_node') + ['--output', str(bag), '--config', str(config_file),
                                           '--compression', opts.compression] + topics
+
+
+def _views(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, list[str]]]:
+    """Return the view nodes (--viz, --live) with their commands."""
+    views = []
+    if opts.viz:
+        views.append(('viz_node', executable('viz_node') + ros_args))
+    if opts.live is not None:
+        views.append(('live_node', executable('live_node') + ['--port', str(opts.live)]
+                      + ros_args))
+    return views
 
 
 def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, list[str]]]:

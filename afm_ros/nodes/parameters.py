@@ -70,6 +70,11 @@ ROLE_KEYS = {
     'controller_node': ('plant.', 'scenario.control_period', 'controller.name',
                         'controller.saturation', 'controller.model.',
                         'workcell.startup_timeout', 'workcell.record'),
+    # The views read the plant's geometry, the scenario's ticks, the saturation and the
+    # watchdog timeout they report against.
+    'viz_node': ('plant.', 'scenario.', 'controller.saturation', 'workcell.watchdog_timeout'),
+    'live_node': ('plant.', 'scenario.', 'controller.saturation',
+                  'workcell.watchdog_timeout'),
 }
 
 #: Constraints the groups' ``validate`` methods check beyond each value's own range.
