@@ -391,11 +391,13 @@ def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None =
         else:
             print(f'error: {exc}', file=sys.stderr)
     except (StopRequested, KeyboardInterrupt, ExternalShutdownException):
-        # Stopped before its run was done: the launcher tells that from "done".
+        # Stopped by a signal (exit 128 + N): the normal end of the nodes that serve until
+        # stopped (controller, trajectory, views), an early end of the plant's run; the
+        # launcher's run ending says which (processes.run_ending).
         code = signal_exit_code(_STOP[0] if _STOP else signal.SIGINT)
         if node is not None:
             node.get_logger().info(f'stopped by {signal_name(code - EXIT_SIGNAL)} '
-                                   f'before its run was done (exit {code})')
+                                   f'(exit {code})')
     finally:
         for watcher in _WATCHER:
             watcher.noticed.set()  # stopping now: no more wake-ups
