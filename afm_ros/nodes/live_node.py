@@ -54,7 +54,8 @@ from rclpy.node import Node
 from afm_ros import scene
 from afm_ros.nodes.convert import stamp_ns
 from afm_ros.nodes.runtime import EXIT_CONFIG, EXIT_OK, NodeExit, run_node
-from afm_ros.nodes.viz_node import DEFAULT_RATE, diagnostic_array, WorkcellView
+from afm_ros.nodes.viz_node import DEFAULT_RATE, diagnostic_array
+from afm_ros.nodes.workcell_view import WorkcellView
 from afm_ros.topics import channel_names
 
 DEFAULT_PORT = 8765
