@@ -27,10 +27,23 @@ stamped t_k on ``/tip_state`` and ``/particle_state``; the controller answers wi
 ``/height_setpoint`` one tick ahead (they depend on the tick alone): tick k+1 when it sees
 ``/tip_state`` stamped t_k. The plant integrates [t_k, t_k+1] only when it holds both
 answers for t_k. ``/clock`` is informative only (its subscriptions are best effort).
+
+Names and namespaces: every topic of the contract is *relative* (:func:`ros_name`:
+``tip_state``, ``plant/substeps``, ``clock``), so a node started in a namespace
+(``--ros-args -r __ns:=/cell1``, ``workcell --namespace cell1``) uses ``/cell1/tip_state``
+and two workcells share a domain without seeing each other's messages. The entries below
+are keyed by their *contract name*, the name in the root namespace (``/tip_state``), which
+is what an un-namespaced run and every older bag hold; :func:`resolve` and
+:func:`contract_name` go from one to the other. ``clock`` is relative too, against the ROS
+habit of an absolute ``/clock``: each workcell is a simulation with a time of its own, and
+two plants publishing one ``/clock`` would give every sim-time node two time sources. A
+sim-time tool in a namespace remaps its clock there (``-r /clock:=clock``, what
+:func:`namespace_args` gives the workcell's nodes).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+import re
 
 from afm_ros.model import dynamics
 from afm_ros.runrecord import EXTREME_KEYS
@@ -71,7 +84,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic('/clock', 'rosgraph_msgs/msg/Clock', 's (sim time)', 'plant_node', ('any',),
           'clock', 'Simulation time, published at every tick. Not a handshake. Offered '
           'reliable so a recorder keeps every tick; use_sim_time subscribers (best effort, '
-          'depth 1) match it too.'),
+          'depth 1) match it too. Relative like the others: one clock per workcell.'),
     Topic('/tip_state', 'sensor_msgs/msg/JointState', 'rad, m; rad/s, m/s',
           'plant_node', ('controller', 'trajectory_node', 'recorder_node'), 'lockstep',
           'Cantilever state at t_k: torsion theta, base deflection z (up), stage position '
@@ -142,6 +155,70 @@ def topic(name: str) -> Topic:
     raise ValueError(f'unknown topic {name!r}; the contract has: {known}')
 
 
+#: One token of a ROS name (design article "Topic and Service name mapping").
+_TOKEN = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
+
+
+def namespace(text: str | None) -> str:
+    """
+    Return the ROS namespace ``text`` as rcl writes it: ``/cell1``, ``/a/b``; ``/`` for none.
+
+    ``cell1`` and ``/cell1/`` are accepted (a namespace is always absolute); ValueError for
+    a token ROS rejects (empty, starting with a digit, other than ``[A-Za-z0-9_]``).
+    """
+    stripped = (text or '').strip('/')
+    tokens = stripped.split('/') if stripped else []
+    for token in tokens:
+        if not _TOKEN.fullmatch(token):
+            raise ValueError(f'namespace {text!r}: {token!r} is not a ROS name token '
+                             f'(letters, digits and "_", not starting with a digit)')
+    return '/' + '/'.join(tokens)
+
+
+def ros_name(name: str) -> str:
+    """Return the relative name a node creates contract topic ``name`` with (``tip_state``)."""
+    return topic(name).name.lstrip('/')
+
+
+def resolve(name: str, ns: str = '/') -> str:
+    """Return the full name of contract topic ``name`` in namespace ``ns`` (/cell1/tip_state)."""
+    prefix = namespace(ns).rstrip('/')
+    return f'{prefix}/{ros_name(name)}'
+
+
+def contract_name(full: str, ns: str = '/') -> str:
+    """
+    Return the contract name of the full topic name ``full`` in namespace ``ns``.
+
+    ``/cell1/tip_state`` in ``/cell1`` is ``/tip_state``; a name that is no contract topic
+    of that namespace (another node's topic, another workcell's) is returned unchanged.
+    """
+    prefix = namespace(ns).rstrip('/')
+    if prefix and full.startswith(prefix + '/'):
+        candidate = full[len(prefix):]
+        if any(t.name == candidate for t in TOPICS):
+            return candidate
+    return full
+
+
+def namespace_args(ns: str) -> list[str]:
+    """
+    Return the ``--ros-args`` rules that put a node into namespace ``ns`` (none for ``/``).
+
+    ``__ns`` moves the node's relative names; the remap rules move the contract's topics of
+    a node that still names them absolutely (``/tip_state:=tip_state``: the replacement is
+    expanded in the node's namespace), graph look-ups by name included (rclpy remaps those,
+    but for ``count_publishers``), and rclpy's own ``/clock`` subscription of a sim-time node.
+    """
+    ns = namespace(ns)
+    if ns == '/':
+        return []
+    args = ['-r', f'__ns:={ns}']
+    for entry in TOPICS:
+        args += ['-r', f'{entry.name}:={ros_name(entry.name)}']
+    return args
+
+
 def channel_names(topic: str) -> tuple[str, ...]:
     """Return the channel names of the JointState topic ``topic``, in order."""
     return tuple(name for name, _ in CHANNELS[topic])
@@ -149,11 +226,14 @@ def channel_names(topic: str) -> tuple[str, ...]:
 
 def markdown_table() -> str:
     """Return the contract as the README's topic table (test_readme.py keeps the two equal)."""
-    rows = ['| topic | type | units | publisher | subscribers | QoS | content |',
+    rows = ['Names are relative: in namespace `/cell1`, `tip_state` is `/cell1/tip_state`; '
+            'without one, `/tip_state` (docs: `afm_ros.topics`, "Names and namespaces").',
+            '',
+            '| topic | type | units | publisher | subscribers | QoS | content |',
             '|---|---|---|---|---|---|---|']
     for t in TOPICS:
         rel, dur, depth = QOS[t.qos]
-        rows.append(f'| `{t.name}` | `{t.type}` | {t.units} | {t.publisher} | '
+        rows.append(f'| `{ros_name(t.name)}` | `{t.type}` | {t.units} | {t.publisher} | '
                     f'{", ".join(t.subscribers)} | {rel}, {dur}, depth {depth} | '
                     f'{t.description} |')
     rows.append('')
@@ -162,8 +242,8 @@ def markdown_table() -> str:
     rows.append('')
     for name, channels in CHANNELS.items():
         listed = ', '.join(f'`{c}` [{u}]' for c, u in channels)
-        rows.append(f'- `{name}`: {listed}')
+        rows.append(f'- `{ros_name(name)}`: {listed}')
     listed = ', '.join(f'`{c}` [{u}]' for c, u in SUBSTEP_COLUMNS)
-    rows.append(f'- `/plant/substeps` (PointCloud2 float64 fields, one point per step): '
+    rows.append(f'- `plant/substeps` (PointCloud2 float64 fields, one point per step): '
                 f'{listed}')
     return '\n'.join(rows)
