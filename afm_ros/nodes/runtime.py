@@ -61,8 +61,8 @@ from afm_ros.processes import (
 
 __all__ = ['describe_exit', 'EXIT_BAD_INPUT', 'EXIT_CONFIG', 'EXIT_FAILURE', 'EXIT_MEANINGS',
            'EXIT_OK', 'EXIT_SIGNAL', 'EXIT_WATCHDOG', 'flush_publishers', 'make_node',
-           'NodeExit', 'run_node', 'signal_exit_code', 'signal_name', 'spin_once',
-           'stop_on_signals', 'StopRequested', 'wait_for_subscribers']
+           'compose_node', 'NodeExit', 'run_node', 'signal_exit_code', 'signal_name',
+           'spin_once', 'stop_on_signals', 'StopRequested', 'wait_for_subscribers']
 
 #: Seconds from a stop signal to the end of the process: a node that has not stopped by
 #: then (its main thread blocked where it cannot notice the request, or a teardown that
@@ -98,8 +98,14 @@ class App(Protocol):
 
 #: Signals received since :func:`run_node` installed its handlers (empty: keep running).
 _STOP: list[int] = []
-#: The executor of each node :func:`run_node` built, by node.
+#: The executor of each node :func:`run_node` built, by node (composed nodes share one).
 _EXECUTORS: dict[Node, EventsExecutor] = {}
+#: Nodes built beside :func:`run_node`'s own in the same process (composed mode,
+#: :func:`compose_node`): flushed, and destroyed with it.
+_COMPOSED: list[Node] = []
+#: What each spin of the executor runs after the callbacks, in order: the bodies of the
+#: composed nodes' own loops (one executor, one thread, so one loop drives them all).
+_AFTER_SPIN: list[Callable[[], None]] = []
 
 
 def stop_on_signals(stop: list[int] | None = None) -> list[int]:
@@ -192,6 +198,10 @@ def spin_once(node: Node, timeout_sec: float) -> None:
     This is also where a node notices SIGINT/SIGTERM (:func:`run_node`'s handlers only
     record it): :class:`StopRequested` is raised here, between callbacks, never inside a
     compiled kernel or a half-built message.
+
+    In composed mode (:func:`compose_node`) every node of the process shares one
+    executor: spinning any of them runs the callbacks of all, then each :data:`_AFTER_SPIN`
+    body (a composed node's loop step), whichever node's loop is waiting.
     """
     executor = _EXECUTORS.get(node)
     if executor is None:
@@ -199,7 +209,33 @@ def spin_once(node: Node, timeout_sec: float) -> None:
         executor.add_node(node)
     if not _STOP:
         executor.spin_once(timeout_sec=timeout_sec)
+        for step in _AFTER_SPIN:
+            step()
     _check_stop()
+
+
+def compose_node(main: Node, name: str, after_spin: Callable[[], None] | None = None) -> Node:
+    """
+    Build node ``name`` beside ``main`` on ``main``'s executor; return it (composed mode).
+
+    The ROS 2 composition idea in one Python process: the node keeps its own name, topics,
+    QoS and parameters (:func:`make_node`), and outside tools see it as they would in a
+    process of its own; what it publishes reaches the other nodes of the process without a
+    socket wake-up of another process. ``after_spin`` runs after every spin of the shared
+    executor (:func:`spin_once`): the body of the loop the node would run on its own, which
+    must not spin itself. :func:`run_node` flushes and destroys the node with ``main``.
+    """
+    executor = _EXECUTORS.get(main)
+    if executor is None:
+        executor = _EXECUTORS[main] = EventsExecutor()
+        executor.add_node(main)
+    node = make_node(name)
+    executor.add_node(node)
+    _EXECUTORS[node] = executor
+    _COMPOSED.append(node)
+    if after_spin is not None:
+        _AFTER_SPIN.append(after_spin)
+    return node
 
 
 def _check_stop() -> None:
@@ -401,20 +437,26 @@ def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None =
     finally:
         for watcher in _WATCHER:
             watcher.noticed.set()  # stopping now: no more wake-ups
-        if node is not None and rclpy.ok():
-            late = flush_publishers(node, STOP_FLUSH_TIMEOUT)
-            if late:
-                node.get_logger().warning(f'stopping before every reader acknowledged '
-                                          f'(waited {STOP_FLUSH_TIMEOUT:g} s): '
-                                          f'{", ".join(late)}')
-        # Executor, node, then the context: a participant left to the interpreter's exit
+        _AFTER_SPIN.clear()  # the composed loops end with the run
+        nodes = ([node] if node is not None else []) + _COMPOSED
+        _COMPOSED.clear()
+        if rclpy.ok():
+            # One deadline for all: a stop of a composed process waits no longer.
+            deadline = time.monotonic() + STOP_FLUSH_TIMEOUT
+            for each in nodes:
+                late = flush_publishers(each, max(0.0, deadline - time.monotonic()))
+                if late:
+                    each.get_logger().warning(f'stopping before every reader acknowledged '
+                                              f'(waited {STOP_FLUSH_TIMEOUT:g} s): '
+                                              f'{", ".join(late)}')
+        # Executor, nodes, then the context: a participant left to the interpreter's exit
         # was not destroyed in the nodes that load numba, and its Fast DDS segment stayed
         # in /dev/shm (0.5 MB per node and run; test_node_cleanup.py).
-        if node is not None:
-            executor = _EXECUTORS.pop(node, None)
-            if executor is not None:
-                executor.shutdown()
-            node.destroy_node()
+        executors = {id(e): e for e in (_EXECUTORS.pop(n, None) for n in nodes) if e}
+        for executor in executors.values():
+            executor.shutdown()
+        for each in nodes:
+            each.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
         rclpy.get_default_context().destroy()

@@ -1,0 +1,133 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+workcell_composed: the plant, trajectory and controller nodes in one process, one executor.
+
+The ROS 2 composition idea in Python (``workcell --compose``): three rclpy nodes with the
+names, topics, QoS and parameters of ``plant_node``, ``trajectory_node`` and
+``controller_node``, built by those modules' own classes, spun by one EventsExecutor in
+one thread. Outside tools (``ros2 topic echo``, the recorder, another recorder) see every
+topic as with three processes; the lockstep's messages between the three no longer wake
+another process, which is where the multi-process run spends its time above the physics.
+
+The plant's lockstep loop drives the process: each of its waits spins the shared executor
+(:func:`afm_ros.nodes.runtime.spin_once`), which runs every node's callbacks, then the
+controller's and the trajectory's loop bodies (:func:`afm_ros.nodes.runtime.compose_node`).
+The results equal the embedded and the multi-process runs bit for bit: every node computes
+from the same stamped messages. After the plant's last period the process waits (up to
+``workcell.watchdog_timeout``) for the controller's answer to the final state, which the
+bag then holds as a multi-process run's would, and ends with exit 0.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from afm_ros.model.plant import warm_up
+from afm_ros.nodes.controller_node import ControllerNode, INPUTS
+from afm_ros.nodes.peers import subscribe_with_info
+from afm_ros.nodes.plant_node import PlantNode
+from afm_ros.nodes.qos import incompatible_qos_events, subscription_profile
+from afm_ros.nodes.runtime import (
+    compose_node,
+    EXIT_OK,
+    EXIT_WATCHDOG,
+    NodeExit,
+    run_node,
+    spin_once,
+    wait_for_subscribers,
+)
+from afm_ros.nodes.trajectory_node import TrajectoryNode
+
+
+class ComposedWorkcell:
+    """The three lockstep nodes on one executor; the plant's loop drives them."""
+
+    def __init__(self, node: Node, controller: str | None = None) -> None:
+        self.node = node
+        self.plant = PlantNode(node)
+        # Steps run only once their node started (the executor may spin before that).
+        self._answering = False
+        self._commanding = False
+        self.trajectory = TrajectoryNode(
+            compose_node(node, 'trajectory_node', self._trajectory_step))
+        self.controller = ControllerNode(
+            compose_node(node, 'controller_node', self._controller_step), controller)
+
+    def _controller_step(self) -> None:
+        # controller_node's loop body after each spin: answer every complete tick.
+        if self._answering:
+            self.controller._try_answer()
+
+    def _trajectory_step(self) -> None:
+        # trajectory_node's loop body: ticks 0 and 1 once the controller's readers match;
+        # later ticks go out from its /tip_state callback.
+        t = self.trajectory
+        if self._commanding and not t.next_tick and t.wanted >= 0 and t._first_ticks_may_go():
+            t._publish_through(t.wanted)
+
+    def _start_controller(self) -> None:
+        """Do what ``ControllerNode.run`` does before its loop (same order, same reasons)."""
+        c = self.controller
+        warm_up(c.controller.model)
+        wait_for_subscribers(c.node, c.pubs, {}, c.config.workcell)
+        for topic, tp in INPUTS:
+            c.node.create_subscription(tp, topic, c._inbox_cb(topic),
+                                       subscription_profile(topic),
+                                       event_callbacks=c._qos_events(topic))
+        c.node.get_logger().info(f'controller {c.controller.name} ready (composed)')
+        self._answering = True
+
+    def _start_trajectory(self) -> None:
+        """Do what ``TrajectoryNode.run`` does before its loop."""
+        t = self.trajectory
+        wait_for_subscribers(t.node, t.pubs, {'/stage_velocity': 1}, t.config.workcell)
+        subscribe_with_info(t.node, JointState, '/tip_state', t._on_state,
+                            subscription_profile('/tip_state'),
+                            event_callbacks=incompatible_qos_events(
+                                '/tip_state', t.node.get_logger().warning))
+        self._commanding = True
+
+    def _final_answer(self) -> None:
+        """Spin until the controller answered the last state (the plant does not wait)."""
+        sc = self.plant.config.scenario
+        timeout = self.plant.config.workcell.watchdog_timeout
+        deadline = time.monotonic() + timeout
+        while self.controller.next_tick <= sc.n_ticks:
+            if time.monotonic() > deadline:
+                raise NodeExit(EXIT_WATCHDOG, f'watchdog: the controller did not answer the '
+                               f'final state (t={sc.tick_time_ns(sc.n_ticks)} ns) within '
+                               f'{timeout} s')
+            spin_once(self.node, timeout_sec=0.05)
+
+    def run(self) -> int:
+        self._start_controller()
+        self._start_trajectory()
+        code = self.plant.run()
+        if code == EXIT_OK:
+            self._final_answer()
+        return code
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run afm_ros workcell_composed``."""
+    sys.exit(run_node('plant_node', ComposedWorkcell, args))
+
+
+if __name__ == '__main__':
+    main()
