@@ -200,6 +200,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         metavar='PORT',
                         help='also serve the run to Foxglove on ws://127.0.0.1:PORT (default '
                         '8765); layout config/foxglove/afm_workcell.json')
+    parser.add_argument('--compose', action='store_true',
+                        help='run the plant, trajectory and controller nodes in one process '
+                        'on one executor (workcell_composed; same node names and topics; '
+                        'the recorder and the views stay processes of their own)')
     parser.add_argument('--compression', choices=('none', 'zstd'), default='none')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     parser.add_argument('--no-report', action='store_true',
@@ -428,6 +432,10 @@ def _views(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, lis
 
 def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, list[str]]]:
     """Return the nodes to start after the recorder, in order, with their commands."""
+    if opts.replay is None and opts.compose:
+        # One process, kept under the plant's name: its log holds the plant's progress,
+        # loop summary and published counts, which the launcher reads (check_recorded).
+        return [('plant_node', executable('workcell_composed') + ros_args)]
     if opts.replay is None:
         return [(node, executable(node) + ros_args) for node in NODES]
     subscribers = '1' if opts.no_record else '2'  # the controller (+ the recorder)
