@@ -1,0 +1,100 @@
+# Copyright 2026 afm_ros contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``workcell --compose``: the three lockstep nodes in one process, through the launcher.
+
+The composed run and the multi-process run of the default scenario, each recording, equal
+the embedded run in every per-tick array (bit for bit); the launcher's own checks (every
+message the plant published is in the bag) pass on the composed bag; the recorder, an
+outside process, sees every topic of the composed nodes; the process holds the three
+nodes under their own names.
+"""
+from pathlib import Path
+import subprocess
+
+import numpy as np
+import pytest
+from rosutil import executable, REPO_ROOT, ros_test_env
+
+from afm_ros.config import load_config
+from afm_ros.embedded import run_embedded
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
+
+
+def _launch(out: Path, domain: int, name: str, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([str(executable('workcell')), '--bag-dir', str(out), '--name', name,
+                           '--quiet', '--no-report', *extra], env=ros_test_env(domain),
+                          cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
+
+
+def _counts(bag: Path) -> dict[str, int]:
+    from afm_ros.bag.reader import bag_info
+    return {name: t.message_count for name, t in bag_info(bag).topics.items()}
+
+
+@pytest.fixture(scope='module')
+def runs(tmp_path_factory):
+    """Run the default scenario composed and as separate processes, in their own domains."""
+    out = tmp_path_factory.mktemp('composed')
+    return out, {'composed': _launch(out, 91, 'composed', '--compose'),
+                 'processes': _launch(out, 92, 'processes')}
+
+
+def test_composed_run_passes_the_launchers_checks(runs):
+    out, procs = runs
+    proc = procs['composed']
+    # Exit 0 includes runsummary.check_recorded: the bag holds what the plant published.
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'run: complete (60 of 60 periods)' in proc.stdout, proc.stdout
+    logs = out / 'composed.logs'
+    # One node process (the recorder is the other): no trajectory or controller log.
+    assert not (logs / 'controller_node.log').exists()
+    assert not (logs / 'trajectory_node.log').exists()
+    text = (logs / 'plant_node.log').read_text()
+    # The plant found its peers by name in the graph, as it does across processes.
+    assert 'peers matched: controller /controller_node, trajectory node /trajectory_node' \
+        in text, text
+    assert '[controller_node]: controller ' in text and 'ready (composed)' in text, text
+
+
+def test_recorder_sees_every_topic_of_the_composed_nodes(runs):
+    out, procs = runs
+    assert all(p.returncode == 0 for p in procs.values()), [p.stderr for p in procs.values()]
+    composed, processes = _counts(out / 'composed'), _counts(out / 'processes')
+    assert set(composed) == set(processes), (composed, processes)
+    n = load_config().scenario.n_ticks
+    for topic in ('/tip_state', '/particle_state', '/interaction', '/clock', '/particle_pose',
+                  '/stage_velocity', '/height_setpoint'):
+        assert composed[topic] == processes[topic] == n + 1, (topic, composed, processes)
+    # The composed process waits for the answer to the final state before it ends; the
+    # controller process of a multi-process run may be stopped before it is recorded.
+    for topic in ('/piezo_force', '/controller/diagnostics'):
+        assert composed[topic] == n + 1 and processes[topic] in (n, n + 1), topic
+    assert composed['/plant/substeps'] == processes['/plant/substeps'] == n
+
+
+def test_embedded_composed_and_processes_bit_identical(runs):
+    from afm_ros.bag.record import record_from_bag
+    out, procs = runs
+    assert all(p.returncode == 0 for p in procs.values()), [p.stderr for p in procs.values()]
+    embedded = run_embedded(load_config()).arrays()
+    for name in ('composed', 'processes'):
+        arrays = record_from_bag(out / name)[0].arrays()
+        assert set(arrays) == set(embedded)
+        for key, want in embedded.items():
+            got = arrays[key]
+            assert got.shape == want.shape, (name, key, got.shape, want.shape)
+            assert np.array_equal(got, want, equal_nan=True), (name, key)
