@@ -31,6 +31,7 @@ from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
 from afm_ros.bag import BagError
+from afm_ros.bag.names import bag_namespace, contract_name, to_bag
 from afm_ros.bag.reader import read_messages, schemas
 
 Decoder = Callable[[bytes], Any]
@@ -54,12 +55,17 @@ def decode(path: str | Path,
     """
     Yield ``(topic, message, log_time_ns)`` for the bag's messages, in log-time order.
 
-    Unknown ``topics`` raise :class:`~afm_ros.bag.BagError` before the first message, as
-    :func:`afm_ros.bag.reader.read_messages` does; so does a message that does not decode.
+    Contract topics are named and yielded by their contract names (``/tip_state``) in a
+    namespaced bag too (:mod:`afm_ros.bag.names`: ``/cell1/tip_state`` is read as
+    ``/tip_state``). Unknown ``topics`` raise :class:`~afm_ros.bag.BagError` before the first
+    message, as :func:`afm_ros.bag.reader.read_messages` does; so does a message that does
+    not decode.
     """
     known = schemas(path)
+    ns = bag_namespace(path)
+    wanted = None if topics is None else [to_bag(t, ns) for t in topics]
     decoders: dict[str, Decoder] = {}
-    for msg in read_messages(path, topics):
+    for msg in read_messages(path, wanted):
         decoder = decoders.get(msg.type)
         if decoder is None:
             decoder = decoders[msg.type] = _decoder(msg.type, known.get(msg.type), path)
@@ -68,7 +74,7 @@ def decode(path: str | Path,
         except Exception as exc:  # truncated or foreign CDR fails in many ways
             raise BagError(f'{path}: a {msg.type} message on {msg.topic} does not decode '
                            f'({exc})') from None
-        yield msg.topic, value, msg.log_time_ns
+        yield contract_name(msg.topic, ns), value, msg.log_time_ns
 
 
 def header_stamp_ns(data: bytes) -> int:

@@ -29,6 +29,7 @@ import numpy as np
 
 from afm_ros.bag import BagError
 from afm_ros.bag.decode import decode
+from afm_ros.bag.names import bag_namespace, contract_topics
 from afm_ros.bag.reader import read_config, time_range
 from afm_ros.bag.reader import topics as bag_topics
 from afm_ros.config import from_parameters, WorkcellConfig
@@ -151,6 +152,8 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
     """
     stored = read_config(path)
     known = bag_topics(path)  # opens every file of the bag: once, not per topic
+    # By contract name: a namespaced bag (/cell1/tip_state) reads as any other.
+    known = contract_topics(known, bag_namespace(path, known))
     present = tuple(t for t in RECORD_TOPICS if t in known)
     rec = RunRecord(spool_dir)
     assembler = _Assembler(Path(path), rec)

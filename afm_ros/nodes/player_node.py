@@ -25,6 +25,12 @@ waits (bounded) until reliable subscribers acknowledged every sample.
 the bag's own ``/clock`` is replayed (then the recorded clock is what subscribers get).
 Publisher QoS comes from the topic contract (by published name), else reliable depth 100.
 
+Namespaces: the bag's contract topics (``/tip_state``, or ``/cell1/tip_state`` in a bag
+recorded in ``/cell1``: :mod:`afm_ros.bag.names`) are published at their relative names
+(``tip_state``), so into the namespace the player runs in (``--ros-args -r __ns:=/cell2``);
+``--topics``, ``--ticks``, ``--answers`` and ``--remap`` sources take contract names or the
+bag's names. Other topics keep their recorded names.
+
 ``--answers TOPIC`` plays in lockstep with a node that answers each tick (a controller:
 ``/piezo_force`` stamped like the ``/tip_state`` it answers): at most ``--window`` ticks
 (``--ticks TOPIC`` stamps) are published ahead of the answers, and the player ends only
@@ -53,12 +59,14 @@ from rosgraph_msgs.msg import Clock
 
 from afm_ros.bag import BagError, reader
 from afm_ros.bag.decode import header_stamp_ns
+from afm_ros.bag.names import bag_namespace, to_bag
 from afm_ros.nodes.convert import message_class, stamp
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.nodes.runtime import stop_on_signals
-from afm_ros.topics import TOPICS
+from afm_ros.topics import contract_name, ros_name, TOPICS
 
-CLOCK_TOPIC = '/clock'
+#: The player's own clock (relative, like the contract's: into the player's namespace).
+CLOCK_TOPIC = 'clock'
 FAST_DEPTH = 1000
 #: Bound of the final wait for acknowledgements: a deep Fast DDS writer's heartbeat period
 #: is 3 s, and acknowledgements come after a heartbeat.
@@ -85,7 +93,7 @@ class Lockstep:
         if answers not in types:
             raise BagError(f'--answers {answers} is not a topic of the contract')
         self.ticks, self.window, self.timeout = ticks, window, timeout
-        self.sub = node.create_subscription(message_class(types[answers]), answers,
+        self.sub = node.create_subscription(message_class(types[answers]), ros_name(answers),
                                             lambda *_: None, profile_for_topic(answers),
                                             raw=True)
         self.answers = answers
@@ -165,18 +173,35 @@ def split_remap_args(argv: list[str]) -> tuple[list[str], list[str]]:
     return rest, items
 
 
-def parse_remaps(items: list[str], topics: list[str]) -> dict[str, str]:
-    """Return ``{bag topic: published topic}`` from ``/a:=/b`` items; BagError if bad."""
-    remap = {t: t for t in topics}
+def contract_key(published: str) -> str:
+    """Return the contract name a published name stands for (``tip_state``: ``/tip_state``)."""
+    return published if published.startswith('/') else '/' + published
+
+
+def parse_remaps(items: list[str], topics: list[str], ns: str = '/') -> dict[str, str]:
+    """
+    Return ``{bag topic: published topic}`` from ``/a:=/b`` items; BagError if bad.
+
+    Without an item, a contract topic of the bag's namespace ``ns`` is published at its
+    relative name, any other topic at its recorded name; a source may be a contract name.
+    """
+    remap = {}
+    for t in topics:
+        key = contract_name(t, ns)
+        remap[t] = ros_name(key) if key in _CONTRACT else t
     for item in items:
         source, sep, target = item.partition(':=')
         if not sep or not source.startswith('/') or not target.startswith('/'):
             raise BagError(f'bad remap {item!r}; expected /from:=/to')
+        source = to_bag(source, ns)
         if source not in remap:
             raise BagError(f'cannot remap {source}: not among the played topics '
                            f'({", ".join(topics)})')
         remap[source] = target
     return remap
+
+
+_CONTRACT = frozenset(t.name for t in TOPICS)
 
 
 class PlayerNode(Node):
@@ -189,16 +214,16 @@ class PlayerNode(Node):
         self.pubs: dict[str, Any] = {}
         self.reliable: set[str] = set()
         for topic, target in remap.items():
-            qos = profile_for_topic(target)
+            qos = profile_for_topic(contract_key(target))
             if fast:
                 qos.depth = max(qos.depth, FAST_DEPTH)
             self.pubs[topic] = self.create_publisher(message_class(types[topic]), target, qos)
             if qos.reliability == ReliabilityPolicy.RELIABLE:
                 self.reliable.add(topic)
         self.clock_pub = None
-        if CLOCK_TOPIC not in remap.values():
+        if contract_key(CLOCK_TOPIC) not in {contract_key(t) for t in remap.values()}:
             self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC,
-                                                   profile_for_topic(CLOCK_TOPIC))
+                                                   profile_for_topic(contract_key(CLOCK_TOPIC)))
         self.published = 0
 
     def wait_for_subscribers(self, count: int, timeout: float, stop: list[int]) -> bool:
@@ -301,12 +326,16 @@ def _check(opts: argparse.Namespace) -> tuple[dict[str, str], list[str], dict[st
     if opts.answers is not None and opts.loop:
         raise BagError('--answers and --loop exclude each other (a tick is answered once)')
     types = reader.topics(opts.bag)
-    selected = list(dict.fromkeys(opts.topics)) if opts.topics else sorted(types)
+    ns = bag_namespace(opts.bag, types)
+    # The bag's names from here on: /tip_state is /cell1/tip_state in a bag of /cell1.
+    selected = list(dict.fromkeys(to_bag(t, ns) for t in opts.topics)) if opts.topics \
+        else sorted(types)
     reader.check_topics(selected, types, opts.bag)
+    opts.ticks = to_bag(opts.ticks, ns)
     if opts.answers is not None and opts.ticks not in selected:
         raise BagError(f'--ticks {opts.ticks} is not among the played topics '
                        f'({", ".join(selected)})')
-    return types, selected, parse_remaps(opts.remap, selected)
+    return types, selected, parse_remaps(opts.remap, selected, ns)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -41,7 +41,7 @@ import functools
 from pathlib import Path
 import sys
 import time
-from typing import Any
+from typing import Any, Callable
 
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -53,13 +53,14 @@ from rclpy.utilities import remove_ros_args
 
 from afm_ros.bag import BagError
 from afm_ros.bag.decode import header_stamp_ns
+from afm_ros.bag.names import to_bag
 from afm_ros.bag.order import StampOrder
 from afm_ros.bag.writer import BagWriter, parse_config, qos_dict
 from afm_ros.nodes.background import memory_line, reset_peak_memory
 from afm_ros.nodes.convert import message_class
 from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
 from afm_ros.nodes.runtime import stop_on_signals
-from afm_ros.topics import QOS, TOPICS
+from afm_ros.topics import namespace, QOS, resolve, TOPICS
 
 #: Subscription queue depth: the recorder must never be the reason a message is lost.
 DEPTH = 1000
@@ -93,11 +94,16 @@ def _gid(value: Any) -> bytes:
 class RecorderNode(Node):
     """Subscribe (raw) to the given topics and append every message to ``writer``."""
 
-    def __init__(self, writer: BagWriter, topics: list[str]) -> None:
+    def __init__(self, open_writer: Callable[[str], BagWriter], topics: list[str]) -> None:
         super().__init__('recorder_node')
-        self.writer = writer
-        self.contract = {t.name: t for t in TOPICS}
-        self.pending = list(dict.fromkeys(topics))
+        # Opened once the namespace is known: the configuration it stores names it.
+        self.writer = open_writer(self.get_namespace())
+        # Full names, as ``ros2 bag record`` stores them: the contract's relative names
+        # resolved in this node's namespace (``/cell1/tip_state``); ``topics`` may name
+        # contract topics by contract name (``/tip_state``) and others by full name.
+        ns = self.get_namespace()
+        self.contract = {resolve(t.name, ns): t for t in TOPICS}
+        self.pending = list(dict.fromkeys(to_bag(t, ns) for t in topics))
         self.received = 0
         self._subs: dict[str, Any] = {}
         self._qos: dict[str, QoSProfile] = {}
@@ -119,7 +125,7 @@ class RecorderNode(Node):
             if topic in self.contract:
                 entry = self.contract[topic]
                 # What the contract's publishers offer, with rmw's defaults filled in.
-                self._subscribe(topic, entry.type, profile_for_topic(topic),
+                self._subscribe(topic, entry.type, profile_for_topic(entry.name),
                                 [qos_dict(*QOS[entry.qos])])
             elif topic in discovered:
                 self._subscribe_discovered(topic, discovered[topic])
@@ -257,6 +263,19 @@ class RecorderNode(Node):
         self.received += 1
 
 
+def with_namespace(config: str | None, ns: str) -> str | None:
+    """
+    Return the run configuration ``config`` with the recorder's namespace ``ns`` stored.
+
+    The bag readers map ``ns``'s topics back to the contract's names by it
+    (:mod:`afm_ros.bag.names`); a configuration that names a namespace keeps its own; the
+    root namespace is not written (a bag without one reads as before).
+    """
+    if config is None or namespace(ns) == '/' or 'namespace' in parse_config(config, 'config'):
+        return config
+    return config.rstrip('\n') + f'\nnamespace: {namespace(ns)}\n'
+
+
 def read_config_file(path: str) -> str:
     """Return the YAML text of a configuration file; BagError unless it is a mapping."""
     try:
@@ -300,14 +319,20 @@ def main(args: list[str] | None = None) -> int:
         output = opts.output or f'bags/afm_{datetime.now():%Y_%m_%d-%H_%M_%S}'
         topics = opts.topics or [t.name for t in TOPICS]
         kwargs = {} if opts.chunk_size is None else {'chunk_size': opts.chunk_size}
-        writer = BagWriter(output, compression=opts.compression, config=config, **kwargs)
     except BagError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 1
+    opened: list[BagWriter] = []
+
+    def open_writer(ns: str) -> BagWriter:
+        opened.append(BagWriter(output, compression=opts.compression,
+                                config=with_namespace(config, ns), **kwargs))
+        return opened[0]
+
     node = None
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-        node = RecorderNode(writer, topics)
+        node = RecorderNode(open_writer, topics)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop:
@@ -322,9 +347,10 @@ def main(args: list[str] | None = None) -> int:
         print(f'error: {exc}', file=sys.stderr)
         return 1
     finally:
-        writer.close()
-        count = node.received if node is not None else 0
-        print(f'recorder closed {writer.path} ({count} messages)', flush=True)
+        if opened:
+            opened[0].close()
+            count = node.received if node is not None else 0
+            print(f'recorder closed {opened[0].path} ({count} messages)', flush=True)
         print(f'exit {memory_line()}', flush=True)
         if node is not None:
             node.destroy_node()
