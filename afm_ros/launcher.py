@@ -76,6 +76,7 @@ from afm_ros.processes import (
     stop_all,
     STOP_TIMEOUT,
 )
+from afm_ros.topics import namespace, namespace_args
 
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
 #: Stopped together first at the end of a run; the recorder after them.
@@ -165,6 +166,28 @@ def _run_name(text: str) -> str:
     return text
 
 
+def _namespace(text: str) -> str:
+    """Parse ``--namespace`` (``cell1`` or ``/cell1``) as rcl writes it: ``/cell1``."""
+    try:
+        return namespace(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+#: What ``--nodes`` may name: the lockstep nodes and the recorder.
+LOCAL_CHOICES = ('plant', 'controller', 'trajectory', 'recorder')
+
+
+def _node_list(text: str) -> set[str]:
+    """Parse ``--nodes plant,recorder`` into node names (``plant_node``, ...)."""
+    names = {n.strip().removesuffix('_node') for n in text.split(',') if n.strip()}
+    unknown = sorted(names - set(LOCAL_CHOICES))
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f'{", ".join(unknown) or repr(text)}: --nodes takes {",".join(LOCAL_CHOICES)}')
+    return {f'{n}_node' for n in names}
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog='workcell', description='Run one afm_ros scenario through the workcell.')
@@ -187,6 +210,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--static-peers', default=None, metavar='HOSTS',
                         help='ROS_STATIC_PEERS of the nodes (default: none, whatever the '
                         'environment says)')
+    parser.add_argument('--namespace', type=_namespace, default='/', metavar='NS',
+                        help='ROS namespace of every node (-r __ns:=/NS): the topics become '
+                        '/NS/tip_state..., so workcells in different namespaces share a '
+                        'domain without seeing each other (default: none)')
+    parser.add_argument('--nodes', type=_node_list, default=None, metavar='LIST',
+                        help='start only these of plant,controller,trajectory,recorder '
+                        '(comma-separated; default: all); the others are awaited over the '
+                        'network (another host: --discovery subnet or --static-peers). '
+                        'Without the plant the launcher serves until stopped (Ctrl-C)')
     parser.add_argument('--bag-dir', type=Path, default=Path('bags'),
                         help="folder receiving the run's bag (default: bags/)")
     parser.add_argument('--name', default=None, type=_run_name,
@@ -228,6 +260,10 @@ def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path, list[Path],
     the launcher's own settings that follow them.
     """
     source_bag = opts.from_bag or opts.replay
+    if getattr(opts, 'compose', False) and opts.nodes is not None \
+            and not set(NODES) <= opts.nodes:
+        raise ParameterError('--compose runs plant, controller and trajectory in one process; '
+                             '--nodes must name all three (or leave --compose out)')
     if opts.from_bag is not None and opts.replay is not None:
         raise ParameterError('--from-bag and --replay exclude each other')
     if source_bag is not None and opts.scenario is not None:
@@ -326,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     opts.bag_dir.mkdir(parents=True, exist_ok=True)
     log_dir = opts.bag_dir / f'{name}.logs'
     log_dir.mkdir(exist_ok=True)
-    ros_args = parameters_args(log_dir, raw, files, overrides)
+    ros_args = parameters_args(log_dir, raw, files, overrides) + namespace_args(opts.namespace)
     env = run_environment(domain, log_dir, opts.discovery, opts.static_peers)
     if not opts.quiet or lease is not None:
         how = 'picked: unused on this machine' if lease is not None else '--domain-id'
@@ -345,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
         # before tick 0 to see the whole run.
         for node, cmd in _views(opts, ros_args):
             procs[node] = Process(node, cmd, env, log_dir, lines)
-        if not opts.no_record:
+        if not opts.no_record and _local(opts, 'recorder_node'):
             command = ['workcell'] + (argv if argv is not None else sys.argv[1:])
             procs['recorder_node'] = Process(
                 'recorder_node', _recorder_command(opts, raw, source, command, bag, log_dir)
@@ -355,7 +391,12 @@ def main(argv: list[str] | None = None) -> int:
         # nodes/runtime.wait_for_subscribers), and a recorder that exits early fails the run.
         started = time.monotonic()
         for node, cmd in _graph(opts, ros_args):
-            procs[node] = Process(node, cmd, env, log_dir, lines)
+            if _local(opts, node):
+                procs[node] = Process(node, cmd, env, log_dir, lines)
+        if finisher not in procs:
+            # The plant runs on another host: serve until stopped (monitor returns on a
+            # node's exit, or the launcher's signal).
+            finisher = next((n for n in procs if n in PEERS), next(iter(procs), finisher))
         # The player (--answers) ends only once every tick is answered.
         failed = monitor(procs, lines, opts.quiet, finisher)
     except _LauncherSignal as exc:
@@ -389,10 +430,11 @@ def main(argv: list[str] | None = None) -> int:
     if code != RUN_COMPLETE:
         print(f'error: run not complete: {ending}', file=sys.stderr)
     runsummary.print_summary(
-        bag if not opts.no_record else None, log_dir, wall,
+        bag if not opts.no_record and 'recorder_node' in procs else None, log_dir, wall,
         time.monotonic() - started if procs else 0.0, metrics=opts.replay is None,
         report=not opts.no_report, complete=code == RUN_COMPLETE)
-    if code == 0 and opts.replay is None and not opts.no_record:
+    if code == 0 and opts.replay is None and not opts.no_record and 'plant_node' in procs \
+            and 'recorder_node' in procs:
         code = runsummary.check_recorded(bag, procs['plant_node'].log_path)
     if code == 0 and opts.from_bag is not None and not opts.no_record:
         code = runsummary.compare_runs(opts.from_bag, bag)
@@ -401,6 +443,12 @@ def main(argv: list[str] | None = None) -> int:
     if lease is not None:
         lease.close()
     return code
+
+
+def _local(opts: argparse.Namespace, node: str) -> bool:
+    """Whether ``node`` runs here (``--nodes``; a node it cannot name, e.g. the player, does)."""
+    return opts.nodes is None or node not in {f'{n}_node' for n in LOCAL_CHOICES} \
+        or node in opts.nodes
 
 
 def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Path,
@@ -444,7 +492,9 @@ def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, lis
             ('player_node', executable('player_node') + [
                 str(opts.replay), '--rate', '0', '--topics', *REPLAYED,
                 '--answers', '/piezo_force',
-                '--wait-subscribers', subscribers, '--delay', '0.5'])]
+                '--wait-subscribers', subscribers, '--delay', '0.5']
+             + (['--ros-args'] + namespace_args(opts.namespace) if opts.namespace != '/'
+                else []))]
 
 
 if __name__ == '__main__':
