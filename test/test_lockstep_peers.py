@@ -41,10 +41,10 @@ PARAMS = ['--ros-args', '--params-file', str(DEFAULT)]
 
 #: Strangers for the tests, one process (plain rclpy, default QoS unless said):
 #: ``forces``: node force_stranger publishes /piezo_force stamped for ticks 1 to 5 with a
-#: wrong value, every 20 ms until the run starts (its first /particle_state);
+#: wrong value, every 20 ms until the run is 20 ticks in (its /particle_state);
 #: transient-local with the history of them all, so that a plant got them even from
-#: before it subscribed. (A few ticks only: the recorder records them too, and the bag
-#: reader assembles ticks within a window of REORDER_WINDOW stamps.)
+#: before it subscribed; and with rclpy's default QoS. (A few ticks only: the recorder
+#: records them too, and the bag reader assembles ticks within REORDER_WINDOW stamps.)
 #: ``states``: node state_stranger watches the controller's answers and, once tick 5 is
 #: answered, publishes /tip_state for tick 3 (a past tick) and at 5.5 us (no tick's
 #: stamp), each also with /particle_state.
@@ -73,17 +73,28 @@ tl = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 if mode == 'forces':
     a = Node('force_stranger')
     nodes.append(a)
-    force = a.create_publisher(WrenchStamped, '/piezo_force', tl)
+    forces = [a.create_publisher(WrenchStamped, '/piezo_force', qos) for qos in (tl, 10)]
     started = []
-    a.create_subscription(JointState, '/particle_state', started.append, 10)
+
+    def on_state(msg):
+        if msg.header.stamp.nanosec >= 20000:
+            started.append(msg)
+    a.create_subscription(JointState, '/particle_state', on_state, 10)
+
+    floods = []
 
     def flood():
         if started:
+            if floods[-1:] != ['stopped']:
+                floods.append('stopped')
+                print(f'stranger flooded {len(floods) - 1} times', flush=True)
             return
+        floods.append(1)
         for k in range(1, 6):
             msg = stamped(WrenchStamped, k * 1000)
             msg.wrench.force.z = 1.0e-7
-            force.publish(msg)
+            for force in forces:
+                force.publish(msg)
     a.create_timer(0.02, flood)
 elif mode == 'states':
     b = Node('state_stranger')
@@ -171,8 +182,12 @@ def test_stranger_answers_beforehand_change_nothing(tmp_path):
     config = load_config(params)
     n = config.scenario.n_ticks
     env = ros_test_env(93)
-    with running(_stranger(tmp_path, 'forces', n), env, stdout=subprocess.DEVNULL,
-                 stderr=subprocess.DEVNULL):
+    out = open(tmp_path / 'stranger.log', 'w+')
+    # The launcher's Fast DDS profile (announcements every 0.5 s, not 3 s): else the
+    # stranger may discover the nodes only after the short run.
+    profile = {'FASTDDS_DEFAULT_PROFILES_FILE': str(REPO_ROOT / 'config' / 'fastdds.xml')}
+    with running(_stranger(tmp_path, 'forces', n), env | profile, stdout=out,
+                 stderr=subprocess.STDOUT):
         time.sleep(1.0)  # its forces are out before the workcell starts
         run = subprocess.run([str(executable('workcell')), '--params', str(params),
                               '--bag-dir', str(tmp_path), '--name', 'run', '--quiet',
@@ -180,7 +195,8 @@ def test_stranger_answers_beforehand_change_nothing(tmp_path):
                              capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
     plant = (tmp_path / 'run.logs' / 'plant_node.log').read_text()
-    assert '/piezo_force: dropped a message stamped t=' in plant, plant
+    out.seek(0)
+    assert '/piezo_force: dropped a message stamped t=' in plant, out.read()
     record, _ = record_from_bag(tmp_path / 'run')
     states = np.asarray(record.state)
     embedded = np.asarray(run_embedded(config).state)
