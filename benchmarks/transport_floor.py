@@ -24,9 +24,12 @@ Two processes and nothing else: ``plant`` publishes a /particle_state and a /tip
 
 This is the floor under the workcell's waiting and publishing: the same messages and
 executor, without physics, controller arithmetic, recorder, trajectory node or stream
-topics. ``workcell_speed.py`` runs it in every round. Run on its own::
+topics. With ``--one-process`` the two are nodes of one process on one executor
+(``afm_ros.nodes.runtime.compose_node``): the floor under ``workcell --compose``.
+``workcell_speed.py`` runs both in every round. Run on its own::
 
-    source scripts/env.sh && python benchmarks/transport_floor.py [--ticks 300] [--gap 0.0035]
+    source scripts/env.sh && python benchmarks/transport_floor.py [--ticks 300] \
+        [--gap 0.0035] [--one-process]
 """
 import argparse
 import os
@@ -60,13 +63,12 @@ def _busy(seconds: float) -> None:
         pass
 
 
-def controller(node) -> int:
-    """Answer each tick once both of its JointStates are in (until stopped)."""
+def answerer(node) -> None:
+    """Make ``node`` answer each tick once both of its JointStates are in (callbacks)."""
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
 
     from afm_ros.nodes.qos import profile_for_topic
-    from afm_ros.nodes.runtime import spin_once
     pub = node.create_publisher(WrenchStamped, '/piezo_force', profile_for_topic('/piezo_force'))
     seen: dict[int, int] = {}
 
@@ -80,6 +82,12 @@ def controller(node) -> int:
 
     for topic in ('/particle_state', '/tip_state'):
         node.create_subscription(JointState, topic, on_state, profile_for_topic(topic))
+
+
+def controller(node) -> int:
+    """Answer each tick once both of its JointStates are in (until stopped)."""
+    from afm_ros.nodes.runtime import spin_once
+    answerer(node)
     deadline = time.monotonic() + LIFETIME
     while time.monotonic() < deadline:  # measure() stops it (SIGINT) once the plant is done
         spin_once(node, timeout_sec=0.1)
@@ -118,21 +126,36 @@ def plant(node, ticks: int, gap: float, times: list[float]) -> int:
     return 0
 
 
-def measure(ticks: int, gap: float, env: dict[str, str] | None = None) -> dict[str, float]:
-    """Run both sides as processes; return median, mean and p90 [s] and the long ones."""
+def composed(node, ticks: int, gap: float, times: list[float]) -> int:
+    """Run :func:`plant` with the answering node beside it on the same executor."""
+    from afm_ros.nodes.runtime import compose_node
+    answerer(compose_node(node, 'transport_floor_controller'))
+    return plant(node, ticks, gap, times)
+
+
+def measure(ticks: int, gap: float, env: dict[str, str] | None = None,
+            one_process: bool = False) -> dict[str, float]:
+    """
+    Run both sides; return median, mean and p90 [s] and the long ones.
+
+    Two processes, or with ``one_process`` two nodes in one process on one executor (the
+    floor of ``workcell --compose``: afm_ros.nodes.runtime.compose_node).
+    """
     cmd = [sys.executable, __file__, '--ticks', str(ticks + WARM), '--gap', str(gap)]
-    peer = subprocess.Popen(cmd + ['--role', 'controller'], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    peer = None if one_process else subprocess.Popen(
+        cmd + ['--role', 'controller'], env=env, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL)
     try:
-        out = subprocess.run(cmd + ['--role', 'plant'], env=env, capture_output=True,
-                             text=True, timeout=LIFETIME + 30)
+        out = subprocess.run(cmd + ['--role', 'composed' if one_process else 'plant'],
+                             env=env, capture_output=True, text=True, timeout=LIFETIME + 30)
     finally:
-        peer.send_signal(signal.SIGINT)
-        try:
-            peer.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            peer.kill()
-            peer.wait()
+        if peer is not None:
+            peer.send_signal(signal.SIGINT)
+            try:
+                peer.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                peer.kill()
+                peer.wait()
     if out.returncode != 0:
         sys.exit(f'transport_floor failed:\n{out.stdout}\n{out.stderr}')
     times = sorted(float(v) for v in out.stdout.split())
@@ -153,7 +176,9 @@ def main() -> None:
     parser.add_argument('--gap', type=float, default=0.0035,
                         help='busy seconds between ticks (default 0.0035, about one period '
                         "of the benchmark scenario's physics)")
-    parser.add_argument('--role', choices=('plant', 'controller'))
+    parser.add_argument('--one-process', action='store_true',
+                        help='both nodes in one process on one executor (composed mode)')
+    parser.add_argument('--role', choices=('plant', 'controller', 'composed'))
     opts = parser.parse_args()
     if opts.role is not None:
         # The nodes' own init, executor and clean stop (afm_ros.nodes.runtime.run_node).
@@ -161,16 +186,18 @@ def main() -> None:
 
         from afm_ros.nodes.runtime import run_node
         times: list[float] = []
+        role = plant if opts.role == 'plant' else composed
         body = controller if opts.role == 'controller' else \
-            (lambda node: plant(node, opts.ticks, opts.gap, times))
-        code = run_node(f'transport_floor_{opts.role}',
+            (lambda node: role(node, opts.ticks, opts.gap, times))
+        name = 'plant' if opts.role == 'composed' else opts.role
+        code = run_node(f'transport_floor_{name}',
                         lambda node: SimpleNamespace(run=lambda: body(node)), [sys.argv[0]])
         print('\n'.join(f'{t:.7f}' for t in times[WARM:]))
         sys.exit(code)
     else:
         env = dict(os.environ)
         env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        print(describe(measure(opts.ticks, opts.gap, env)))
+        print(describe(measure(opts.ticks, opts.gap, env, opts.one_process)))
 
 
 if __name__ == '__main__':

@@ -58,3 +58,14 @@ def test_every_tick_is_answered_and_both_sides_stop():
     assert _segments() - before == set()
     line = transport_floor.describe(result)
     assert line.startswith('round trip: median ') and 'over 25 ticks' in line
+
+
+def test_one_process_floor_answers_every_tick_and_stops():
+    """Both nodes in one process on one executor (the floor of ``workcell --compose``)."""
+    before = _segments()
+    result = transport_floor.measure(25, 0.0005, ros_test_env(75), one_process=True)
+    assert result['ticks'] == 25
+    assert 0.0 < result['median'] <= result['p90']
+    assert result['mean'] > 0.0 and 0 <= result['long'] <= 25
+    assert _probes() == []
+    assert _segments() - before == set()
