@@ -362,7 +362,8 @@ def main(argv: list[str] | None = None) -> int:
     opts.bag_dir.mkdir(parents=True, exist_ok=True)
     log_dir = opts.bag_dir / f'{name}.logs'
     log_dir.mkdir(exist_ok=True)
-    ros_args = parameters_args(log_dir, raw, files, overrides) + namespace_args(opts.namespace)
+    base_args = parameters_args(log_dir, raw, files, overrides)
+    ros_args = base_args + namespace_args(opts.namespace)
     env = run_environment(domain, log_dir, opts.discovery, opts.static_peers)
     if not opts.quiet or lease is not None:
         how = 'picked: unused on this machine' if lease is not None else '--domain-id'
@@ -385,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
             command = ['workcell'] + (argv if argv is not None else sys.argv[1:])
             procs['recorder_node'] = Process(
                 'recorder_node', _recorder_command(opts, raw, source, command, bag, log_dir)
-                + ros_args, env, log_dir, lines, niceness=RECORDER_NICENESS)
+                + base_args, env, log_dir, lines, niceness=RECORDER_NICENESS)
         # The nodes start at once, the recorder's start-up overlapping theirs: none of
         # them publishes before the recorder's subscriptions matched (``workcell.record``;
         # nodes/runtime.wait_for_subscribers), and a recorder that exits early fails the run.
@@ -463,8 +464,10 @@ def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Pat
     config_file = log_dir / 'run_config.yaml'
     config_file.write_text(yaml.safe_dump(run_config, sort_keys=False))
     topics = ['--topics'] + list(REPLAYED + REPLAY_OUTPUTS) if opts.replay else []
+    # In the root namespace (the plant awaits /recorder_node), recording the run's one.
     return executable('recorder_node') + ['--output', str(bag), '--config', str(config_file),
-                                          '--compression', opts.compression] + topics
+                                          '--compression', opts.compression,
+                                          '--namespace', opts.namespace] + topics
 
 
 def _views(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, list[str]]]:

@@ -94,14 +94,16 @@ def _gid(value: Any) -> bytes:
 class RecorderNode(Node):
     """Subscribe (raw) to the given topics and append every message to ``writer``."""
 
-    def __init__(self, open_writer: Callable[[str], BagWriter], topics: list[str]) -> None:
+    def __init__(self, open_writer: Callable[[str], BagWriter], topics: list[str],
+                 ns: str | None = None) -> None:
         super().__init__('recorder_node')
-        # Opened once the namespace is known: the configuration it stores names it.
-        self.writer = open_writer(self.get_namespace())
+        # The namespace of the workcell recorded: ``ns``, else this node's own. Opened once
+        # it is known: the configuration the writer stores names it.
+        ns = namespace(self.get_namespace() if ns is None else ns)
+        self.writer = open_writer(ns)
         # Full names, as ``ros2 bag record`` stores them: the contract's relative names
         # resolved in this node's namespace (``/cell1/tip_state``); ``topics`` may name
         # contract topics by contract name (``/tip_state``) and others by full name.
-        ns = self.get_namespace()
         self.contract = {resolve(t.name, ns): t for t in TOPICS}
         self.pending = list(dict.fromkeys(to_bag(t, ns) for t in topics))
         self.received = 0
@@ -293,6 +295,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--topics', nargs='+', help='topics to record (default: contract)')
     parser.add_argument('--compression', choices=('none', 'zstd'), default='none')
     parser.add_argument('--config', help='YAML file stored in the bag as run configuration')
+    parser.add_argument('--namespace', default=None, metavar='NS',
+                        help="record the contract's topics of namespace NS (/NS/tip_state...; "
+                        "default: the node's own, -r __ns:=/NS). The launcher keeps its "
+                        'recorder in the root namespace, where the plant looks for it, '
+                        'as ros2 bag record records any namespace from /rosbag2_recorder')
     parser.add_argument('--chunk-size', type=int, default=None,
                         help='bytes per chunk (default: the writer default, 64 KiB)')
     return parser
@@ -332,7 +339,7 @@ def main(args: list[str] | None = None) -> int:
     node = None
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-        node = RecorderNode(open_writer, topics)
+        node = RecorderNode(open_writer, topics, opts.namespace)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop:
