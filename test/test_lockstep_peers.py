@@ -341,8 +341,8 @@ def test_controller_answers_a_new_run_after_the_last_tick_as_a_new_controller(
     def send(k: int) -> None:
         t_ns = config.scenario.tick_time_ns(k)
         pubs['/height_setpoint'].publish(convert.point_msg(t_ns, 7.68e-8 + 1.0e-9))
-        pubs['/particle_state'].publish(convert.particle_state_msg(t_ns, plant.state,
-                                                                    plant.packed))
+        particle = convert.particle_state_msg(t_ns, plant.state, plant.packed)
+        pubs['/particle_state'].publish(particle)
         pubs['/tip_state'].publish(convert.tip_state_msg(t_ns, plant.state, 0.0, 0.0))
 
     def spin_until(count: int, what: str) -> None:
