@@ -78,6 +78,39 @@ def test_lu_kernels_solve_like_numpy(dtype):
     np.testing.assert_allclose(x, np.linalg.solve(m, b), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize('dtype', [np.float64, np.complex128])
+def test_reduced_newton_solve_is_the_dense_solve_of_s_i_minus_j(dtype):
+    # The plant's position rows are their velocities (linalg's POS/VEL/REST say which).
+    assert [dynamics.STATE_NAMES[i] for i in linalg.POS] == ['theta', 'y_p', 'z']
+    assert [dynamics.STATE_NAMES[i] for i in linalg.VEL] == ['theta_dot', 'y_p_dot', 'z_dot']
+    assert sorted(linalg.POS + linalg.REST) == list(range(dynamics.N_STATES))
+    assert [linalg.REST[i] for i in linalg.VEL_IN_REST] == list(linalg.VEL)
+    rng = np.random.default_rng(11)
+    n = dynamics.N_STATES
+    for h, spread in ((3e-12, 11), (1e-7, 9), (1e-6, 2)):
+        jac = rng.standard_normal((n, n)) * np.logspace(0, spread, n)[rng.permutation(n)]
+        jac[list(linalg.POS)] = 0.0
+        jac[list(linalg.POS), list(linalg.VEL)] = 1.0
+        mats = np.zeros((2, n, n))
+        lu_c = np.zeros((n, n), dtype=np.complex128)
+        piv = np.zeros((2, n), dtype=np.int64)
+        linalg._factor(jac, h, mats, lu_c, piv)
+        if dtype is np.float64:
+            s, m, pv = tableau.GAMMA / h, mats[1], piv[0]
+            b = rng.standard_normal(n)
+        else:
+            s, m, pv = complex(tableau.ALPHA, tableau.BETA) / h, lu_c, piv[1]
+            b = rng.standard_normal(n) + 1j * rng.standard_normal(n)
+        x = b.copy()
+        linalg._solve(m, pv, x)
+        dense = s * np.eye(n) - jac
+        expected = np.linalg.solve(dense, b)
+        # Backward-stable: the residual at the rounding of the dense system.
+        resid = np.abs(dense @ x - b).max() / (np.abs(dense).max() * np.abs(x).max())
+        assert resid < 1e-14
+        np.testing.assert_allclose(x, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())
+
+
 def test_newton_start_reproduces_a_cubic_collocation_polynomial():
     rng = np.random.default_rng(5)
     coef = rng.standard_normal((4, 7))

@@ -13,13 +13,28 @@
 # limitations under the License.
 
 """
-Small dense LU kernels of the Radau IIA Newton iteration (real and complex, 7 x 7).
+Small dense LU kernels of the Radau IIA Newton iteration (real and complex).
 
 :func:`_factor` forms and factors the two systems the transformation T of
-:mod:`afm_ros.model.tableau` splits I - h (A x J) into: gamma/h I - J (real) and
-(alpha + i beta)/h I - J (complex). Hand-written loops instead of LAPACK: at n = 7 the
-call overhead of numba's LAPACK bindings exceeds the arithmetic, and one kernel compiles
-for both dtypes.
+:mod:`afm_ros.model.tableau` splits I - h (A x J) into: s I - J with s = gamma/h (real) and
+s = (alpha + i beta)/h (complex). Both are reduced to 4 x 4 by the plant's second-order
+structure, as RADAU5 does for problems with ``M1`` position rows (Hairer & Wanner, Solving
+ODEs II, Sec. IV.8, the ``IWORK(9)`` option): the rows of theta, y_p and z in the
+right-hand side are their velocities exactly (:func:`afm_ros.model.dynamics.rhs`), so in
+(s I - J) d = r those rows read s d_q - d_v = r_q, d_q = (r_q + d_v) / s, and eliminating
+d_q leaves the system of the other four unknowns (theta', y_p', b_p, z')::
+
+    (s I - J_rr - J_rq P / s) d_r = r_r + J_rq r_q / s
+
+(P picks the velocity of each position). This is Gaussian elimination on the sI diagonal
+of the position rows, whose multipliers J_rq / s do not grow the entries beyond J's own
+(the reduced entries are J_rq / s next to s - J_rr). Cost: the 4 x 4 LU pair and its
+solves, against 7 x 7 (measured in docs/MODEL.md, "Measured cost model"). The rows of J
+for the positions are not read (exact: 0 and 1; the finite-difference J of
+``jkr_feedback`` carries rounding there).
+
+Hand-written loops instead of LAPACK: at this size the call overhead of numba's LAPACK
+bindings exceeds the arithmetic, and one kernel compiles for both dtypes.
 """
 from __future__ import annotations
 
@@ -27,6 +42,15 @@ from numba import njit
 import numpy as np
 
 from afm_ros.model.tableau import ALPHA, BETA, GAMMA
+
+#: The positions (theta, y_p, z), their velocities, and the unknowns of the reduced system
+#: (theta', y_p', b_p, z'), as indices of :data:`afm_ros.model.dynamics.STATE_NAMES`
+#: (asserted in test_radau); VEL_IN_REST: where each velocity sits among REST.
+POS = (0, 1, 2)
+VEL = (3, 4, 6)
+REST = (3, 4, 5, 6)
+VEL_IN_REST = (0, 1, 3)
+N_RED = 4
 
 
 @njit(cache=True)
@@ -81,15 +105,66 @@ def _lu_solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def _reduce(jac: np.ndarray, s: complex, m: np.ndarray) -> None:
+    """
+    Write the reduced system of s I - J into ``m`` (7, 7) and factor it in place.
+
+    Layout the solve reads: m[:4, :4] the LU of the 4 x 4 matrix of the module docstring;
+    m[4 + i, a] = J[REST[a], POS[i]] / s (the coupling of position i into unknown a);
+    m[4, 4] = 1 / s. ``s`` is real or complex as ``m``.
+    """
+    sinv = 1.0 / s
+    for a in range(N_RED):
+        ra = REST[a]
+        for b in range(N_RED):
+            m[a, b] = -jac[ra, REST[b]]
+        m[a, a] += s
+        for i in range(3):
+            c = jac[ra, POS[i]] * sinv
+            m[4 + i, a] = c
+            m[a, VEL_IN_REST[i]] -= c
+    m[4, 4] = sinv
+
+
+@njit(cache=True)
+def _solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
+    """
+    Solve (s I - J) d = b in place (b, shape (7,)) with the factors of :func:`_factor`.
+
+    ``m`` is mats[1] with piv[0] (real) or lu_c with piv[1] (complex).
+    """
+    for a in range(N_RED):
+        acc = b[REST[a]]
+        for i in range(3):
+            acc += m[4 + i, a] * b[POS[i]]
+        b[REST[a]] = acc
+    # _lu_solve on the REST entries of b, in place.
+    for k in range(N_RED):
+        p = piv[k]
+        if p != k:
+            tmp = b[REST[k]]
+            b[REST[k]] = b[REST[p]]
+            b[REST[p]] = tmp
+    for i in range(N_RED):
+        acc = b[REST[i]]
+        for j in range(i):
+            acc -= m[i, j] * b[REST[j]]
+        b[REST[i]] = acc
+    for i in range(N_RED - 1, -1, -1):
+        acc = b[REST[i]]
+        for j in range(i + 1, N_RED):
+            acc -= m[i, j] * b[REST[j]]
+        b[REST[i]] = acc / m[i, i]
+    sinv = m[4, 4]
+    for i in range(3):
+        b[POS[i]] = (b[POS[i]] + b[VEL[i]]) * sinv
+
+
+@njit(cache=True)
 def _factor(jac: np.ndarray, h: float, mats: np.ndarray, lu_c: np.ndarray,
             piv: np.ndarray) -> None:
-    """Factor gamma/h I - J (into mats[1]) and (alpha + i beta)/h I - J (into lu_c)."""
-    n = jac.shape[0]
-    for i in range(n):
-        for j in range(n):
-            mats[1, i, j] = -jac[i, j]
-            lu_c[i, j] = -jac[i, j]
-        mats[1, i, i] += GAMMA / h
-        lu_c[i, i] += complex(ALPHA / h, BETA / h)
-    _lu_factor(mats[1], piv[0])
-    _lu_factor(lu_c, piv[1])
+    """Factor gamma/h I - J (into mats[1], piv[0]) and (alpha + i beta)/h I - J (lu_c)."""
+    _reduce(jac, GAMMA / h, mats[1])
+    _reduce(jac, complex(ALPHA / h, BETA / h), lu_c)
+    _lu_factor(mats[1, :N_RED, :N_RED], piv[0])
+    _lu_factor(lu_c[:N_RED, :N_RED], piv[1])

@@ -29,7 +29,7 @@ from numba import njit
 import numpy as np
 
 from afm_ros.model.dynamics import rhs
-from afm_ros.model.linalg import _lu_solve
+from afm_ros.model.linalg import _solve
 from afm_ros.model.tableau import ALPHA, BETA, C, GAMMA, T, TI
 
 NEWTON_MAXITER = 7
@@ -101,8 +101,8 @@ def _newton(t: float, x: np.ndarray, h: float, p: np.ndarray, u: float, vel: flo
             acc += dr[i] + g1 + g2
         if not math.isfinite(acc):
             return DIVERGED, it + 1, 1.0, 1.0, 3 * (it + 1), 0.5
-        _lu_solve(mats[1], piv[0], dr)
-        _lu_solve(lu_c, piv[1], dc)
+        _solve(mats[1], piv[0], dr)
+        _solve(lu_c, piv[1], dc)
         acc = 0.0
         for i in range(n):
             acc += (dr[i] / sc[i]) ** 2 + (dc[i].real / sc[i]) ** 2 \

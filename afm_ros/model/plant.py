@@ -183,7 +183,7 @@ class Plant:
             radau.invalidate(self._work)  # a state jump
         log = self._log
         status, t, x, n_acc, n_rej, n_rhs, n_jac, n_lu = radau.integrate_period(
-            t0, t1, x0, self.packed, force, stage_velocity, yc0, self.rtol, self.atol,
+            t0, duration, x0, self.packed, force, stage_velocity, yc0, self.rtol, self.atol,
             STATE_SCALE, self.max_steps, log, *self._work)
         self.n_jacobians += n_jac
         self.n_factorizations += n_lu

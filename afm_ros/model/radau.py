@@ -135,19 +135,21 @@ def invalidate(ws: Workspace) -> None:
 # nogil: the plant node publishes the previous tick's stream topics from a second thread
 # while this runs (afm_ros/nodes/plant_node.py).
 @njit(cache=True, nogil=True)
-def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: float,
+def integrate_period(t0: float, duration: float, x0: np.ndarray, p: np.ndarray, u: float,
                      vel: float, yc0: float, rtol: float, atol: np.ndarray,
                      scale: np.ndarray, max_steps: int, log: np.ndarray, work: np.ndarray,
                      mats: np.ndarray, lu_c: np.ndarray, piv: np.ndarray,
                      z_prev: np.ndarray
                      ) -> tuple[int, float, np.ndarray, int, int, int, int, int]:
     """
-    Advance x0 from t0 to exactly t1 with inputs held; log every accepted step.
+    Advance x0 over [t0, t0 + duration] with inputs held; log every accepted step.
 
     Parameters
     ----------
-    t0, t1 : float
-        Period [s]; the last step lands on t1 exactly.
+    t0, duration : float
+        Period start and length [s]; the last step lands on its end exactly. The length,
+        not an end time: at t0 ~ 1e3 s, t1 - t0 would carry ~1e-13 s of rounding, and the
+        steps (and the result) would depend on t0.
     x0 : ndarray, shape (7,)
         State at t0 (order of :data:`afm_ros.model.dynamics.STATE_NAMES`).
     p : ndarray
@@ -178,7 +180,8 @@ def integrate_period(t0: float, t1: float, x0: np.ndarray, p: np.ndarray, u: flo
     # Time since t0 inside: the right-hand side depends on t only through t - t0, and at
     # t ~ 1e3 s an absolute t resolves 1e-13 s no better than a slip's arrest needs.
     t = 0.0
-    span = t1 - t0
+    span = duration
+    t1 = t0 + duration
     z = np.empty((3, n))
     sc = np.empty(n)
     scr = np.empty((10, n))  # scratch of the Newton iteration and the error estimate

@@ -28,7 +28,7 @@ from numba import njit
 import numpy as np
 
 from afm_ros.model.dynamics import rhs
-from afm_ros.model.linalg import _lu_solve
+from afm_ros.model.linalg import _solve
 from afm_ros.model.newton import NEWTON_MAXITER
 from afm_ros.model.tableau import E
 
@@ -48,7 +48,7 @@ def _error_norm(t: float, x: np.ndarray, h: float, f0: np.ndarray, z: np.ndarray
     for i in range(n):
         ze[i] = (E[0] * z[0, i] + E[1] * z[1, i] + E[2] * z[2, i]) / h
         e[i] = f0[i] + ze[i]
-    _lu_solve(mats[1], piv[0], e)
+    _solve(mats[1], piv[0], e)
     err = _rms(e, sc)
     n_rhs = 0
     if err >= 1.0 and extra:
@@ -58,7 +58,7 @@ def _error_norm(t: float, x: np.ndarray, h: float, f0: np.ndarray, z: np.ndarray
         n_rhs = 1
         for i in range(n):
             e[i] = fe[i] + ze[i]
-        _lu_solve(mats[1], piv[0], e)
+        _solve(mats[1], piv[0], e)
         err = _rms(e, sc)
     return err, n_rhs
 
