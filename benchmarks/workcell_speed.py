@@ -13,27 +13,38 @@
 # limitations under the License.
 
 """
-Benchmark: the multi-process workcell against the embedded run of the same scenario.
+Benchmark: the workcell (separate processes, or composed) against the embedded run.
 
-Runs one scenario with at least 20 nm of pushing (20 us approach + 420 us push at
-5e-5 m/s) embedded and through the launcher (recording, as the main job does), in the same
-run, and prints wall times, their ratio and the start-up time separately. Start-up is
-launch until the plant logs "plant ready" (numba cache load, rclpy, discovery); the run
-time is "plant ready" until "lockstep loop done", from the plant's own log timestamps; the
-final wait for every reader's acknowledgement (bounded by a DDS heartbeat period) is shown
-on its own line.
+Runs one scenario (default: at least 20 nm of pushing, 20 us approach + 420 us push at
+5e-5 m/s; ``--scenario NAME`` a shipped overlay instead) embedded and through the launcher,
+in the same run, and prints wall times, their ratio and the start-up time separately.
+Start-up is launch until the plant logs "plant ready" (numba cache load, rclpy,
+discovery); the run time is "plant ready" until "lockstep loop done", from the plant's own
+log timestamps; the final wait for every reader's acknowledgement (bounded by a DDS
+heartbeat period) is shown on its own line.
 
-    .venv/bin/python benchmarks/workcell_speed.py [--push-us 420] [--repeats 3]
+    .venv/bin/python benchmarks/workcell_speed.py [--push-us 420 | --scenario NAME]
+        [--compose] [--repeats 3] [--long push_100nm_1um_s]
 
-The machine's load moves single runs by +-0.3x, so it runs ``--repeats`` rounds, each
-workcell run between two embedded runs (its baseline is their mean), and prints every run
-and the median ratio of each mode. Between runs, each round also measures what the machine
-itself costs: the lockstep's round trip alone (``transport_floor.py``: the same messages
-between two bare processes, no physics) and how much of a busy second the host takes away
-(gaps over 1 ms). The last line turns the transport floor into the ratio the workcell
-would have if it added nothing else.
+The modes are the separate processes (``workcell``) recording and not, and with
+``--compose`` also ``workcell --compose`` recording and not. The machine's load moves single
+runs by +-0.3x, so it runs ``--repeats`` rounds, each workcell run between two embedded
+runs (its baseline is their mean). Per run it prints the overhead per control period over
+the embedded run, (run - baseline) / periods, next to the matching floor measured in the
+same round: the lockstep's round trip alone (``transport_floor.py``: the same messages
+between two bare processes, or between two nodes of one process on one executor for the
+composed modes, with the embedded period's time as a busy gap), and how much of a busy
+second the host takes away (gaps over 1 ms). The summary gives per mode the medians and
+spreads of the ratio to the embedded run, of the overhead per period and of overhead /
+floor (targets: <= 1.5 for both).
+
+``--long NAME`` (default ``push_100nm_1um_s``; ``--long none`` skips it) then runs that
+shipped scenario once through the composed workcell, recording, between two embedded runs
+of it, and prints its wall time (launch to exit, and the lockstep alone) and the ratio to
+the embedded run (target for the 100 nm push: <= 30 s).
 """
 import argparse
+import copy
 import importlib
 from pathlib import Path
 import re
@@ -53,14 +64,19 @@ importlib.import_module('afm_ros.nodes')
 # The floor probe next to this script (benchmarks/ is on sys.path as the script's folder).
 transport_floor = importlib.import_module('transport_floor')
 
-from afm_ros.config import from_parameters, read_parameters_file  # noqa: E402
+from afm_ros.config import from_parameters, load_config, read_parameters_file  # noqa: E402
 from afm_ros.embedded import run_embedded  # noqa: E402
 
 STAMP = re.compile(r'^\[\w+\] \[(\d+\.\d+)\] \[plant_node\]: (.*)$')
 
 
-def scenario(push_us: float) -> dict:
-    raw = read_parameters_file(REPO / 'config' / 'default.yaml')
+def scenario(push_us: float, name: str | None = None) -> dict:
+    """Return the parameters: the shipped scenario ``name``, else the default with a push."""
+    path = REPO / 'config' / 'default.yaml'
+    if name is not None:
+        # Merged as the launcher merges a --scenario overlay.
+        return copy.deepcopy(dict(load_config(path, name).raw))
+    raw = read_parameters_file(path)
     raw['scenario']['segment_durations'] = [20.0e-6, push_us * 1e-6]
     return raw
 
@@ -105,7 +121,10 @@ def workcell_environment(domain: int) -> dict[str, str]:
     return env
 
 
-MODES = {'recording (main job)': [], 'not recording': ['--no-record']}
+#: Launcher options of each mode, and which floor it is held against.
+MODES = {'processes, recording': [], 'processes, no record': ['--no-record']}
+COMPOSED = {'composed, recording': ['--compose'],
+            'composed, no record': ['--compose', '--no-record']}
 
 
 def host_gaps(seconds: float = 1.0, threshold: float = 0.001) -> tuple[float, float]:
@@ -126,58 +145,112 @@ def host_gaps(seconds: float = 1.0, threshold: float = 0.001) -> tuple[float, fl
     return lost / (last - start), longest
 
 
+def _spread(values: list[float], scale: float = 1.0, fmt: str = '.3f') -> str:
+    """Median (min-max) of ``values`` times ``scale``."""
+    v = [x * scale for x in values]
+    return f'{statistics.median(v):{fmt}} ({min(v):{fmt}}-{max(v):{fmt}})'
+
+
+def rounds(opts: argparse.Namespace, raw: dict, env: dict, tmp: str) -> None:
+    """Run the rounds; print each run and the summary per mode."""
+    config = from_parameters(raw)
+    n = config.scenario.n_ticks
+    modes = MODES | (COMPOSED if opts.compose else {})
+    results: dict[str, dict[str, list[float]]] = {
+        label: {'ratio': [], 'overhead': [], 'floor': []} for label in modes}
+    print(f'{"round":6s}{"workcell":22s}{"embedded":>9s}{"run [s]":>9s}{"ratio":>8s}'
+          f'{"over/period":>12s}{"floor":>8s}{"o/f":>6s}{"start-up":>10s}{"final ack":>11s}'
+          f'{"total":>8s}  plant node: waiting / physics / publishing', flush=True)
+    embedded = run_embedded(config)
+    for i in range(opts.repeats):
+        runs = []
+        for label, extra in modes.items():
+            r = run_workcell(raw, tmp, env, f'{label.split(",")[0]}{len(extra)}_{i}', extra)
+            after = run_embedded(config)
+            # The machine's load drifts: the baseline is the embedded runs just before
+            # and just after this workcell run.
+            baseline = (embedded.wall_time + after.wall_time) / 2
+            embedded = after
+            runs.append((label, r, baseline))
+        # This machine's own costs, measured between the runs (not during them).
+        gap = embedded.wall_time / n
+        floors = {'processes': transport_floor.measure(300, gap, env)}
+        if opts.compose:
+            floors['composed'] = transport_floor.measure(300, gap, env, one_process=True)
+        for label, r, baseline in runs:
+            floor = floors[label.split(',')[0]]['mean']
+            overhead = (r['run'] - baseline) / n
+            res = results[label]
+            res['ratio'].append(r['run'] / baseline)
+            res['overhead'].append(overhead)
+            res['floor'].append(overhead / floor)
+            print(f'{i + 1:<6d}{label:22s}{baseline:9.3f}{r["run"]:9.3f}'
+                  f'{r["run"] / baseline:8.3f}{overhead * 1e6:10.0f}us{floor * 1e6:6.0f}us'
+                  f'{overhead / floor:6.2f}{r["startup"]:10.3f}{r["flush"]:11.3f}'
+                  f'{r["total"]:8.3f}  {r["breakdown"]}', flush=True)
+        lost, longest = host_gaps()
+        for kind, floor in floors.items():
+            print(f'{i + 1:<6d}floor, {kind:15s} {transport_floor.describe(floor)}', flush=True)
+        print(f'{i + 1:<6d}host: a busy loop lost {lost:.1%} of 1 s in gaps over 1 ms '
+              f'(longest {longest * 1e3:.0f} ms)', flush=True)
+    travel = embedded.state[-1][1] - min(s[1] for s in embedded.state)
+    print(f'scenario: {n} periods, particle pushed {travel * 1e9:.2f} nm; median (min-max) '
+          f'of {opts.repeats} rounds')
+    for label, res in results.items():
+        print(f'{label:22s} ratio {_spread(res["ratio"])}, overhead per period '
+              f'{_spread(res["overhead"], 1e6, ".0f")} us, overhead / floor '
+              f'{_spread(res["floor"], 1.0, ".2f")}')
+    print('ratio = workcell run (start-up and final acknowledgement excluded) / mean of the '
+          'embedded runs before and after it; overhead = (run - that mean) / periods; floor '
+          '= mean round trip of transport_floor.py in the same round (two processes for the '
+          'processes modes, one process for the composed ones); targets: overhead / floor '
+          '<= 1.5')
+
+
+def long_run(name: str, env: dict, tmp: str) -> None:
+    """Run shipped scenario ``name`` composed, recording, between two embedded runs."""
+    raw = scenario(0.0, name)
+    config = from_parameters(raw)
+    spool = Path(tmp) / 'spool'
+    spool.mkdir(exist_ok=True)
+    before = run_embedded(config, spool_dir=spool).wall_time
+    r = run_workcell(raw, tmp, env, f'long_{name}', ['--compose'])
+    after = run_embedded(config, spool_dir=spool).wall_time
+    baseline = (before + after) / 2
+    n = config.scenario.n_ticks
+    print(f'{name}: {n} periods, composed, recording: {r["total"]:.1f} s launch to exit '
+          f'(start-up {r["startup"]:.1f} s, lockstep {r["run"]:.1f} s, final ack '
+          f'{r["flush"]:.1f} s); embedded {before:.1f} s and {after:.1f} s: ratio '
+          f'{r["total"] / baseline:.2f} (lockstep alone {r["run"] / baseline:.2f}), overhead '
+          f'{(r["run"] - baseline) / n * 1e6:.0f} us per period; {r["breakdown"]}',
+          flush=True)
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--push-us', type=float, default=420.0)
+    parser.add_argument('--scenario', default=None, metavar='NAME',
+                        help='a shipped scenario (config/scenarios/NAME.yaml) instead of the '
+                        'default with --push-us')
+    parser.add_argument('--compose', action='store_true',
+                        help='also run workcell --compose (recording and not), against the '
+                        'one-process floor')
     parser.add_argument('--domain-id', type=int, default=97)
     parser.add_argument('--repeats', type=int, default=3,
-                        help='rounds of (recording, not recording), each workcell run '
-                        'between two embedded runs (default 3)')
+                        help='rounds of the modes, each workcell run between two embedded '
+                        'runs (default 3; 0: only --long)')
+    parser.add_argument('--long', default='push_100nm_1um_s', metavar='NAME',
+                        help='shipped scenario run once composed and recording after the '
+                        'rounds (default push_100nm_1um_s; none: skip)')
     opts = parser.parse_args()
-    raw = scenario(opts.push_us)
-    config = from_parameters(raw)
+    raw = scenario(opts.push_us, opts.scenario)
     env = workcell_environment(opts.domain_id)
-    run_embedded(config, n_ticks=2)  # warm numba's cache, as the nodes find it warm
-    ratios: dict[str, list[float]] = {label: [] for label in MODES}
-    floors: list[float] = []
-    print(f'{"round":6s}{"workcell":22s}{"embedded":>9s}{"run [s]":>9s}{"ratio":>8s}'
-          f'{"start-up":>10s}{"final ack":>11s}{"total":>8s}  plant node: waiting / physics / '
-          f'publishing', flush=True)
-    embedded = run_embedded(config)
+    run_embedded(from_parameters(raw), n_ticks=2)  # warm numba's cache, as the nodes find it
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(opts.repeats):
-            for label, extra in MODES.items():
-                r = run_workcell(raw, tmp, env, f'{label.split()[0]}{i}', extra)
-                after = run_embedded(config)
-                # The machine's load drifts: the baseline is the embedded runs just before
-                # and just after this workcell run.
-                baseline = (embedded.wall_time + after.wall_time) / 2
-                embedded = after
-                ratio = r['run'] / baseline
-                ratios[label].append(ratio)
-                print(f'{i + 1:<6d}{label:22s}{baseline:9.3f}{r["run"]:9.3f}'
-                      f'{ratio:8.3f}{r["startup"]:10.3f}{r["flush"]:11.3f}{r["total"]:8.3f}  '
-                      f'{r["breakdown"]}', flush=True)
-            # This machine's own costs, measured between the runs (not during them).
-            floor = transport_floor.measure(300, embedded.wall_time / config.scenario.n_ticks,
-                                            env)
-            floors.append(floor['mean'])
-            lost, longest = host_gaps()
-            print(f'{i + 1:<6d}transport floor        {transport_floor.describe(floor)}; '
-                  f'host: a busy loop lost {lost:.1%} of 1 s in gaps over 1 ms (longest '
-                  f'{longest * 1e3:.0f} ms)', flush=True)
-    travel = embedded.state[-1][1] - min(s[1] for s in embedded.state)
-    print(f'scenario: {config.scenario.n_ticks} periods, particle pushed {travel * 1e9:.2f} nm')
-    for label, values in ratios.items():
-        print(f'{label:22s} ratio median {statistics.median(values):.3f} '
-              f'(min {min(values):.3f}, max {max(values):.3f}, {len(values)} rounds)')
-    print('ratio = workcell run (start-up and final acknowledgement excluded) / mean of the '
-          'embedded runs before and after it; target <= 1.5')
-    floor = statistics.median(floors)
-    bound = 1 + config.scenario.n_ticks * floor / embedded.wall_time
-    print(f"transport floor: a round trip of the lockstep's messages alone (transport_floor.py) "
-          f"takes {floor * 1e6:.0f} us per tick (median of the rounds' means): with nothing "
-          f'else added, the ratio would be {bound:.2f}')
+        if opts.repeats > 0:
+            rounds(opts, raw, env, tmp)
+        if opts.long != 'none':
+            long_run(opts.long, env, tmp)
 
 
 if __name__ == '__main__':
