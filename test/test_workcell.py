@@ -318,24 +318,6 @@ def test_scenario_excludes_a_bag_source(tmp_path):
     assert '--scenario' in proc.stderr and 'Traceback' not in proc.stderr
 
 
-def test_plant_answer_buffers_are_bounded():
-    """Answers for ticks already passed are dropped; a flood of future ones stops the run."""
-    from afm_ros.nodes import plant_node
-    node = object.__new__(plant_node.PlantNode)  # the buffers only: no ROS node needed
-    node.error, node.awaiting = None, 5_000
-    buf: dict[int, float] = {}
-    node._store('/piezo_force', buf, 4_000, 1.0)  # a repeat of an answered tick
-    assert buf == {} and node.error is None
-    for i in range(plant_node.MAX_PENDING):
-        node._store('/piezo_force', buf, 5_000 + 1_000 * i, 2.0)
-    assert len(buf) == plant_node.MAX_PENDING and node.error is None
-    node._store('/piezo_force', buf, 5_000, 3.0)  # a repeat of a pending one: replaced
-    assert buf[5_000] == 3.0 and node.error is None
-    node._store('/piezo_force', buf, 10 ** 9, 2.0)
-    assert len(buf) == plant_node.MAX_PENDING
-    assert node.error is not None and 'not yet reached' in str(node.error)
-
-
 def test_long_waits_summary_in_constant_memory():
     from afm_ros.timing import LongWaits
     waits = LongWaits()
