@@ -90,7 +90,7 @@ def domain_in_use(domain_id: int, bound: set[int] | None = None) -> bool:
     return any(port in bound for port in domain_ports(domain_id))
 
 
-def _lease(domain_id: int, folder: Path) -> IO | None:
+def _lease(domain_id: int, folder: Path) -> IO[str] | None:
     """Take the exclusive lease of ``domain_id`` (an flock the kernel drops at exit)."""
     handle = open(folder / f'afm_ros_domain.{domain_id}.lock', 'a')
     try:
@@ -102,7 +102,7 @@ def _lease(domain_id: int, folder: Path) -> IO | None:
 
 
 def pick_domain(folder: Path | None = None,
-                candidates: tuple[int, ...] = PICK_ORDER) -> tuple[int, IO]:
+                candidates: tuple[int, ...] = PICK_ORDER) -> tuple[int, IO[str]]:
     """
     Pick a domain ID no participant on this machine uses; return it and its lease.
 

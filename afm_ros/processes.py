@@ -39,6 +39,7 @@ import re
 import signal
 import subprocess
 import threading
+from typing import Any, Callable
 
 STOP_TIMEOUT = 10.0
 #: Seconds between the SIGUSR1 (stack dump) and the SIGKILL of a node that did not stop.
@@ -70,7 +71,7 @@ SHM = Path('/dev/shm')
 SHM_LOCK = re.compile(r'^(fastdds_[0-9a-f]{16}|fastdds_port\d{1,5})_(el|sl)$')
 
 
-def _prctl():
+def _prctl() -> Any:
     """Return libc's ``prctl`` (looked up in the launcher, not between fork and exec)."""
     try:
         libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
@@ -87,7 +88,7 @@ def set_parent_death_signal(signum: int) -> bool:
     return _PRCTL is not None and _PRCTL(PR_SET_PDEATHSIG, int(signum), 0, 0, 0) == 0
 
 
-def die_with_parent(parent: int, niceness: int = 0):
+def die_with_parent(parent: int, niceness: int = 0) -> Callable[[], None]:
     """
     Return a ``preexec_fn`` for a child that gets SIGTERM when ``parent`` dies.
 
@@ -140,7 +141,7 @@ class Process:
     """One node process in its own process group, its output teed to a log file."""
 
     def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_dir: Path,
-                 lines: queue.Queue | None = None, niceness: int = 0) -> None:
+                 lines: queue.Queue[tuple[str, str]] | None = None, niceness: int = 0) -> None:
         self.name = name
         self.log_path = log_dir / f'{name}.log'
         self._log = open(self.log_path, 'w')
@@ -152,7 +153,8 @@ class Process:
         self._thread = threading.Thread(target=self._pump, args=(lines,), daemon=True)
         self._thread.start()
 
-    def _pump(self, lines: queue.Queue | None) -> None:
+    def _pump(self, lines: queue.Queue[tuple[str, str]] | None) -> None:
+        assert self.proc.stdout is not None  # Popen(stdout=PIPE)
         for line in self.proc.stdout:
             self._log.write(line)
             self._log.flush()
@@ -229,7 +231,7 @@ def stop_all(procs: dict[str, Process], peers: list[str], failed: list[str],
                 failed.append(node)
 
 
-def monitor(procs: dict[str, Process], lines: queue.Queue, quiet: bool,
+def monitor(procs: dict[str, Process], lines: queue.Queue[tuple[str, str]], quiet: bool,
             finisher: str = 'plant_node') -> list[str]:
     """Wait for ``finisher`` to finish; return the failed node (a node that exits first)."""
     shown = -1

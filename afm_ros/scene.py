@@ -212,7 +212,8 @@ def _multiply(a: Quat, b: Quat) -> Quat:
             aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
 
 
-def _drawn(v: Vec3) -> Vec3:
+def _drawn(v: tuple[float, ...]) -> Vec3:
+    """Return the 3-vector ``v`` [m] at the drawing scale."""
     return (v[0] * DRAW_SCALE, v[1] * DRAW_SCALE, v[2] * DRAW_SCALE)
 
 

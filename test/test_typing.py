@@ -35,7 +35,8 @@ REQUIRED = ('afm_ros/model', 'afm_ros/report', 'afm_ros/study', 'afm_ros/runreco
             'afm_ros/columns.py', 'afm_ros/metrics.py', 'afm_ros/effort.py',
             'afm_ros/timing.py', 'afm_ros/embedded.py', 'afm_ros/compare.py',
             'afm_ros/robustness.py', 'afm_ros/control', 'afm_ros/scenario.py',
-            'afm_ros/config.py', 'afm_ros/params.py', 'afm_ros/paramfile.py')
+            'afm_ros/config.py', 'afm_ros/params.py', 'afm_ros/paramfile.py',
+            'afm_ros/processes.py', 'afm_ros/isolation.py', 'afm_ros/scene.py')
 
 
 def _mypy(*args: str, cwd: Path = REPO_ROOT) -> subprocess.CompletedProcess:
