@@ -264,6 +264,14 @@ def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path, list[Path],
             and not set(NODES) <= opts.nodes:
         raise ParameterError('--compose runs plant, controller and trajectory in one process; '
                              '--nodes must name all three (or leave --compose out)')
+    if opts.nodes is not None and opts.domain_id is None:
+        # A picked domain is this machine's choice: the other host would pick its own.
+        raise ParameterError('--nodes needs --domain-id: every host of the run must use the '
+                             'same domain')
+    if opts.nodes is not None and opts.discovery == 'localhost' and not opts.static_peers:
+        print('warning: --nodes with localhost discovery and no --static-peers: only nodes '
+              'on this machine can join (--discovery subnet or --static-peers HOST reach '
+              'another)', file=sys.stderr)
     if opts.from_bag is not None and opts.replay is not None:
         raise ParameterError('--from-bag and --replay exclude each other')
     if source_bag is not None and opts.scenario is not None:
