@@ -160,3 +160,18 @@ def test_two_workcells_share_a_domain_in_two_namespaces(tmp_path):
     a, _ = record_from_bag(tmp_path / 'a')
     b, _ = record_from_bag(tmp_path / 'b')
     assert not np.array_equal(np.asarray(a.force), np.asarray(b.force), equal_nan=True)
+
+
+def test_launcher_options_for_namespaces_and_hosts(tmp_path, capsys):
+    from afm_ros import launcher
+    from afm_ros.processes import RUN_CONFIG
+    opts = launcher.parse_args(['--namespace', 'cell1/', '--nodes', 'plant,recorder_node'])
+    assert opts.namespace == '/cell1' and opts.nodes == {'plant_node', 'recorder_node'}
+    assert launcher.parse_args([]).namespace == '/'
+    for bad in (['--namespace', '9x'], ['--nodes', 'plant,viewer']):
+        with pytest.raises(SystemExit):
+            launcher.parse_args(bad)
+    # Two hosts must meet in one domain: a picked one is each machine's own.
+    assert launcher.main(['--nodes', 'plant', '--bag-dir', str(tmp_path)]) == RUN_CONFIG
+    assert '--nodes needs --domain-id' in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # failed before anything was written
