@@ -19,16 +19,19 @@ The composed run and the multi-process run of the default scenario, each recordi
 the embedded run in every per-tick array (bit for bit); the launcher's own checks (every
 message the plant published is in the bag) pass on the composed bag; the recorder, an
 outside process, sees every topic of the composed nodes; the process holds the three
-nodes under their own names.
+nodes under their own names; a SIGINT mid-run stops it as it stops the plant process.
 """
 from pathlib import Path
+import re
+import signal
 import subprocess
 
 import numpy as np
 import pytest
-from rosutil import executable, REPO_ROOT, ros_test_env
+from rosutil import executable, REPO_ROOT, ros_test_env, running, wait_until
+import yaml
 
-from afm_ros.config import load_config
+from afm_ros.config import from_parameters, load_config, read_parameters_file
 from afm_ros.embedded import run_embedded
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
@@ -98,3 +101,26 @@ def test_embedded_composed_and_processes_bit_identical(runs):
             got = arrays[key]
             assert got.shape == want.shape, (name, key, got.shape, want.shape)
             assert np.array_equal(got, want, equal_nan=True), (name, key)
+
+
+def test_sigint_midway_stops_the_composed_process_cleanly(tmp_path):
+    """A Ctrl-C: exit 130 at the next wait, the periods done said, no traceback."""
+    raw = read_parameters_file(REPO_ROOT / 'config' / 'default.yaml')
+    raw['scenario']['segment_durations'] = [20.0e-6, 4.0e-3]  # 4020 periods: still running
+    raw['workcell']['record'] = False
+    from_parameters(raw)
+    params = tmp_path / 'params.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
+    log = tmp_path / 'composed.log'
+    with open(log, 'w+') as out, running(
+            [str(executable('workcell_composed')), '--ros-args', '--params-file', str(params)],
+            ros_test_env(91), stdout=out, stderr=subprocess.STDOUT) as proc:
+        wait_until(lambda: 'progress ' in log.read_text(), 120, what='the first period')
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=60)
+    text = log.read_text()
+    assert rc == 130, text
+    assert 'Traceback' not in text, text
+    done = int(re.search(r'completed (\d+) of 4020 periods', text).group(1))
+    assert 0 < done < 4020, text
+    assert '[plant_node]: stopped by SIGINT (exit 130)' in text, text
