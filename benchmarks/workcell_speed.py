@@ -90,8 +90,14 @@ def plant_times(log: Path) -> dict[str, float]:
     return times
 
 
-def run_workcell(raw: dict, tmp: str, env: dict, name: str, extra: list[str]) -> dict:
-    """Run the launcher once; return its timings from the plant's log and its own clock."""
+def run_workcell(raw: dict, tmp: str, env: dict, name: str, extra: list[str],
+                 check: bool = True) -> dict:
+    """
+    Run the launcher once; return its timings from the plant's log and its own clock.
+
+    A failed run ends the benchmark, unless ``check`` is False and the plant completed its
+    loop: then ``error`` holds the launcher's error lines (a bag that lacks messages).
+    """
     params = Path(tmp) / f'{name}.yaml'
     params.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
     launcher = REPO / 'install' / 'afm_ros' / 'lib' / 'afm_ros' / 'workcell'
@@ -101,15 +107,17 @@ def run_workcell(raw: dict, tmp: str, env: dict, name: str, extra: list[str]) ->
                                  '--quiet', '--no-report', *extra], env=env,
                           capture_output=True, text=True)
     total = time.time() - start
-    if proc.returncode != 0:
-        sys.exit(f'workcell failed:\n{proc.stdout}\n{proc.stderr}')
     log = Path(tmp) / f'{name}.logs' / 'plant_node.log'
-    times = plant_times(log)
+    times = plant_times(log) if log.is_file() else {}
+    if proc.returncode != 0 and (check or 'lockstep loop done' not in times):
+        sys.exit(f'workcell failed:\n{proc.stdout}\n{proc.stderr}')
+    error = ' '.join(ln for ln in proc.stderr.splitlines() if ln.startswith('error:'))
     loop = [ln for ln in log.read_text().splitlines() if 'lockstep loop done' in ln][0]
     return {'run': times['lockstep loop done'] - times['plant ready'],
             'startup': times['plant ready'] - start,
             'flush': times['scenario complete'] - times['lockstep loop done'],
-            'total': total, 'breakdown': loop.split('lockstep loop done: ')[1]}
+            'total': total, 'breakdown': loop.split('lockstep loop done: ')[1],
+            'error': error if proc.returncode != 0 else ''}
 
 
 def workcell_environment(domain: int) -> dict[str, str]:
@@ -214,7 +222,7 @@ def long_run(name: str, env: dict, tmp: str) -> None:
     spool = Path(tmp) / 'spool'
     spool.mkdir(exist_ok=True)
     before = run_embedded(config, spool_dir=spool).wall_time
-    r = run_workcell(raw, tmp, env, f'long_{name}', ['--compose'])
+    r = run_workcell(raw, tmp, env, f'long_{name}', ['--compose'], check=False)
     after = run_embedded(config, spool_dir=spool).wall_time
     baseline = (before + after) / 2
     n = config.scenario.n_ticks
@@ -224,6 +232,8 @@ def long_run(name: str, env: dict, tmp: str) -> None:
           f'{r["total"] / baseline:.2f} (lockstep alone {r["run"] / baseline:.2f}), overhead '
           f'{(r["run"] - baseline) / n * 1e6:.0f} us per period; {r["breakdown"]}',
           flush=True)
+    if r['error']:
+        print(f'{name}: the run FAILED the launcher\'s checks: {r["error"]}', flush=True)
 
 
 def main() -> None:
