@@ -147,9 +147,10 @@ FRAME_ID = 'substrate'
 
 
 def topic(name: str) -> Topic:
-    """Return the contract entry for ``name``; ValueError lists the known topics."""
+    """Return the entry of ``/tip_state`` or ``tip_state``; ValueError lists the known topics."""
+    key = name if name.startswith('/') else '/' + name
     for entry in TOPICS:
-        if entry.name == name:
+        if entry.name == key:
             return entry
     known = ', '.join(t.name for t in TOPICS)
     raise ValueError(f'unknown topic {name!r}; the contract has: {known}')
