@@ -288,6 +288,9 @@ def main(argv=None):
     parser.add_argument('--rtol', type=float, default=1e-9, help='reference baseline rtol')
     parser.add_argument('--atol-factor', type=float, default=1e-2,
                         help="reference baseline atol = this times the plant's atol")
+    parser.add_argument('--slice-rtol', type=float, default=1e-10,
+                        help="slice reference rtol (atol: 1e-3 x the plant's); at 1e-9 the "
+                        'reference itself ended one slip off the 1e-10 one')
     parser.add_argument('--slice-velocity', type=float, default=1e-6, help='m/s')
     parser.add_argument('--slice-start', type=int, default=2500,
                         help='periods pushed at the slice velocity before the slice')
@@ -347,13 +350,15 @@ def main(argv=None):
                 key=lambda r: r['wall'])
         # Over thousands of periods a slip's timing is sensitive to the integration error
         # (a shifted slip moves the final y_p by ~33 pm), so accuracy is judged against a
-        # tight reference: LSODA (compiled rhs) at the reference tolerance.
-        ref = replay_lsoda(sconf, f2, v2, period, args.rtol, plant_atol * args.atol_factor,
-                           start)
+        # tight reference: LSODA (compiled rhs) at --slice-rtol. Measured on a recorded
+        # 2000-period slice: LSODA at rtol 1e-9 ended one slip (33 pm) from LSODA at 1e-10,
+        # so 1e-9 is no reference there; the end point stays a chaotic measure (a slip
+        # earlier or later), read it over several slices.
+        ref = replay_lsoda(sconf, f2, v2, period, args.slice_rtol, plant_atol * 1e-3, start)
         rows = [('plant', best2[0], best2[2], best2[1]),
                 ("(a) LSODA, numpy rhs, plant's tolerances", a['wall'], a['n_rhs'],
                  np.asarray(a['state'])),
-                (f'(b) LSODA, njit rhs, rtol {args.rtol:g} (reference)', ref[0], ref[2],
+                (f'(b) LSODA, njit rhs, rtol {args.slice_rtol:g} (reference)', ref[0], ref[2],
                  ref[1])]
         _table(f'Slow-push slice: {args.slice_periods} periods at '
                f'{args.slice_velocity * 1e6:g} um/s from t = {start[0] * 1e6:.0f} us, '
