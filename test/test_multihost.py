@@ -31,7 +31,7 @@ from pathlib import Path
 import re
 import shutil
 import subprocess
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 import pytest
@@ -39,7 +39,13 @@ from rosutil import executable, REPO_ROOT, ros_test_env, run_domain, running
 
 from afm_ros.bag.reader import bag_info
 from afm_ros.bag.record import record_from_bag
-from afm_ros.config import load_config
+from afm_ros.config import (
+    default_config_path,
+    from_parameters,
+    load_config,
+    parameters_document,
+    read_parameters_file,
+)
 from afm_ros.embedded import run_embedded
 from afm_ros.topics import TOPICS
 
@@ -48,6 +54,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.netns, pytest.mark.
 DOMAIN = 112
 #: One-way delays (netem on each veth end) whose cost per period the test prints.
 DELAYS = ('0.1ms', '1ms')
+#: Periods of the timed runs (the default scenario's push, made longer).
+TIMING_PERIODS = 600
 
 
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -122,11 +130,12 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _run(hosts: Hosts, out: Path, name: str) -> tuple[subprocess.CompletedProcess, str]:
-    """Run the default scenario split over the two hosts; return A's result and B's log."""
+def _run(hosts: Hosts, out: Path, name: str,
+         params: list[str]) -> tuple[subprocess.CompletedProcess, str]:
+    """Run a scenario split over the two hosts; return A's result and B's log."""
     domain = str(run_domain(DOMAIN))
     workcell = [str(executable('workcell')), '--bag-dir', str(out), '--quiet', '--no-report',
-                '--domain-id', domain]
+                '--domain-id', domain, *params]
     b_log = out / f'{name}_b.out'
     with open(b_log, 'w') as log, running(
             hosts.command('b', workcell + ['--name', f'{name}_b', '--nodes',
@@ -160,18 +169,38 @@ def _assert_equal(got: np.ndarray, want: np.ndarray, context: str) -> None:
                             f'{want[rows[0]]}\n{context}')
 
 
+def _timing_params(folder: Path) -> tuple[list[str], Any]:
+    """
+    Write the default parameters with a push of :data:`TIMING_PERIODS` periods in all.
+
+    The default scenario's 60 periods are too few to time (one slow wake-up is 1 ms per
+    period); return the launcher's ``--params`` and the configuration.
+    """
+    raw = read_parameters_file(default_config_path())
+    durations = raw['scenario']['segment_durations']
+    period = raw['scenario']['control_period']
+    durations[-1] = TIMING_PERIODS * period - sum(durations[:-1])
+    path = folder / 'timing_params.yaml'
+    path.write_text(parameters_document(raw))
+    return ['--params', str(path)], from_parameters(raw)
+
+
 def test_two_hosts_over_udp_equal_the_single_host_run(hosts, tmp_path, capsys):
-    config = load_config()
-    n = config.scenario.n_ticks
-    embedded = np.asarray(run_embedded(config).state)
+    timing, timing_config = _timing_params(tmp_path)
+    configs = {(): load_config(), tuple(timing): timing_config}
+    embedded = {key: np.asarray(run_embedded(c).state) for key, c in configs.items()}
     lines = []
-    for delay in (None,) + DELAYS:
+    # The default scenario (the check), then the timed push without and with delays.
+    runs = [('default', [], None)] + [
+        ('plain' if d is None else f'delay_{d.replace(".", "_")}', timing, d)
+        for d in (None,) + DELAYS]
+    for name, params, delay in runs:
+        n = configs[tuple(params)].scenario.n_ticks
         problem = hosts.delay(delay)
         if problem is not None:  # printed, not failed: the delays only measure
             lines.append(f'two hosts, one-way delay {delay}: not measured, tc netem: {problem}')
             continue
-        name = 'plain' if delay is None else f'delay_{delay.replace(".", "_")}'
-        a, b_out = _run(hosts, tmp_path, name)
+        a, b_out = _run(hosts, tmp_path, name, params)
         assert a.returncode == 0, a.stdout + a.stderr + '\nhost B:\n' + b_out
         bag = tmp_path / name
         counts = {t: i.message_count for t, i in bag_info(bag).topics.items()}
@@ -179,19 +208,21 @@ def test_two_hosts_over_udp_equal_the_single_host_run(hosts, tmp_path, capsys):
         # The answers came from host B: its nodes, over the veth.
         assert counts['/piezo_force'] >= n and counts['/stage_velocity'] >= n, counts
         record, _ = record_from_bag(bag)
-        _assert_equal(np.asarray(record.state), embedded, a.stdout + b_out)
-        lines.append(f'two hosts, one-way delay {delay or "none"}: '
-                     f'{_per_period(tmp_path, name, n)}')
+        _assert_equal(np.asarray(record.state), embedded[tuple(params)], a.stdout + b_out)
+        if params:
+            lines.append(f'two hosts, one-way delay {delay or "none"}: '
+                         f'{_per_period(tmp_path, name, n)}')
     hosts.delay(None)
     # The same run on one "host" (every node in namespace a, UDP too): the baseline.
     single = subprocess.run(
         hosts.command('a', [str(executable('workcell')), '--bag-dir', str(tmp_path), '--quiet',
                             '--no-report', '--domain-id', str(run_domain(DOMAIN)),
-                            '--name', 'single']),
+                            '--name', 'single', *timing]),
         env=_env(), cwd=REPO_ROOT, capture_output=True, text=True, timeout=600)
     assert single.returncode == 0, single.stdout + single.stderr
-    _assert_equal(np.asarray(record_from_bag(tmp_path / 'single')[0].state), embedded,
-                  single.stdout)
-    lines.insert(0, f'one host (UDPv4): {_per_period(tmp_path, "single", n)}')
+    _assert_equal(np.asarray(record_from_bag(tmp_path / 'single')[0].state),
+                  embedded[tuple(timing)], single.stdout)
+    lines.insert(0, f'one host (UDPv4): '
+                    f'{_per_period(tmp_path, "single", timing_config.scenario.n_ticks)}')
     with capsys.disabled():
         print('\n' + '\n'.join(lines))
