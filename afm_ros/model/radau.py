@@ -23,11 +23,12 @@ Method: the 3-stage Radau IIA collocation method in the form of Hairer & Wanner'
 (Solving ODEs II, Sec. IV.8). The simplified-Newton matrix I - h (A x J) (21 x 21) is
 split by T, the eigenvectors of A^-1 (T^-1 A^-1 T = [[gamma, 0, 0], [0, alpha, -beta],
 [0, beta, alpha]]), into one real 7 x 7 system (gamma/h I - J) and one complex one
-((alpha + i beta)/h I - J). Newton starts from the previous step's collocation polynomial,
-extrapolated; the error estimate is Hairer's embedded one (IV.8, eq. 8.20, with the extra
-solve after a first or rejected step); the step size comes from the predictive controller
-of Gustafsson (eq. 8.25), clamped to [h/5, 8 h], and after a Newton failure to the step
-that failed (relaxed 1.5x per accepted step).
+((alpha + i beta)/h I - J), each reduced to 4 x 4 by the position rows (RADAU5's M1
+option, :mod:`afm_ros.model.linalg`). Newton starts from the previous step's collocation
+polynomial, extrapolated; the error estimate is Hairer's embedded one (IV.8, eq. 8.20,
+with the extra solve after a first or rejected step); the step size comes from the
+predictive controller of Gustafsson (eq. 8.25), clamped to [h/5, 8 h], and after a Newton
+failure to the step that failed (relaxed 1.5x per accepted step).
 
 Reuse, with the workspace of :func:`new_workspace` owned by the caller and carried from one
 period to the next. The Jacobian J is kept after every step whose Newton iteration
@@ -60,7 +61,7 @@ Event location at LuGre's |v| kink (y_p_dot = 0, where the bristle eigenvalue ju
 on the side of the motion after it (:mod:`afm_ros.model.kinks`, which also has the
 measured gain). The DMT kink (h = a0) is not located: it is crossed at the snap-in only.
 
-Modules: the coefficients C, A, T, E in :mod:`afm_ros.model.tableau`; the 7 x 7 real and
+Modules: the coefficients C, A, T, E in :mod:`afm_ros.model.tableau`; the reduced real and
 complex LU in :mod:`afm_ros.model.linalg`; the Newton iteration and its start in
 :mod:`afm_ros.model.newton`; the error estimate and the step-size control in
 :mod:`afm_ros.model.stepcontrol`; the kink location in :mod:`afm_ros.model.kinks`. This
