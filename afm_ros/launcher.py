@@ -260,6 +260,9 @@ def prepare(opts: argparse.Namespace) -> tuple[dict[str, Any], Path, list[Path],
     the launcher's own settings that follow them.
     """
     source_bag = opts.from_bag or opts.replay
+    if opts.compose and opts.replay is not None:
+        raise ParameterError('--compose composes the plant, controller and trajectory; '
+                             '--replay runs the controller alone (leave --compose out)')
     if getattr(opts, 'compose', False) and opts.nodes is not None \
             and not set(NODES) <= opts.nodes:
         raise ParameterError('--compose runs plant, controller and trajectory in one process; '
