@@ -124,3 +124,10 @@ def test_sigint_midway_stops_the_composed_process_cleanly(tmp_path):
     done = int(re.search(r'completed (\d+) of 4020 periods', text).group(1))
     assert 0 < done < 4020, text
     assert '[plant_node]: stopped by SIGINT (exit 130)' in text, text
+
+
+def test_compose_with_replay_is_refused_before_anything_starts(tmp_path):
+    proc = _launch(tmp_path, 91, 'x', '--compose', '--replay', str(tmp_path / 'bag'))
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert '--replay runs the controller alone' in proc.stderr, proc.stderr
+    assert not (tmp_path / 'x').exists() and not (tmp_path / 'x.logs').exists()
