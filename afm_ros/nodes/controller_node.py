@@ -55,7 +55,7 @@ from afm_ros.nodes.runtime import (
     wait_for_subscribers,
 )
 from afm_ros.params import ParameterError
-from afm_ros.topics import QOS
+from afm_ros.topics import QOS, ros_name
 
 #: Ticks after the next one whose inputs are kept: as many as a lockstep reader's history
 #: holds (a replay at full speed runs that far ahead at most); the inbox stays bounded.
@@ -78,7 +78,7 @@ class ControllerNode:
         except ParameterError as exc:
             raise NodeExit(EXIT_CONFIG, str(exc)) from None
         self.pubs = {
-            name: node.create_publisher(tp, name, profile_for_topic(name),
+            name: node.create_publisher(tp, ros_name(name), profile_for_topic(name),
                                         event_callbacks=self._qos_events(name, True))
             for name, tp in (('/piezo_force', WrenchStamped),
                              ('/controller/diagnostics', JointState))}
@@ -172,7 +172,7 @@ class ControllerNode:
         # Subscribe only once able to answer (warm, outputs matched): the graph starts when
         # the plant and the trajectory node see this node's subscriptions.
         for topic, tp in INPUTS:
-            self.node.create_subscription(tp, topic, self._inbox_cb(topic),
+            self.node.create_subscription(tp, ros_name(topic), self._inbox_cb(topic),
                                           subscription_profile(topic),
                                           event_callbacks=self._qos_events(topic))
         self.node.get_logger().info(f'controller {self.controller.name} ready')

@@ -78,6 +78,7 @@ from afm_ros.nodes.runtime import (
     StopRequested,
 )
 from afm_ros.timing import LoopTimes
+from afm_ros.topics import ros_name
 
 #: The lockstep topics the loop itself publishes; the others are stream topics.
 TICK_TOPICS = ('/particle_state', '/tip_state')
@@ -108,7 +109,8 @@ class PlantNode:
         self.plant = Plant(self.config.plant)
         self.period = self.config.scenario.control_period
         self.peers = PlantPeers(node, RateLimitedLog(node.get_logger()))
-        self.pubs = {name: node.create_publisher(tp, name, profile_for_topic(name),
+        # Relative names (topics.ros_name): in a namespace they are its topics.
+        self.pubs = {name: node.create_publisher(tp, ros_name(name), profile_for_topic(name),
                                                  event_callbacks=self._qos_events(name, True))
                      for name, tp in (('/clock', Clock), ('/tip_state', JointState),
                                       ('/particle_state', JointState),
@@ -118,10 +120,10 @@ class PlantNode:
         self.answers = self.peers.answers
         self.forces = self.answers['/piezo_force'].values
         self.velocities = self.answers['/stage_velocity'].values
-        subscribe_with_info(node, WrenchStamped, '/piezo_force', self._on_force,
+        subscribe_with_info(node, WrenchStamped, ros_name('/piezo_force'), self._on_force,
                             subscription_profile('/piezo_force'),
                             event_callbacks=self._qos_events('/piezo_force'))
-        subscribe_with_info(node, TwistStamped, '/stage_velocity', self._on_velocity,
+        subscribe_with_info(node, TwistStamped, ros_name('/stage_velocity'), self._on_velocity,
                             subscription_profile('/stage_velocity'),
                             event_callbacks=self._qos_events('/stage_velocity'))
         #: The error an answer callback found, raised by the loop (callbacks cannot stop it).

@@ -49,6 +49,7 @@ from afm_ros.nodes.peers import (
 )
 from afm_ros.nodes.qos import incompatible_qos_events, profile_for_topic, subscription_profile
 from afm_ros.nodes.runtime import EXIT_OK, run_node, spin_once, wait_for_subscribers
+from afm_ros.topics import ros_name
 
 #: Ticks published ahead of the newest state (within the lockstep topics' depth, topics.QOS).
 LOOKAHEAD = 1
@@ -65,7 +66,7 @@ class TrajectoryNode:
         self.config = node_config(node)
         warn = node.get_logger().warning
         self.pubs = {
-            name: node.create_publisher(tp, name, profile_for_topic(name),
+            name: node.create_publisher(tp, ros_name(name), profile_for_topic(name),
                                         event_callbacks=incompatible_qos_events(
                                             name, warn, publisher=True))
             for name, tp in (('/stage_velocity', TwistStamped),
@@ -85,13 +86,13 @@ class TrajectoryNode:
         if gid is None or gid in self.strangers:
             return False
         self.plant_gids = {e.gid for e in role_publishers(
-            self.node, '/tip_state', '/stage_velocity')}
+            self.node, ros_name('/tip_state'), ros_name('/stage_velocity'))}
         if gid in self.plant_gids:
             return True
         # A stranger for good only once its node is known (a plant whose node was not yet
         # announced must get another look-up).
         known = {bytes(i.endpoint_gid) for i in self.node.get_publishers_info_by_topic(
-            '/tip_state') if i.node_name != UNKNOWN_NODE}
+            ros_name('/tip_state')) if i.node_name != UNKNOWN_NODE}
         if gid in known and len(self.strangers) < MAX_STRANGERS:
             self.strangers.add(gid)
         return False
@@ -125,7 +126,9 @@ class TrajectoryNode:
         last (as controller_node does) has its other readers known by then. A controller
         that does not need the set height need not subscribe to it.
         """
-        return bool(role_publishers(self.node, '/piezo_force', '/tip_state')) and all(
+        controllers = role_publishers(self.node, ros_name('/piezo_force'),
+                                      ros_name('/tip_state'))
+        return bool(controllers) and all(
             readers_matched(self.node, p) for p in self.pubs.values())
 
     def _publish_through(self, k_last: int) -> None:
@@ -143,7 +146,7 @@ class TrajectoryNode:
         # Subscribe once the plant (and a recorder) listen; the plant then sees this node.
         wait_for_subscribers(self.node, self.pubs, {'/stage_velocity': 1},
                              self.config.workcell)
-        subscribe_with_info(self.node, JointState, '/tip_state', self._on_state,
+        subscribe_with_info(self.node, JointState, ros_name('/tip_state'), self._on_state,
                             subscription_profile('/tip_state'),
                             event_callbacks=incompatible_qos_events(
                                 '/tip_state', self.node.get_logger().warning))
