@@ -175,3 +175,37 @@ def test_launcher_options_for_namespaces_and_hosts(tmp_path, capsys):
     assert launcher.main(['--nodes', 'plant', '--bag-dir', str(tmp_path)]) == RUN_CONFIG
     assert '--nodes needs --domain-id' in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # failed before anything was written
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+@pytest.mark.xfail(strict=True, reason='nodes/peers.py looks peers up by absolute names '
+                   "(PLANT_PEERS '/piezo_force', '/stage_velocity'; '/tip_state'; RECORDER "
+                   "'/recorder_node'): with __ns alone the plant finds no controller")
+def test_ros2_run_with_only_a_namespace_remap(tmp_path):
+    # What a user types: ros2 run afm_ros <node> --ros-args -r __ns:=/cell1, no other rule.
+    params = tmp_path / 'fast_start.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    workcell:\n      record: false\n'
+                      '      startup_timeout: 20.0\n')
+    args = ['--ros-args', '--params-file', str(default_config_path()), '--params-file',
+            str(params), '-r', '__ns:=/cell1']
+    env = ros_test_env(DOMAIN + 1)
+    procs = []
+    try:
+        for node in ('trajectory_node', 'controller_node', 'plant_node'):
+            log = open(tmp_path / f'{node}.log', 'w')
+            procs.append((subprocess.Popen([str(executable(node)), *args], env=env,
+                                           stdout=log, stderr=subprocess.STDOUT,
+                                           start_new_session=True), log))
+        plant = procs[-1][0]
+        plant.wait(timeout=200)
+    finally:
+        for proc, log in procs:
+            if proc.poll() is None:
+                from rosutil import stop_process_group
+                stop_process_group(proc)
+            log.close()
+    out = (tmp_path / 'plant_node.log').read_text()
+    assert plant.returncode == 0, out[-2000:]
+    assert 'completed' in out, out[-2000:]
