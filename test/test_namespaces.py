@@ -180,9 +180,6 @@ def test_launcher_options_for_namespaces_and_hosts(tmp_path, capsys):
 @pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-@pytest.mark.xfail(strict=True, reason='nodes/peers.py looks peers up by absolute names '
-                   "(PLANT_PEERS '/piezo_force', '/stage_velocity'; '/tip_state'; RECORDER "
-                   "'/recorder_node'): with __ns alone the plant finds no controller")
 def test_ros2_run_with_only_a_namespace_remap(tmp_path):
     # What a user types: ros2 run afm_ros <node> --ros-args -r __ns:=/cell1, no other rule.
     params = tmp_path / 'fast_start.yaml'

@@ -33,6 +33,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
+from afm_ros.topics import ros_name
+
 #: Wall seconds between two log lines of one kind (:class:`RateLimitedLog`).
 LOG_INTERVAL = 2.0
 #: The node name rmw gives an endpoint whose node it does not know yet (the node's
@@ -265,7 +267,7 @@ class PlantPeers:
         """
         missing = []
         for role, topic, hint in PLANT_PEERS:
-            found = role_publishers(self.node, topic, '/tip_state')
+            found = role_publishers(self.node, ros_name(topic), ros_name('/tip_state'))
             box = self.answers[topic]
             if len(found) == 1:
                 box.match(found)
@@ -280,7 +282,11 @@ class PlantPeers:
                 missing.append(f'one {role}, not {len(found)} publishers of {topic} that '
                                f'subscribe /tip_state ({names}): stop all but one')
         if record:
-            absent = [n for n in pubs if RECORDER not in subscriber_nodes(self.node, n)]
+            # The recorder: the launcher's, in the root namespace (recorder_node
+            # --namespace), or one started in this node's namespace (-r __ns:=...).
+            recorders = {RECORDER, node_key(self.node.get_namespace(), 'recorder_node')}
+            absent = [n for n in pubs
+                      if not recorders & subscriber_nodes(self.node, ros_name(n))]
             if absent:
                 missing.append(f'the recorder ({RECORDER}) on {", ".join(absent)}: the '
                                f'launcher starts it (workcell.record is true)')
@@ -298,7 +304,8 @@ class PlantPeers:
             box = self.answers[topic]
             if t_ns in box.values:
                 continue
-            alive = {e.gid for e in role_publishers(self.node, topic, '/tip_state')}
+            alive = {e.gid for e in role_publishers(self.node, ros_name(topic),
+                                                   ros_name('/tip_state'))}
             state = 'still in the graph' if (box.gids or set()) & alive else 'gone from the graph'
             missing.append(f'no {topic} from the {role} {box.peer} ({state})')
             if topic in self.incompatible:
