@@ -111,7 +111,9 @@ class VizNode:
         self.node = node
         self.view = WorkcellView(node)
         self.period = 1.0 / rate if rate > 0 else 0.0
-        self.markers = node.create_publisher(MarkerArray, '/visualization/markers', VIEW_QOS)
+        # Relative, as the workcell's topics (/diagnostics and /tf stay absolute, by ROS
+        # convention: aggregators and tf2 read them there).
+        self.markers = node.create_publisher(MarkerArray, 'visualization/markers', VIEW_QOS)
         self.diagnostics = node.create_publisher(DiagnosticArray, '/diagnostics', VIEW_QOS)
         self.tf: Any = None
         if TFMessage is None:

@@ -39,7 +39,7 @@ from afm_ros.nodes import runtime
 from afm_ros.nodes.convert import stamp_ns
 from afm_ros.nodes.parameters import node_config
 from afm_ros.nodes.runtime import spin_once
-from afm_ros.topics import channel_names
+from afm_ros.topics import channel_names, ros_name
 
 #: What the view reads: best effort, keep last 1, volatile; a reliable writer never waits
 #: for such a reader, and a late one gets no history (the newest tick is all it shows).
@@ -130,7 +130,9 @@ class WorkcellView:
         if self.forward is not None:  # the set point only for the live streams
             readers.insert(0, ('/height_setpoint', PointStamped, None))
         for topic, tp, callback in readers:
-            node.create_subscription(tp, topic, self._reader(topic, callback), WATCH_QOS)
+            # Relative: a view started in a workcell's namespace watches that workcell.
+            node.create_subscription(tp, ros_name(topic), self._reader(topic, callback),
+                                     WATCH_QOS)
             self._readers += 1
 
     def pump(self, period: float) -> None:
@@ -162,7 +164,7 @@ class WorkcellView:
         now = time.monotonic()
         if self.first is None and now >= self._next_idle_log:
             if self._next_idle_log > 0:
-                plant = self.node.count_publishers('/tip_state')
+                plant = self.node.count_publishers(ros_name('/tip_state'))
                 self.node.get_logger().info(
                     'no tick yet: ' + ('the plant waits for its peers' if plant else
                                        'no plant (/tip_state publisher) in the graph')
