@@ -30,13 +30,15 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CONFIG = REPO_ROOT / 'pyproject.toml'
-#: What the check must cover at least (the pure layers typed so far).
-REQUIRED = ('afm_ros/model', 'afm_ros/report', 'afm_ros/study', 'afm_ros/runrecord.py',
-            'afm_ros/columns.py', 'afm_ros/metrics.py', 'afm_ros/effort.py',
-            'afm_ros/timing.py', 'afm_ros/embedded.py', 'afm_ros/compare.py',
-            'afm_ros/robustness.py', 'afm_ros/control', 'afm_ros/scenario.py',
-            'afm_ros/config.py', 'afm_ros/params.py', 'afm_ros/paramfile.py',
-            'afm_ros/processes.py', 'afm_ros/isolation.py', 'afm_ros/scene.py')
+#: The ROS edge: rclpy's, not checked here (test_layers.py keeps every other module pure).
+ROS_EDGE = ('afm_ros/nodes', 'afm_ros/launcher.py')
+
+
+def _pure_modules() -> list[str]:
+    """Return every module of the package outside the ROS edge, as a repo-relative path."""
+    paths = sorted((REPO_ROOT / 'afm_ros').rglob('*.py'))
+    names = [path.relative_to(REPO_ROOT).as_posix() for path in paths]
+    return [name for name in names if not name.startswith(ROS_EDGE)]
 
 
 def _mypy(*args: str, cwd: Path = REPO_ROOT) -> subprocess.CompletedProcess:
@@ -57,7 +59,10 @@ def _config() -> dict:
 def test_checked_set_covers_the_pure_layers():
     config = _config()
     files = config['files']
-    assert set(REQUIRED) <= set(files)
+    # Every pure module, listed itself or under a listed folder.
+    uncovered = [name for name in _pure_modules()
+                 if not any(name == f or name.startswith(f.rstrip('/') + '/') for f in files)]
+    assert not uncovered, f'pure modules mypy does not check: {uncovered}'
     assert all((REPO_ROOT / name).exists() for name in files)
     assert config['disallow_untyped_defs'] and config['check_untyped_defs']
     # No module is both checked and silenced, and the ROS edge is never checked here.

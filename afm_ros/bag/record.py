@@ -126,13 +126,13 @@ class _Assembler:
             force, vel = prev.get('/piezo_force'), prev.get('/stage_velocity')
             diag = prev.get('/controller/diagnostics')
             table = entry.get('/plant/substeps')
-            kept = table is not None and len(table) > 0
+            steps = table if table is not None and len(table) > 0 else None
             self.rec.add_period(
                 force.wrench.force.z if force is not None else np.nan,
                 vel.twist.linear.y if vel is not None else np.nan,
                 dict(zip(diag.name, diag.position)) if diag is not None else None,
-                self._extremes(inter), table[:, 0] if kept else None,
-                table[:, 1:] if kept else None)
+                self._extremes(inter), steps[:, 0] if steps is not None else None,
+                steps[:, 1:] if steps is not None else None)
         outputs = np.array(named(inter, dynamics.OUTPUT_NAMES) if inter is not None
                            else [np.nan] * len(dynamics.OUTPUT_NAMES))
         sp = entry.get('/height_setpoint')
@@ -168,7 +168,7 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
 
 
 #: Spool folders of the records :func:`load_run` returned, removed at the process's exit.
-_SPOOLS: list[tempfile.TemporaryDirectory] = []
+_SPOOLS: list[tempfile.TemporaryDirectory[str]] = []
 
 
 def load_run(bag: str | Path,

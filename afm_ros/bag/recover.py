@@ -28,10 +28,10 @@ from dataclasses import dataclass, field
 import io
 from pathlib import Path
 import struct
-from typing import BinaryIO
+from typing import BinaryIO, Iterator
 
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, McapRecord, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk, StreamReader
 
 from afm_ros.bag import BagError
@@ -57,7 +57,7 @@ class RecoveryReport:
     problems: list[str] = field(default_factory=list)
 
 
-def _records(stream: BinaryIO, report: RecoveryReport, name: str):
+def _records(stream: BinaryIO, report: RecoveryReport, name: str) -> Iterator[McapRecord]:
     """Yield the records of an MCAP stream (chunks broken up) until its end or damage."""
     if stream.read(len(MAGIC)) != MAGIC:
         raise BagError(f'{name} is not an MCAP file (bad magic bytes)')
