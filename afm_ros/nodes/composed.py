@@ -36,13 +36,9 @@ import sys
 import time
 
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
-from afm_ros.model.plant import warm_up
-from afm_ros.nodes.controller_node import ControllerNode, INPUTS
-from afm_ros.nodes.peers import subscribe_with_info
+from afm_ros.nodes.controller_node import ControllerNode
 from afm_ros.nodes.plant_node import PlantNode
-from afm_ros.nodes.qos import incompatible_qos_events, subscription_profile
 from afm_ros.nodes.runtime import (
     compose_node,
     EXIT_OK,
@@ -50,10 +46,8 @@ from afm_ros.nodes.runtime import (
     NodeExit,
     run_node,
     spin_once,
-    wait_for_subscribers,
 )
 from afm_ros.nodes.trajectory_node import TrajectoryNode
-from afm_ros.topics import ros_name
 
 
 class ComposedWorkcell:
@@ -83,31 +77,13 @@ class ComposedWorkcell:
             t._publish_through(t.wanted)
 
     def _start_controller(self) -> None:
-        """
-        Do what ``ControllerNode.run`` does before its loop (same order, same reasons).
-
-        Kept in step with controller_node.py and trajectory_node.py by hand (relative topic
-        names, ``topics.ros_name``, so that ``__ns`` applies): a ``start()`` of their own
-        would let this module call it instead.
-        """
-        c = self.controller
-        warm_up(c.controller.model)
-        wait_for_subscribers(c.node, c.pubs, {}, c.config.workcell)
-        for topic, tp in INPUTS:
-            c.node.create_subscription(tp, ros_name(topic), c._inbox_cb(topic),
-                                       subscription_profile(topic),
-                                       event_callbacks=c._qos_events(topic))
-        c.node.get_logger().info(f'controller {c.controller.name} ready (composed)')
+        """Do what ``ControllerNode.run`` does before its loop (its ``start``)."""
+        self.controller.start(' (composed)')
         self._answering = True
 
     def _start_trajectory(self) -> None:
-        """Do what ``TrajectoryNode.run`` does before its loop."""
-        t = self.trajectory
-        wait_for_subscribers(t.node, t.pubs, {'/stage_velocity': 1}, t.config.workcell)
-        subscribe_with_info(t.node, JointState, ros_name('/tip_state'), t._on_state,
-                            subscription_profile('/tip_state'),
-                            event_callbacks=incompatible_qos_events(
-                                '/tip_state', t.node.get_logger().warning))
+        """Do what ``TrajectoryNode.run`` does before its loop (its ``start``)."""
+        self.trajectory.start()
         self._commanding = True
 
     def _final_answer(self) -> None:

@@ -163,7 +163,8 @@ class ControllerNode:
                 diagnostics_msg(t_ns, self.controller.diagnostics()))
             self.next_tick += 1
 
-    def run(self) -> int:
+    def start(self, how: str = '') -> None:
+        """Get ready to answer: warm up, wait for a recorder, then subscribe the inputs."""
         warm_up(self.controller.model)
         # No wait for the plant: it publishes a tick only once it matched this node's
         # readers, and the first command waits for the plant's reader (_try_answer).
@@ -175,7 +176,10 @@ class ControllerNode:
             self.node.create_subscription(tp, ros_name(topic), self._inbox_cb(topic),
                                           subscription_profile(topic),
                                           event_callbacks=self._qos_events(topic))
-        self.node.get_logger().info(f'controller {self.controller.name} ready')
+        self.node.get_logger().info(f'controller {self.controller.name} ready{how}')
+
+    def run(self) -> int:
+        self.start()
         while rclpy.ok():
             spin_once(self.node, timeout_sec=0.1)
             self._try_answer()

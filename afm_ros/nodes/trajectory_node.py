@@ -142,14 +142,17 @@ class TrajectoryNode:
             self.pubs['/stage_velocity'].publish(twist_msg(t_ns, velocity))
             self.next_tick = k + 1
 
-    def run(self) -> int:
-        # Subscribe once the plant (and a recorder) listen; the plant then sees this node.
+    def start(self) -> None:
+        """Subscribe once the plant (and a recorder) listen; the plant then sees this node."""
         wait_for_subscribers(self.node, self.pubs, {'/stage_velocity': 1},
                              self.config.workcell)
         subscribe_with_info(self.node, JointState, ros_name('/tip_state'), self._on_state,
                             subscription_profile('/tip_state'),
                             event_callbacks=incompatible_qos_events(
                                 '/tip_state', self.node.get_logger().warning))
+
+    def run(self) -> int:
+        self.start()
         while rclpy.ok():
             spin_once(self.node, timeout_sec=0.1)
             if self.next_tick or self.wanted < 0:
