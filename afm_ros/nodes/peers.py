@@ -304,8 +304,8 @@ class PlantPeers:
             box = self.answers[topic]
             if t_ns in box.values:
                 continue
-            alive = {e.gid for e in role_publishers(self.node, ros_name(topic),
-                                                   ros_name('/tip_state'))}
+            found = role_publishers(self.node, ros_name(topic), ros_name('/tip_state'))
+            alive = {e.gid for e in found}
             state = 'still in the graph' if (box.gids or set()) & alive else 'gone from the graph'
             missing.append(f'no {topic} from the {role} {box.peer} ({state})')
             if topic in self.incompatible:
