@@ -31,6 +31,7 @@ times move. Pure; no ROS imports.
 """
 from __future__ import annotations
 
+from array import array
 import bisect
 
 #: Stamps remembered per topic (at least; up to twice): a late sample older than this many
@@ -47,8 +48,11 @@ class StampOrder:
 
     def __init__(self, history: int = HISTORY) -> None:
         self.history = history
-        self._stamps: dict[str, list[int]] = {}
-        self._logs: dict[str, list[int]] = {}
+        # int64 arrays, not lists of Python ints: 16 bytes per message remembered, not ~70
+        # (10 topics x 2 x HISTORY messages: ~1.3 MB at most, reached after 2 x HISTORY
+        # ticks).
+        self._stamps: dict[str, array[int]] = {}
+        self._logs: dict[str, array[int]] = {}
         self.moved = 0  # messages whose log time is not their receive time
 
     def log_time(self, topic: str, stamp_ns: int, received_ns: int,
@@ -63,8 +67,8 @@ class StampOrder:
         before it was sent, and before its successor (:data:`ROOM` before it when it has
         no predecessor; at its predecessor's time when there is no room at all).
         """
-        stamps = self._stamps.setdefault(topic, [])
-        logs = self._logs.setdefault(topic, [])
+        stamps = self._stamps.setdefault(topic, array('q'))
+        logs = self._logs.setdefault(topic, array('q'))
         i = bisect.bisect_right(stamps, stamp_ns)
         log = received_ns
         if i > 0 and stamps[i - 1] == stamp_ns:  # a repeated stamp: not before the first
