@@ -16,6 +16,7 @@
 from pathlib import Path
 import re
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -377,14 +378,27 @@ def test_launcher_fails_a_run_whose_bag_lacks_published_messages(tmp_path, capsy
     assert check_recorded(bag, log) == 1
 
 
-def test_reset_peak_memory_makes_vmhwm_the_peak_since(tmp_path):
-    from afm_ros.nodes.background import memory_line, reset_peak_memory
+_PEAK_PROBE = """
+import re, sys
+import numpy as np
+from afm_ros.nodes.background import memory_line, reset_peak_memory
+def hwm():
+    return int(re.match(r'memory VmHWM=(\\d+)', memory_line()).group(1))
+block = np.ones(40_000_000 // 8)  # 40 MB resident (mmapped: above malloc's threshold)
+peak = hwm()
+del block  # returned to the kernel
+assert reset_peak_memory()
+print(peak, hwm())
+assert not reset_peak_memory(sys.argv[1])
+"""
 
-    def hwm() -> int:
-        return int(re.match(r'memory VmHWM=(\d+)', memory_line()).group(1))
-    block = np.ones(40_000_000 // 8)  # 40 MB resident, then freed
-    peak = hwm()
-    del block
-    assert reset_peak_memory()
-    assert hwm() < peak - 30_000  # kB: the freed block no longer counts
-    assert not reset_peak_memory(str(tmp_path / 'no' / 'clear_refs'))
+
+def test_reset_peak_memory_makes_vmhwm_the_peak_since(tmp_path):
+    # In a fresh interpreter: a long-lived test process (the whole suite) may hold freed
+    # heap that a new block reuses, so its high-water mark need not move at all.
+    result = subprocess.run([sys.executable, '-c', _PEAK_PROBE,
+                             str(tmp_path / 'no' / 'clear_refs')],
+                            capture_output=True, text=True, timeout=120, cwd=REPO_ROOT)
+    assert result.returncode == 0, result.stderr
+    peak, after = (int(v) for v in result.stdout.split())
+    assert after < peak - 30_000  # kB: the freed block no longer counts
