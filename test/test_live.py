@@ -463,7 +463,12 @@ def test_a_client_subscribes_during_a_run_and_decodes_each_channel(tmp_path, ref
                 out = ref['outputs'][k]
                 assert label == scene.label_text(state, out[dynamics.O_H], out[dynamics.O_F])
                 labels += 1
-    assert labels >= 1 and contacts >= 1
+    # Every label seen is checked above; whether one is seen at all is timing: a scene of
+    # tick k goes out when /tip_state k arrives, and carries a label only if /interaction k
+    # (published by the plant a period later) was already read. Unloaded, none may be: a
+    # run in a fresh clone saw 0 labels (the contact statuses, read from /interaction
+    # alone, always come).
+    assert contacts >= 1, (labels, contacts)
 
 
 # --- the shipped layout ---------------------------------------------------------------

@@ -72,9 +72,8 @@ class ComposedWorkcell:
     def _trajectory_step(self) -> None:
         # trajectory_node's loop body: ticks 0 and 1 once the controller's readers match;
         # later ticks go out from its /tip_state callback.
-        t = self.trajectory
-        if self._commanding and not t.next_tick and t.wanted >= 0 and t._first_ticks_may_go():
-            t._publish_through(t.wanted)
+        if self._commanding:
+            self.trajectory.step()
 
     def _start_controller(self) -> None:
         """Do what ``ControllerNode.run`` does before its loop (its ``start``)."""

@@ -30,6 +30,7 @@ does not wait for yet, and stall the run.
 """
 from __future__ import annotations
 
+from collections import deque
 import sys
 
 from geometry_msgs.msg import PointStamped, TwistStamped
@@ -56,6 +57,9 @@ LOOKAHEAD = 1
 #: Publishers known not to be the plant, kept at most (a look-up of the graph each for a
 #: stranger's flood would cost the node a graph query per message).
 MAX_STRANGERS = 64
+#: /tip_state messages from publishers not identified yet, kept for another look-up: the
+#: plant's first tick can arrive before discovery has told this node who published it.
+MAX_UNIDENTIFIED = 8
 
 
 class TrajectoryNode:
@@ -78,6 +82,9 @@ class TrajectoryNode:
         self.plant_gids: set[bytes] = set()
         #: GIDs of /tip_state publishers seen in the graph, with their node, and not the plant.
         self.strangers: set[bytes] = set()
+        #: (message, info) from a publisher whose node is not known yet (:meth:`step`).
+        self.unidentified: deque[tuple[JointState, dict | None]] = deque(
+            maxlen=MAX_UNIDENTIFIED)
         self.log = RateLimitedLog(node.get_logger())
 
     def _is_plant(self, gid: bytes | None) -> bool:
@@ -102,7 +109,12 @@ class TrajectoryNode:
         t_ns = stamp_ns(msg.header.stamp)
         expected = self.next_tick - LOOKAHEAD if self.next_tick else 0
         gid = publisher_gid(info)
-        if not self._is_plant(gid):
+        plant = self._is_plant(gid)
+        if not plant and gid is not None and gid not in self.strangers:
+            # Its node is not known yet (or not yet as the plant's): the plant's tick 0 can
+            # come before its discovery does, and dropping it would stall the lockstep.
+            self.unidentified.append((msg, info))
+        elif not plant:
             self.log.warn('stranger', f'/tip_state: ignored a message stamped t={t_ns} ns '
                           f'from publisher {gid.hex() if gid else "unknown"}: not the plant')
         elif t_ns != sc.tick_time_ns(expected):
@@ -151,14 +163,28 @@ class TrajectoryNode:
                             event_callbacks=incompatible_qos_events(
                                 '/tip_state', self.node.get_logger().warning))
 
+    def step(self) -> None:
+        """
+        Run the loop body after each spin: messages of publishers identified, first ticks.
+
+        A message kept in :attr:`unidentified` is handled once its publisher is known to be
+        the plant, dropped (logged) once it is known not to be; ticks 0 and 1 go out once
+        the plant asked for them and the controller's readers matched (later ticks go out
+        from the /tip_state callback).
+        """
+        for _ in range(len(self.unidentified)):
+            msg, info = self.unidentified.popleft()
+            self._on_state(msg, info)  # kept again while still unknown
+        if self.next_tick or self.wanted < 0:
+            return
+        if self._first_ticks_may_go():
+            self._publish_through(self.wanted)
+
     def run(self) -> int:
         self.start()
         while rclpy.ok():
             spin_once(self.node, timeout_sec=0.1)
-            if self.next_tick or self.wanted < 0:
-                continue
-            if self._first_ticks_may_go():
-                self._publish_through(self.wanted)
+            self.step()
         return EXIT_OK
 
 
