@@ -143,6 +143,10 @@ def test_run_stopped_midway_gives_clear_end_and_intact_bag(tmp_path, how, domain
     params.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
     ros_args = ['--ros-args', '--params-file', str(params)]
     env = ros_test_env(domain)
+    # The launcher's Fast DDS profile (0.5 s heartbeats), as a workcell run has it: with
+    # Fast DDS's default 3 s heartbeat the acknowledgements the stopping plant waits for
+    # (3 s at most) can come just too late, and the check below saw that once.
+    env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(REPO_ROOT / 'config' / 'fastdds.xml')
     bag = tmp_path / 'killed'
     logs = {n: open(tmp_path / f'{n}.log', 'w+') for n in
             ('recorder', 'trajectory', 'controller', 'plant')}
