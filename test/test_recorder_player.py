@@ -110,6 +110,12 @@ def publish(node, topics, n, start=0):
                        20, what='recorder subscriptions')
     sent = {t: [] for t in topics}
     for i in range(start, start + n):
+        if i == start + 1:
+            # Matching is two-sided: the publisher counting the recorder does not mean the
+            # recorder's reader knows the publisher. A first sample acknowledged does, so
+            # the burst cannot outrun a late reader-side match (seen in CI under load).
+            for pub in pubs.values():
+                assert pub.wait_for_all_acked(Duration(seconds=10))
         for topic, pub in pubs.items():
             msg = make_message(topic, i)
             pub.publish(msg)
@@ -465,9 +471,15 @@ def test_player_lockstep_replays_every_tick_to_a_real_controller(tmp_path, monke
         # Deeper than the bag: this process may take its messages late, none is replaced.
         deep = profile_for_topic('/piezo_force')
         deep.depth = 2 * LOCKSTEP_TICKS
-        node.create_subscription(WrenchStamped, '/piezo_force',
-                                 lambda m: answers.add(convert.stamp_ns(m.header.stamp)), deep)
+        sub = node.create_subscription(
+            WrenchStamped, '/piezo_force',
+            lambda m: answers.add(convert.stamp_ns(m.header.stamp)), deep)
         _wait_for_line(ctrl_log, 'ready', proc, timeout=60)
+        # This observer must know the controller before the replay: a match seconds late (a
+        # missed discovery announcement, seen in CI) lost every answer the controller's
+        # history no longer held, and the test failed without a defect of the player.
+        rosutil.wait_until(lambda: sub.get_publisher_count() >= 1, 30,
+                           what='the /piezo_force publisher')
         log = tmp_path / 'player.log'
         cmd = [sys.executable, '-m', 'afm_ros.nodes.player_node', str(tmp_path / 'bag'),
                '--rate', '0', '--wait-subscribers', '1', '--delay', '0.5',
@@ -560,6 +572,17 @@ def _hog(seconds):
                              f'{seconds}\nwhile time.monotonic() < end:\n    pass'])
 
 
+def _ranges(values):
+    """Return sorted ints ``values`` as 'a-b' runs (a readable list of missing messages)."""
+    runs = []
+    for v in values:
+        if runs and v == runs[-1][1] + 1:
+            runs[-1][1] = v
+        else:
+            runs.append([v, v])
+    return ', '.join(f'{a}-{b}' if a != b else f'{a}' for a, b in runs)
+
+
 @pytest.mark.slow
 def test_recorder_bag_is_in_stamp_order_under_cpu_load(tmp_path, monkeypatch):
     """A burst on three stamped topics with both cores busy: complete, in stamp order."""
@@ -569,17 +592,22 @@ def test_recorder_bag_is_in_stamp_order_under_cpu_load(tmp_path, monkeypatch):
         with ros_node(105, monkeypatch) as (node, _), \
                 recorder(tmp_path, 105) as (proc, bag, log):
             hogs = [_hog(30), _hog(30)]
-            publish(node, topics, 2000)
+            sent = publish(node, topics, 2000)
             assert stop(proc, signal.SIGINT) == 0, log.read_text()
     finally:
         for hog in hogs:
             hog.kill()
             hog.wait()
+    sent_stamps = {t: [convert.stamp_ns(m.header.stamp) for m in sent[t]] for t in topics}
     last = dict.fromkeys(topics, -1)
     counts = dict.fromkeys(topics, 0)
+    stamps = {t: set() for t in topics}
     for msg in reader.read_messages(bag, topics):
         t_ns = header_stamp_ns(msg.data)
         assert t_ns > last[msg.topic], f'{msg.topic}: stamp {t_ns} after {last[msg.topic]}'
         last[msg.topic] = t_ns
         counts[msg.topic] += 1
-    assert counts == dict.fromkeys(topics, 2000)
+        stamps[msg.topic].add(t_ns)
+    missing = {t: _ranges([i for i, s in enumerate(sent_stamps[t]) if s not in stamps[t]])
+               for t in topics}
+    assert counts == dict.fromkeys(topics, 2000), f'messages missing (index): {missing}'

@@ -203,7 +203,7 @@ class RecorderNode(Node):
 
     def _on_fallback(self, topic: str, kind: str, data: bytes, info: Any) -> None:
         self._accept(topic, kind, data, info)
-        self._take_waiting()
+        self.take_waiting()
 
     def _accept(self, topic: str, kind: str, data: bytes, info: Any) -> None:
         """Record a fallback subscription's message if its writer is assigned to it."""
@@ -222,9 +222,9 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
         self._record(topic, data, info)
-        self._take_waiting()
+        self.take_waiting()
 
-    def _take_waiting(self) -> None:
+    def take_waiting(self) -> None:
         """
         Take every message already queued on any subscription, without the executor.
 
@@ -306,13 +306,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _drain(executor: SingleThreadedExecutor, node: RecorderNode, budget: float = 1.0) -> None:
-    """Take the messages already delivered to the subscriptions before closing."""
+    """
+    Take the messages already delivered to the subscriptions before closing.
+
+    Each round takes every queued message directly, then lets the executor run once (a
+    fallback subscription's first message, a discovery timer); the drain ends after three
+    rounds in a row found nothing, or after ``budget`` seconds. A single idle spin is no
+    sign of an empty queue: the executor may have run a timer instead (a stopped recorder
+    lost the last 11 of 2000 acknowledged messages of a burst that way).
+    """
     deadline = time.monotonic() + budget
-    while time.monotonic() < deadline:
+    idle = 0
+    while idle < 3 and time.monotonic() < deadline:
         before = node.received
-        executor.spin_once(timeout_sec=0.05)
-        if node.received == before:
-            return
+        node.take_waiting()
+        executor.spin_once(timeout_sec=0.02)
+        idle = idle + 1 if node.received == before else 0
 
 
 def main(args: list[str] | None = None) -> int:
