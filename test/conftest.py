@@ -42,3 +42,23 @@ os.environ['AMENT_PREFIX_PATH'] = rosutil.ament_prefix_path(os.environ.get('AMEN
 def ros_env():
     """Return :func:`rosutil.ros_test_env`: call it with the test's own ROS domain id."""
     return rosutil.ros_test_env
+
+
+@pytest.fixture(scope='session')
+def shipped_reference():
+    """
+    Return (config, arrays) of the in-process run of ``config/default.yaml``.
+
+    The independent reference the ROS views are checked against, tick by tick: ``state``,
+    ``stage``, ``outputs``, ``force`` and ``set_height`` as numpy arrays, one row per tick.
+    """
+    import numpy as np
+
+    from afm_ros.config import load_config
+    from afm_ros.embedded import run_embedded
+    config = load_config(rosutil.REPO_ROOT / 'config' / 'default.yaml')
+    rec = run_embedded(config)
+    return config, {
+        'state': np.asarray(rec.state), 'stage': np.asarray(rec.stage_position),
+        'outputs': np.asarray(rec.outputs), 'force': np.asarray(rec.force),
+        'set_height': np.asarray(rec.set_height)}

@@ -36,13 +36,10 @@ import sys
 import threading
 from typing import Any
 
-import numpy as np
 import pytest
 from rosutil import executable, REPO_ROOT, ros_test_env, running, wait_until
 
 from afm_ros import scene
-from afm_ros.config import load_config
-from afm_ros.embedded import run_embedded
 from afm_ros.model import dynamics
 from afm_ros.nodes.convert import message_class
 from afm_ros.topics import channel_names
@@ -299,15 +296,6 @@ TOPICS = ['/tip_state', '/interaction', '/workcell/height_error', '/visualizatio
           '/tf', '/diagnostics']
 
 
-@pytest.fixture(scope='module')
-def reference():
-    config = load_config(SHIPPED)
-    rec = run_embedded(config)
-    return config, {
-        'state': np.asarray(rec.state), 'stage': np.asarray(rec.stage_position),
-        'outputs': np.asarray(rec.outputs), 'set_height': np.asarray(rec.set_height)}
-
-
 def _read(path) -> str:
     with open(path, encoding='utf-8', errors='replace') as handle:
         return handle.read()
@@ -330,8 +318,9 @@ def _scene_state(ref, k: int, period_ns: int) -> scene.SceneState:
 @pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_a_client_subscribes_during_a_run_and_decodes_each_channel(tmp_path, reference):
-    config, ref = reference
+def test_a_client_subscribes_during_a_run_and_decodes_each_channel(
+        tmp_path, shipped_reference):
+    config, ref = shipped_reference
     geometry = scene.Geometry.from_params(config.plant)
     period_ns = config.scenario.tick_time_ns(1)
     n = config.scenario.n_ticks

@@ -27,7 +27,6 @@ import sys
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -37,8 +36,6 @@ from rosutil import executable, REPO_ROOT, ros_test_env, run_domain, running, wa
 from visualization_msgs.msg import Marker, MarkerArray
 
 from afm_ros import scene
-from afm_ros.config import load_config
-from afm_ros.embedded import run_embedded
 from afm_ros.model import dynamics
 from afm_ros.nodes.convert import stamp_ns
 
@@ -50,22 +47,13 @@ QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                  durability=DurabilityPolicy.VOLATILE)
 
 
-@pytest.fixture(scope='module')
-def reference():
-    config = load_config(SHIPPED)
-    rec = run_embedded(config)
-    return config, {
-        'state': np.asarray(rec.state), 'stage': np.asarray(rec.stage_position),
-        'outputs': np.asarray(rec.outputs), 'force': np.asarray(rec.force)}
-
-
 def _read(path):
     with open(path, encoding='utf-8', errors='replace') as handle:
         return handle.read()
 
 
-def test_markers_and_diagnostics_follow_the_run(tmp_path, reference):
-    config, ref = reference
+def test_markers_and_diagnostics_follow_the_run(tmp_path, shipped_reference):
+    config, ref = shipped_reference
     geometry = scene.Geometry.from_params(config.plant)
     period_ns = config.scenario.tick_time_ns(1)
     n = config.scenario.n_ticks
