@@ -64,7 +64,11 @@ class WorkcellParams:
     record: bool = param('', 'any', 'wait for a recorder on every topic before the first '
                          'message (the launcher sets it when it records)')
     substep_stride: int = param('1', 'positive', 'publish every n-th integrator step on '
-                                '/particle_pose (sub-period detail); 1: every step')
+                                '/plant/substeps (sub-period detail); 1: every step')
+    stream_stride: int = param('1', 'positive', 'publish /particle_pose and /interaction at '
+                               'every n-th tick (k % n == 0) and the last; the extremes on '
+                               '/interaction then cover every period since the previous one; '
+                               '1: every tick', default=1)
     substeps: str = param('', 'any', 'which periods keep every integrator step: all, windows '
                           '(substep_windows), none, or auto (all up to substep_auto_ticks '
                           'periods, else windows); every period keeps its extremes',

@@ -107,7 +107,9 @@
       watchdog_timeout: 10.0        # s (wall clock)
       startup_timeout: 60.0         # s (wall clock)
       record: false                 # the launcher sets true when it records
-      substep_stride: 1
+      substep_stride: 1             # every n-th integrator step of a kept period
+      stream_stride: 1              # /particle_pose, /interaction every n-th tick (and the
+                                    # last; extremes over the periods between); 1: every tick
       substeps: auto                # all | windows | none | auto: which periods keep every
                                     # integrator step (all periods keep their extremes)
       substep_auto_ticks: 20000     # auto: all steps up to this many periods, else windows

@@ -185,6 +185,26 @@ def test_timeouts_that_overflow_a_wait_are_rejected(key):
         config_module.from_parameters(raw)
 
 
+@pytest.mark.parametrize('value, why', [(0, 'must be > 0, got 0'), (-1, 'must be > 0, got -1'),
+                                        (1.5, 'expected an integer, got 1.5'),
+                                        ('10', "expected an integer, got '10'"),
+                                        (True, 'expected an integer, got True')])
+def test_a_bad_stream_stride_is_rejected_naming_the_key(value, why):
+    raw = copy.deepcopy(read_parameters_file(SHIPPED))
+    raw['workcell']['stream_stride'] = value
+    with pytest.raises(ParameterError, match=rf'^workcell\.stream_stride: {why}'):
+        config_module.from_parameters(raw)
+
+
+def test_a_bad_stream_stride_in_the_file_is_rejected_naming_the_key(tmp_path):
+    path = _write(tmp_path, _shipped_with('stream_stride: 1 ', 'stream_stride: ten '))
+    with pytest.raises(ParameterError, match=r'^workcell\.stream_stride: expected an '
+                       r'integer, got .ten.'):
+        load_config(path)
+    path = _write(tmp_path, _shipped_with('stream_stride: 1 ', 'stream_stride: 10 '))
+    assert load_config(path).workcell.stream_stride == 10
+
+
 # --- 16.14: numbers spelled as rcl reads them -----------------------------------------
 
 

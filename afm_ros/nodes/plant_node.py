@@ -29,8 +29,11 @@ Only the tick (``/particle_state``, ``/tip_state``) is published from the lockst
 the stream topics of t_k go out from a worker thread (:mod:`afm_ros.nodes.background`)
 while the next period is integrated. ``/plant/substeps`` (every integrator step of period
 k, stamped t_k+1) goes out only for the periods ``workcell.keeps_substeps`` keeps (the
-``workcell.substeps`` policy); the per-period extremes on ``/interaction`` and every
-lockstep topic go out every tick.
+``workcell.substeps`` policy). ``/particle_pose`` and ``/interaction`` go out at the ticks
+k with ``k % workcell.stream_stride == 0`` and at the last tick (every tick at the default
+1); the extremes on ``/interaction`` then cover every period since the previous one it was
+published at (:func:`merge_extremes`: the min of the minima, the max of the maxima), so no
+extreme is lost. ``/clock`` and every lockstep topic go out every tick.
 
 Memory does not grow with the run's length: per tick, the node holds the answers it waits
 for (the tick awaited, and the next one of /stage_velocity), the one held stream job, the
@@ -98,6 +101,28 @@ STATUS_INTERVAL = 3.0
 #: Ticks a peer's answers may run ahead of the tick awaited (the trajectory node publishes
 #: tick k+1 on /tip_state t_k; the controller answers the tick it was sent).
 AHEAD = {'/piezo_force': 0, '/stage_velocity': 1}
+#: The extremes (``PeriodResult.extremes``) that are minima; the others are maxima.
+MIN_EXTREMES = frozenset({'separation_min'})
+
+
+def merge_extremes(since: dict[str, float] | None, extremes: dict[str, float]
+                   ) -> dict[str, float]:
+    """
+    Return the extremes over the periods of ``since`` and one more period's ``extremes``.
+
+    ``since`` None: no period yet, ``extremes`` itself (the same object: one period's
+    extremes are published as they are, bit for bit). Otherwise a new mapping: the min of
+    the minima (:data:`MIN_EXTREMES`), the max of the maxima.
+    """
+    if since is None:
+        return extremes
+    return {key: (min if key in MIN_EXTREMES else max)(since[key], value)
+            for key, value in extremes.items()}
+
+
+def streams_tick(k: int, stride: int, n_ticks: int) -> bool:
+    """Whether tick ``k`` publishes ``/particle_pose`` and ``/interaction``."""
+    return k % stride == 0 or k == n_ticks
 
 
 class PlantNode:
@@ -134,6 +159,8 @@ class PlantNode:
             name='plant_streams')
         #: The stream-topic job of the newest tick, until released to the worker.
         self._held: Callable[[], list[tuple[str, object]]] | None = None
+        #: The extremes of the periods since the last tick that published /interaction.
+        self._since: dict[str, float] | None = None
         #: Periods integrated and published so far.
         self.completed = 0
         #: Seconds waiting, integrating and publishing, and the long waits.
@@ -166,17 +193,21 @@ class PlantNode:
         if error is not None and self.error is None:
             self.error = NodeExit(EXIT_BAD_INPUT, error)
 
-    def _publish_tick(self, t_ns: int, last_velocity: float,
+    def _publish_tick(self, k: int, last_velocity: float,
                       period: PeriodResult | None = None, keep: bool = False) -> None:
         """
-        Publish the tick stamped ``t_ns``; hold the job that builds its stream topics.
+        Publish tick ``k``; hold the job that builds its stream topics.
 
         The job captures the values now (the plant replaces, never mutates, its state
         arrays). :meth:`_release_streams` hands it to the worker when the next integration
         starts, so that it does not compete for the GIL with the wait for the answers, or
         once that wait is long (a slow peer, the watchdog): nothing computed is held back.
         ``keep``: the period's steps go out on ``/plant/substeps`` (its log was kept).
+        ``period``: the result of period k-1 (None at tick 0); its extremes are merged into
+        those since the last tick that published ``/interaction`` (:func:`streams_tick`).
         """
+        sc, wc = self.config.scenario, self.config.workcell
+        t_ns = sc.tick_time_ns(k)
         p = self.plant
         x = p.state
         # The peers answer the tick: /particle_state, then /tip_state, which completes it.
@@ -184,8 +215,15 @@ class PlantNode:
         self._send('/tip_state', tip_state_msg(t_ns, x, p.stage_position, last_velocity))
         # The outputs at t_ns: Plant.advance computed them with the period's result.
         out = period.outputs if period is not None else p.outputs()
-        stride = self.config.workcell.substep_stride
-        self._held = lambda: self._streams(t_ns, x, out, stride, period, keep)
+        stride = wc.substep_stride
+        if period is not None:
+            self._since = merge_extremes(self._since, period.extremes)
+        extremes = self._since
+        streams = streams_tick(k, wc.stream_stride, sc.n_ticks)
+        if streams:
+            self._since = None
+        self._held = lambda: self._streams(t_ns, x, out, stride, period, keep, streams,
+                                           extremes)
 
     def _release_streams(self) -> None:
         if self._held is None:
@@ -197,19 +235,27 @@ class PlantNode:
             raise NodeExit(EXIT_FAILURE, str(exc)) from None
 
     def _streams(self, t_ns: int, x: np.ndarray, out: np.ndarray, stride: int,
-                 period: PeriodResult | None, keep: bool) -> list[tuple[str, object]]:
-        """Build the stream messages of tick ``t_ns`` (runs in the worker thread)."""
-        # t_0 has no period yet: its extremes are the state's own values.
-        values = interaction_values(out, period.extremes if period is not None else None, x)
-        # Pose y = D_set + y_p: the origin is below the initial apex (topics.py).
-        msgs = [('/clock', Clock(clock=stamp(t_ns))),
-                ('/particle_pose', pose_msg(t_ns, self.plant.derived.d_set + float(
-                    x[dynamics.YP]), self.config.plant.particle.radius))]
+                 period: PeriodResult | None, keep: bool, streams: bool = True,
+                 extremes: dict[str, float] | None = None) -> list[tuple[str, object]]:
+        """
+        Build the stream messages of tick ``t_ns`` (runs in the worker thread).
+
+        ``streams`` False: only ``/clock`` and ``/plant/substeps`` (a tick between two of
+        ``workcell.stream_stride``); ``extremes``: those of ``/interaction``.
+        """
+        msgs = [('/clock', Clock(clock=stamp(t_ns)))]
+        if streams:
+            # Pose y = D_set + y_p: the origin is below the initial apex (topics.py).
+            msgs.append(('/particle_pose', pose_msg(t_ns, self.plant.derived.d_set + float(
+                x[dynamics.YP]), self.config.plant.particle.radius)))
         if keep and period is not None:
             # Sub-period detail: slips last nanoseconds, a period is a microsecond.
             rows = np.column_stack([period.log_t[1::stride], period.log_x[1::stride]])
             msgs.append(('/plant/substeps', substeps_msg(t_ns, rows)))
-        msgs.append(('/interaction', joint_state('/interaction', t_ns, values)))
+        if streams:
+            # t_0 has no period yet (extremes None): its extremes are the state's own values.
+            values = interaction_values(out, extremes, x)
+            msgs.append(('/interaction', joint_state('/interaction', t_ns, values)))
         return msgs
 
     def _wait_for_answers(self, k: int) -> tuple[float, float]:
@@ -310,6 +356,7 @@ class PlantNode:
         """Run every period, charging the wall time to :attr:`times`."""
         sc = self.config.scenario
         last_velocity = 0.0
+        self._since = None
         self._publish_tick(0, last_velocity)
         times = self.times = LoopTimes()
         shown = -math.inf  # the first period is shown, then one line per PROGRESS_INTERVAL
@@ -325,7 +372,7 @@ class PlantNode:
                 raise NodeExit(EXIT_FAILURE, str(exc)) from None
             last_velocity = velocity
             clock = times.charge('physics')
-            self._publish_tick(sc.tick_time_ns(k + 1), last_velocity, result, keep)
+            self._publish_tick(k + 1, last_velocity, result, keep)
             self.completed = k + 1
             if k + 1 == sc.n_ticks or clock - shown >= PROGRESS_INTERVAL:
                 print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',
