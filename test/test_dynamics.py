@@ -34,6 +34,7 @@ from afm_ros.embedded import run_embedded
 from afm_ros.model import dynamics
 from afm_ros.model.contact import dmt_force
 from afm_ros.model.derived import derive
+from afm_ros.model.friction import bristle_rate, lugre_force
 from afm_ros.model.plant import IntegrationError, Plant, STATE_SCALE
 
 PERIOD = 1e-6
@@ -139,6 +140,38 @@ def test_contact_geometry_and_forces_match_a_direct_computation():
     # At rest with a relaxed bristle the friction force is zero: m_p y_p'' = F n_y.
     acc = dynamics.rhs(0.0, x, packed, 0.0, 0.0, yc, 0.0)
     assert acc[dynamics.YP_DOT] == pytest.approx(f * dy / dist / d.m_p, rel=1e-6)
+
+
+@pytest.mark.parametrize('friction_sign', ['lugre', 'paper'])
+def test_rhs_into_is_rhs_and_its_friction_is_lugre_force(friction_sign):
+    # The integrator's in-place right-hand side: the same bits as rhs (which wraps it),
+    # and its inlined LuGre sum the bits of friction.lugre_force (Eq. 19), in every regime.
+    raw = copy.deepcopy(read_parameters_file(default_config_path()))
+    raw['plant']['options']['friction_sign'] = friction_sign
+    p = from_parameters(raw).plant
+    packed = dynamics.pack(p, derive(p))
+    fr = p.friction
+    rng = np.random.default_rng(7)
+    out = np.full(dynamics.N_STATES, np.nan)
+    for v in (0.0, -0.0, 3e-9, -4e-8, 2e-5, -1e-3):      # stuck, creeping, slipping
+        for _ in range(5):
+            x = rng.normal(size=dynamics.N_STATES) * STATE_SCALE * 0.3
+            x[dynamics.YP_DOT] = v
+            args = (2e-7, x, packed, 1e-9, 5e-5, 1e-9, 1e-7)
+            dynamics.rhs_into(out, *args)
+            ref = dynamics.rhs(*args)
+            assert np.array_equal(out, ref)
+            b = x[dynamics.BP]
+            lugre = lugre_force(v, b, fr.bristle_stiffness, fr.bristle_damping,
+                                fr.damping_velocity, fr.viscous_damping, fr.coulomb_force,
+                                fr.static_force, fr.stribeck_velocity)
+            if friction_sign == 'paper':
+                lugre *= np.sign(v)
+            h, f, ny, nz, *_ = dynamics._contact(x, 1e-9 + 5e-5 * (2e-7 - 1e-7), packed)
+            assert out[dynamics.YP_DOT] == (f * ny - lugre) / packed[dynamics.P_MP]
+            assert out[dynamics.BP] == bristle_rate(v, b, fr.bristle_stiffness,
+                                                    fr.coulomb_force, fr.static_force,
+                                                    fr.stribeck_velocity)
 
 
 def test_repulsive_contact_pushes_the_particle_forward_and_the_tip_back_and_down():

@@ -155,25 +155,41 @@ def rhs(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float
     Time derivative of the state (see module docstring).
 
     ``u`` [N] and the stage velocity ``vel`` [m/s] are held over the period that starts at
-    ``t0`` [s] with the stage at ``yc0`` [m].
+    ``t0`` [s] with the stage at ``yc0`` [m]. Returns a new array; the integrator calls
+    :func:`rhs_into` (the same operations, no allocation).
+    """
+    out = np.empty(N_STATES)
+    rhs_into(out, t, x, p, u, vel, yc0, t0)
+    return out
+
+
+@njit(cache=True)
+def rhs_into(out: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: float,
+             vel: float, yc0: float, t0: float) -> None:
+    """
+    Write the time derivative of :func:`rhs` into ``out`` (shape (7,)); no allocation.
+
+    ``out`` must not be ``x`` (the state is read after the first components are written).
     """
     yc = yc0 + vel * (t - t0)
     h, f, ny, nz, z_a, y_a, dps = _contact(x, yc, p)
     v, b = x[YP_DOT], x[BP]
     th = x[THETA]
     thdd, zdd = accelerations(x, math.sin(th), math.cos(th), f, ny, nz, u, p)
-    fr = lugre_force(v, b, p[P_S0], p[P_S1], p[P_VD], p[P_FV], p[P_FC], p[P_FS], p[P_VS])
+    # lugre_force's sum with the bristle rate evaluated once (it is also out[BP]): the
+    # same operations in the same order as friction.lugre_force, so the same bits.
+    rate = bristle_rate(v, b, p[P_S0], p[P_FC], p[P_FS], p[P_VS])
+    r = v / p[P_VD]
+    fr = p[P_S0] * b + p[P_S1] * math.exp(-r * r) * rate + p[P_FV] * v
     if p[P_FRICTION_SIGN] != 0.0:
         fr = fr * np.sign(v)  # the paper's literal Eq. 15 (item 6)
-    out = np.empty(N_STATES)
     out[THETA] = x[THETA_DOT]
     out[YP] = v
     out[Z] = x[Z_DOT]
     out[THETA_DOT] = thdd
     out[YP_DOT] = (f * ny - fr) / p[P_MP]
-    out[BP] = bristle_rate(v, b, p[P_S0], p[P_FC], p[P_FS], p[P_VS])
+    out[BP] = rate
     out[Z_DOT] = zdd
-    return out
 
 
 def generalized_momenta(x: np.ndarray, p: np.ndarray, stage_velocity: float

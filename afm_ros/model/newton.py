@@ -28,7 +28,7 @@ import math
 from numba import njit
 import numpy as np
 
-from afm_ros.model.dynamics import rhs
+from afm_ros.model.dynamics import rhs_into
 from afm_ros.model.linalg import _solve
 from afm_ros.model.tableau import ALPHA, BETA, C, GAMMA, T, TI
 
@@ -89,7 +89,7 @@ def _newton(t: float, x: np.ndarray, h: float, p: np.ndarray, u: float, vel: flo
         for j in range(3):
             for i in range(n):
                 xs[i] = x[i] + z[j, i]
-            f[j] = rhs(t + C[j] * h, xs, p, u, vel, yc0, t0)
+            rhs_into(f[j], t + C[j] * h, xs, p, u, vel, yc0, t0)
         acc = 0.0
         for i in range(n):
             g0 = TI[0, 0] * f[0, i] + TI[0, 1] * f[1, i] + TI[0, 2] * f[2, i]

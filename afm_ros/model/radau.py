@@ -75,7 +75,7 @@ import math
 from numba import njit
 import numpy as np
 
-from afm_ros.model.dynamics import N_STATES, rhs, separation_and_force, YP_DOT
+from afm_ros.model.dynamics import N_STATES, rhs_into, separation_and_force, YP_DOT
 from afm_ros.model.jacobian import jacobian_into
 from afm_ros.model.kinks import (
     _crossing,
@@ -192,7 +192,8 @@ def integrate_period(t0: float, duration: float, x0: np.ndarray, p: np.ndarray, 
     log[0, 0] = t0
     log[0, 1:] = x
     tol = max(10.0 * EPS / rtol, min(0.03, rtol ** 0.5))
-    f0 = rhs(t, x, p, u, vel, yc0, 0.0)
+    f0 = np.empty(n)
+    rhs_into(f0, t, x, p, u, vel, yc0, 0.0)
     n_rhs = 1
     h_want = work[W_H]
     h = _split(h_want, span - t)
@@ -367,7 +368,7 @@ def integrate_period(t0: float, duration: float, x0: np.ndarray, p: np.ndarray, 
                     work[W_SIDE] = side
                     return OK, t1, x, n_acc, n_rej, n_rhs, n_jac, n_lu
                 h_want = h_new
-                f0 = rhs(t, x, p, u, vel, yc0, 0.0)
+                rhs_into(f0, t, x, p, u, vel, yc0, 0.0)
                 n_rhs += 1
                 h = _split(h_want, span - t)
                 continue

@@ -27,7 +27,7 @@ import math
 from numba import njit
 import numpy as np
 
-from afm_ros.model.dynamics import rhs
+from afm_ros.model.dynamics import rhs_into
 from afm_ros.model.linalg import _solve
 from afm_ros.model.newton import NEWTON_MAXITER
 from afm_ros.model.tableau import E
@@ -54,10 +54,10 @@ def _error_norm(t: float, x: np.ndarray, h: float, f0: np.ndarray, z: np.ndarray
     if err >= 1.0 and extra:
         for i in range(n):
             xs[i] = x[i] + e[i]
-        fe = rhs(t, xs, p, u, vel, yc0, t0)
+        rhs_into(e, t, xs, p, u, vel, yc0, t0)  # e is read no more: it takes f(x + e)
         n_rhs = 1
         for i in range(n):
-            e[i] = fe[i] + ze[i]
+            e[i] += ze[i]
         _solve(mats[1], piv[0], e)
         err = _rms(e, sc)
     return err, n_rhs
