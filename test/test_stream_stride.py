@@ -37,6 +37,7 @@ from afm_ros.messages import named, stamp_ns
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
 from afm_ros.nodes.plant_node import merge_extremes, streams_tick
+from afm_ros.report.cli import strided_gaps
 from afm_ros.runrecord import EXTREME_INDEX, EXTREME_KEYS
 
 STRIDE = 10
@@ -133,6 +134,11 @@ def test_strided_bag_holds_the_embedded_runs_values_at_the_expected_ticks(runs, 
         assert recorded[topic] == int(value), (topic, recorded[topic], value)
     assert int(counts['/interaction']) == int(counts['/particle_pose']) == len(ticks)
     assert int(counts['/tip_state']) == int(counts['/clock']) == n + 1
+    # The bag reader leaves the ticks between without outputs: the summary says so
+    # instead of printing nan errors and a contact lost at every gap.
+    assert f'summary unavailable: {n + 1 - len(ticks)} of {n + 1} ticks have no ' \
+        f'/interaction outputs (workcell.stream_stride {STRIDE})' in proc.stdout, proc.stdout
+    assert 'height_error_rms' not in proc.stdout
 
     # The values: those of the embedded run at the published ticks.
     inter = _by_stamp(bag, '/interaction')
@@ -168,6 +174,25 @@ def test_strided_bag_holds_the_embedded_runs_values_at_the_expected_ticks(runs, 
     last_only = [extremes[k - 1, EXTREME_INDEX['normal_force_max']] for k in ticks[1:]]
     merged = [named(inter[every[k]], ('normal_force_max',))[0] for k in ticks[1:]]
     assert any(a != b for a, b in zip(last_only, merged))
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(900)
+def test_the_report_of_a_strided_bag_is_refused_naming_the_stride(runs, tmp_path, capsys):
+    from afm_ros.report.cli import main as report_main
+    out, procs, _, _ = runs
+    assert procs['processes'].returncode == 0, procs['processes'].stderr
+    assert report_main([str(out / 'processes'), '--out', str(tmp_path / 'report')]) == 1
+    err = capsys.readouterr().err
+    assert '(workcell.stream_stride 10)' in err and 'need stream_stride 1' in err, err
+    assert not (tmp_path / 'report').exists()
+
+
+def test_a_record_with_every_tick_has_no_gaps_at_any_stride():
+    config = from_parameters(_raw(STRIDE))
+    record = run_embedded(config, n_ticks=30)
+    assert strided_gaps(record, config) is None
+    assert strided_gaps(record, from_parameters(_raw(1))) is None
 
 
 @pytest.mark.ros
