@@ -172,13 +172,23 @@ def test_a_sigkilled_launcher_takes_its_nodes_and_leaves_a_readable_bag(tmp_path
 
 @pytest.mark.slow
 def test_a_sigkilled_node_leaves_no_shared_memory_and_is_named(tmp_path):
-    """Issue 16 item 18: a SIGKILLed node's Fast DDS files stayed in /dev/shm."""
-    from afm_ros.processes import _held, shm_files, SHM_LOCK
+    """
+    Issue 16 item 18: a SIGKILLed node's Fast DDS files stayed in /dev/shm.
+
+    The files the killed controller owned are gone after the run. Who removes them is
+    timing: the launcher (``remove_stale_shm``, tested on its own below) or, first, a
+    surviving participant's Fast DDS that finds a dead owner's port. With the launcher's
+    cleanup disabled this test passed on this machine, so it guards the outcome, not the
+    launcher's part in it.
+    """
+    from afm_ros.processes import shm_files, SHM_LOCK
     before = shm_files()
     ctx, proc, logs = _launch_and_wait_progress(tmp_path, ros_test_env(7))
     try:
         controller = _children(proc.pid)['controller_node']
-        mine = shm_files() - before  # the run's files (and any of another process)
+        # The files the controller owns: Fast DDS holds an flock on each lock file.
+        owned = _flocked_by(controller, shm_files() - before)
+        assert owned, 'the controller holds no Fast DDS shared-memory lock: nothing to test'
         os.kill(controller, signal.SIGKILL)
         rc = proc.wait(timeout=120)
     finally:
@@ -187,10 +197,29 @@ def test_a_sigkilled_node_leaves_no_shared_memory_and_is_named(tmp_path):
     assert rc == 1, text  # RUN_FAILED: the launcher saw the controller die first
     assert re.search(r'run: node failure: controller_node killed by SIGKILL after \d+ of '
                      r'600 periods \(exit -9\)', text), text
-    shm = Path('/dev/shm')
-    left = {n for n in shm_files() & mine if SHM_LOCK.match(n) and not _held(shm / n)}
-    assert left == set(), left
-    assert 'stale Fast DDS shared-memory files' in text, text
+    # Gone: removed by the launcher ("removed N stale Fast DDS shared-memory files"), or
+    # first by a surviving Fast DDS participant that found a dead owner's port (timing).
+    # Each lock file with the segment or port it guards (and a port's mutex).
+    bases = {SHM_LOCK.match(n).group(1) for n in owned if SHM_LOCK.match(n)}
+    guarded = owned | bases | {f'sem.{b}_mutex' for b in bases if b.startswith('fastdds_port')}
+    assert guarded & shm_files() == set(), (guarded & shm_files(), text)
+
+
+def _flocked_by(pid: int, names: set[str], folder: Path = Path('/dev/shm')) -> set[str]:
+    """Return the files of ``names`` in ``folder`` on which process ``pid`` holds an flock."""
+    inodes = set()
+    for line in Path('/proc/locks').read_text().splitlines():
+        fields = line.split()
+        if len(fields) > 5 and fields[1] == 'FLOCK' and fields[4] == str(pid):
+            inodes.add(int(fields[5].split(':')[2]))
+    owned = set()
+    for name in names:
+        try:
+            if (folder / name).stat().st_ino in inodes:
+                owned.add(name)
+        except FileNotFoundError:
+            pass
+    return owned
 
 
 def test_stale_shm_cleanup_removes_only_new_unheld_files(tmp_path):
