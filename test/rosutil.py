@@ -235,6 +235,27 @@ def running(cmd: Sequence[str | os.PathLike], env: Mapping[str, str], *,
         stop_process_group(proc, stop_timeout)
 
 
+def run_plant_against(outside: Sequence[str | os.PathLike], env: Mapping[str, str],
+                      ros_args: Sequence[str], log_path: Path,
+                      timeout: float = 120.0) -> tuple[int, str]:
+    """
+    Run a plant and a trajectory node with an outside process; return the plant's code, log.
+
+    ``outside`` (a controller of the test's own, a stranger on the lockstep topics) and the
+    trajectory node run with their output discarded; the plant's goes to ``log_path``.
+    Waits up to ``timeout`` seconds for the plant to exit (TimeoutExpired after that);
+    every process is stopped before this returns.
+    """
+    with open(log_path, 'w+') as log, \
+            running([executable('trajectory_node'), *ros_args], env,
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
+            running(outside, env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
+            running([executable('plant_node'), *ros_args], env, stdout=log,
+                    stderr=subprocess.STDOUT) as plant:
+        code = plant.wait(timeout=timeout)
+    return code, Path(log_path).read_text()
+
+
 def wait_until(predicate: Callable[[], bool], timeout: float, interval: float = 0.05,
                what: str = 'condition') -> None:
     """Poll ``predicate`` until it is true; AssertionError naming ``what`` after ``timeout``."""

@@ -28,12 +28,27 @@ import time
 
 import numpy as np
 import pytest
-from rosutil import executable, REPO_ROOT, ros_test_env, run_domain, running, wait_until
+from rosutil import (
+    executable,
+    REPO_ROOT,
+    ros_test_env,
+    run_domain,
+    run_plant_against,
+    running,
+    wait_until,
+)
 
 from afm_ros.bag.record import record_from_bag
 from afm_ros.config import load_config
 from afm_ros.embedded import run_embedded
-from afm_ros.nodes.peers import AnswerBox, RateLimitedLog
+from afm_ros.nodes.peers import (
+    AnswerBox,
+    CONTROLLER_PEERS,
+    IDENTIFY_TIMEOUT,
+    InputPeers,
+    RateLimitedLog,
+    UNKNOWN_NODE,
+)
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
 DEFAULT = REPO_ROOT / 'config' / 'default.yaml'
@@ -52,12 +67,18 @@ PARAMS = ['--ros-args', '--params-file', str(DEFAULT)]
 #: publisher (incompatible with the plant's reliable reader).
 #: ``twice``: a controller that answers every /tip_state twice, the second time with a
 #: different force.
+#: ``inputs``: node input_stranger publishes the controller's inputs (/tip_state,
+#: /particle_state, /height_setpoint, one writer each) with other values than the plant's
+#: and the trajectory node's: on every 100th tick of the plant's /particle_state, for the
+#: tick 150 ahead (far enough ahead that the recorder logs the plant's message after it:
+#: the bag reader keeps the last one of a stamp). It reads /particle_state only: it has no
+#: peer's role (the plant subscribes /piezo_force, the trajectory node /tip_state).
 STRANGER = """
 import sys, time
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import PointStamped, WrenchStamped
 from sensor_msgs.msg import JointState
 
 mode, n_ticks = sys.argv[1], int(sys.argv[2])
@@ -141,6 +162,39 @@ elif mode == 'twice':
             msg.wrench.force.z = value
             pub.publish(msg)
     a.create_subscription(JointState, '/tip_state', answer, 10)
+
+elif mode == 'inputs':
+    c = Node('input_stranger')
+    nodes.append(c)
+    pubs = {topic: c.create_publisher(tp, topic, tl) for topic, tp in (
+        ('/tip_state', JointState), ('/particle_state', JointState),
+        ('/height_setpoint', PointStamped))}
+    sent = set()
+
+    def send(k):
+        sent.add(k)
+        t_ns = k * 1000
+        tip = stamped(JointState, t_ns)
+        tip.name = ['torsion', 'deflection', 'stage']
+        tip.position = [1.0e-3, 1.0e-8, 0.0]
+        tip.velocity = [0.0, 0.0, 0.0]
+        bead = stamped(JointState, t_ns)
+        bead.name = ['particle', 'bristle']
+        bead.position = [0.0, 0.0]
+        bead.velocity = [0.0, 0.0]
+        height = stamped(PointStamped, t_ns)
+        height.point.z = 1.0e-7
+        for topic, msg in (('/height_setpoint', height), ('/particle_state', bead),
+                           ('/tip_state', tip)):
+            pubs[topic].publish(msg)
+        print(f'stranger sent tick {k}', flush=True)
+
+    def on_particle(msg):
+        k = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) // 1000
+        # Its own messages are for ticks 50 past a hundred: they start nothing.
+        if k % 100 == 0 and k + 150 not in sent and k + 150 <= n_ticks:
+            send(k + 150)
+    c.create_subscription(JointState, '/particle_state', on_particle, 10)
 
 from rclpy.executors import SingleThreadedExecutor
 executor = SingleThreadedExecutor()
@@ -243,6 +297,53 @@ def test_controller_ignores_past_and_off_grid_states_and_keeps_answering(tmp_pat
     assert '/particle_state: ignored a message stamped t=3000 ns' in ctrl
 
 
+@pytest.mark.slow
+def test_stranger_inputs_for_future_ticks_change_nothing(tmp_path):
+    """
+    A stranger's /tip_state, /particle_state and /height_setpoint are dropped and named.
+
+    Sent mid-run for future ticks, with other values. Before: the controller kept any
+    input for the next 1000 ticks whoever sent it and answered the stranger's tick 1250
+    as soon as its inputs were there, ahead of the plant, which dropped that answer and
+    got none for its own tick 1250 (watchdog, exit 3, after 1250 of 2000 periods).
+    """
+    params = _long_params(tmp_path, 1980)  # seconds long: the stranger acts mid-run
+    config = load_config(params)
+    n = config.scenario.n_ticks
+    env = ros_test_env(92)
+    out = open(tmp_path / 'stranger.log', 'w+')
+
+    def stranger() -> str:
+        out.seek(0)
+        return out.read()
+    # The launcher's Fast DDS profile (announcements every 0.5 s): the stranger must
+    # discover the nodes while the run lasts.
+    profile = {'FASTDDS_DEFAULT_PROFILES_FILE': str(REPO_ROOT / 'config' / 'fastdds.xml')}
+    with running(_stranger(tmp_path, 'inputs', n), env | profile, stdout=out,
+                 stderr=subprocess.STDOUT):
+        wait_until(lambda: 'stranger ready' in stranger(), 60, what='the stranger')
+        run = subprocess.run([str(executable('workcell')), '--params', str(params),
+                              '--bag-dir', str(tmp_path), '--name', 'run', '--quiet',
+                              '--domain-id', str(run_domain(92))], env=env, cwd=REPO_ROOT,
+                             capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    sent = [int(line.split()[-1]) for line in stranger().splitlines()
+            if line.startswith('stranger sent tick ')]
+    assert len(sent) >= 5, stranger()  # it sent while the run went on
+    ctrl = (tmp_path / 'run.logs' / 'controller_node.log').read_text()
+    for topic in ('/tip_state', '/particle_state', '/height_setpoint'):
+        line = f'{topic}: ignoring the messages of /input_stranger (publisher '
+        assert ctrl.count(line) == 1, ctrl  # once, naming its node and topic
+    assert 'it is not the plant (a node that publishes /tip_state and subscribes ' \
+        '/piezo_force)' in ctrl
+    record, _ = record_from_bag(tmp_path / 'run')
+    embedded = run_embedded(config)
+    for name in ('state', 'force', 'set_height'):
+        got, want = np.asarray(getattr(record, name)), np.asarray(getattr(embedded, name))
+        assert got.shape == want.shape and got.shape[0] in (n, n + 1), (name, got.shape)
+        assert np.array_equal(got, want, equal_nan=True), (name, np.abs(got - want).max())
+
+
 def test_plant_waits_for_its_peers_by_role_and_says_what_is_missing(tmp_path):
     """
     15.1 and 15.2: an echo of /tip_state is no controller; the wait names what starts one.
@@ -282,17 +383,8 @@ def test_plant_waits_for_its_peers_by_role_and_says_what_is_missing(tmp_path):
 
 
 def test_two_different_answers_for_one_tick_stop_the_run(tmp_path):
-    env = ros_test_env(95)
-    log = open(tmp_path / 'plant.log', 'w+')
-    with running([str(executable('trajectory_node'))] + PARAMS, env,
-                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
-            running(_stranger(tmp_path, 'twice', 60), env, stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL), \
-            running([str(executable('plant_node'))] + PARAMS, env, stdout=log,
-                    stderr=subprocess.STDOUT) as plant:
-        rc = plant.wait(timeout=120)
-    log.seek(0)
-    text = log.read()
+    rc, text = run_plant_against(_stranger(tmp_path, 'twice', 60), ros_test_env(95), PARAMS,
+                                 tmp_path / 'plant.log')
     assert rc == 4, text
     assert ('/piezo_force: two different answers for t=0 ns from the controller '
             '/twice_controller (1e-09, then 2e-09); stopping the run') in text
@@ -382,9 +474,113 @@ def test_controller_answers_a_new_run_after_the_last_tick_as_a_new_controller(
 class _Lines:
     def __init__(self) -> None:
         self.lines: list[str] = []
+        self.infos: list[str] = []
 
     def warning(self, text: str) -> None:
         self.lines.append(text)
+
+    def info(self, text: str) -> None:
+        self.infos.append(text)
+
+
+class _Graph:
+    """The part of an rclpy node's graph API that InputPeers uses, set by hand."""
+
+    def __init__(self) -> None:
+        self.pubs: dict[str, list] = {}
+        self.subs: dict[str, list] = {}
+
+    @staticmethod
+    def _info(node: str, gid: bytes = b''):
+        return type('Info', (), {'node_name': node, 'node_namespace': '/',
+                                 'endpoint_gid': list(gid)})()
+
+    def publish(self, topic: str, node: str, gid: bytes) -> None:
+        self.pubs.setdefault(topic, []).append(self._info(node, gid))
+
+    def subscribe(self, topic: str, node: str) -> None:
+        self.subs.setdefault(topic, []).append(self._info(node))
+
+    def get_publishers_info_by_topic(self, topic: str) -> list:
+        return self.pubs.get(topic, [])
+
+    def get_subscriptions_info_by_topic(self, topic: str) -> list:
+        return self.subs.get(topic, [])
+
+
+def test_input_peers_take_the_peers_keep_the_unnamed_and_drop_strangers(monkeypatch):
+    """
+    The controller's inputs: from nodes in a peer's role alone, by publisher GID.
+
+    A publisher discovery has not named yet waits (its messages kept, in order) and is
+    taken once named as a peer; a stranger is logged once, naming node and topic, its
+    messages never taken, and dropped for good after IDENTIFY_TIMEOUT.
+    """
+    from afm_ros.nodes import peers
+    now = [100.0]
+    monkeypatch.setattr(peers, 'time', type('Clock', (), {'monotonic': lambda: now[0]}))
+    graph, lines = _Graph(), _Lines()
+    plant, player, stranger, late, anon = (bytes([i]) * 16 for i in range(1, 6))
+    graph.publish('tip_state', 'plant_node', plant)
+    graph.subscribe('piezo_force', 'plant_node')
+    graph.publish('tip_state', 'input_stranger', stranger)
+    graph.subscribe('particle_state', 'input_stranger')  # a reader, but not the role's
+    graph.publish('height_setpoint', UNKNOWN_NODE, player)  # not named yet
+    graph.publish('tip_state', 'late_plant', late)  # its /piezo_force reader comes late
+    graph.publish('particle_state', UNKNOWN_NODE, anon)  # never named
+    box = InputPeers(graph, CONTROLLER_PEERS, lines, hold=3)
+
+    # The plant: its first message comes back from release(), the next ones at once.
+    assert not box.admit('/tip_state', 0, plant, 'p0')
+    assert box.release() == ['p0']
+    assert box.admit('/tip_state', 1000, plant, 'p1')
+    assert lines.lines == []
+    # A stranger: one line naming it and the topic; never taken.
+    for k in range(5):
+        assert not box.admit('/tip_state', 2000 + k, stranger, f's{k}')
+    assert box.release() == []
+    assert len(lines.lines) == 1, lines.lines
+    assert lines.lines[0] == (
+        f'/tip_state: ignoring the messages of /input_stranger (publisher {stranger.hex()}, '
+        'first stamped t=2000 ns): it is not the plant (a node that publishes /tip_state '
+        'and subscribes /piezo_force)')
+    # Not named yet: kept, the newest `hold`, until discovery names a peer's node.
+    for k in range(4):
+        assert not box.admit('/height_setpoint', k * 1000, player, f'h{k}')
+    assert not box.admit('/tip_state', 0, late, 'l0')
+    assert not box.admit('/particle_state', 0, anon, 'a0')
+    now[0] += 1.0
+    assert box.release() == []
+    assert len(lines.lines) == 2 and '/late_plant (publisher' in lines.lines[1]  # not yet
+    graph.pubs['height_setpoint'] = [graph._info('player_node', player)]
+    graph.subscribe('piezo_force', 'player_node')  # a player with --answers /piezo_force
+    graph.subscribe('piezo_force', 'late_plant')
+    now[0] += 1.0
+    assert box.release() == ['h1', 'h2', 'h3', 'l0']
+    assert box.admit('/height_setpoint', 4000, player, 'h4')
+    assert box.admit('/tip_state', 1000, late, 'l1')
+    assert lines.infos == [
+        f'/tip_state: publisher {late.hex()} of /late_plant is the plant (a node that '
+        'publishes /tip_state and subscribes /piezo_force) after all (discovery named its '
+        'subscription late): its 1 waiting messages are taken']
+    # After IDENTIFY_TIMEOUT: strangers for good, without another line for the named one.
+    now[0] += IDENTIFY_TIMEOUT
+    assert box.release() == []
+    assert box.identifying == {}
+    assert set(box.strangers) == {stranger, anon}
+    assert len(lines.lines) == 3, lines.lines
+    assert lines.lines[2] == (
+        f'/particle_state: ignoring the messages of publisher {anon.hex()} (first stamped '
+        't=0 ns): its node is still unknown after 5 s; not the plant (a node that '
+        'publishes /particle_state and subscribes /piezo_force)')
+    graph.subscribe('piezo_force', 'input_stranger')  # a role taken later changes nothing
+    assert not box.admit('/tip_state', 9000, stranger, 's9')
+    now[0] += 1.0
+    assert box.release() == []
+    assert not box.admit('/tip_state', 0, None, 'x')  # no GID: nothing to tell it by
+    assert 'no publisher GID' in lines.lines[-1]
+    # The stranger's 5 + 1, the player's oldest (past `hold`), anon's 1, the GID-less 1.
+    assert box.dropped == 9
 
 
 def test_answer_box_takes_the_peer_and_the_window_only():

@@ -24,7 +24,7 @@ import sys
 import time
 
 import pytest
-from rosutil import executable, REPO_ROOT, ros_test_env, running
+from rosutil import executable, REPO_ROOT, ros_test_env, run_plant_against, running
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 PARAMS = ['--ros-args', '--params-file', str(REPO_ROOT / 'config' / 'default.yaml')]
@@ -82,18 +82,9 @@ def test_readme_recipe_with_rclpy_default_qos_connects(tmp_path):
 
 
 def test_nan_command_stops_the_plant_with_a_clear_error(tmp_path):
-    env = ros_test_env(73)
     script = Path(__file__).parent / 'fixtures' / 'nan_controller.py'
-    log = open(tmp_path / 'plant.log', 'w+')
-    with running([str(executable('trajectory_node'))] + PARAMS, env,
-                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
-            running([sys.executable, str(script)], env, stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL), \
-            running([str(executable('plant_node'))] + PARAMS, env, stdout=log,
-                    stderr=subprocess.STDOUT) as plant:
-        rc = plant.wait(timeout=120)
-    log.seek(0)
-    text = log.read()
+    rc, text = run_plant_against([sys.executable, str(script)], ros_test_env(73), PARAMS,
+                                 tmp_path / 'plant.log')
     assert rc == 4, text
     assert '/piezo_force at t=0 ns carries a non-finite value nan' in text
     assert 'Traceback' not in text

@@ -20,12 +20,20 @@ then publishes /piezo_force stamped t_k and /controller/diagnostics. The control
 ``controller.name`` from the parameters, or ``--controller NAME`` (the per-controller
 executables, e.g. ``smc_controller``, fix it).
 
+Inputs are taken from the node's peers alone (:data:`afm_ros.nodes.peers.CONTROLLER_PEERS`,
+told apart by publisher GID: :class:`afm_ros.nodes.peers.InputPeers`): /tip_state and
+/particle_state from the plant (a node that publishes them and subscribes /piezo_force:
+the plant, or a player standing in for it in a replay), /height_setpoint from the
+trajectory node (subscribes /tip_state) or that player. A stranger's messages are dropped,
+its node and topic logged once, and the node keeps answering its peers; a message whose
+publisher discovery has not named yet waits and is looked at again after each spin.
+
 Only inputs for ticks still to come are kept: the next tick to answer and up to
-:data:`WINDOW` ticks after it (a replayed bag delivers many at once). A message at a
-stamp that is no tick of the scenario, for a tick already answered or too far ahead
-(a stranger on the domain, a repeat) is dropped and logged (rate-limited), and the node
-keeps answering. An input for tick 0 once the last tick was answered starts a new run
-(a replay, the plant restarted): the controller is reset first.
+:data:`WINDOW` ticks after it (a replayed bag delivers many at once). A peer's message
+at a stamp that is no tick of the scenario, for a tick already answered or too far ahead
+(a repeat) is dropped and logged (rate-limited), and the node keeps answering. An input
+for tick 0 once the last tick was answered starts a new run (a replay, the plant
+restarted): the controller is reset first.
 """
 from __future__ import annotations
 
@@ -43,7 +51,14 @@ from afm_ros.control.registry import available
 from afm_ros.model.plant import warm_up
 from afm_ros.nodes.convert import diagnostics_msg, stamp_ns, state_from_msgs, wrench_msg
 from afm_ros.nodes.parameters import node_config
-from afm_ros.nodes.peers import RateLimitedLog, readers_matched
+from afm_ros.nodes.peers import (
+    CONTROLLER_PEERS,
+    InputPeers,
+    publisher_gid,
+    RateLimitedLog,
+    readers_matched,
+    subscribe_with_info,
+)
 from afm_ros.nodes.qos import incompatible_qos_events, profile_for_topic, subscription_profile
 from afm_ros.nodes.runtime import (
     EXIT_BAD_INPUT,
@@ -88,6 +103,8 @@ class ControllerNode:
         #: True once the command writers matched their readers (checked before tick 0).
         self.outputs_matched = False
         self.log = RateLimitedLog(node.get_logger())
+        #: Who may send the inputs; a message waits while its publisher is identified.
+        self.peers = InputPeers(node, CONTROLLER_PEERS, node.get_logger(), hold=WINDOW + 1)
 
     def _qos_events(self, topic: str, publisher: bool = False):
         return incompatible_qos_events(topic, self.node.get_logger().warning, publisher)
@@ -104,21 +121,26 @@ class ControllerNode:
         return k if k >= 0 and sc.tick_time_ns(k) == t_ns else None
 
     def _inbox_cb(self, topic: str):
-        def callback(msg) -> None:
+        def callback(msg, info: dict | None = None) -> None:
             t_ns = stamp_ns(msg.header.stamp)
-            k = self._tick_of(t_ns)
-            if k == 0 and self.next_tick > self.config.scenario.n_ticks:
-                self._new_run()
-            if k is None or not self.next_tick <= k <= self.next_tick + WINDOW:
-                kind, why = (('stamp', 'is on no tick of the period grid') if k is None else
-                             ('past', 'is for a tick already answered') if k < self.next_tick
-                             else ('ahead', f'is more than {WINDOW} ticks ahead'))
-                self.log.warn(f'{topic}:{kind}', f'{topic}: ignored a message stamped '
-                              f't={t_ns} ns: it {why} (next tick: {self.next_tick}, '
-                              f't={self.config.scenario.tick_time_ns(self.next_tick)} ns)')
-                return
-            self.inbox[topic][t_ns] = msg
+            if self.peers.admit(topic, t_ns, publisher_gid(info), (topic, msg)):
+                self._store(topic, t_ns, msg)
         return callback
+
+    def _store(self, topic: str, t_ns: int, msg) -> None:
+        """Keep a peer's input for a tick still to come; log and drop any other."""
+        k = self._tick_of(t_ns)
+        if k == 0 and self.next_tick > self.config.scenario.n_ticks:
+            self._new_run()
+        if k is None or not self.next_tick <= k <= self.next_tick + WINDOW:
+            kind, why = (('stamp', 'is on no tick of the period grid') if k is None else
+                         ('past', 'is for a tick already answered') if k < self.next_tick
+                         else ('ahead', f'is more than {WINDOW} ticks ahead'))
+            self.log.warn(f'{topic}:{kind}', f'{topic}: ignored a message stamped '
+                          f't={t_ns} ns: it {why} (next tick: {self.next_tick}, '
+                          f't={self.config.scenario.tick_time_ns(self.next_tick)} ns)')
+            return
+        self.inbox[topic][t_ns] = msg
 
     def _new_run(self) -> None:
         """Start answering a new run from tick 0, with a controller as new."""
@@ -132,6 +154,9 @@ class ControllerNode:
 
     def _try_answer(self) -> None:
         sc = self.config.scenario
+        # Inputs that waited for discovery to name their publisher as a peer.
+        for topic, msg in self.peers.release():
+            self._store(topic, stamp_ns(msg.header.stamp), msg)
         # Every tick in order (a replayed bag delivers many at once); the next tick's
         # inputs not all here yet hold back the later ones (topics may arrive reordered).
         while all(sc.tick_time_ns(self.next_tick) in box for box in self.inbox.values()):
@@ -173,9 +198,9 @@ class ControllerNode:
         # Subscribe only once able to answer (warm, outputs matched): the graph starts when
         # the plant and the trajectory node see this node's subscriptions.
         for topic, tp in INPUTS:
-            self.node.create_subscription(tp, ros_name(topic), self._inbox_cb(topic),
-                                          subscription_profile(topic),
-                                          event_callbacks=self._qos_events(topic))
+            subscribe_with_info(self.node, tp, ros_name(topic), self._inbox_cb(topic),
+                                subscription_profile(topic),
+                                event_callbacks=self._qos_events(topic))
         self.node.get_logger().info(f'controller {self.controller.name} ready{how}')
 
     def run(self) -> int:

@@ -21,9 +21,14 @@ node publishes ``/stage_velocity`` and subscribes ``/tip_state``. ``ros2 topic e
 /tip_state`` publishes neither, so it is never taken for one. Once matched, a peer's
 messages are recognised by the publisher GID that rmw puts in each message's info
 (:func:`subscribe_with_info`), and everything else on the topic is dropped.
+
+The plant matches its answering peers once, at start-up (:class:`PlantPeers`); the
+controller identifies the senders of its inputs as their messages come
+(:class:`InputPeers`), since it outlives a run (a replay, a restarted plant).
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 import math
 import time
@@ -226,12 +231,180 @@ def _gid_text(gid: bytes | None) -> str:
     return 'unknown' if gid is None else gid.hex()
 
 
+#: Wall seconds a publisher has, from its first message, to be identified as a peer
+#: (:class:`InputPeers`): its node and that node's subscriptions known to discovery. Its
+#: messages wait meanwhile; discovery can name a publisher after its first sample came.
+IDENTIFY_TIMEOUT = 5.0
+#: Wall seconds between two graph look-ups for one publisher being identified.
+IDENTIFY_RECHECK = 0.02
+#: Publishers being identified at once, at most (beyond, the longest waiting is forgotten).
+MAX_IDENTIFYING = 16
+#: Publishers remembered as strangers, at most (beyond, the oldest is forgotten: if it
+#: sends again it is identified, and logged, again).
+MAX_STRANGERS = 64
+
+
+@dataclass
+class _Identifying:
+    """A publisher not identified yet, and its messages waiting for the verdict."""
+
+    topic: str
+    first_stamp: int
+    first: float
+    due: float
+    held: deque
+    #: Its node once discovery named it (and the node was not in the role then).
+    node: str | None = None
+
+
+class InputPeers:
+    """
+    The senders of a node's inputs: its peers by role, told apart by publisher GID.
+
+    ``roles`` maps each input topic to ``(role, listens)``: the peer's node publishes the
+    topic and subscribes at least one of ``listens`` (the plant publishes /tip_state and
+    subscribes /piezo_force; ``ros2 topic pub /tip_state`` subscribes nothing). A
+    publisher is looked up in the graph at its first message, by GID (its node, and that
+    node's subscriptions): a peer's messages are taken from then on (:meth:`admit`
+    returns True). Until a publisher is identified, its messages wait (at most ``hold``
+    per publisher) and the look-up is repeated (:meth:`release`, after each spin, returns
+    the waiting messages of publishers identified since): discovery may name a node or
+    its subscriptions after the publisher's first sample arrived. A publisher whose node
+    is known but not in the role is logged once at once, naming its node and topic; if it
+    still is not a peer :data:`IDENTIFY_TIMEOUT` s after its first message (or its node
+    still unknown), it is a stranger: its messages are dropped, without another line.
+    Memory is bounded (:data:`MAX_IDENTIFYING`, :data:`MAX_STRANGERS`, ``hold``).
+    """
+
+    def __init__(self, node: Node, roles: dict[str, tuple[str, tuple[str, ...]]],
+                 logger: Any, hold: int) -> None:
+        self.node = node
+        self.roles = roles
+        self.logger = logger
+        self.hold = hold
+        self.log = RateLimitedLog(logger)
+        #: GIDs of each topic's publishers identified as peers.
+        self.peers: dict[str, set[bytes]] = {topic: set() for topic in roles}
+        #: GIDs of the strangers, with their node (insertion order: the oldest first).
+        self.strangers: dict[bytes, str] = {}
+        self.identifying: dict[bytes, _Identifying] = {}
+        #: Messages of publishers identified as peers, not yet returned by :meth:`release`.
+        self._ready: list[Any] = []
+        #: Messages dropped: by stranger, plus those of publishers forgotten or unknown.
+        self.dropped = 0
+
+    def describe(self, topic: str) -> str:
+        """Return the role of ``topic``'s peer, e.g. ``the plant (a node that ...)``."""
+        role, listens = self.roles[topic]
+        return (f'the {role} (a node that publishes {topic} and subscribes '
+                f'{" or ".join(listens)})')
+
+    def admit(self, topic: str, t_ns: int, gid: bytes | None, item: Any) -> bool:
+        """
+        Tell whether to take ``item`` (a message on ``topic`` stamped ``t_ns``) now.
+
+        True: from a peer. False: dropped (a stranger's, or no GID to tell) or kept until
+        its publisher is identified (:meth:`release` then returns it).
+        """
+        if gid in self.peers[topic]:
+            return True
+        if gid is None:
+            self.dropped += 1
+            self.log.warn(f'{topic}:no-gid', f'{topic}: dropped a message stamped '
+                          f't={t_ns} ns: its info has no publisher GID to tell a peer by')
+            return False
+        if gid in self.strangers:
+            self.dropped += 1
+            return False
+        now = time.monotonic()
+        entry = self.identifying.get(gid)
+        if entry is None:
+            entry = self._identify(topic, t_ns, gid, now)
+        if len(entry.held) == entry.held.maxlen:
+            self.dropped += 1
+        entry.held.append(item)
+        if now >= entry.due:
+            self._check(gid, entry, now)
+        return False
+
+    def release(self) -> list[Any]:
+        """Look again at the publishers being identified; return the peers' messages kept."""
+        if self.identifying:
+            now = time.monotonic()
+            for gid, entry in list(self.identifying.items()):
+                if now >= entry.due:
+                    self._check(gid, entry, now)
+        ready, self._ready = self._ready, []
+        return ready
+
+    def _identify(self, topic: str, t_ns: int, gid: bytes, now: float) -> _Identifying:
+        if len(self.identifying) >= MAX_IDENTIFYING:
+            old_gid = next(iter(self.identifying))
+            old = self.identifying.pop(old_gid)
+            self.dropped += len(old.held)
+            self.log.warn('forgot', f'{old.topic}: forgot {len(old.held)} messages of '
+                          f'publisher {old_gid.hex()} not identified yet: '
+                          f'{MAX_IDENTIFYING} publishers were being identified at once')
+        entry = _Identifying(topic, t_ns, now, now, deque(maxlen=self.hold))
+        self.identifying[gid] = entry
+        return entry
+
+    def _look_up(self, topic: str, gid: bytes) -> tuple[bool, str | None]:
+        """Return (is a peer, its node or None while discovery does not name it)."""
+        listens = self.roles[topic][1]
+        for info in self.node.get_publishers_info_by_topic(ros_name(topic)):
+            if bytes(info.endpoint_gid) != gid or info.node_name == UNKNOWN_NODE:
+                continue
+            key = node_key(info.node_namespace, info.node_name)
+            return any(key in subscriber_nodes(self.node, ros_name(t)) for t in listens), key
+        return False, None
+
+    def _check(self, gid: bytes, entry: _Identifying, now: float) -> None:
+        topic = entry.topic
+        peer, node = self._look_up(topic, gid)
+        if peer:
+            del self.identifying[gid]
+            self.peers[topic].add(gid)
+            if entry.node is not None:
+                self.logger.info(f'{topic}: publisher {gid.hex()} of {node} is '
+                                 f'{self.describe(topic)} after all (discovery named its '
+                                 f'subscription late): its {len(entry.held)} waiting '
+                                 f'messages are taken')
+            self._ready.extend(entry.held)
+            return
+        if node is not None and entry.node is None:
+            entry.node = node
+            self.logger.warning(f'{topic}: ignoring the messages of {node} (publisher '
+                                f'{gid.hex()}, first stamped t={entry.first_stamp} ns): it is '
+                                f'not {self.describe(topic)}')
+        if now - entry.first < IDENTIFY_TIMEOUT:
+            entry.due = now + IDENTIFY_RECHECK
+            return
+        del self.identifying[gid]
+        self.dropped += len(entry.held)
+        if entry.node is None:
+            self.logger.warning(f'{topic}: ignoring the messages of publisher {gid.hex()} '
+                                f'(first stamped t={entry.first_stamp} ns): its node is '
+                                f'still unknown after {IDENTIFY_TIMEOUT:g} s; not '
+                                f'{self.describe(topic)}')
+        if len(self.strangers) >= MAX_STRANGERS:
+            del self.strangers[next(iter(self.strangers))]
+        self.strangers[gid] = entry.node or UNKNOWN_NODE
+
+
 #: The plant's peers: (role, topic it publishes, how to start one). Each also subscribes
 #: /tip_state; the answers on its topic are taken from it alone.
 PLANT_PEERS = (('controller', '/piezo_force', 'start a controller, e.g. ros2 run afm_ros '
                 "smc_controller --ros-args --params-file <the plant's parameters file>"),
                ('trajectory node', '/stage_velocity', 'start ros2 run afm_ros '
                 "trajectory_node --ros-args --params-file <the plant's parameters file>"))
+#: The controller's inputs and their peers: topic -> (role, topics one of which the peer's
+#: node subscribes). The plant answers to /piezo_force; a player standing in for the plant
+#: in a replay (``player_node --answers /piezo_force``) does too and also sends the set
+#: height; the trajectory node subscribes /tip_state.
+CONTROLLER_PEERS = {'/height_setpoint': ('trajectory node', ('/tip_state', '/piezo_force')),
+                    '/particle_state': ('plant', ('/piezo_force',)),
+                    '/tip_state': ('plant', ('/piezo_force',))}
 #: Node name of the launcher's recorder (awaited on every topic when workcell.record).
 RECORDER = '/recorder_node'
 
