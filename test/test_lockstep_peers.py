@@ -513,8 +513,8 @@ def test_input_peers_take_the_peers_keep_the_unnamed_and_drop_strangers(monkeypa
     The controller's inputs: from nodes in a peer's role alone, by publisher GID.
 
     A publisher discovery has not named yet waits (its messages kept, in order) and is
-    taken once named as a peer; a stranger is logged once, naming node and topic, its
-    messages never taken, and dropped for good after IDENTIFY_TIMEOUT.
+    taken once named as a peer, however late; a stranger is logged once, naming node and
+    topic, its messages never taken, and dropped for good after IDENTIFY_TIMEOUT.
     """
     from afm_ros.nodes import peers
     now = [100.0]
@@ -563,24 +563,32 @@ def test_input_peers_take_the_peers_keep_the_unnamed_and_drop_strangers(monkeypa
         f'/tip_state: publisher {late.hex()} of /late_plant is the plant (a node that '
         'publishes /tip_state and subscribes /piezo_force) after all (discovery named its '
         'subscription late): its 1 waiting messages are taken']
-    # After IDENTIFY_TIMEOUT: strangers for good, without another line for the named one.
+    # After IDENTIFY_TIMEOUT: the named non-peer is a stranger for good, without another
+    # line; the unnamed one is logged once and still waits, never taken.
     now[0] += IDENTIFY_TIMEOUT
     assert box.release() == []
-    assert box.identifying == {}
-    assert set(box.strangers) == {stranger, anon}
+    assert set(box.identifying) == {anon} and set(box.strangers) == {stranger}
     assert len(lines.lines) == 3, lines.lines
     assert lines.lines[2] == (
-        f'/particle_state: ignoring the messages of publisher {anon.hex()} (first stamped '
-        't=0 ns): its node is still unknown after 5 s; not the plant (a node that '
-        'publishes /particle_state and subscribes /piezo_force)')
+        f'/particle_state: not taking the messages of publisher {anon.hex()} (first stamped '
+        f't=0 ns): its node is still unknown after {IDENTIFY_TIMEOUT:g} s; they wait until '
+        'discovery names the plant (a node that publishes /particle_state and subscribes '
+        '/piezo_force)')
     graph.subscribe('piezo_force', 'input_stranger')  # a role taken later changes nothing
     assert not box.admit('/tip_state', 9000, stranger, 's9')
+    assert not box.admit('/particle_state', 1000, anon, 'a1')
     now[0] += 1.0
     assert box.release() == []
+    assert len(lines.lines) == 3, lines.lines
+    # Named at last, as the plant: what it sent is taken.
+    graph.pubs['particle_state'] = [graph._info('plant_node', anon)]
+    now[0] += 1.0
+    assert box.release() == ['a0', 'a1']
+    assert box.identifying == {}
     assert not box.admit('/tip_state', 0, None, 'x')  # no GID: nothing to tell it by
     assert 'no publisher GID' in lines.lines[-1]
-    # The stranger's 5 + 1, the player's oldest (past `hold`), anon's 1, the GID-less 1.
-    assert box.dropped == 9
+    # The stranger's 5 + 1, the player's oldest (past `hold`), the GID-less 1.
+    assert box.dropped == 8
 
 
 def test_answer_box_takes_the_peer_and_the_window_only():

@@ -231,12 +231,15 @@ def _gid_text(gid: bytes | None) -> str:
     return 'unknown' if gid is None else gid.hex()
 
 
-#: Wall seconds a publisher has, from its first message, to be identified as a peer
-#: (:class:`InputPeers`): its node and that node's subscriptions known to discovery. Its
-#: messages wait meanwhile; discovery can name a publisher after its first sample came.
-IDENTIFY_TIMEOUT = 5.0
-#: Wall seconds between two graph look-ups for one publisher being identified.
+#: Wall seconds a publisher whose node discovery named has, from its first message, to
+#: turn out a peer (:class:`InputPeers`): its node's subscriptions known to discovery. Its
+#: messages wait meanwhile. More than a lost announcement takes to be sent again (Fast
+#: DDS's default heartbeat period is 3 s).
+IDENTIFY_TIMEOUT = 10.0
+#: Wall seconds between two graph look-ups for one publisher being identified (then, once
+#: :data:`IDENTIFY_TIMEOUT` passed with its node still unnamed, :data:`UNNAMED_RECHECK`).
 IDENTIFY_RECHECK = 0.02
+UNNAMED_RECHECK = 0.5
 #: Publishers being identified at once, at most (beyond, the longest waiting is forgotten).
 MAX_IDENTIFYING = 16
 #: Publishers remembered as strangers, at most (beyond, the oldest is forgotten: if it
@@ -255,6 +258,8 @@ class _Identifying:
     held: deque
     #: Its node once discovery named it (and the node was not in the role then).
     node: str | None = None
+    #: Logged as still unnamed after IDENTIFY_TIMEOUT.
+    unnamed: bool = False
 
 
 class InputPeers:
@@ -271,9 +276,12 @@ class InputPeers:
     the waiting messages of publishers identified since): discovery may name a node or
     its subscriptions after the publisher's first sample arrived. A publisher whose node
     is known but not in the role is logged once at once, naming its node and topic; if it
-    still is not a peer :data:`IDENTIFY_TIMEOUT` s after its first message (or its node
-    still unknown), it is a stranger: its messages are dropped, without another line.
-    Memory is bounded (:data:`MAX_IDENTIFYING`, :data:`MAX_STRANGERS`, ``hold``).
+    still is not a peer :data:`IDENTIFY_TIMEOUT` s after its first message, it is a
+    stranger: its messages are dropped, without another line. A publisher whose node
+    discovery never names (no ROS node: a bare DDS writer) is logged once after that
+    time and keeps waiting, never taken (a plant's first tick may wait for its peers for
+    the start-up timeout). Memory is bounded (:data:`MAX_IDENTIFYING`,
+    :data:`MAX_STRANGERS`, ``hold``).
     """
 
     def __init__(self, node: Node, roles: dict[str, tuple[str, tuple[str, ...]]],
@@ -380,16 +388,21 @@ class InputPeers:
         if now - entry.first < IDENTIFY_TIMEOUT:
             entry.due = now + IDENTIFY_RECHECK
             return
+        if entry.node is None:
+            if not entry.unnamed:
+                entry.unnamed = True
+                self.logger.warning(f'{topic}: not taking the messages of publisher '
+                                    f'{gid.hex()} (first stamped t={entry.first_stamp} ns): '
+                                    f'its node is still unknown after {IDENTIFY_TIMEOUT:g} '
+                                    f's; they wait until discovery names '
+                                    f'{self.describe(topic)}')
+            entry.due = now + UNNAMED_RECHECK
+            return
         del self.identifying[gid]
         self.dropped += len(entry.held)
-        if entry.node is None:
-            self.logger.warning(f'{topic}: ignoring the messages of publisher {gid.hex()} '
-                                f'(first stamped t={entry.first_stamp} ns): its node is '
-                                f'still unknown after {IDENTIFY_TIMEOUT:g} s; not '
-                                f'{self.describe(topic)}')
         if len(self.strangers) >= MAX_STRANGERS:
             del self.strangers[next(iter(self.strangers))]
-        self.strangers[gid] = entry.node or UNKNOWN_NODE
+        self.strangers[gid] = entry.node
 
 
 #: The plant's peers: (role, topic it publishes, how to start one). Each also subscribes
