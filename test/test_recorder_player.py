@@ -50,7 +50,7 @@ from afm_ros import topics as contract
 from afm_ros.bag import reader
 from afm_ros.bag.decode import header_stamp_ns
 from afm_ros.bag.recover import recover
-from afm_ros.bag.writer import BagWriter
+from afm_ros.bag.writer import BagWriter, qos_dict
 from afm_ros.nodes import convert
 from afm_ros.nodes.qos import profile_for_topic
 from afm_ros.topics import QOS, TOPICS
@@ -149,10 +149,16 @@ def test_recorder_records_every_message_and_finalizes_on_sigint(tmp_path, monkey
     assert {t: i.type for t, i in info.topics.items()} == TYPES
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['message_count'] == 120
+    # What the publishers offered, as ros2 bag record stores it: one profile per publisher,
+    # as discovery reports it (no history: unknown, depth 0); none for a topic without one.
     for entry in meta['topics_with_message_count']:
-        offered = entry['topic_metadata']['offered_qos_profiles'][0]
-        wanted = QOS[contract.topic(entry['topic_metadata']['name']).qos]
-        assert (offered['reliability'], offered['durability'], offered['depth']) == wanted
+        name = entry['topic_metadata']['name']
+        offered = entry['topic_metadata']['offered_qos_profiles']
+        if name in topics:
+            reliability, durability, _ = QOS[contract.topic(name).qos]
+            assert offered == [qos_dict(reliability, durability, 0, history='unknown')]
+        else:
+            assert offered == []
     got = {t: [] for t in topics}
     # In publish order: a sample sent before the recorder's side of the match completed
     # arrives later, from the writer's history, so receive (log) order may differ.
@@ -166,6 +172,10 @@ def test_recorder_records_every_message_and_finalizes_on_sigint(tmp_path, monkey
     with AnyReader([bag]) as bag_reader:  # independent reader, checks the type hashes
         values = [bag_reader.deserialize(raw, c.msgtype)
                   for c, _, raw in bag_reader.messages() if c.topic == '/piezo_force']
+        qos = {c.topic: c.ext.offered_qos_profiles for c in bag_reader.connections}
+    assert [(q.reliability.name, q.durability.name, q.depth) for q in qos['/piezo_force']] \
+        == [('RELIABLE', 'TRANSIENT_LOCAL', 0)]
+    assert qos['/particle_pose'] == []
     values.sort(key=lambda m: (m.header.stamp.sec, m.header.stamp.nanosec))
     for expected_msg, decoded in zip(sent['/piezo_force'], values, strict=True):
         assert_same(expected_msg, decoded)
@@ -539,6 +549,10 @@ def test_recorder_records_a_default_qos_outside_publisher_once(tmp_path, monkeyp
                       for i in list(range(30)) + list(range(100, 130)))
     assert stamps == expected  # each once: the two subscriptions split the writers
     assert 'recording it through a reliable, volatile subscription' in log.read_text()
+    # Both writers' offered profiles are stored, not the contract's alone.
+    offered = reader.bag_info(bag).topics['/piezo_force'].offered_qos_profiles
+    assert sorted((q['reliability'], q['durability']) for q in offered) == [
+        ('reliable', 'transient_local'), ('reliable', 'volatile')]
 
 
 def test_recorder_logs_a_late_sample_in_stamp_order(tmp_path, monkeypatch):

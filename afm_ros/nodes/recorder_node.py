@@ -28,7 +28,17 @@ gets the samples they sent before the match completed); a writer that profile ca
 (volatile, as rclpy's default ``create_publisher(..., 10)``, or best effort) is recorded
 through a second, volatile subscription of its reliability that keeps only that writer's
 messages (by publisher GID), so every writer is recorded exactly once. Log times increase
-with the stamps per topic (:mod:`afm_ros.bag.order`).
+with the stamps per topic (:mod:`afm_ros.bag.order`). A topic's channel is registered at
+its first message, with the profiles its publishers offer as discovery reports them (what
+``ros2 bag record`` stores: history ``unknown``, depth 0); a topic without messages is
+registered at close.
+
+Losses: the queues hold :data:`DEPTH` messages per topic, so a recorder starved of CPU
+falls behind by that much before it loses one; at stop it takes every queued message,
+however many (progress printed every :data:`DRAIN_PROGRESS` s). The closing line counts
+the samples the writers' sequence numbers skipped (lost before the bag: a queue overflow,
+or a sample the writer no longer held when the recorder asked for its repair, which Fast
+DDS also reports as lost) and the most messages one take found queued.
 
 Usage: ``recorder_node [--output PATH] [--topics T ...] [--compression none|zstd]
 [--config FILE] [--ros-args ...]``.
@@ -62,8 +72,17 @@ from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
 from afm_ros.nodes.runtime import stop_on_signals
 from afm_ros.topics import namespace, QOS, resolve, TOPICS
 
-#: Subscription queue depth: the recorder must never be the reason a message is lost.
-DEPTH = 1000
+#: Subscription queue depth (KEEP_LAST; history is not part of QoS matching): the
+#: recorder must never be the reason a message is lost. Its reader acknowledges every
+#: sample it stores, so a writer never waits for it; what a recorder starved of CPU can
+#: fall behind is this many samples per topic. 1000 (~1.3 s of the composed workcell's
+#: ticks) lost 7-9 % of the plant's messages in composed recorded runs of 46000 periods
+#: at load 3-5 on 2 cores: the recorder went up to 3.9 s without a take. Not deeper than
+#: Fast DDS's default resource limit of 5000 samples per reader, which rmw keeps: a reader
+#: of depth 10000 that was not read lost 4700 of 12000 samples in one test and made the
+#: writer's publish fail in another; 4000 and 5000 lost none. 4000: ~5 s of the composed
+#: workcell's ticks; a full queue of small messages held ~4 MB more in the same test.
+DEPTH = 4000
 FLUSH_PERIOD = 0.25
 DISCOVERY_PERIOD = 0.5
 #: Seconds the recorder sleeps after handling a wake-up, so the next one finds a batch.
@@ -73,6 +92,8 @@ DISCOVERY_PERIOD = 0.5
 #: ``log_time`` is the middleware's receive time, which batching does not change (with
 #: ``use_sim_time`` it is the clock at the take: no batching then).
 BATCH_PERIOD = 0.005
+#: Seconds between the progress lines of a long drain at stop.
+DRAIN_PROGRESS = 1.0
 
 
 def serves(offered: QoSProfile, requested: QoSProfile) -> bool:
@@ -95,8 +116,8 @@ class RecorderNode(Node):
     """Subscribe (raw) to the given topics and append every message to ``writer``."""
 
     def __init__(self, open_writer: Callable[[str], BagWriter], topics: list[str],
-                 ns: str | None = None) -> None:
-        super().__init__('recorder_node')
+                 ns: str | None = None, context: Any = None) -> None:
+        super().__init__('recorder_node', context=context)
         # The namespace of the workcell recorded: ``ns``, else this node's own. Opened once
         # it is known: the configuration the writer stores names it.
         ns = namespace(self.get_namespace() if ns is None else ns)
@@ -107,6 +128,22 @@ class RecorderNode(Node):
         self.contract = {resolve(t.name, ns): t for t in TOPICS}
         self.pending = list(dict.fromkeys(to_bag(t, ns) for t in topics))
         self.received = 0
+        #: Samples the publication sequence numbers of a writer skipped before they reached
+        #: the recorder (lost upstream of the bag), and the losses the middleware reported.
+        self.skipped = 0
+        self.reported_lost = 0
+        #: The most messages one take found queued on one subscription (up to DEPTH).
+        self.largest_take = 0
+        self._last_seq: dict[tuple[str, bytes], int] = {}
+        #: Per subscribed topic: its type and the offered profiles to store if no publisher
+        #: is in the graph when its channel is registered; registered: in the writer.
+        self._types: dict[str, tuple[str, list[dict[str, Any]]]] = {}
+        self._registered: set[str] = set()
+        self._sim_time = False
+        #: The stop's time (ns, system clock; set by the drain) and the messages received
+        #: before it that were taken since: the drain goes on while some are taken.
+        self.stop_ns: int | None = None
+        self.backlog_taken = 0
         self._subs: dict[str, Any] = {}
         self._qos: dict[str, QoSProfile] = {}
         #: Per topic: publisher GID -> the subscription that records it (None: primary).
@@ -126,7 +163,8 @@ class RecorderNode(Node):
         for topic in list(self.pending):
             if topic in self.contract:
                 entry = self.contract[topic]
-                # What the contract's publishers offer, with rmw's defaults filled in.
+                # What the contract's publishers offer (the profiles stored, unless the
+                # graph shows the real ones when the first message comes).
                 self._subscribe(topic, entry.type, profile_for_topic(entry.name),
                                 [qos_dict(*QOS[entry.qos])])
             elif topic in discovered:
@@ -166,9 +204,10 @@ class RecorderNode(Node):
         # volatile reader); a transient-local writer's history thus reaches the bag once.
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
                          reliability=offered.reliability, durability=offered.durability)
-        self.writer.add_topic(topic, msgtype, offered_dicts)
+        self._types[topic] = (msgtype, offered_dicts)
         events = SubscriptionEventCallbacks(
-            incompatible_qos=lambda _event, t=topic: self._adapt(t))
+            incompatible_qos=lambda _event, t=topic: self._adapt(t),
+            message_lost=self._on_lost)
         self._qos[topic] = qos
         self._writers[topic] = {}
         self._subs[topic] = self.create_subscription(
@@ -201,7 +240,37 @@ class RecorderNode(Node):
                 f'{topic}: a publisher offers {kind}, {offered.durability.name.lower()}; '
                 f'recording it through a {kind}, volatile subscription')
 
+    def register(self, topic: str, received: bool = True) -> None:
+        """
+        Register ``topic``'s channel with what its publishers offer, as rosbag2 stores it.
+
+        Called at the topic's first message (its publisher is known by then) and, for a
+        topic that got none, at close (``received=False``). The profiles are the graph's,
+        one per publisher, what ``ros2 bag record`` stores (discovery carries no history:
+        ``unknown``, depth 0). With no publisher in the graph: the profiles known at
+        subscription (a discovered topic's publishers'; the contract's, for a contract
+        topic whose message came before its publisher's discovery), or none for a contract
+        topic without a message.
+        """
+        msgtype, known = self._types[topic]
+        offered = [profile_to_dict(info.qos_profile)
+                   for info in self.get_publishers_info_by_topic(topic)]
+        if not offered and (received or topic not in self.contract):
+            offered = known
+        self.writer.add_topic(topic, msgtype, offered)
+        self._registered.add(topic)
+
+    def register_all(self) -> None:
+        """Register the subscribed topics that got no message: the bag lists every one."""
+        for topic in self._types:
+            if topic not in self._registered:
+                self.register(topic, received=False)
+
+    def _on_lost(self, info: Any) -> None:
+        self.reported_lost += int(info.total_count_change)
+
     def _on_fallback(self, topic: str, kind: str, data: bytes, info: Any) -> None:
+        self._sim_time = self.get_clock().ros_time_is_active
         self._accept(topic, kind, data, info)
         self.take_waiting()
 
@@ -221,6 +290,7 @@ class RecorderNode(Node):
         print(f'ready {memory_line()}', flush=True)
 
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
+        self._sim_time = self.get_clock().ros_time_is_active
         self._record(topic, data, info)
         self.take_waiting()
 
@@ -234,13 +304,19 @@ class RecorderNode(Node):
         public take on a Subscription, so this goes through its handle, as the executor's
         own take does.
         """
+        self._sim_time = self.get_clock().ros_time_is_active
         for topic, sub in self._subs.items():
-            for _ in range(DEPTH):
+            taken = None
+            for n in range(DEPTH):  # noqa: B007  (n: the count taken, after the loop)
                 with sub.handle:
                     taken = sub.handle.take_message(sub.msg_type, True)
                 if taken is None:
                     break
                 self._record(topic, *taken)
+            if taken is not None:
+                n = DEPTH
+            if n > self.largest_take:
+                self.largest_take = n
         for (topic, kind), sub in self._fallbacks.items():
             for _ in range(DEPTH):
                 with sub.handle:
@@ -250,10 +326,21 @@ class RecorderNode(Node):
                 self._accept(topic, kind, *taken)
 
     def _record(self, topic: str, data: bytes, info: Any) -> None:
-        if self.get_clock().ros_time_is_active:
+        if topic not in self._registered:
+            self.register(topic)
+            self._sim_time = self.get_clock().ros_time_is_active
+        if self._sim_time:
             log_time = self.get_clock().now().nanoseconds
         else:
             log_time = info['received_timestamp'] or time.time_ns()
+        seq = info['publication_sequence_number']
+        if seq is not None:  # None: the rmw does not number its samples
+            key = (topic, _gid(info['publisher_gid']))
+            last = self._last_seq.get(key)
+            if last is not None and seq > last + 1:
+                self.skipped += seq - last - 1
+            if last is None or seq > last:
+                self._last_seq[key] = seq
         if topic in self.contract:  # every contract message starts with its stamp
             try:
                 stamp = header_stamp_ns(data)
@@ -263,6 +350,8 @@ class RecorderNode(Node):
                 log_time = self.order.log_time(topic, stamp, log_time, info['source_timestamp'])
         self.writer.write(topic, data, log_time, info['source_timestamp'])
         self.received += 1
+        if self.stop_ns is not None and (info['received_timestamp'] or 0) < self.stop_ns:
+            self.backlog_taken += 1
 
 
 def with_namespace(config: str | None, ns: str) -> str | None:
@@ -305,23 +394,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _drain(executor: SingleThreadedExecutor, node: RecorderNode, budget: float = 1.0) -> None:
+def _drain(executor: SingleThreadedExecutor, node: RecorderNode,
+           progress: float = DRAIN_PROGRESS) -> None:
     """
-    Take the messages already delivered to the subscriptions before closing.
+    Take every message delivered to the subscriptions before closing, however many.
 
-    Each round takes every queued message directly, then lets the executor run once (a
-    fallback subscription's first message, a discovery timer); the drain ends after three
-    rounds in a row found nothing, or after ``budget`` seconds. A single idle spin is no
-    sign of an empty queue: the executor may have run a timer instead (a stopped recorder
-    lost the last 11 of 2000 acknowledged messages of a burst that way).
+    The publishers' stop waited until the recorder acknowledged their samples, which it
+    does once they are in its queues (up to :data:`DEPTH` per topic), not once written: a
+    recorder that fell behind still holds them. Each round takes every queued message
+    directly, then lets the executor run once (a fallback subscription's first message, a
+    discovery timer); the drain ends after three rounds in a row found nothing received
+    before the stop, so a publisher that goes on does not keep it open. A single idle spin
+    is no sign of an empty queue: the executor may have run a timer instead (a stopped
+    recorder lost the last 11 of 2000 acknowledged messages of a burst that way). A drain
+    longer than ``progress`` seconds prints its progress every ``progress`` seconds.
     """
-    deadline = time.monotonic() + budget
+    start = time.monotonic()
+    first, shown = node.received, start
+    node.stop_ns = time.time_ns()
     idle = 0
-    while idle < 3 and time.monotonic() < deadline:
-        before = node.received
+    while idle < 3:
+        before = node.backlog_taken
         node.take_waiting()
         executor.spin_once(timeout_sec=0.02)
-        idle = idle + 1 if node.received == before else 0
+        idle = idle + 1 if node.backlog_taken == before else 0
+        if time.monotonic() - shown >= progress:
+            shown = time.monotonic()
+            print(f'recorder draining: {node.received - first} messages taken in '
+                  f'{shown - start:.1f} s', flush=True)
+    if shown != start:
+        print(f'recorder drained {node.received - first} messages in '
+              f'{time.monotonic() - start:.1f} s', flush=True)
 
 
 def main(args: list[str] | None = None) -> int:
@@ -358,6 +461,7 @@ def main(args: list[str] | None = None) -> int:
             if node.received != before and not node.get_clock().ros_time_is_active:
                 time.sleep(BATCH_PERIOD)
         _drain(executor, node)
+        node.register_all()
         return 0
     except BagError as exc:
         print(f'error: {exc}', file=sys.stderr)
@@ -366,7 +470,10 @@ def main(args: list[str] | None = None) -> int:
         if opened:
             opened[0].close()
             count = node.received if node is not None else 0
-            print(f'recorder closed {opened[0].path} ({count} messages)', flush=True)
+            lost = '' if node is None else (
+                f'; {node.skipped} skipped by the writers sequence numbers, '
+                f'{node.reported_lost} reported lost, at most {node.largest_take} queued')
+            print(f'recorder closed {opened[0].path} ({count} messages{lost})', flush=True)
         print(f'exit {memory_line()}', flush=True)
         if node is not None:
             node.destroy_node()
