@@ -329,6 +329,7 @@ class PlantNode:
         log.info(f'plant ready: {sc.n_ticks} periods of {self.period:g} s')
         reset_peak_memory()  # the exit figure is then the run's own peak
         print(f'ready {memory_line()}', flush=True)
+        cpu = time.process_time()
         try:
             self._lockstep()
         except (NodeExit, StopRequested):
@@ -343,8 +344,12 @@ class PlantNode:
             print(f'completed {self.completed} of {sc.n_ticks} periods', flush=True)
             print(f'exit {memory_line()}', flush=True)
         self._close_streams()
+        # CPU of the whole process (every thread; composed: the three nodes), which the
+        # machine's load moves less than the wall times.
+        cpu = time.process_time() - cpu
         log.info(f'lockstep loop done: {self.times.summary()} (stream topics, in parallel: '
-                 f'{self.streams.busy:.3f} s); {self.times.long_waits.summary()}')
+                 f'{self.streams.busy:.3f} s; process CPU {cpu:.3f} s); '
+                 f'{self.times.long_waits.summary()}')
         self._flush()
         published = self.published | self.streams.published
         counts = ' '.join(f'{name}={n}' for name, n in sorted(published.items()))
