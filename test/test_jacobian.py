@@ -147,7 +147,9 @@ def pick(rows, packed, regime):
         i = int(np.argmax(np.abs(v)))
     elif regime == 'arrest':  # in contact, |v| falling through the Stribeck range
         speed = np.abs(v)
-        recent = np.array([speed[max(k - 20, 0):k + 1].max() for k in idx])
+        # Within the last 40 steps a fast slip (20 found 12 candidates in the default run,
+        # and none once the integrator's step sequence changed: a picker, not a check).
+        recent = np.array([speed[max(k - 40, 0):k + 1].max() for k in idx])
         ok = ((h < a0) & (speed < v_s) & (speed > 1e-2 * v_s) & (recent > 100.0 * v_s)
               & (np.roll(speed, 1) > speed) & (speed > np.roll(speed, -1)))
         ok[0] = ok[-1] = False

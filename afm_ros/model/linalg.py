@@ -111,7 +111,8 @@ def _reduce(jac: np.ndarray, s: complex, m: np.ndarray) -> None:
 
     Layout the solve reads: m[:4, :4] the LU of the 4 x 4 matrix of the module docstring;
     m[4 + i, a] = J[REST[a], POS[i]] / s (the coupling of position i into unknown a);
-    m[4, 4] = 1 / s. ``s`` is real or complex as ``m``.
+    m[4, 4] = 1 / s; m[a, 4] (a < 4) = 1 / the a-th pivot, written by :func:`_factor`
+    after the LU (the solves multiply by it). ``s`` is real or complex as ``m``.
     """
     sinv = 1.0 / s
     for a in range(N_RED):
@@ -154,7 +155,7 @@ def _solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
         acc = b[REST[i]]
         for j in range(i + 1, N_RED):
             acc -= m[i, j] * b[REST[j]]
-        b[REST[i]] = acc / m[i, i]
+        b[REST[i]] = acc * m[i, 4]  # 1 / the pivot (_factor)
     sinv = m[4, 4]
     for i in range(3):
         b[POS[i]] = (b[POS[i]] + b[VEL[i]]) * sinv
@@ -168,3 +169,7 @@ def _factor(jac: np.ndarray, h: float, mats: np.ndarray, lu_c: np.ndarray,
     _reduce(jac, complex(ALPHA / h, BETA / h), lu_c)
     _lu_factor(mats[1, :N_RED, :N_RED], piv[0])
     _lu_factor(lu_c[:N_RED, :N_RED], piv[1])
+    # The reciprocal pivots in the free column 4 of rows 0-3: the solves multiply.
+    for i in range(N_RED):
+        mats[1, i, 4] = 1.0 / mats[1, i, i]
+        lu_c[i, 4] = 1.0 / lu_c[i, i]

@@ -82,6 +82,10 @@ def _newton(t: float, x: np.ndarray, h: float, p: np.ndarray, u: float, vel: flo
     f = scr[3:6]
     dr = scr[6]
     xs = scr[7]
+    isc = scr[8]  # 1 / sc: the norm multiplies (scr[8:] is the error estimate's, later)
+    for i in range(n):
+        isc[i] = 1.0 / sc[i]
+    gh, ah, bh = GAMMA / h, ALPHA / h, BETA / h
     theta = THETA_KEEP_J
     dyno_old = 1.0
     thq_old = 1.0
@@ -95,9 +99,9 @@ def _newton(t: float, x: np.ndarray, h: float, p: np.ndarray, u: float, vel: flo
             g0 = TI[0, 0] * f[0, i] + TI[0, 1] * f[1, i] + TI[0, 2] * f[2, i]
             g1 = TI[1, 0] * f[0, i] + TI[1, 1] * f[1, i] + TI[1, 2] * f[2, i]
             g2 = TI[2, 0] * f[0, i] + TI[2, 1] * f[1, i] + TI[2, 2] * f[2, i]
-            dr[i] = g0 - GAMMA / h * w[0, i]
-            dc[i] = complex(g1 - (ALPHA * w[1, i] - BETA * w[2, i]) / h,
-                            g2 - (BETA * w[1, i] + ALPHA * w[2, i]) / h)
+            dr[i] = g0 - gh * w[0, i]
+            dc[i] = complex(g1 - (ah * w[1, i] - bh * w[2, i]),
+                            g2 - (bh * w[1, i] + ah * w[2, i]))
             acc += dr[i] + g1 + g2
         if not math.isfinite(acc):
             return DIVERGED, it + 1, 1.0, 1.0, 3 * (it + 1), 0.5
@@ -105,8 +109,8 @@ def _newton(t: float, x: np.ndarray, h: float, p: np.ndarray, u: float, vel: flo
         _solve(lu_c, piv[1], dc)
         acc = 0.0
         for i in range(n):
-            acc += (dr[i] / sc[i]) ** 2 + (dc[i].real / sc[i]) ** 2 \
-                + (dc[i].imag / sc[i]) ** 2
+            a, b, c = dr[i] * isc[i], dc[i].real * isc[i], dc[i].imag * isc[i]
+            acc += a * a + b * b + c * c
         dyno = math.sqrt(acc / (3 * n))
         if not math.isfinite(dyno):
             return DIVERGED, it + 1, 1.0, 1.0, 3 * (it + 1), 0.5

@@ -41,14 +41,18 @@ f(t1, x) is recomputed. What invalidates the reuse:
 
 - inside the kernel: a Newton iteration that converged slowly (theta > THETA_KEEP_J: new J
   at the next step), diverged or was predicted to fail, and an error-test rejection (both:
-  new J unless it is fresh at this point; refactor for the new h);
+  new J unless it is fresh at this point; refactor for the new h); and, before a step, a
+  particle speed |y_p_dot| more than JAC_V_RATIO from the one J was taken at (the bristle
+  rows of J scale with it);
 - from the caller (:func:`invalidate`): any jump of the state, e.g. the stage-velocity
   impulse of :func:`afm_ros.model.dynamics.stage_velocity_step`, or of t or of the stage
   position set from outside; new parameters need a new workspace. It discards J, the
   factors, the polynomial Newton starts from and the controller's memory (a cold start).
 
 Reuse changes only the cost: Newton converges to the same collocation solution from any
-start and with any usable J, and f(t0, x0) and the error estimate are always fresh.
+start and with any usable J, and f(t0, x0) and the error estimate are always fresh. Newton
+stops when its predicted remaining error is below sqrt(10 rtol) of the error scale (1e-3
+at rtol 1e-7; RADAU5's FNEWT rule on its internal tolerance would give ~0.03).
 
 The last step of a period is cut to end exactly at ``t1`` (zero-order hold: no part of one
 period's input leaks into the next); steps are shortened to divide the rest of the period
@@ -98,11 +102,17 @@ LOG_COLUMNS = 1 + N_STATES
 #: the factors are for (0: none), J usable, polynomial usable, Gustafsson's last accepted
 #: h and error, Newton's carried contraction factor, no step accepted since a cold start;
 #: the side of the |v| kink the state is on (+-1; 0: v's sign), the located kinks (a
-#: running count, never reset), and two switches (1.0 on): locate kinks, cap the growth
-#: after a Newton failure.
+#: running count, never reset), two switches (1.0 on): locate kinks, cap the growth
+#: after a Newton failure; and the particle velocity y_p_dot J was evaluated at.
 (W_H, W_HOLD, W_HLU, W_JAC, W_POLY, W_HACC, W_ERRACC, W_FACCON, W_FIRST, W_SIDE, W_KINKS,
- W_LOCATE, W_CAP) = range(13)
-N_WORK = 13
+ W_LOCATE, W_CAP, W_VJAC) = range(14)
+N_WORK = 14
+#: A kept J is refreshed before a step once |y_p_dot| has moved by more than this factor
+#: from where J was taken (either way), when either speed is above JAC_V_FLOOR [m/s]: the
+#: bristle rows of J scale with |v| (d(db/dt)/db = -sigma0 |v| / (sigma0 g(v)), Eq. 19),
+#: so through a slip's release and arrest a kept J goes stale within a few steps and
+#: Newton fails on it. Measured (docs/MODEL.md, "Measured cost model").
+JAC_V_RATIO, JAC_V_FLOOR = 1.5, 1e-8
 
 
 #: (work, mats, lu_c, piv, z_prev): see :func:`new_workspace`.
@@ -113,7 +123,7 @@ def new_workspace(h0: float) -> Workspace:
     """
     Arrays :func:`integrate_period` keeps its state in from one period to the next.
 
-    Returns (work (13,), mats (2, 7, 7) [J, real LU], lu_c (7, 7) complex, piv (2, 7) int,
+    Returns (work (14,), mats (2, 7, 7) [J, real LU], lu_c (7, 7) complex, piv (2, 7) int,
     z_prev (3, 7) [stage increments of the last accepted step]); ``h0`` the first step [s].
     """
     n = N_STATES
@@ -191,7 +201,10 @@ def integrate_period(t0: float, duration: float, x0: np.ndarray, p: np.ndarray, 
     n_acc = n_rej = n_jac = n_lu = 0
     log[0, 0] = t0
     log[0, 1:] = x
-    tol = max(10.0 * EPS / rtol, min(0.03, rtol ** 0.5))
+    # Newton's stopping tolerance in units of the error scale sc (RADAU5's FNEWT): sqrt(10
+    # rtol), 1e-3 at rtol 1e-7 (scipy's and RADAU5's formula sqrt(rtol) is 3.2e-4 here;
+    # RADAU5 applies it to its internal rtol, 0.1 rtol^(2/3), 21x ours: ~0.03 of sc).
+    tol = max(10.0 * EPS / rtol, min(0.03, (10.0 * rtol) ** 0.5))
     f0 = np.empty(n)
     rhs_into(f0, t, x, p, u, vel, yc0, 0.0)
     n_rhs = 1
@@ -245,7 +258,13 @@ def integrate_period(t0: float, duration: float, x0: np.ndarray, p: np.ndarray, 
                         _extrapolate(z_prev, work[W_HOLD], h, z)
         else:
             z[:] = 0.0
+        if work[W_JAC] != 0.0:
+            # Kept J: refreshed when the particle speed it was taken at has moved too far.
+            av, aj = abs(x[YP_DOT]), abs(work[W_VJAC])
+            if max(av, aj) > JAC_V_FLOOR and (av > JAC_V_RATIO * aj or JAC_V_RATIO * av < aj):
+                work[W_JAC] = 0.0
         if work[W_JAC] == 0.0:
+            work[W_VJAC] = x[YP_DOT]
             # Just past a kink v is ~0 on either side: J of the side the motion goes to
             # (the sign bit of a zero picks the slope of |v|, afm_ros.model.jacobian).
             for i in range(n):
