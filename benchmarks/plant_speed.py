@@ -42,10 +42,18 @@ embedded closed-loop run of a shipped scenario (default ``push_100nm_1um_s``) wi
 wall time and peak memory, next to a run of a tenth of its push, so that memory flatness
 shows (each in a fresh subprocess; peak RSS from ``getrusage``).
 
+``--against REV`` measures the plant of the git revision REV against this tree's, and
+nothing else: both replay the same recorded commands (the default scenario and the slice,
+recorded with this tree), in one process (REV's ``afm_ros`` is exported and imported under
+another name, with REV's own default config), runs interleaved (REV, this tree, REV, ...)
+``--repeats`` times after a warm-up. Per period the thread time of ``Plant.advance``; the
+cost model is fitted per run, and the median and range over the runs are printed, with
+the step counts and the final displacement of each.
+
 Usage::
 
     .venv/bin/python benchmarks/plant_speed.py [--repeats 3] [--slice-periods 2000]
-        [--end-to-end] [--scenario push_100nm_1um_s]
+        [--end-to-end] [--scenario push_100nm_1um_s] [--against REV]
 """
 import argparse
 import json
@@ -176,6 +184,79 @@ def cost_model(walls, slips):
     return a, b, (float(np.median(quiet)) if len(quiet) else float('nan')), len(quiet)
 
 
+def _import_revision(rev, folder):
+    """Export ``afm_ros`` at git revision ``rev`` into ``folder`` as another package."""
+    import importlib
+    tag = 'afm_ros_' + ''.join(c if c.isalnum() else '_' for c in rev)
+    archive = subprocess.run(['git', '-C', str(REPO), 'archive', rev, 'afm_ros'],
+                             capture_output=True, check=True).stdout
+    subprocess.run(['tar', '-x', '-C', str(folder)], input=archive, check=True)
+    (Path(folder) / 'afm_ros').rename(Path(folder) / tag)
+    for path in (Path(folder) / tag).rglob('*.py'):
+        path.write_text(path.read_text().replace('afm_ros', tag))
+    config_text = subprocess.run(['git', '-C', str(REPO), 'show', f'{rev}:config/default.yaml'],
+                                 capture_output=True, check=True, text=True).stdout
+    config_path = Path(folder) / 'default.yaml'
+    config_path.write_text(config_text)
+    sys.path.insert(0, str(folder))
+    return (importlib.import_module(f'{tag}.config'),
+            importlib.import_module(f'{tag}.model.plant'), str(config_path))
+
+
+def against(rev, config_path, inputs, repeats):
+    """Replay ``inputs`` [(name, velocity, durations, forces, velocities, start)] interleaved."""
+    with tempfile.TemporaryDirectory() as folder:
+        old_cfg, old_plant, old_path = _import_revision(rev, folder)
+        plants = ((rev, old_cfg.read_parameters_file, old_cfg.from_parameters,
+                   old_plant.Plant, old_path),
+                  ('this tree', read_parameters_file, from_parameters, Plant, config_path))
+        for name, velocity, durations, forces, velocities, start in inputs:
+            walls = {label: np.empty((repeats, len(forces))) for label, *_ in plants}
+            info = {}
+            for rep in range(repeats + 1):  # run 0 warms up (loads or compiles)
+                for label, read, build, plant_class, path in plants:
+                    raw = read(path)
+                    sc = raw['scenario']
+                    if velocity is not None:
+                        sc['segment_velocities'] = [float(velocity)] * len(
+                            sc['segment_velocities'])
+                    if durations is not None:
+                        sc['segment_durations'] = [float(d) for d in durations]
+                    config = build(raw)
+                    plant = plant_class(config.plant)
+                    if start is not None:
+                        plant.t, plant.state = float(start[0]), np.array(start[1], dtype=float)
+                        plant.stage_position = float(start[2])
+                        plant.stage_velocity = float(start[3])
+                    period = config.scenario.control_period
+                    logs, n = [], np.zeros(3, dtype=int)
+                    for k, (u, vel) in enumerate(zip(forces, velocities)):
+                        t0 = time.thread_time()
+                        result = plant.advance(period, u, vel)
+                        if rep:
+                            walls[label][rep - 1, k] = time.thread_time() - t0
+                        else:
+                            logs.append((result.log_t, result.log_x[:, dynamics.YP]))
+                            n += (result.n_steps, result.n_rejected, result.n_rhs)
+                    if not rep:
+                        counts = slips_per_period(logs, SLIP_THRESHOLD_FACTOR * float(
+                            np.max(np.abs(velocities))))
+                        info[label] = (counts, n, plant.n_jacobians, plant.n_factorizations,
+                                       plant.state[dynamics.YP])
+            print(f'{name}: {len(forces)} periods, {repeats} interleaved runs each '
+                  '(thread time; per-run fit, median [range])')
+            for label, *_ in plants:
+                counts, n, n_jac, n_lu, y_p = info[label]
+                fits = [cost_model(w, counts) for w in walls[label]]
+                per_slip = np.array([f[1] for f in fits]) * 1e3
+                quiet = np.array([f[2] for f in fits]) * 1e6
+                print(f'  {label:<12} per slip {np.median(per_slip):.3f} ms '
+                      f'[{per_slip.min():.3f}-{per_slip.max():.3f}], quiet period '
+                      f'{np.median(quiet):.1f} us [{quiet.min():.1f}-{quiet.max():.1f}]; '
+                      f'{int(counts.sum())} slips, steps {n[0]} + {n[1]} rejected, rhs {n[2]}, '
+                      f'J {n_jac}, LU pairs {n_lu}, final y_p {y_p * 1e9:.6f} nm')
+
+
 def _worker(argv):
     """Subprocess entry: ``compile CONFIG``, ``lsoda INPUTS.npz`` or ``e2e SCENARIO F``."""
     if argv[0] == 'compile':
@@ -299,10 +380,25 @@ def main(argv=None):
     parser.add_argument('--end-to-end', action='store_true',
                         help='also run a shipped scenario embedded (wall, peak memory)')
     parser.add_argument('--scenario', default='push_100nm_1um_s')
+    parser.add_argument('--against', metavar='REV',
+                        help="only compare the plant of git revision REV with this tree's")
     args = parser.parse_args(argv)
 
     config = _config(args.config)
     period = config.scenario.control_period
+    if args.against:
+        forces, velocities, _ = closed_loop_commands(config)
+        inputs = [('default scenario', None, None, forces, velocities, None)]
+        if not args.skip_slice:
+            n_total = args.slice_start + args.slice_periods
+            durations = [20e-6, n_total * period - 20e-6]
+            sconf = _config(args.config, velocity=args.slice_velocity, durations=durations)
+            f2, v2, start = closed_loop_commands(sconf, n_ticks=args.slice_periods,
+                                                 start_after=args.slice_start)
+            inputs.append((f'slow-push slice at {args.slice_velocity * 1e6:g} um/s',
+                           args.slice_velocity, durations, f2, v2, start))
+        against(args.against, args.config, inputs, args.repeats)
+        return 0
     print('numba first call (compile, empty cache) ...', end='', flush=True)
     cold, cached = compile_times(args.config)
     print(f' {cold:.2f} s; from the filled cache: {cached:.2f} s (excluded below)')
