@@ -51,8 +51,9 @@ def dmt_force(h: float, hamaker: float, radius: float, modulus: float, a0: float
     """
     if h >= a0:
         return -hamaker * radius / (6.0 * h * h)
+    d = a0 - h  # > 0: d * sqrt(d) is d^(3/2) without a pow call (~4 % of a slip)
     return (-hamaker * radius / (6.0 * a0 * a0)
-            + 4.0 / 3.0 * modulus * math.sqrt(radius) * (a0 - h) ** 1.5)
+            + 4.0 / 3.0 * modulus * math.sqrt(radius) * (d * math.sqrt(d)))
 
 
 @njit(cache=True)
