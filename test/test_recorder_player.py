@@ -109,11 +109,17 @@ def publish(node, topics, n, start=0):
     rosutil.wait_until(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()),
                        20, what='recorder subscriptions')
     sent = {t: [] for t in topics}
+    # At most half a writer history unacknowledged: reliability repairs a sample the
+    # transport dropped only while the writer still holds it (KEEP_LAST), so a burst longer
+    # than the history, unpaced, can lose samples without any reader at fault (a suite run
+    # under load lost runs of 60-340 in mid-burst). The workcell's plant paces itself the
+    # same way by the recorder's progress.
+    chunk = max(1, min(profile_for_topic(t).depth for t in topics) // 2)
     for i in range(start, start + n):
-        if i == start + 1:
-            # Matching is two-sided: the publisher counting the recorder does not mean the
-            # recorder's reader knows the publisher. A first sample acknowledged does, so
-            # the burst cannot outrun a late reader-side match (seen in CI under load).
+        if i == start + 1 or (i > start and (i - start) % chunk == 0):
+            # Also: matching is two-sided: the publisher counting the recorder does not mean
+            # the recorder's reader knows the publisher. A first sample acknowledged does,
+            # so the burst cannot outrun a late reader-side match (seen in CI under load).
             for pub in pubs.values():
                 assert pub.wait_for_all_acked(Duration(seconds=10))
         for topic, pub in pubs.items():
