@@ -166,14 +166,9 @@ def print_summary(bag: Path | None, log_dir: Path, wall: float, run_wall: float,
 
 def _summarize(bag: Path, spool: Path, report: bool, complete: bool = True) -> None:
     try:
+        # A strided bag (workcell.stream_stride > 1) too: the reader computes the
+        # outputs of the ticks between the /interaction samples (afm_ros.bag.record).
         record, config = load_run(bag, spool_dir=spool)
-        if config.workcell.stream_stride > 1:
-            # Only then: the report package loads matplotlib.
-            from afm_ros.report.cli import strided_gaps
-            gaps = strided_gaps(record, config)
-            if gaps is not None:
-                print(f'summary unavailable: {gaps}')
-                return
         values = summary_metrics(record, config)
     except Exception as exc:  # the run is over; a summary failure must not hide the bag
         print(f'summary unavailable: {exc}')

@@ -20,7 +20,11 @@ Real launcher runs, separate processes and ``--compose``, of a 305-period push a
 exactly ticks 0, 10, ..., 300 and the last, with the embedded run's values there and, on
 /interaction, the extremes over every embedded period since the previous published tick
 (computed here with numpy from the embedded record); the lockstep topics hold every tick.
+The bag reader computes the outputs of the ticks between (afm_ros.bag.record): the record
+of the strided bag has the /interaction outputs of a stride-1 run of the same scenario at
+every tick, bit for bit, and its summary and report are that run's.
 """
+import json
 from pathlib import Path
 import subprocess
 
@@ -31,13 +35,14 @@ import yaml
 
 from afm_ros.bag.decode import decode, header_stamp_ns
 from afm_ros.bag.reader import bag_info, read_messages
+from afm_ros.bag.record import load_run
 from afm_ros.config import from_parameters, read_parameters_file
 from afm_ros.embedded import run_embedded
 from afm_ros.messages import named, stamp_ns
+from afm_ros.metrics import summary_metrics
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
 from afm_ros.nodes.plant_node import merge_extremes, streams_tick
-from afm_ros.report.cli import strided_gaps
 from afm_ros.runrecord import EXTREME_INDEX, EXTREME_KEYS
 
 STRIDE = 10
@@ -52,9 +57,10 @@ def _raw(stride: int) -> dict:
     return raw
 
 
-def _launch(out: Path, domain: int, name: str, *extra: str) -> subprocess.CompletedProcess:
+def _launch(out: Path, domain: int, name: str, *extra: str,
+            stride: int = STRIDE) -> subprocess.CompletedProcess:
     params = out / f'{name}.yaml'
-    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': _raw(STRIDE)}}))
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': _raw(stride)}}))
     return subprocess.run([str(executable('workcell')), '--params', str(params), '--bag-dir',
                            str(out), '--name', name, '--quiet', '--no-report', *extra],
                           env=ros_test_env(domain), cwd=REPO_ROOT, capture_output=True,
@@ -72,10 +78,11 @@ def _by_stamp(bag: Path, topic: str) -> dict[int, object]:
 
 @pytest.fixture(scope='module')
 def runs(tmp_path_factory):
-    """Run the strided scenario as separate processes and composed, and embedded."""
+    """Run the strided scenario as separate processes and composed, at stride 1, embedded."""
     out = tmp_path_factory.mktemp('stride')
     procs = {'processes': _launch(out, 107, 'processes'),
-             'composed': _launch(out, 108, 'composed', '--compose')}
+             'composed': _launch(out, 108, 'composed', '--compose'),
+             'stride1': _launch(out, 113, 'stride1', stride=1)}
     config = from_parameters(_raw(STRIDE))
     return out, procs, config, run_embedded(config)
 
@@ -134,11 +141,16 @@ def test_strided_bag_holds_the_embedded_runs_values_at_the_expected_ticks(runs, 
         assert recorded[topic] == int(value), (topic, recorded[topic], value)
     assert int(counts['/interaction']) == int(counts['/particle_pose']) == len(ticks)
     assert int(counts['/tip_state']) == int(counts['/clock']) == n + 1
-    # The bag reader leaves the ticks between without outputs: the summary says so
-    # instead of printing nan errors and a contact lost at every gap.
-    assert f'summary unavailable: {n + 1 - len(ticks)} of {n + 1} ticks have no ' \
-        f'/interaction outputs (workcell.stream_stride {STRIDE})' in proc.stdout, proc.stdout
-    assert 'height_error_rms' not in proc.stdout
+    # The summary: that of the stride-1 run, line for line (the reader computes the
+    # outputs of the ticks between the samples).
+    assert 'summary unavailable' not in proc.stdout, proc.stdout
+    one = procs['stride1']
+    assert one.returncode == 0, one.stdout + one.stderr
+
+    def summary(text: str) -> list[str]:
+        return [ln for ln in text.splitlines() if ln.startswith('  ')]
+    assert any('height_error_rms' in ln for ln in summary(proc.stdout)), proc.stdout
+    assert summary(proc.stdout) == summary(one.stdout), (proc.stdout, one.stdout)
 
     # The values: those of the embedded run at the published ticks.
     inter = _by_stamp(bag, '/interaction')
@@ -178,21 +190,44 @@ def test_strided_bag_holds_the_embedded_runs_values_at_the_expected_ticks(runs, 
 
 @pytest.mark.ros
 @pytest.mark.timeout(900)
-def test_the_report_of_a_strided_bag_is_refused_naming_the_stride(runs, tmp_path, capsys):
+def test_a_strided_bag_reads_with_the_stride_1_runs_outputs_and_metrics(runs):
+    out, procs, config, embedded = runs
+    assert all(p.returncode == 0 for p in procs.values()), [p.stderr for p in procs.values()]
+    strided, _ = load_run(out / 'processes')
+    one, config1 = load_run(out / 'stride1')
+    assert config1.workcell.stream_stride == 1
+    # The stride-1 bag's /interaction at every tick, as the plant published them.
+    recorded = _by_stamp(out / 'stride1', '/interaction')
+    every = [config.scenario.tick_time_ns(k) for k in range(config.scenario.n_ticks + 1)]
+    assert sorted(recorded) == every
+    published = np.array([named(recorded[t], dynamics.OUTPUT_NAMES) for t in every])
+    # The strided bag's outputs: recorded at 32 ticks, computed from the state at 274; all
+    # equal the published ones bit for bit (JointState carries float64: nothing rounds).
+    got = np.asarray(strided.outputs)
+    assert got.shape == published.shape and np.array_equal(got, published)
+    assert np.array_equal(got, np.asarray(embedded.outputs))
+    for name in ('t', 'state', 'stage_position', 'set_height', 'force', 'stage_velocity'):
+        assert np.array_equal(np.asarray(getattr(strided, name)),
+                              np.asarray(getattr(one, name)), equal_nan=True), name
+    # Metrics: identical to the stride-1 bag's (every step kept: contact on the steps).
+    a, b = summary_metrics(strided, config), summary_metrics(one, config1)
+    assert not np.isnan(a['contact_time'])
+    assert json.dumps(a) == json.dumps(b), (a, b)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(900)
+def test_the_report_of_a_strided_bag_is_the_stride_1_runs(runs, tmp_path, capsys):
     from afm_ros.report.cli import main as report_main
     out, procs, _, _ = runs
-    assert procs['processes'].returncode == 0, procs['processes'].stderr
-    assert report_main([str(out / 'processes'), '--out', str(tmp_path / 'report')]) == 1
+    assert all(p.returncode == 0 for p in procs.values()), [p.stderr for p in procs.values()]
+    metrics = {}
+    for name in ('processes', 'stride1'):
+        assert report_main([str(out / name), '--out', str(tmp_path / name)]) == 0
+        metrics[name] = json.loads((tmp_path / name / 'metrics.json').read_text())
     err = capsys.readouterr().err
-    assert '(workcell.stream_stride 10)' in err and 'need stream_stride 1' in err, err
-    assert not (tmp_path / 'report').exists()
-
-
-def test_a_record_with_every_tick_has_no_gaps_at_any_stride():
-    config = from_parameters(_raw(STRIDE))
-    record = run_embedded(config, n_ticks=30)
-    assert strided_gaps(record, config) is None
-    assert strided_gaps(record, from_parameters(_raw(1))) is None
+    assert 'error' not in err, err
+    assert metrics['processes'] == metrics['stride1']
 
 
 @pytest.mark.ros

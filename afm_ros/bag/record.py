@@ -18,9 +18,28 @@ A recorded workcell bag read back as a :class:`~afm_ros.runrecord.RunRecord` (pu
 Messages are decoded in plain Python (:mod:`afm_ros.bag.decode`) and read by channel name
 (:mod:`afm_ros.messages`); used by the launcher's summary, the re-simulation and replay
 checks and the report.
+
+Ticks are assembled by header stamp, whatever the log-time order across topics: a tick is
+complete once every topic with messages still to come has moved past its stamp (the
+recorder logs each topic in stamp order: docs/BAGS.md), so a topic logged thousands of
+ticks behind the others (a sample repaired late by reliability) only holds that many ticks
+in memory (:data:`MAX_PENDING` at most).
+
+A bag recorded with ``workcell.stream_stride`` S > 1 holds ``/interaction`` at the ticks
+k with k % S == 0 and at the last tick only. The outputs of the ticks between are computed
+from the recorded state as the plant computes what it publishes,
+``dynamics.interaction(x, y_c, packed)`` (x from ``/tip_state`` and ``/particle_state``,
+the stage position y_c from ``/tip_state``, ``packed`` from the bag's stored
+configuration): the record's ``outputs`` are those of a stride-1 bag, bit for bit. The
+per-period extremes are not recoverable between the samples: the ``/interaction`` of tick
+k carries the extremes over every period since the previous sample (the stride window),
+and each period of that window gets them in ``record.extremes`` (bounds of the period's
+own: the window's minimum is at most the period's, its maxima at least the period's).
+Periods of a window whose sample is missing (a run stopped early) have none (nan).
 """
 from __future__ import annotations
 
+import heapq
 from pathlib import Path
 import tempfile
 from typing import Any
@@ -29,12 +48,14 @@ import numpy as np
 
 from afm_ros.bag import BagError
 from afm_ros.bag.decode import decode
-from afm_ros.bag.names import bag_namespace, contract_topics
-from afm_ros.bag.reader import read_config, time_range
-from afm_ros.bag.reader import topics as bag_topics
+from afm_ros.bag.integrity import summary_counts
+from afm_ros.bag.names import bag_namespace, contract_name, contract_topics
+from afm_ros.bag.reader import _McapFile, mcap_files, read_config, time_range
 from afm_ros.config import from_parameters, WorkcellConfig
 from afm_ros.messages import MessageError, named, stamp_ns, state_from_msgs, substeps_rows
 from afm_ros.model import dynamics
+from afm_ros.model.derived import derive
+from afm_ros.params import ParameterError
 from afm_ros.runrecord import EXTREME_KEYS, RunRecord
 
 #: The topics a record is built from (those the bag has).
@@ -42,9 +63,14 @@ RECORD_TOPICS = ('/tip_state', '/particle_state', '/interaction', '/piezo_force'
                  '/stage_velocity', '/height_setpoint', '/plant/substeps',
                  '/controller/diagnostics')
 
-#: Ticks a message may arrive after (in log time) those of later stamps: the stream
-#: topics of tick k leave the plant from a worker thread, ticks later at most.
+#: Stamps held at least before the oldest is assembled: room for a topic's messages out of
+#: stamp order by up to this many ticks (a bag recorded without the recorder's per-topic
+#: order, as ``ros2 bag record`` writes it).
 REORDER_WINDOW = 256
+
+#: Stamps held at most (the memory bound): beyond, the oldest is assembled whether or not
+#: every topic moved past it, and a message of its stamp logged later is an error.
+MAX_PENDING = 16384
 
 
 def stored_parameters(stored: dict[str, Any]) -> dict[str, Any]:
@@ -80,35 +106,84 @@ def is_long_bag(path: str | Path, config: WorkcellConfig) -> bool:
 class _Assembler:
     """Append ticks to a record in stamp order from messages in log-time order."""
 
-    def __init__(self, path: Path, rec: RunRecord) -> None:
+    def __init__(self, path: Path, rec: RunRecord, counts: dict[str, int] | None,
+                 config: WorkcellConfig | None) -> None:
         self.path, self.rec = path, rec
         self.pending: dict[int, dict[str, Any]] = {}
-        self.last: int | None = None          # stamp of the last tick appended
+        self.stamps: list[int] = []          # heap of the pending stamps
+        #: Messages still to come per topic (None: the bag's summary does not count them).
+        self.left = None if counts is None else {t: n for t, n in counts.items() if n > 0}
+        self.newest: dict[str, int] = {}     # per topic the newest stamp read
+        self.last: int | None = None          # stamp of the last tick assembled
+        self.done: int | None = None          # the newest stamp assembled (tick or not)
         self.previous: dict[str, Any] = {}   # its messages (the commands of its period)
+        #: Plant constants for the outputs of ticks without /interaction (None: no config).
+        self.packed = (None if config is None
+                       else dynamics.pack(config.plant, derive(config.plant)))
+        #: Ticks between two /interaction samples: (period or None, tick) argument tuples
+        #: held until the sample that carries their window's extremes.
+        self.window: list[tuple[tuple[Any, ...] | None, tuple[Any, ...]]] = []
+        self.stride = 1 if config is None else config.workcell.stream_stride
 
     def add(self, topic: str, t_ns: int, msg: Any) -> None:
-        if self.last is not None and t_ns <= self.last:
-            raise BagError(f'{self.path}: {topic} stamped {t_ns} ns was logged more than '
-                           f'{REORDER_WINDOW} ticks after later ticks; cannot assemble')
-        self.pending.setdefault(t_ns, {})[topic] = msg
-        while len(self.pending) > REORDER_WINDOW:
-            self._emit(min(self.pending))
+        if self.done is not None and t_ns <= self.done:
+            raise BagError(f'{self.path}: {topic} stamped {t_ns} ns was logged after the '
+                           f'stamps up to {self.done} ns were assembled (out of stamp order '
+                           f'on its topic by more than {REORDER_WINDOW} ticks, or more than '
+                           f'{MAX_PENDING} ticks behind the other topics); cannot assemble')
+        entry = self.pending.get(t_ns)
+        if entry is None:
+            entry = self.pending[t_ns] = {}
+            heapq.heappush(self.stamps, t_ns)
+        entry[topic] = msg  # the last message of a stamp and topic is the one kept
+        if t_ns > self.newest.get(topic, -1):
+            self.newest[topic] = t_ns
+        if self.left is not None and topic in self.left:
+            self.left[topic] -= 1
+            if not self.left[topic]:
+                del self.left[topic]
+        while len(self.pending) > REORDER_WINDOW and (
+                len(self.pending) > MAX_PENDING or self._passed(self.stamps[0])):
+            self._emit(heapq.heappop(self.stamps))
+
+    def _passed(self, t_ns: int) -> bool:
+        """Whether every topic with messages still to come has read past ``t_ns``."""
+        live = self.newest if self.left is None else self.left
+        return all(self.newest.get(topic, -1) > t_ns for topic in live)
 
     def finish(self) -> None:
-        for t_ns in sorted(self.pending):
-            self._emit(t_ns)
+        while self.stamps:
+            self._emit(heapq.heappop(self.stamps))
+        self._flush(None, len(self.window))
         if self.last is not None:
             self.rec.end()
 
     @staticmethod
     def _extremes(inter: Any) -> dict[str, float] | None:
-        """Return the period's extremes on ``/interaction``, by name (None: it has none)."""
+        """Return the extremes on ``/interaction`` (of its window), by name (None: none)."""
         if inter is None or not set(EXTREME_KEYS) & set(inter.name):
             return None
         return dict(zip(EXTREME_KEYS, named(inter, EXTREME_KEYS)))
 
+    def _flush(self, extremes: dict[str, float] | None, n: int) -> None:
+        """Append the oldest ``n`` held ticks, their periods with ``extremes``."""
+        for period, tick in self.window[:n]:
+            if period is not None:
+                self.rec.add_period(*period[:3], extremes, *period[3:])
+            self.rec.add_tick(*tick)
+        del self.window[:n]
+
+    def _outputs(self, x: np.ndarray, stage_position: float) -> np.ndarray:
+        """Return the outputs of a tick without /interaction, as the plant computes them."""
+        if self.packed is None:  # no stored configuration: no plant constants
+            return np.full(len(dynamics.OUTPUT_NAMES), np.nan)
+        # The plant publishes Plant.advance's (Plant.outputs() at t_0): this function of
+        # the state it publishes on /tip_state and /particle_state.
+        return dynamics.interaction(x, stage_position, self.packed)
+
     def _emit(self, t_ns: int) -> None:
         entry = self.pending.pop(t_ns)
+        self.done = t_ns
         if '/tip_state' not in entry:
             return  # not a tick of the plant (ticks are the /tip_state stamps)
         if '/particle_state' not in entry:
@@ -120,6 +195,7 @@ class _Assembler:
         except MessageError as exc:
             raise BagError(f'{self.path}: {exc}') from None
         inter = entry.get('/interaction')
+        period = None
         if self.last is not None:
             # Period k-1: commands stamped t_k-1, steps and extremes stamped t_k.
             prev = self.previous
@@ -127,18 +203,34 @@ class _Assembler:
             diag = prev.get('/controller/diagnostics')
             table = entry.get('/plant/substeps')
             steps = table if table is not None and len(table) > 0 else None
-            self.rec.add_period(
-                force.wrench.force.z if force is not None else np.nan,
-                vel.twist.linear.y if vel is not None else np.nan,
-                dict(zip(diag.name, diag.position)) if diag is not None else None,
-                self._extremes(inter), steps[:, 0] if steps is not None else None,
-                steps[:, 1:] if steps is not None else None)
-        outputs = np.array(named(inter, dynamics.OUTPUT_NAMES) if inter is not None
-                           else [np.nan] * len(dynamics.OUTPUT_NAMES))
+            period = (force.wrench.force.z if force is not None else np.nan,
+                      vel.twist.linear.y if vel is not None else np.nan,
+                      dict(zip(diag.name, diag.position)) if diag is not None else None,
+                      steps[:, 0] if steps is not None else None,
+                      steps[:, 1:] if steps is not None else None)
+        if inter is not None:
+            outputs = np.array(named(inter, dynamics.OUTPUT_NAMES))
+        else:
+            outputs = self._outputs(x, stage_position)
         sp = entry.get('/height_setpoint')
-        self.rec.add_tick(t_ns * 1e-9, x, stage_position, outputs,
-                          sp.point.z if sp is not None else np.nan)
+        self.window.append((period, (t_ns * 1e-9, x, stage_position, outputs,
+                                     sp.point.z if sp is not None else np.nan)))
+        if inter is not None:
+            self._flush(self._extremes(inter), len(self.window))
+        elif len(self.window) > self.stride:  # a window without its sample: none known
+            self._flush(None, len(self.window) - self.stride)
         self.last, self.previous = t_ns, entry
+
+
+def _topic_counts(path: str | Path) -> tuple[dict[str, str], dict[str, int] | None]:
+    """Return the bag's ``{topic: type}`` and its summary's messages per topic (or None)."""
+    known: dict[str, str] = {}
+    summaries = []
+    for file in mcap_files(path):  # opens every file of the bag: once
+        with _McapFile(file) as mcap:
+            known.update(mcap.topics())
+            summaries.append(mcap.summary)
+    return known, summary_counts(summaries)
 
 
 def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
@@ -146,17 +238,27 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
     """
     Rebuild the per-tick history (and return the stored configuration) of a bag.
 
-    Messages are read once, in log-time order, and ticks appended as they complete
-    (:data:`REORDER_WINDOW` ticks held at most); ``spool_dir``: the record spools its
-    blocks there, so a bag of 1e6 periods is read in bounded memory.
+    Messages are read once, in log-time order, and ticks appended in stamp order as they
+    complete (at least :data:`REORDER_WINDOW`, at most :data:`MAX_PENDING` stamps held);
+    ticks without ``/interaction`` (``workcell.stream_stride`` > 1) get the outputs the
+    plant computes from their state (module docstring). ``spool_dir``: the record spools
+    its blocks there, so a bag of 1e6 periods is read in bounded memory.
     """
     stored = read_config(path)
-    known = bag_topics(path)  # opens every file of the bag: once, not per topic
+    try:
+        config: WorkcellConfig | None = stored_config(stored)
+    except (BagError, ParameterError):
+        config = None  # not recorded by the launcher: no outputs computed (nan)
+    known, counts = _topic_counts(path)
     # By contract name: a namespaced bag (/cell1/tip_state) reads as any other.
-    known = contract_topics(known, bag_namespace(path, known))
+    ns = bag_namespace(path, known)
+    known = contract_topics(known, ns)
     present = tuple(t for t in RECORD_TOPICS if t in known)
+    if counts is not None:
+        counts = {contract_name(t, ns): n for t, n in counts.items()}
+        counts = {t: counts.get(t, 0) for t in present}
     rec = RunRecord(spool_dir)
-    assembler = _Assembler(Path(path), rec)
+    assembler = _Assembler(Path(path), rec, counts, config)
     for topic, msg, _ in decode(path, present):
         try:
             value = substeps_rows(msg) if topic == '/plant/substeps' else msg

@@ -30,8 +30,6 @@ from pathlib import Path
 import sys
 from typing import Any, Callable, TYPE_CHECKING
 
-import numpy as np
-
 from afm_ros.bag import BagError
 from afm_ros.bag.record import load_run
 from afm_ros.model.plant import IntegrationError
@@ -52,26 +50,6 @@ def default_out_dir(bag: Path) -> Path:
     if bag.is_file() and (bag.parent / 'metadata.yaml').is_file():
         bag = bag.parent  # a file of a rosbag2 folder: write beside the folder, not in it
     return bag.parent / f'{bag.name}.report'
-
-
-def strided_gaps(record: RunRecord, config: WorkcellConfig) -> str | None:
-    """
-    Say why the metrics and report of a strided bag's record would be wrong (None: they are not).
-
-    With ``workcell.stream_stride`` > 1 the bag holds ``/interaction`` at every n-th tick
-    only; a reader that leaves the ticks between without outputs (nan rows in
-    ``record.outputs``) would give nan height errors and contact judged lost at every gap.
-    """
-    stride = config.workcell.stream_stride
-    if stride == 1:
-        return None
-    missing = sum(int(np.count_nonzero(np.isnan(rows).all(axis=1)))
-                  for _, rows in record.outputs.blocks())
-    if not missing:
-        return None
-    return (f'{missing} of {len(record.t)} ticks have no /interaction outputs '
-            f'(workcell.stream_stride {stride}) and the bag reader does not fill them '
-            f'(afm_ros/bag/record.py): the metrics and the report need stream_stride 1')
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -105,9 +83,6 @@ def main(argv: list[str] | None = None, load: Loader = load_run) -> int:
         record, config = load(bag)
         if len(record.t) < 2:
             raise ValueError(f'{bag}: fewer than two ticks recorded; nothing to report')
-        gaps = strided_gaps(record, config)
-        if gaps is not None:
-            raise ValueError(f'{bag}: {gaps}')
         report = write_report(record, config, out)
     except (BagError, ParameterError, IntegrationError, ValueError, OSError) as exc:
         print(f'error: {exc}', file=sys.stderr)
