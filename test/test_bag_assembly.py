@@ -177,13 +177,21 @@ def test_a_run_stopped_between_samples_has_no_extremes_for_the_last_window(embed
     assert np.isfinite(ext[:50]).all() and np.isnan(ext[50:]).all() and len(ext) == 57
 
 
-@pytest.mark.parametrize('late', ['/tip_state', '/piezo_force', '/interaction'])
-def test_a_topic_logged_2000_ticks_late_assembles_as_in_order(embedded, tmp_path, late,
-                                                              monkeypatch):
+@pytest.fixture(scope='module')
+def long_bag(embedded, tmp_path_factory):
+    """A bag of 2400 ticks in log-time order: its messages, its record."""
     config = _config(STRIDE)
     msgs = _plant_messages(config, embedded, n_bag=2400)
-    rec, _ = record_from_bag(_write(tmp_path / 'in_order', config, msgs))
+    rec, _ = record_from_bag(_write(tmp_path_factory.mktemp('long') / 'in_order', config,
+                                    msgs))
     assert len(rec.t) == 2401 and np.isfinite(np.asarray(rec.force)[:-1]).all()
+    return config, msgs, rec
+
+
+@pytest.mark.parametrize('late', ['/tip_state', '/piezo_force', '/interaction'])
+def test_a_topic_logged_2000_ticks_late_assembles_as_in_order(long_bag, tmp_path, late,
+                                                              monkeypatch):
+    config, msgs, rec = long_bag
     got, _ = record_from_bag(_write(tmp_path / 'late', config, msgs, late, 2000))
     _same(got, rec)
     # Bounded memory: a topic later than MAX_PENDING ticks is refused, not waited for.

@@ -209,6 +209,16 @@ def test_a_strided_bag_reads_with_the_stride_1_runs_outputs_and_metrics(runs):
     for name in ('t', 'state', 'stage_position', 'set_height', 'force', 'stage_velocity'):
         assert np.array_equal(np.asarray(getattr(strided, name)),
                               np.asarray(getattr(one, name)), equal_nan=True), name
+    # Each period: the extremes of its stride window, as /interaction carried them.
+    ticks = [k for k in range(len(every)) if k % STRIDE == 0 or k == len(every) - 1]
+    own, ext = np.asarray(embedded.extremes), np.asarray(strided.extremes)
+    assert ext.shape == own.shape
+    for lo, hi in zip(ticks[:-1], ticks[1:]):
+        for key, col in EXTREME_INDEX.items():
+            span = own[lo:hi, col]
+            assert (ext[lo:hi, col] == (span.min() if key == 'separation_min'
+                                        else span.max())).all(), (lo, key)
+    assert np.array_equal(np.asarray(one.extremes), own)
     # Metrics: identical to the stride-1 bag's (every step kept: contact on the steps).
     a, b = summary_metrics(strided, config), summary_metrics(one, config1)
     assert not np.isnan(a['contact_time'])
