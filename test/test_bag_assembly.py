@@ -179,7 +179,7 @@ def test_a_run_stopped_between_samples_has_no_extremes_for_the_last_window(embed
 
 @pytest.fixture(scope='module')
 def long_bag(embedded, tmp_path_factory):
-    """A bag of 2400 ticks in log-time order: its messages, its record."""
+    """Write a bag of 2400 ticks in log-time order; return its config, messages, record."""
     config = _config(STRIDE)
     msgs = _plant_messages(config, embedded, n_bag=2400)
     rec, _ = record_from_bag(_write(tmp_path_factory.mktemp('long') / 'in_order', config,
