@@ -99,7 +99,7 @@ class App(Protocol):
 #: Signals received since :func:`run_node` installed its handlers (empty: keep running).
 _STOP: list[int] = []
 #: The executor of each node :func:`run_node` built, by node (composed nodes share one).
-_EXECUTORS: dict[Node, EventsExecutor] = {}
+_EXECUTORS: dict[Node, Any] = {}  # an EventsExecutor (pybind11) or an Executor
 #: Nodes built beside :func:`run_node`'s own in the same process (composed mode,
 #: :func:`compose_node`): flushed, and destroyed with it.
 _COMPOSED: list[Node] = []
@@ -212,6 +212,20 @@ def spin_once(node: Node, timeout_sec: float) -> None:
         for step in _AFTER_SPIN:
             step()
     _check_stop()
+
+
+def use_executor(node: Node, executor: Any) -> None:
+    """
+    Make :func:`spin_once` spin ``node`` with ``executor`` (added to it here).
+
+    For a node whose reading pattern the default :class:`EventsExecutor` does not suit: a
+    view that sleeps between reads wants a level-triggered wait-set executor
+    (:class:`~rclpy.executors.SingleThreadedExecutor`). Call it before the first spin.
+    """
+    if node in _EXECUTORS:
+        raise RuntimeError(f'{node.get_name()} already spins with an executor')
+    executor.add_node(node)
+    _EXECUTORS[node] = executor
 
 
 def compose_node(main: Node, name: str, after_spin: Callable[[], None] | None = None) -> Node:

@@ -111,6 +111,7 @@ class WorkcellView:
         self._next_idle_log = 0.0
         self._next_pump = 0.0
         self._readers = 0
+        self._own_executor = False
         self.subscribe()
 
     def subscribe(self) -> None:
@@ -146,9 +147,9 @@ class WorkcellView:
         once, whatever it missed); the lockstep nodes' EventsExecutor queues one event per
         arriving message, which a view that sleeps would let pile up.
         """
-        if self.node not in runtime._EXECUTORS:  # the executor runtime.spin_once uses
-            executor = runtime._EXECUTORS[self.node] = SingleThreadedExecutor()
-            executor.add_node(self.node)
+        if not self._own_executor:
+            runtime.use_executor(self.node, SingleThreadedExecutor())
+            self._own_executor = True
         if period <= 0.0:
             spin_once(self.node, timeout_sec=0.05)
             return
