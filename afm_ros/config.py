@@ -53,6 +53,10 @@ GROUPS = ('plant', 'scenario', 'controller', 'workcell')
 SUBSTEP_POLICIES = ('all', 'windows', 'none', 'auto')
 #: Longest wall-clock timeout [s]: waits overflow from about 9.2e9 s (2**63 ns).
 MAX_TIMEOUT = 1.0e9
+#: Largest ``workcell.record_lead`` [messages]: a sample repaired late reaches the bag up to
+#: the lead after its neighbours on other topics, which the bag reader reorders only within
+#: ``afm_ros.bag.record.REORDER_WINDOW`` (256) ticks; the writers keep 1000 (topics.QOS).
+MAX_RECORD_LEAD = 255
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -63,6 +67,11 @@ class WorkcellParams:
     startup_timeout: float = param('s', 'positive', 'wall-clock wait for peers to connect')
     record: bool = param('', 'any', 'wait for a recorder on every topic before the first '
                          'message (the launcher sets it when it records)')
+    record_lead: int = param('messages', 'nonnegative', 'with record: before each tick the plant '
+                             'waits while it published this many messages more on a topic '
+                             'than the recorder reports recorded (recorder/progress); below '
+                             'the history the writers keep (afm_ros.topics.QOS depth), so a '
+                             'lagging recorder never loses a sample; 0: no wait', default=200)
     substep_stride: int = param('1', 'positive', 'publish every n-th integrator step on '
                                 '/plant/substeps (sub-period detail); 1: every step')
     stream_stride: int = param('1', 'positive', 'publish /particle_pose and /interaction at '
@@ -88,6 +97,10 @@ class WorkcellParams:
             if getattr(self, name) > MAX_TIMEOUT:
                 raise ParameterError(f'{dotted}{name}: must be <= {MAX_TIMEOUT:g} s, got '
                                      f'{getattr(self, name)!r} s')
+        if self.record_lead > MAX_RECORD_LEAD:
+            raise ParameterError(f'{dotted}record_lead: must be <= {MAX_RECORD_LEAD} messages '
+                                 f'(the reorder window of the bag reader), got '
+                                 f'{self.record_lead!r}')
         key = f'{dotted}substep_windows'
         w = self.substep_windows
         if len(w) % 2:

@@ -119,6 +119,27 @@ TOPICS: tuple[Topic, ...] = (
           'Controller internals at t_k (sliding variable, equivalent control, gains...).'),
 )
 
+#: The recorder's progress, the plant's backpressure (``workcell.record_lead``): not a topic
+#: of the run (not in :data:`TOPICS`: neither recorded nor replayed) but a control topic
+#: between the launcher's recorder and the plant. ``name[i]`` is a contract topic's name
+#: (``/tip_state``, in any namespace), ``position[i]`` the messages of it the recorder has
+#: written so far (reliable readers deliver each writer's samples in order: a count means
+#: every earlier sample arrived). Published in the namespace recorded, after the wake-ups
+#: that recorded something (at most every ``recorder_node.PROGRESS_PERIOD``). Reliable,
+#: volatile, depth :data:`PROGRESS_DEPTH`: only the newest report matters.
+PROGRESS = Topic('/recorder/progress', 'sensor_msgs/msg/JointState', 'messages',
+                 'recorder_node', ('plant_node',), 'progress',
+                 'Messages recorded so far per contract topic (name: the contract name, '
+                 'position: the count); the plant waits while it leads a count by '
+                 '`workcell.record_lead` or more. Not recorded.')
+PROGRESS_DEPTH = 10
+
+
+def progress_name(ns: str = '/') -> str:
+    """Return the full name of :data:`PROGRESS` in namespace ``ns`` (/cell1/recorder/progress)."""
+    return namespace(ns).rstrip('/') + PROGRESS.name
+
+
 #: Units of the interaction outputs and of the per-period extremes, by name.
 _INTERACTION_UNITS = {
     'separation': 'm', 'normal_force': 'N', 'friction_force': 'N', 'jkr_depth_tp': 'm',

@@ -205,6 +205,28 @@ def test_a_bad_stream_stride_in_the_file_is_rejected_naming_the_key(tmp_path):
     assert load_config(path).workcell.stream_stride == 10
 
 
+@pytest.mark.parametrize('value, why', [(-1, 'must be >= 0, got -1'),
+                                        (256, r'must be <= 255 messages \(the reorder window'),
+                                        (1.5, 'expected an integer, got 1.5'),
+                                        ('200', "expected an integer, got '200'"),
+                                        (True, 'expected an integer, got True')])
+def test_a_bad_record_lead_is_rejected_naming_the_key(value, why):
+    raw = copy.deepcopy(read_parameters_file(SHIPPED))
+    raw['workcell']['record_lead'] = value
+    with pytest.raises(ParameterError, match=rf'^workcell\.record_lead: {why}'):
+        config_module.from_parameters(raw)
+
+
+def test_a_bad_record_lead_in_the_file_is_rejected_naming_the_key(tmp_path):
+    path = _write(tmp_path, _shipped_with('record_lead: 200 ', 'record_lead: lots '))
+    with pytest.raises(ParameterError, match=r'^workcell\.record_lead: expected an '
+                       r'integer, got .lots.'):
+        load_config(path)
+    for lead in (0, 255):
+        path = _write(tmp_path, _shipped_with('record_lead: 200 ', f'record_lead: {lead} '))
+        assert load_config(path).workcell.record_lead == lead
+
+
 # --- 16.14: numbers spelled as rcl reads them -----------------------------------------
 
 

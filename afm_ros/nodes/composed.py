@@ -28,7 +28,9 @@ controller's and the trajectory's loop bodies (:func:`afm_ros.nodes.runtime.comp
 The results equal the embedded and the multi-process runs bit for bit: every node computes
 from the same stamped messages. After the plant's last period the process waits (up to
 ``workcell.watchdog_timeout``) for the controller's answer to the final state, which the
-bag then holds as a multi-process run's would, and ends with exit 0.
+bag then holds as a multi-process run's would, and ends with exit 0. The plant's wait
+for the recorder (``workcell.record_lead``) spins the same executor, so the controller's
+and the trajectory's callbacks and loop bodies run while it holds the next tick.
 """
 from __future__ import annotations
 

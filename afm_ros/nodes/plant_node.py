@@ -35,6 +35,15 @@ k with ``k % workcell.stream_stride == 0`` and at the last tick (every tick at t
 published at (:func:`merge_extremes`: the min of the minima, the max of the maxima), so no
 extreme is lost. ``/clock`` and every lockstep topic go out every tick.
 
+Backpressure (``workcell.record_lead`` W, with ``workcell.record``): the recorder reports
+the messages it wrote per topic on ``recorder/progress`` (:data:`afm_ros.topics.PROGRESS`);
+before publishing each tick the plant spins its executor while it has published W or more
+messages of a topic beyond that count, so every sample the recorder lacks is still in the
+writers' KEEP_LAST history (depth 1000) for reliability to repair, and a late repair stays
+within the bag reader's reorder window. A recorder silent for ``workcell.watchdog_timeout``
+s ends the run (exit 3). Without ``workcell.record`` (an outside ``ros2 bag record``), or
+with W = 0, the plant does not wait.
+
 Memory does not grow with the run's length: per tick, the node holds the answers it waits
 for (the tick awaited, and the next one of /stage_velocity), the one held stream job, the
 worker's bounded backlog, the publishers' KEEP_LAST histories (``afm_ros.topics.QOS``
@@ -50,6 +59,7 @@ from typing import Callable
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
 
@@ -81,7 +91,7 @@ from afm_ros.nodes.runtime import (
     StopRequested,
 )
 from afm_ros.timing import LoopTimes
-from afm_ros.topics import ros_name
+from afm_ros.topics import PROGRESS, PROGRESS_DEPTH, ros_name
 
 #: The lockstep topics the loop itself publishes; the others are stream topics.
 TICK_TOPICS = ('/particle_state', '/tip_state')
@@ -101,6 +111,13 @@ STATUS_INTERVAL = 3.0
 #: Ticks a peer's answers may run ahead of the tick awaited (the trajectory node publishes
 #: tick k+1 on /tip_state t_k; the controller answers the tick it was sent).
 AHEAD = {'/piezo_force': 0, '/stage_velocity': 1}
+#: The peers' topics the recorder reports on (:data:`afm_ros.topics.PROGRESS`) that the
+#: plant's backpressure covers too: each peer has published at least one message per answer
+#: the plant took, less one (/controller/diagnostics follows /piezo_force).
+RECORDED_PEERS = ('/piezo_force', '/controller/diagnostics', '/stage_velocity',
+                  '/height_setpoint')
+#: The relative name of the recorder's progress (in a namespace: its topic).
+PROGRESS_TOPIC = PROGRESS.name.lstrip('/')
 #: The extremes (``PeriodResult.extremes``) that are minima; the others are maxima.
 MIN_EXTREMES = frozenset({'separation_min'})
 
@@ -167,6 +184,22 @@ class PlantNode:
         self.times = LoopTimes()
         #: Index of the tick whose answers the loop waits for (others are dropped).
         self.awaiting = 0
+        #: Backpressure (``workcell.record_lead``, with ``workcell.record``): the counts
+        #: each recorder (by publisher GID) reported on recorder/progress, the answers
+        #: taken, and the waits for the recorder (count, seconds, longest).
+        wc = self.config.workcell
+        self.lead = wc.record_lead if wc.record else 0
+        self.recorded: dict[bytes | None, dict[str, int]] = {}
+        self.reports = 0
+        self.taken = 0
+        self.recorder_waits = [0, 0.0, 0.0]
+        self._progress_sub = None
+        if self.lead:
+            self._progress_sub = subscribe_with_info(
+                node, JointState, PROGRESS_TOPIC, self._on_progress,
+                QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PROGRESS_DEPTH,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE))
 
     def _qos_events(self, topic: str, publisher: bool = False):
         def report(text: str) -> None:
@@ -183,6 +216,69 @@ class PlantNode:
 
     def _on_velocity(self, msg: TwistStamped, info: dict | None = None) -> None:
         self._store('/stage_velocity', stamp_ns(msg.header.stamp), msg.twist.linear.y, info)
+
+    def _on_progress(self, msg: JointState, info: dict | None = None) -> None:
+        self.recorded[publisher_gid(info)] = dict(zip(msg.name, map(int, msg.position)))
+        self.reports += 1
+
+    def _recorder_lead(self) -> tuple[int, str, int, int]:
+        """
+        Return the largest lead of a topic over a recorder's count: (lead, topic, sent, recorded).
+
+        The plant's own topics count as unrecorded until reported (0 before the first
+        report); the peers' topics (:data:`RECORDED_PEERS`) only where reported.
+        """
+        worst = (-1, '', 0, 0)
+        streams = self.streams.published
+        peers = max(self.taken - 1, 0)
+        for counts in self.recorded.values() or ({},):
+            for name, sent in (*self.published.items(), *streams.items()):
+                done = counts.get(name, 0)
+                if sent - done > worst[0]:
+                    worst = (sent - done, name, sent, done)
+            for name in RECORDED_PEERS:
+                if name in counts and peers - counts[name] > worst[0]:
+                    worst = (peers - counts[name], name, peers, counts[name])
+        return worst
+
+    def _wait_for_recorder(self) -> None:
+        """
+        Spin while a topic leads the recorder's count by ``workcell.record_lead`` or more.
+
+        The writers keep KEEP_LAST histories (``afm_ros.topics.QOS``, depth 1000): a sample
+        the recorder has not got yet (dropped in the shared-memory transport, a recorder
+        starved of CPU) is repaired from that history only while the history holds it.
+        Below the lead, every unacknowledged sample is still held. Spinning runs the
+        composed peers too. The watchdog: ``workcell.watchdog_timeout`` s without a new
+        report that moves the counts ends the run.
+        """
+        lead, topic, sent, done = self._recorder_lead()
+        if lead < self.lead:
+            return
+        timeout = self.config.workcell.watchdog_timeout
+        start = time.monotonic()
+        deadline = start + timeout
+        before = lead
+        while lead >= self.lead:
+            if self.error is not None:
+                raise self.error
+            if time.monotonic() > deadline:
+                gone = self._progress_sub.get_publisher_count() == 0
+                raise NodeExit(EXIT_WATCHDOG, (
+                    f'watchdog: the recorder (/recorder_node, on {PROGRESS_TOPIC}) '
+                    f'reported no progress within {timeout} s: {topic} published {sent}, '
+                    f'recorded {done}, a lead of {lead} >= workcell.record_lead '
+                    f'{self.lead}' + (' (the recorder is gone from the graph)' if gone
+                                      else '')))
+            spin_once(self.node, timeout_sec=0.05)
+            lead, topic, sent, done = self._recorder_lead()
+            if lead < before:
+                deadline, before = time.monotonic() + timeout, lead
+        waited = time.monotonic() - start
+        stats = self.recorder_waits
+        stats[0] += 1
+        stats[1] += waited
+        stats[2] = max(stats[2], waited)
 
     def _store(self, topic: str, t_ns: int, value: float, info: dict | None) -> None:
         sc = self.config.scenario
@@ -276,6 +372,7 @@ class PlantNode:
             spin_once(self.node, timeout_sec=0.05)
         if self.error is not None:
             raise self.error
+        self.taken += 1
         return (self.answers['/piezo_force'].take(t_ns),
                 self.answers['/stage_velocity'].take(t_ns))
 
@@ -287,6 +384,9 @@ class PlantNode:
         shown = start
         while True:
             missing = self.peers.missing(self.pubs, TICK_TOPICS, self.config.workcell.record)
+            if self.lead and not self._progress_sub.get_publisher_count():
+                missing.append(f'the progress of the recorder on {PROGRESS_TOPIC} '
+                               f'(workcell.record_lead {self.lead})')
             if not missing:
                 break
             now = time.monotonic()
@@ -350,6 +450,11 @@ class PlantNode:
         log.info(f'lockstep loop done: {self.times.summary()} (stream topics, in parallel: '
                  f'{self.streams.busy:.3f} s; process CPU {cpu:.3f} s); '
                  f'{self.times.long_waits.summary()}')
+        if self.lead:
+            n, total, longest = self.recorder_waits
+            log.info(f'waited for the recorder {n} times, {total:.3f} s in all (longest '
+                     f'{longest:.3f} s; workcell.record_lead {self.lead}, {self.reports} '
+                     f'progress reports)')
         self._flush()
         published = self.published | self.streams.published
         counts = ' '.join(f'{name}={n}' for name, n in sorted(published.items()))
@@ -377,6 +482,11 @@ class PlantNode:
                 raise NodeExit(EXIT_FAILURE, str(exc)) from None
             last_velocity = velocity
             clock = times.charge('physics')
+            if self.lead:
+                waits = self.recorder_waits[0]
+                self._wait_for_recorder()
+                if self.recorder_waits[0] != waits:
+                    times.charge('waiting')
             self._publish_tick(k + 1, last_velocity, result, keep)
             self.completed = k + 1
             if k + 1 == sc.n_ticks or clock - shown >= PROGRESS_INTERVAL:

@@ -40,6 +40,10 @@ the samples the writers' sequence numbers skipped (lost before the bag: a queue 
 or a sample the writer no longer held when the recorder asked for its repair, which Fast
 DDS also reports as lost) and the most messages one take found queued.
 
+Progress: the counts written per contract topic go out on ``recorder/progress`` of the
+namespace recorded (:data:`afm_ros.topics.PROGRESS`), at most every
+:data:`PROGRESS_PERIOD` s, for the plant's backpressure (``workcell.record_lead``).
+
 Usage: ``recorder_node [--output PATH] [--topics T ...] [--compression none|zstd]
 [--config FILE] [--ros-args ...]``.
 """
@@ -60,6 +64,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
 
 from afm_ros.bag import BagError
 from afm_ros.bag.decode import header_stamp_ns
@@ -70,7 +75,7 @@ from afm_ros.nodes.background import memory_line, reset_peak_memory
 from afm_ros.nodes.convert import message_class
 from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
 from afm_ros.nodes.runtime import stop_on_signals
-from afm_ros.topics import namespace, QOS, resolve, TOPICS
+from afm_ros.topics import namespace, PROGRESS_DEPTH, progress_name, QOS, resolve, TOPICS
 
 #: Subscription queue depth (KEEP_LAST; history is not part of QoS matching): the
 #: recorder must never be the reason a message is lost. Its reader acknowledges every
@@ -94,6 +99,14 @@ DISCOVERY_PERIOD = 0.5
 BATCH_PERIOD = 0.005
 #: Seconds between the progress lines of a long drain at stop.
 DRAIN_PROGRESS = 1.0
+#: Least seconds between two reports on ``recorder/progress`` (:data:`afm_ros.topics.PROGRESS`):
+#: one per batch wake-up (:data:`BATCH_PERIOD`) that recorded something, and after an idle
+#: spin the counts not yet reported, so a plant waiting for them (``workcell.record_lead``)
+#: hears the recorder caught up without a new message.
+PROGRESS_PERIOD = 0.005
+#: Seconds after which unchanged counts are reported again: a report is volatile, and one
+#: sent before the plant's reader matched is lost to it (discovery is two-sided).
+PROGRESS_REPEAT = 0.1
 
 
 def serves(offered: QoSProfile, requested: QoSProfile) -> bool:
@@ -128,6 +141,16 @@ class RecorderNode(Node):
         self.contract = {resolve(t.name, ns): t for t in TOPICS}
         self.pending = list(dict.fromkeys(to_bag(t, ns) for t in topics))
         self.received = 0
+        #: Messages written per contract topic subscribed (by contract name), reported on
+        #: ``recorder/progress`` in the namespace recorded (the plant's backpressure).
+        self.recorded: dict[str, int] = {}
+        self._reported: list[int] | None = None
+        self._reported_at = -float('inf')
+        self._progress = self.create_publisher(
+            JointState, progress_name(ns),
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PROGRESS_DEPTH,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE))
         #: Samples the publication sequence numbers of a writer skipped before they reached
         #: the recorder (lost upstream of the bag), and the losses the middleware reported.
         self.skipped = 0
@@ -282,6 +305,27 @@ class RecorderNode(Node):
         if self._writers[topic].get(gid) == kind:
             self._record(topic, data, info)
 
+    def report_progress(self) -> bool:
+        """
+        Publish the counts written per contract topic, if changed or not reported lately.
+
+        At most one report per :data:`PROGRESS_PERIOD`, and unchanged counts again after
+        :data:`PROGRESS_REPEAT`; every subscribed contract topic is named (0 before its
+        first message). Returns whether a report went out.
+        """
+        now = time.monotonic()
+        if now - self._reported_at < PROGRESS_PERIOD:
+            return False
+        names = [t.name for full, t in self.contract.items() if full in self._subs]
+        counts = [self.recorded.get(name, 0) for name in names]
+        if counts == self._reported and now - self._reported_at < PROGRESS_REPEAT:
+            return False
+        msg = JointState(name=names, position=[float(n) for n in counts])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._progress.publish(msg)
+        self._reported, self._reported_at = counts, now
+        return True
+
     def _announce(self) -> None:
         self._announced = True
         self.get_logger().info(f'recording {len(self._subs)} topics to {self.writer.path}')
@@ -350,6 +394,9 @@ class RecorderNode(Node):
                 log_time = self.order.log_time(topic, stamp, log_time, info['source_timestamp'])
         self.writer.write(topic, data, log_time, info['source_timestamp'])
         self.received += 1
+        if topic in self.contract:
+            name = self.contract[topic].name
+            self.recorded[name] = self.recorded.get(name, 0) + 1
         if self.stop_ns is not None and (info['received_timestamp'] or 0) < self.stop_ns:
             self.backlog_taken += 1
 
@@ -457,6 +504,7 @@ def main(args: list[str] | None = None) -> int:
         while not stop:
             before = node.received
             executor.spin_once(timeout_sec=0.1)
+            node.report_progress()
             # Not under sim time, where log_time is the clock at the take.
             if node.received != before and not node.get_clock().ros_time_is_active:
                 time.sleep(BATCH_PERIOD)
