@@ -21,7 +21,7 @@ plant to run more than its writers' history (1000 samples, ``afm_ros.topics.QOS`
 of it without backpressure. With the default lead the run completes, the bag holds every
 message the plant published (the launcher's check, ``runsummary.check_recorded``, and
 the counts read here from the bag) and the plant's log says it waited for the recorder;
-with ``record_lead`` 0 the same stop loses messages, which the launcher reports.
+with ``record_lead`` 0 the same stop loses messages and the run fails.
 """
 import os
 from pathlib import Path
@@ -177,7 +177,10 @@ def test_a_stopped_recorder_holds_the_plant_and_loses_nothing(tmp_path, mode, do
 def test_without_the_lead_a_stopped_recorder_loses_messages(tmp_path, mode, domain, extra):
     code, output, logs, ran = _stopped_run(tmp_path, domain, mode, 0, *extra)
     assert ran >= AHEAD, ran
-    # The launcher's bag check fails the run, naming what the bag lacks.
+    # The run fails: the launcher's bag check names what the bag lacks, or (seen in a
+    # composed run that recorded 650 of 3500 periods) the plant's final wait for the
+    # readers' acknowledgements ends by the watchdog.
     assert code != 0, output
-    assert 'error: the bag lacks messages the plant published' in output, output
+    assert 'error: the bag lacks messages the plant published' in output or (
+        'not acknowledged by their subscribers' in output), output
     assert 'waited for the recorder' not in (logs / 'plant_node.log').read_text()

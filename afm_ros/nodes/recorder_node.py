@@ -99,11 +99,17 @@ DISCOVERY_PERIOD = 0.5
 BATCH_PERIOD = 0.005
 #: Seconds between the progress lines of a long drain at stop.
 DRAIN_PROGRESS = 1.0
-#: Least seconds between two reports on ``recorder/progress`` (:data:`afm_ros.topics.PROGRESS`):
-#: one per batch wake-up (:data:`BATCH_PERIOD`) that recorded something, and after an idle
-#: spin the counts not yet reported, so a plant waiting for them (``workcell.record_lead``)
-#: hears the recorder caught up without a new message.
+#: Least seconds between two reports on ``recorder/progress`` (:data:`afm_ros.topics.PROGRESS`).
 PROGRESS_PERIOD = 0.005
+#: Messages of a topic written since the last report that make a wake-up report: the plant
+#: waits at ``workcell.record_lead`` (200) messages, so a report per 50 keeps a recorder
+#: that keeps up far from it, at a report every ~20-130 ms of the workcell's ticks. A
+#: report per 5 ms batch cost ~0.2 ms per period in multi-process runs (~1300 reports in
+#: a 10 s run; interleaved, 3 rounds). Once no message came for :data:`IDLE_SPIN` s the
+#: counts not yet reported go out: a plant that waits for them sends nothing new.
+PROGRESS_STEP = 50
+#: Seconds the recorder's executor waits for a message while counts are unreported.
+IDLE_SPIN = 0.01
 #: Seconds after which unchanged counts are reported again: a report is volatile, and one
 #: sent before the plant's reader matched is lost to it (discovery is two-sided).
 PROGRESS_REPEAT = 0.1
@@ -145,6 +151,7 @@ class RecorderNode(Node):
         #: ``recorder/progress`` in the namespace recorded (the plant's backpressure).
         self.recorded: dict[str, int] = {}
         self._reported: list[int] | None = None
+        self._reported_received = 0
         self._reported_at = -float('inf')
         self._progress = self.create_publisher(
             JointState, progress_name(ns),
@@ -305,25 +312,36 @@ class RecorderNode(Node):
         if self._writers[topic].get(gid) == kind:
             self._record(topic, data, info)
 
-    def report_progress(self) -> bool:
-        """
-        Publish the counts written per contract topic, if changed or not reported lately.
+    def unreported(self) -> bool:
+        """Whether messages were written since the last report on ``recorder/progress``."""
+        return self.received != self._reported_received
 
-        At most one report per :data:`PROGRESS_PERIOD`, and unchanged counts again after
-        :data:`PROGRESS_REPEAT`; every subscribed contract topic is named (0 before its
-        first message). Returns whether a report went out.
+    def report_progress(self, idle: bool = True) -> bool:
+        """
+        Publish the counts written per contract topic, when due; return whether it did.
+
+        Due: a topic advanced :data:`PROGRESS_STEP` messages since the last report, or
+        ``idle`` (the last spin brought no message) and some did, or :data:`PROGRESS_REPEAT`
+        s passed; never twice within :data:`PROGRESS_PERIOD`. Every subscribed contract
+        topic is named (0 before its first message).
         """
         now = time.monotonic()
         if now - self._reported_at < PROGRESS_PERIOD:
             return False
         names = [t.name for full, t in self.contract.items() if full in self._subs]
         counts = [self.recorded.get(name, 0) for name in names]
-        if counts == self._reported and now - self._reported_at < PROGRESS_REPEAT:
-            return False
+        if now - self._reported_at < PROGRESS_REPEAT:
+            last = self._reported
+            if counts == last:
+                return False
+            if not idle and last is not None and len(last) == len(counts) and all(
+                    n - m < PROGRESS_STEP for n, m in zip(counts, last)):
+                return False
         msg = JointState(name=names, position=[float(n) for n in counts])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._progress.publish(msg)
         self._reported, self._reported_at = counts, now
+        self._reported_received = self.received
         return True
 
     def _announce(self) -> None:
@@ -503,8 +521,8 @@ def main(args: list[str] | None = None) -> int:
         executor.add_node(node)
         while not stop:
             before = node.received
-            executor.spin_once(timeout_sec=0.1)
-            node.report_progress()
+            executor.spin_once(timeout_sec=IDLE_SPIN if node.unreported() else 0.1)
+            node.report_progress(idle=node.received == before)
             # Not under sim time, where log_time is the clock at the take.
             if node.received != before and not node.get_clock().ros_time_is_active:
                 time.sleep(BATCH_PERIOD)
