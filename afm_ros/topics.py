@@ -95,7 +95,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic('/particle_pose', 'geometry_msgs/msg/PoseStamped', 'm', 'plant_node',
           ('recorder_node',), 'stream',
           'Particle centre at t_k in the frame "substrate": origin below the initial apex, '
-          'y along the push, z up.'),
+          'y along the push, z up. Every `workcell.stream_stride`-th tick and the last.'),
     Topic('/plant/substeps', 'sensor_msgs/msg/PointCloud2', 'see SUBSTEP_COLUMNS',
           'plant_node', ('recorder_node',), 'stream',
           'Sub-period detail: the full state at every integrator step of the period that '
@@ -103,7 +103,8 @@ TOPICS: tuple[Topic, ...] = (
     Topic('/interaction', 'sensor_msgs/msg/JointState', 'see CHANNELS', 'plant_node',
           ('recorder_node',), 'stream',
           'Interaction outputs at t_k (separation, forces, JKR depths, apex position) and '
-          'their extremes over the period that ended at t_k.'),
+          'their extremes over the periods since the previous sample (every '
+          '`workcell.stream_stride`-th tick and the last; default: every tick).'),
     Topic('/stage_velocity', 'geometry_msgs/msg/TwistStamped', 'm/s', 'trajectory_node',
           ('plant_node', 'recorder_node'), 'lockstep',
           'Stage (cantilever base) velocity, linear.y, held over [t_k, t_k+1).'),
@@ -258,6 +259,10 @@ def markdown_table() -> str:
         rows.append(f'| `{ros_name(t.name)}` | `{t.type}` | {t.units} | {t.publisher} | '
                     f'{", ".join(t.subscribers)} | {rel}, {dur}, depth {depth} | '
                     f'{t.description} |')
+    t = PROGRESS  # the recorder's handshake with the plant: not recorded, not replayed
+    rows.append(f'| `{t.name.lstrip("/")}` | `{t.type}` | {t.units} | {t.publisher} | '
+                f'{", ".join(t.subscribers)} | reliable, volatile, depth {PROGRESS_DEPTH} | '
+                f'{t.description} |')
     rows.append('')
     rows.append('Channels of the `sensor_msgs/JointState` topics (`name[i]` and '
                 '`position[i]`; `velocity[i]` is the rate where given):')
