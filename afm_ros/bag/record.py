@@ -169,7 +169,8 @@ class _Assembler:
         """Append the oldest ``n`` held ticks, their periods with ``extremes``."""
         for period, tick in self.window[:n]:
             if period is not None:
-                self.rec.add_period(*period[:3], extremes, *period[3:])
+                force, velocity, diagnostics, log_t, log_x = period
+                self.rec.add_period(force, velocity, diagnostics, extremes, log_t, log_x)
             self.rec.add_tick(*tick)
         del self.window[:n]
 
