@@ -39,8 +39,14 @@ from afm_ros.metrics import summary_metrics
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
 from afm_ros.nodes.convert import (
-    joint_state, particle_state_msg, point_msg, substeps_msg, tip_state_msg, twist_msg,
-    wrench_msg)
+    joint_state,
+    particle_state_msg,
+    point_msg,
+    substeps_msg,
+    tip_state_msg,
+    twist_msg,
+    wrench_msg,
+)
 from afm_ros.nodes.plant_node import merge_extremes, streams_tick
 from afm_ros.runrecord import EXTREME_INDEX, EXTREME_KEYS
 
