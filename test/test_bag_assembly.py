@@ -49,14 +49,12 @@ from afm_ros.nodes.convert import (
 )
 from afm_ros.nodes.plant_node import merge_extremes, streams_tick
 from afm_ros.runrecord import EXTREME_INDEX, EXTREME_KEYS
+from afm_ros.topics import TOPICS
 
-TYPES = {'/tip_state': 'sensor_msgs/msg/JointState',
-         '/particle_state': 'sensor_msgs/msg/JointState',
-         '/interaction': 'sensor_msgs/msg/JointState',
-         '/piezo_force': 'geometry_msgs/msg/WrenchStamped',
-         '/stage_velocity': 'geometry_msgs/msg/TwistStamped',
-         '/height_setpoint': 'geometry_msgs/msg/PointStamped',
-         '/plant/substeps': 'sensor_msgs/msg/PointCloud2'}
+#: The topics the bag reader assembles, with their contract types.
+TYPES = {t.name: t.type for t in TOPICS if t.name in (
+    '/tip_state', '/particle_state', '/interaction', '/piezo_force', '/stage_velocity',
+    '/height_setpoint', '/plant/substeps')}
 STRIDE = 10
 #: The default scenario shortened to 20 us approach + 45 us push: 65 periods, so the last
 #: tick (65) is not a multiple of the stride; contact is made in the push.

@@ -185,14 +185,20 @@ def test_timeouts_that_overflow_a_wait_are_rejected(key):
         config_module.from_parameters(raw)
 
 
-@pytest.mark.parametrize('value, why', [(0, 'must be > 0, got 0'), (-1, 'must be > 0, got -1'),
-                                        (1.5, 'expected an integer, got 1.5'),
-                                        ('10', "expected an integer, got '10'"),
-                                        (True, 'expected an integer, got True')])
-def test_a_bad_stream_stride_is_rejected_naming_the_key(value, why):
+@pytest.mark.parametrize('key, value, why', [
+    ('stream_stride', 0, 'must be > 0, got 0'), ('stream_stride', -1, 'must be > 0, got -1'),
+    ('stream_stride', 1.5, 'expected an integer, got 1.5'),
+    ('stream_stride', '10', "expected an integer, got '10'"),
+    ('stream_stride', True, 'expected an integer, got True'),
+    ('record_lead', -1, 'must be >= 0, got -1'),
+    ('record_lead', 256, r'must be <= 255 messages \(the reorder window'),
+    ('record_lead', 1.5, 'expected an integer, got 1.5'),
+    ('record_lead', '200', "expected an integer, got '200'"),
+    ('record_lead', True, 'expected an integer, got True')])
+def test_a_bad_integer_workcell_parameter_is_rejected_naming_the_key(key, value, why):
     raw = copy.deepcopy(read_parameters_file(SHIPPED))
-    raw['workcell']['stream_stride'] = value
-    with pytest.raises(ParameterError, match=rf'^workcell\.stream_stride: {why}'):
+    raw['workcell'][key] = value
+    with pytest.raises(ParameterError, match=rf'^workcell\.{key}: {why}'):
         config_module.from_parameters(raw)
 
 
@@ -203,18 +209,6 @@ def test_a_bad_stream_stride_in_the_file_is_rejected_naming_the_key(tmp_path):
         load_config(path)
     path = _write(tmp_path, _shipped_with('stream_stride: 1 ', 'stream_stride: 10 '))
     assert load_config(path).workcell.stream_stride == 10
-
-
-@pytest.mark.parametrize('value, why', [(-1, 'must be >= 0, got -1'),
-                                        (256, r'must be <= 255 messages \(the reorder window'),
-                                        (1.5, 'expected an integer, got 1.5'),
-                                        ('200', "expected an integer, got '200'"),
-                                        (True, 'expected an integer, got True')])
-def test_a_bad_record_lead_is_rejected_naming_the_key(value, why):
-    raw = copy.deepcopy(read_parameters_file(SHIPPED))
-    raw['workcell']['record_lead'] = value
-    with pytest.raises(ParameterError, match=rf'^workcell\.record_lead: {why}'):
-        config_module.from_parameters(raw)
 
 
 def test_a_bad_record_lead_in_the_file_is_rejected_naming_the_key(tmp_path):
