@@ -53,10 +53,12 @@ GROUPS = ('plant', 'scenario', 'controller', 'workcell')
 SUBSTEP_POLICIES = ('all', 'windows', 'none', 'auto')
 #: Longest wall-clock timeout [s]: waits overflow from about 9.2e9 s (2**63 ns).
 MAX_TIMEOUT = 1.0e9
-#: Largest ``workcell.record_lead`` [messages]: a sample repaired late reaches the bag up to
-#: the lead after its neighbours on other topics, which the bag reader reorders only within
-#: ``afm_ros.bag.record.REORDER_WINDOW`` (256) ticks; the writers keep 1000 (topics.QOS).
-MAX_RECORD_LEAD = 255
+#: Largest ``workcell.record_lead`` [messages]: below the writers' KEEP_LAST depth (1000,
+#: ``topics.QOS``), so every sample the recorder has not reported is still in the history
+#: reliability repairs it from. (A late repair reaches the bag up to the lead after its
+#: neighbours on other topics; the bag reader assembles by stamp and allows
+#: ``afm_ros.bag.record.MAX_PENDING`` ticks of that.)
+MAX_RECORD_LEAD = 999
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,7 +101,7 @@ class WorkcellParams:
                                      f'{getattr(self, name)!r} s')
         if self.record_lead > MAX_RECORD_LEAD:
             raise ParameterError(f'{dotted}record_lead: must be <= {MAX_RECORD_LEAD} messages '
-                                 f'(the reorder window of the bag reader), got '
+                                 f"(below the writers' history of 1000), got "
                                  f'{self.record_lead!r}')
         key = f'{dotted}substep_windows'
         w = self.substep_windows

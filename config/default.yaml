@@ -108,7 +108,7 @@
       startup_timeout: 60.0         # s (wall clock)
       record: false                 # the launcher sets true when it records
       record_lead: 200              # messages a topic may lead the recorder's progress
-                                    # (record only; 0: no wait; <= 255)
+                                    # (record only; 0: no wait; <= 999)
       substep_stride: 1             # every n-th integrator step of a kept period
       stream_stride: 1              # /particle_pose, /interaction every n-th tick (and the
                                     # last; extremes over the periods between); 1: every tick

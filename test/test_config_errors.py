@@ -191,7 +191,7 @@ def test_timeouts_that_overflow_a_wait_are_rejected(key):
     ('stream_stride', '10', "expected an integer, got '10'"),
     ('stream_stride', True, 'expected an integer, got True'),
     ('record_lead', -1, 'must be >= 0, got -1'),
-    ('record_lead', 256, r'must be <= 255 messages \(the reorder window'),
+    ('record_lead', 1000, r"must be <= 999 messages \(below the writers' history"),
     ('record_lead', 1.5, 'expected an integer, got 1.5'),
     ('record_lead', '200', "expected an integer, got '200'"),
     ('record_lead', True, 'expected an integer, got True')])
@@ -216,7 +216,7 @@ def test_a_bad_record_lead_in_the_file_is_rejected_naming_the_key(tmp_path):
     with pytest.raises(ParameterError, match=r'^workcell\.record_lead: expected an '
                        r'integer, got .lots.'):
         load_config(path)
-    for lead in (0, 255):
+    for lead in (0, 999):
         path = _write(tmp_path, _shipped_with('record_lead: 200 ', f'record_lead: {lead} '))
         assert load_config(path).workcell.record_lead == lead
 

@@ -123,15 +123,15 @@ def _published(logs: Path) -> dict[str, int]:
     return {k: int(v) for k, v in (item.split('=') for item in line.split()[1:])}
 
 
-def test_the_lead_is_below_the_writers_history_and_the_reorder_window():
-    from afm_ros.bag.record import REORDER_WINDOW
-    assert MAX_RECORD_LEAD < REORDER_WINDOW
+def test_the_lead_is_below_the_writers_history_and_the_readers_bound():
+    from afm_ros.bag.record import MAX_PENDING
+    assert MAX_RECORD_LEAD < MAX_PENDING
     assert all(MAX_RECORD_LEAD < QOS[t.qos][2] for t in TOPICS)
     shipped = from_parameters(_raw(None)).workcell
     assert 0 < shipped.record_lead <= MAX_RECORD_LEAD
     assert from_parameters(_raw(0)).workcell.record_lead == 0
     assert from_parameters(_raw(MAX_RECORD_LEAD)).workcell.record_lead == MAX_RECORD_LEAD
-    with pytest.raises(ParameterError, match=r'^workcell\.record_lead: must be <= 255'):
+    with pytest.raises(ParameterError, match=r'^workcell\.record_lead: must be <= 999'):
         from_parameters(_raw(MAX_RECORD_LEAD + 1))
     # Not a topic of the run: neither recorded nor replayed; relative like the others.
     assert PROGRESS.name not in {t.name for t in TOPICS}
