@@ -27,6 +27,7 @@ import os
 from pathlib import Path
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -184,3 +185,52 @@ def test_without_the_lead_a_stopped_recorder_loses_messages(tmp_path, mode, doma
     assert 'error: the bag lacks messages the plant published' in output or (
         'not acknowledged by their subscribers' in output), output
     assert 'waited for the recorder' not in (logs / 'plant_node.log').read_text()
+
+
+#: A stranger on the domain reporting recorder progress that never advances.
+STRANGER = """
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy
+from sensor_msgs.msg import JointState
+from afm_ros.topics import TOPICS
+rclpy.init()
+node = rclpy.create_node('progress_stranger')
+pub = node.create_publisher(JointState, '/recorder/progress', QoSProfile(
+    depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
+msg = JointState(name=[t.name for t in TOPICS], position=[0.0] * len(TOPICS))
+node.create_timer(0.05, lambda: pub.publish(msg))
+print('stranger ready', flush=True)
+rclpy.spin(node)
+"""
+
+
+@pytest.mark.slow
+def test_a_strangers_progress_reports_do_not_hold_the_plant(tmp_path):
+    """
+    Counts on recorder/progress from a node other than the recorder are ignored.
+
+    The stranger reports 0 messages recorded on every topic, 20 times a second. Taken as a
+    recorder's, they would hold the plant from its 200th tick until the watchdog (exit 3).
+    """
+    domain = 14
+    raw = _raw(None)
+    raw['scenario']['segment_durations'] = [20.0e-6, 980.0e-6]
+    params = tmp_path / 'params.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
+    env = ros_test_env(domain)
+    stranger_log = tmp_path / 'stranger.log'
+    cmd = [executable('workcell'), '--params', params, '--bag-dir', tmp_path, '--name', 'run',
+           '--quiet', '--no-report', '--domain-id', str(env['ROS_DOMAIN_ID'])]
+    with open(stranger_log, 'w') as out, running(
+            [sys.executable, '-c', STRANGER], env, stdout=out,
+            stderr=subprocess.STDOUT) as stranger:
+        wait_until(lambda: 'stranger ready' in stranger_log.read_text()
+                   or stranger.poll() is not None, 60, what='the stranger to start')
+        result = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+        assert stranger.poll() is None, stranger_log.read_text()
+    assert result.returncode == 0, result.stdout + result.stderr
+    plant_log = (tmp_path / 'run.logs' / 'plant_node.log').read_text()
+    assert '/recorder/progress from /progress_stranger, not the recorder: ignored' in plant_log
+    published = _published(tmp_path / 'run.logs')
+    counts = {name: t.message_count for name, t in bag_info(tmp_path / 'run').topics.items()}
+    assert all(counts[name] == n for name, n in published.items()), (counts, published)

@@ -422,6 +422,23 @@ CONTROLLER_PEERS = {'/height_setpoint': ('trajectory node', ('/tip_state', '/pie
 RECORDER = '/recorder_node'
 
 
+def recorder_of(node: Node, topic: str, gid: bytes | None) -> tuple[bool, str | None]:
+    """
+    Return (is a recorder, its node or None) for the publisher ``gid`` of ``topic``.
+
+    A recorder is the launcher's (:data:`RECORDER`, in the root namespace) or one started
+    in ``node``'s namespace, as the plant's start-up looks for it. None: discovery does not
+    name the publisher (yet).
+    """
+    recorders = {RECORDER, node_key(node.get_namespace(), 'recorder_node')}
+    for info in node.get_publishers_info_by_topic(topic):
+        if gid is None or bytes(info.endpoint_gid) != gid or info.node_name == UNKNOWN_NODE:
+            continue
+        key = node_key(info.node_namespace, info.node_name)
+        return key in recorders, key
+    return False, None
+
+
 class PlantPeers:
     """
     The plant's side of its peers: who they are, their answers, what start-up waits for.

@@ -77,7 +77,13 @@ from afm_ros.nodes.convert import (
     tip_state_msg,
 )
 from afm_ros.nodes.parameters import node_config
-from afm_ros.nodes.peers import PlantPeers, publisher_gid, RateLimitedLog, subscribe_with_info
+from afm_ros.nodes.peers import (
+    PlantPeers,
+    publisher_gid,
+    RateLimitedLog,
+    recorder_of,
+    subscribe_with_info,
+)
 from afm_ros.nodes.qos import incompatible_qos_events, profile_for_topic, subscription_profile
 from afm_ros.nodes.runtime import (
     EXIT_BAD_INPUT,
@@ -193,6 +199,7 @@ class PlantNode:
         self.reports = 0
         self.taken = 0
         self.recorder_waits = [0, 0.0, 0.0]
+        self._progress_strangers: set[bytes | None] = set()
         self._progress_sub = None
         if self.lead:
             self._progress_sub = subscribe_with_info(
@@ -218,7 +225,25 @@ class PlantNode:
         self._store('/stage_velocity', stamp_ns(msg.header.stamp), msg.twist.linear.y, info)
 
     def _on_progress(self, msg: JointState, info: dict | None = None) -> None:
-        self.recorded[publisher_gid(info)] = dict(zip(msg.name, map(int, msg.position)))
+        """
+        Keep a recorder's counts; ignore another publisher's (logged once per publisher).
+
+        Only the recorder's reports count (:func:`~afm_ros.nodes.peers.recorder_of`): a
+        stranger's stale counts would hold the plant until the watchdog. A report from a
+        publisher discovery has not named yet is skipped; the recorder reports again
+        within 0.1 s.
+        """
+        gid = publisher_gid(info)
+        if gid not in self.recorded:
+            is_recorder, who = recorder_of(self.node, self._progress_sub.topic_name, gid)
+            if not is_recorder:
+                if who is not None and gid not in self._progress_strangers:
+                    self._progress_strangers.add(gid)
+                    self.node.get_logger().warning(
+                        f'{self._progress_sub.topic_name} from {who}, not the recorder: '
+                        f'ignored')
+                return
+        self.recorded[gid] = dict(zip(msg.name, map(int, msg.position)))
         self.reports += 1
 
     def _recorder_lead(self) -> tuple[int, str, int, int]:
