@@ -48,6 +48,19 @@ def _segments() -> set[str]:
     return {p.name for p in Path('/dev/shm').iterdir() if SEGMENT.match(p.name)}
 
 
+def _left_behind(before: set[str]) -> set[str]:
+    """
+    Return the segments created since ``before`` that no live process holds.
+
+    /dev/shm is the machine's: a segment another process (another test run) created
+    meanwhile is held, through the flock on its ``_el`` lock file, and is not the probe's.
+    """
+    from afm_ros.processes import _held
+    shm = Path('/dev/shm')
+    return {n for n in _segments() - before
+            if not (shm / f'{n}_el').exists() or not _held(shm / f'{n}_el')}
+
+
 def test_every_tick_is_answered_and_both_sides_stop():
     before = _segments()
     result = transport_floor.measure(25, 0.0005, ros_test_env(74))
@@ -55,7 +68,7 @@ def test_every_tick_is_answered_and_both_sides_stop():
     assert 0.0 < result['median'] <= result['p90']
     assert result['mean'] > 0.0 and 0 <= result['long'] <= 25
     assert _probes() == []
-    assert _segments() - before == set()
+    assert _left_behind(before) == set()
     line = transport_floor.describe(result)
     assert line.startswith('round trip: median ') and 'over 25 ticks' in line
 
@@ -68,4 +81,4 @@ def test_one_process_floor_answers_every_tick_and_stops():
     assert 0.0 < result['median'] <= result['p90']
     assert result['mean'] > 0.0 and 0 <= result['long'] <= 25
     assert _probes() == []
-    assert _segments() - before == set()
+    assert _left_behind(before) == set()
