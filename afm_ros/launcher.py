@@ -74,7 +74,7 @@ from afm_ros.processes import (
     stop_all,
     STOP_TIMEOUT,
 )
-from afm_ros.topics import namespace, namespace_args, TOPICS
+from afm_ros.topics import namespace_args
 
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
 #: Stopped together first at the end of a run; the recorder after them.
@@ -352,21 +352,6 @@ def _local(opts: argparse.Namespace, node: str) -> bool:
         or node in opts.nodes
 
 
-def view_topics(ns: str) -> list[str]:
-    """
-    Return the full names of what ``viz_node`` publishes in namespace ``ns``.
-
-    ``/tf`` and ``/tf_static`` only where tf2_msgs is installed (the view publishes them
-    only then; the PyPI wheels have no tf2_msgs).
-    """
-    names = [namespace(ns).rstrip('/') + '/visualization/markers', '/diagnostics']
-    try:
-        import tf2_msgs.msg  # noqa: F401
-    except ImportError:
-        return names
-    return names + ['/tf', '/tf_static']
-
-
 def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Path,
                       command: list[str], bag: Path, log_dir: Path) -> list[str]:
     """Write ``run_config.yaml`` (stored in the bag); return the recorder's command."""
@@ -379,8 +364,6 @@ def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Pat
     config_file = log_dir / 'run_config.yaml'
     config_file.write_text(yaml.safe_dump(run_config, sort_keys=False))
     topics = ['--topics'] + list(REPLAYED + REPLAY_OUTPUTS) if opts.replay else []
-    if opts.viz and not opts.replay:  # the views' topics are recorded like every topic
-        topics = ['--topics'] + [t.name for t in TOPICS] + view_topics(opts.namespace)
     # In the root namespace (the plant awaits /recorder_node), recording the run's one.
     return executable('recorder_node') + ['--output', str(bag), '--config', str(config_file),
                                           '--compression', opts.compression,

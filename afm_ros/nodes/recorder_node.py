@@ -202,10 +202,7 @@ class RecorderNode(Node):
         if self.pending and time.monotonic() - self._last_warning > 5.0:
             self._last_warning = time.monotonic()
             self.get_logger().warning(f'waiting for publishers of {", ".join(self.pending)}')
-        # Ready once the contract's topics are subscribed (at once: their types are known);
-        # another topic (a view's, given with --topics) is recorded when it appears, as
-        # ros2 bag record does, and the plant does not wait for it.
-        if not self._announced and not any(t in self.contract for t in self.pending):
+        if not self.pending and not self._announced:
             self._announce()
         for topic in self._subs:
             count = self.count_publishers(topic)
