@@ -422,6 +422,11 @@ CONTROLLER_PEERS = {'/height_setpoint': ('trajectory node', ('/tip_state', '/pie
 RECORDER = '/recorder_node'
 
 
+def recorder_nodes(node: Node) -> set[str]:
+    """Return the node names a recorder of ``node``'s workcell has (launcher's or own ns)."""
+    return {RECORDER, node_key(node.get_namespace(), 'recorder_node')}
+
+
 def recorder_of(node: Node, topic: str, gid: bytes | None) -> tuple[bool, str | None]:
     """
     Return (is a recorder, its node or None) for the publisher ``gid`` of ``topic``.
@@ -430,7 +435,7 @@ def recorder_of(node: Node, topic: str, gid: bytes | None) -> tuple[bool, str | 
     in ``node``'s namespace, as the plant's start-up looks for it. None: discovery does not
     name the publisher (yet).
     """
-    recorders = {RECORDER, node_key(node.get_namespace(), 'recorder_node')}
+    recorders = recorder_nodes(node)
     for info in node.get_publishers_info_by_topic(topic):
         if gid is None or bytes(info.endpoint_gid) != gid or info.node_name == UNKNOWN_NODE:
             continue
@@ -487,7 +492,7 @@ class PlantPeers:
         if record:
             # The recorder: the launcher's, in the root namespace (recorder_node
             # --namespace), or one started in this node's namespace (-r __ns:=...).
-            recorders = {RECORDER, node_key(self.node.get_namespace(), 'recorder_node')}
+            recorders = recorder_nodes(self.node)
             absent = [n for n in pubs
                       if not recorders & subscriber_nodes(self.node, ros_name(n))]
             if absent:
