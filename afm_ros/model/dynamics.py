@@ -50,7 +50,7 @@ import numpy as np
 
 from afm_ros.model.contact import dmt_force, jkr_depth
 from afm_ros.model.derived import DerivedConstants
-from afm_ros.model.friction import bristle_rate, lugre_force
+from afm_ros.model.friction import _gauss, bristle_rate, lugre_force
 from afm_ros.model.params import PlantParams
 
 N_STATES = 7
@@ -180,7 +180,7 @@ def rhs_into(out: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: float,
     # same operations in the same order as friction.lugre_force, so the same bits.
     rate = bristle_rate(v, b, p[P_S0], p[P_FC], p[P_FS], p[P_VS])
     r = v / p[P_VD]
-    fr = p[P_S0] * b + p[P_S1] * math.exp(-r * r) * rate + p[P_FV] * v
+    fr = p[P_S0] * b + p[P_S1] * _gauss(r) * rate + p[P_FV] * v
     if p[P_FRICTION_SIGN] != 0.0:
         fr = fr * np.sign(v)  # the paper's literal Eq. 15 (item 6)
     out[THETA] = x[THETA_DOT]
