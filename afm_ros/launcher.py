@@ -74,7 +74,7 @@ from afm_ros.processes import (
     stop_all,
     STOP_TIMEOUT,
 )
-from afm_ros.topics import namespace_args
+from afm_ros.topics import namespace_args, view_names
 
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
 #: Stopped together first at the end of a run; the recorder after them.
@@ -364,6 +364,10 @@ def _recorder_command(opts: argparse.Namespace, raw: dict[str, Any], source: Pat
     config_file = log_dir / 'run_config.yaml'
     config_file.write_text(yaml.safe_dump(run_config, sort_keys=False))
     topics = ['--topics'] + list(REPLAYED + REPLAY_OUTPUTS) if opts.replay else []
+    if opts.viz and not opts.replay:
+        # The view's topics are recorded like the run's, from its first tick: the recorder
+        # subscribes the contract's topics (which the nodes wait for) once they are matched.
+        topics = ['--wait-for'] + view_names(opts.namespace)
     # In the root namespace (the plant awaits /recorder_node), recording the run's one.
     return executable('recorder_node') + ['--output', str(bag), '--config', str(config_file),
                                           '--compression', opts.compression,

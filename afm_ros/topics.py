@@ -43,6 +43,7 @@ sim-time tool in a namespace remaps its clock there (``-r /clock:=clock``, what
 from __future__ import annotations
 
 from dataclasses import dataclass
+import importlib.util
 import re
 
 from afm_ros.model import dynamics
@@ -64,6 +65,13 @@ QOS = {
     'lockstep': ('reliable', 'transient_local', 1000),
     'stream': ('reliable', 'transient_local', 1000),
     'clock': ('reliable', 'transient_local', 1000),
+}
+#: The views' profiles (:data:`VIEWS`, viz_node): RViz's defaults for markers and
+#: /diagnostics, tf2's for /tf and /tf_static.
+VIEW_QOS = {
+    'view': ('reliable', 'volatile', 10),
+    'tf': ('reliable', 'volatile', 100),
+    'tf_static': ('reliable', 'transient_local', 1),
 }
 
 
@@ -134,6 +142,43 @@ PROGRESS = Topic('/recorder/progress', 'sensor_msgs/msg/JointState', 'messages',
                  'position: the count); the plant waits while it leads a count by '
                  '`workcell.record_lead` or more. Not recorded.')
 PROGRESS_DEPTH = 10
+
+#: What ``viz_node`` publishes: views of the run, not part of it (the lockstep never waits
+#: for them, a replay does not replay them); ``workcell --viz`` records them in the run's
+#: bag. ``visualization/markers`` is relative like the contract; ``/diagnostics`` and the
+#: TF topics are absolute, by ROS convention (diagnostic aggregators and tf2 read them
+#: there). The TF topics exist only where ``tf2_msgs`` is installed (:func:`view_names`).
+VIEWS: tuple[Topic, ...] = (
+    Topic('visualization/markers', 'visualization_msgs/msg/MarkerArray', 'm (drawn: 1 nm '
+          'as 1 cm)', 'viz_node', ('RViz, Foxglove', 'recorder_node'), 'view',
+          'The scene of the newest tick (substrate, particle, tip, cantilever, a label), '
+          'frame "substrate", at most `--rate` times a wall second.'),
+    Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'see docs/VISUALIZATION.md',
+          'viz_node', ('rqt, Foxglove', 'recorder_node'), 'view',
+          'Tick rate, watchdog margin, the control force against its saturation, contact '
+          'state; with the markers. Absolute (ROS convention).'),
+    Topic('/tf', 'tf2_msgs/msg/TFMessage', 'm', 'viz_node', ('RViz, Foxglove',
+                                                             'recorder_node'), 'tf',
+          'Moving frames (stage, tip apex, particle) in true metres. Only where tf2_msgs '
+          'is installed (not in the PyPI wheels).'),
+    Topic('/tf_static', 'tf2_msgs/msg/TFMessage', 'm', 'viz_node', ('RViz, Foxglove',
+                                                                    'recorder_node'),
+          'tf_static', 'Fixed frames, once. Only where tf2_msgs is installed.'),
+)
+
+
+def view_names(ns: str = '/', tf: bool | None = None) -> list[str]:
+    """
+    Return the full names of what ``viz_node`` publishes in namespace ``ns``.
+
+    ``tf``: whether the TF topics are published; by default, whether ``tf2_msgs`` is
+    installed (looked up, not imported), as viz_node decides.
+    """
+    if tf is None:
+        tf = importlib.util.find_spec('tf2_msgs') is not None
+    prefix = namespace(ns).rstrip('/')
+    return [t.name if t.name.startswith('/') else f'{prefix}/{t.name}' for t in VIEWS
+            if tf or t.type != 'tf2_msgs/msg/TFMessage']
 
 
 def progress_name(ns: str = '/') -> str:
@@ -263,6 +308,11 @@ def markdown_table() -> str:
     rows.append(f'| `{t.name.lstrip("/")}` | `{t.type}` | {t.units} | {t.publisher} | '
                 f'{", ".join(t.subscribers)} | reliable, volatile, depth {PROGRESS_DEPTH} | '
                 f'{t.description} |')
+    for t in VIEWS:  # viz_node's (workcell --viz): recorded, not part of the lockstep
+        rel, dur, depth = VIEW_QOS[t.qos]
+        rows.append(f'| `{t.name}` | `{t.type}` | {t.units} | {t.publisher} | '
+                    f'{", ".join(t.subscribers)} | {rel}, {dur}, depth {depth} | '
+                    f'{t.description} |')
     rows.append('')
     rows.append('Channels of the `sensor_msgs/JointState` topics (`name[i]` and '
                 '`position[i]`; `velocity[i]` is the rate where given):')

@@ -561,6 +561,48 @@ def test_recorder_records_a_default_qos_outside_publisher_once(tmp_path, monkeyp
         ('reliable', 'transient_local'), ('reliable', 'volatile')]
 
 
+def test_recorder_wait_for_holds_the_contract_until_the_topic_is_matched(tmp_path,
+                                                                         monkeypatch):
+    """
+    ``--wait-for``: no contract subscription before the topic's publisher is matched.
+
+    The workcell's nodes wait for the recorder's contract subscriptions before tick 0, so a
+    view's first message, sent once the run starts, is in the bag: here the test node plays
+    the plant (it sends the extra topic's first message as soon as the recorder subscribes
+    ``/tip_state``) and the view (the extra topic's volatile, reliable publisher).
+    """
+    config = tmp_path / 'run_config.yaml'
+    config.write_text(CONFIG_TEXT)
+    log = tmp_path / 'recorder.log'
+    cmd = [sys.executable, '-m', 'afm_ros.nodes.recorder_node', '--output',
+           str(tmp_path / 'bag'), '--config', str(config), '--wait-for', '/view/extra']
+    with ros_node(68, monkeypatch) as (node, executor), \
+            open(log, 'w') as out, rosutil.running(cmd, rosutil.ros_test_env(68), stdout=out,
+                                                   stderr=subprocess.STDOUT) as proc:
+        # Held: the warning names the topic waited for, and nothing of the contract is
+        # subscribed meanwhile.
+        _wait_for_line(log, 'waiting for publishers of /view/extra', proc, timeout=20)
+        assert node.count_subscribers('/tip_state') == 0, log.read_text()
+        assert 'recorder ready' not in log.read_text()
+        view = node.create_publisher(PointStamped, '/view/extra', 10)  # volatile, reliable
+        plant = node.create_publisher(JointState, '/tip_state', profile_for_topic('/tip_state'))
+        rosutil.wait_until(lambda: plant.get_subscription_count() >= 1, 20,
+                           what='the recorder subscribing /tip_state once /view/extra is matched')
+        view.publish(make_message('/height_setpoint', 7))  # at once: no sleep for the match
+        plant.publish(make_message('/tip_state', 7))
+        for pub in (view, plant):
+            assert pub.wait_for_all_acked(Duration(seconds=10))
+        _wait_for_line(log, 'recorder ready', proc)
+        assert stop(proc, signal.SIGINT) == 0, log.read_text()
+    info = reader.bag_info(tmp_path / 'bag')
+    assert info.topics['/view/extra'].message_count == 1
+    assert info.topics['/view/extra'].type == 'geometry_msgs/msg/PointStamped'
+    assert info.topics['/tip_state'].message_count == 1
+    got = [deserialize_message(m.data, PointStamped)
+           for m in reader.read_messages(tmp_path / 'bag', ['/view/extra'])]
+    assert_same(got[0], make_message('/height_setpoint', 7))
+
+
 def test_recorder_logs_a_late_sample_in_stamp_order(tmp_path, monkeypatch):
     """A sample received after later-stamped ones (a repair) is logged in stamp order."""
     order = [i for i in range(40) if i not in (10, 11)]

@@ -47,6 +47,34 @@ QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                  durability=DurabilityPolicy.VOLATILE)
 
 
+def _check_scene(array, ref, geometry, period_ns: int, n: int) -> int:
+    """Check that MarkerArray ``array`` is the scene of its tick; return the tick."""
+    t_ns = stamp_ns(array.markers[0].header.stamp)
+    k = t_ns // period_ns
+    assert k * period_ns == t_ns and 0 <= k <= n
+    x = ref['state'][k]
+    state = scene.SceneState(t_ns, x[dynamics.THETA], x[dynamics.Z], ref['stage'][k],
+                             x[dynamics.YP])
+    out = ref['outputs'][k]
+    expected = {s.id: s for s in scene.shapes(geometry, state, scene.label_text(
+        state, out[dynamics.O_H], out[dynamics.O_F]))}
+    got = {m.id: m for m in array.markers}
+    assert set(got) - {scene.MARKER_IDS['label']} == set(expected) - {
+        scene.MARKER_IDS['label']}
+    for mid, m in got.items():
+        s = expected[mid]
+        assert m.header.frame_id == 'substrate' and m.ns == 'afm_workcell'
+        assert m.type == {'cube': Marker.CUBE, 'sphere': Marker.SPHERE,
+                          'cylinder': Marker.CYLINDER,
+                          'text': Marker.TEXT_VIEW_FACING}[s.kind]
+        p, q = m.pose.position, m.pose.orientation
+        assert (p.x, p.y, p.z) == pytest.approx(s.position, rel=1e-12, abs=1e-15)
+        assert (q.x, q.y, q.z, q.w) == pytest.approx(s.rotation, abs=1e-15)
+        assert (m.scale.x, m.scale.y, m.scale.z) == pytest.approx(s.scale, rel=1e-12)
+        assert m.text == s.text
+    return k
+
+
 def _read(path):
     with open(path, encoding='utf-8', errors='replace') as handle:
         return handle.read()
@@ -113,30 +141,7 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, shipped_reference):
     assert len(arrays) >= 5, viz_log
     seen = set()
     for array in arrays:
-        t_ns = stamp_ns(array.markers[0].header.stamp)
-        k = t_ns // period_ns
-        assert k * period_ns == t_ns and 0 <= k <= n
-        seen.add(k)
-        x = ref['state'][k]
-        state = scene.SceneState(t_ns, x[dynamics.THETA], x[dynamics.Z], ref['stage'][k],
-                                 x[dynamics.YP])
-        out = ref['outputs'][k]
-        expected = {s.id: s for s in scene.shapes(geometry, state, scene.label_text(
-            state, out[dynamics.O_H], out[dynamics.O_F]))}
-        got = {m.id: m for m in array.markers}
-        assert set(got) - {scene.MARKER_IDS['label']} == set(expected) - {
-            scene.MARKER_IDS['label']}
-        for mid, m in got.items():
-            s = expected[mid]
-            assert m.header.frame_id == 'substrate' and m.ns == 'afm_workcell'
-            assert m.type == {'cube': Marker.CUBE, 'sphere': Marker.SPHERE,
-                              'cylinder': Marker.CYLINDER,
-                              'text': Marker.TEXT_VIEW_FACING}[s.kind]
-            p, q = m.pose.position, m.pose.orientation
-            assert (p.x, p.y, p.z) == pytest.approx(s.position, rel=1e-12, abs=1e-15)
-            assert (q.x, q.y, q.z, q.w) == pytest.approx(s.rotation, abs=1e-15)
-            assert (m.scale.x, m.scale.y, m.scale.z) == pytest.approx(s.scale, rel=1e-12)
-            assert m.text == s.text
+        seen.add(_check_scene(array, ref, geometry, period_ns, n))
     assert len(seen) == len(arrays)  # one array per tick shown, never twice
     assert min(seen) <= 5, sorted(seen)  # started first, it sees the run's beginning
 
@@ -169,3 +174,30 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, shipped_reference):
     assert float(last['watchdog_timeout_s']) == config.workcell.watchdog_timeout
     rates = [float(kv.value) for s in lockstep for kv in s.values if kv.key == 'tick_rate_hz']
     assert max(rates) > 0.0
+
+
+def test_workcell_viz_records_the_views_topics_in_the_bag(tmp_path, shipped_reference):
+    """``workcell --viz``: the view's markers and diagnostics are in the bag from tick 0."""
+    from afm_ros.bag.decode import decode
+    from afm_ros.bag.reader import bag_info
+    config, ref = shipped_reference
+    period_ns = config.scenario.tick_time_ns(1)
+    env = ros_test_env(DOMAIN)
+    result = subprocess.run(
+        [str(executable('workcell')), '--viz', '--bag-dir', str(tmp_path), '--name', 'run',
+         '--quiet', '--no-report', '--domain-id', env['ROS_DOMAIN_ID']],
+        env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    bag = tmp_path / 'run'
+    counts = {name: t.message_count for name, t in bag_info(bag).topics.items()}
+    # Every contract topic as without --viz, plus the view's (throttled: not every tick).
+    assert counts['/tip_state'] == config.scenario.n_ticks + 1
+    assert counts['/visualization/markers'] >= 1 and counts['/diagnostics'] >= 1, counts
+    geometry = scene.Geometry.from_params(config.plant)
+    shown = [_check_scene(array, ref, geometry, period_ns, config.scenario.n_ticks)
+             for _, array, _ in decode(bag, ('/visualization/markers',))]
+    # From the run's beginning: the recorder subscribed the contract's topics, which the
+    # plant waits for, only once the view's were matched (recorder_node --wait-for).
+    assert min(shown) <= 5, shown
+    names = {s.name for _, d, _ in decode(bag, ('/diagnostics',)) for s in d.status}
+    assert 'afm_ros: lockstep' in names

@@ -34,7 +34,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-from afm_ros.topics import QOS, TOPICS
+from afm_ros.topics import QOS, TOPICS, VIEW_QOS
 
 _RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE,
                 'best_effort': ReliabilityPolicy.BEST_EFFORT}
@@ -45,10 +45,12 @@ DEFAULT_DEPTH = 100
 
 
 def qos_profile(name: str) -> QoSProfile:
-    """Return the rclpy profile of the contract's QoS ``name``; ValueError lists the names."""
-    if name not in QOS:
-        raise ValueError(f'unknown QoS profile {name!r}; the contract has: {", ".join(QOS)}')
-    reliability, durability, depth = QOS[name]
+    """Return the rclpy profile of QoS ``name`` (contract or view); ValueError lists the names."""
+    profiles = {**QOS, **VIEW_QOS}
+    if name not in profiles:
+        raise ValueError(f'unknown QoS profile {name!r}; the contract has: '
+                         f'{", ".join(profiles)}')
+    reliability, durability, depth = profiles[name]
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=_RELIABILITY[reliability],
                       durability=_DURABILITY[durability])

@@ -22,6 +22,12 @@ clock instead (rosbag2's ``--use-sim-time``): sim time at receipt, 0 before the 
 ``/clock``. SIGINT and SIGTERM finalize the bag; see :mod:`afm_ros.bag.writer` for what a
 SIGKILL leaves. Prints ``recorder ready`` once every subscription exists.
 
+``--wait-for T ...`` records topics outside the contract (any type, found in the graph)
+from their first message: the contract's topics are subscribed only once each T has a
+matched publisher. The workcell's nodes wait for the recorder's contract subscriptions
+before tick 0 (``workcell.record``), so what T's publisher sends about the run reaches the
+bag whole. ``workcell --viz`` records the view's topics so (:data:`afm_ros.topics.VIEWS`).
+
 QoS adapts to the writers, as ``ros2 bag record`` does: a contract topic is subscribed with
 the contract's profile (reliable, transient local: it matches the workcell's writers and
 gets the samples they sent before the match completed); a writer that profile cannot match
@@ -44,8 +50,8 @@ Progress: the counts written per contract topic go out on ``recorder/progress`` 
 namespace recorded (:data:`afm_ros.topics.PROGRESS`), at most every
 :data:`PROGRESS_PERIOD` s, for the plant's backpressure (``workcell.record_lead``).
 
-Usage: ``recorder_node [--output PATH] [--topics T ...] [--compression none|zstd]
-[--config FILE] [--ros-args ...]``.
+Usage: ``recorder_node [--output PATH] [--topics T ...] [--wait-for T ...]
+[--compression none|zstd] [--config FILE] [--ros-args ...]``.
 """
 from __future__ import annotations
 
@@ -55,7 +61,7 @@ import functools
 from pathlib import Path
 import sys
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -90,6 +96,9 @@ from afm_ros.topics import namespace, PROGRESS_DEPTH, progress_name, QOS, resolv
 DEPTH = 4000
 FLUSH_PERIOD = 0.25
 DISCOVERY_PERIOD = 0.5
+#: Seconds between the discovery checks while ``--wait-for`` holds the contract's topics
+#: (the workcell's start-up waits for them).
+HELD_PERIOD = 0.05
 #: Seconds the recorder sleeps after handling a wake-up, so the next one finds a batch.
 #: Each executor wake-up costs ~0.15 ms of CPU (the wait set is rebuilt); the workcell
 #: sends ~10 messages per tick, spread over it, and the recorder shares 2 cores with the
@@ -135,7 +144,8 @@ class RecorderNode(Node):
     """Subscribe (raw) to the given topics and append every message to ``writer``."""
 
     def __init__(self, open_writer: Callable[[str], BagWriter], topics: list[str],
-                 ns: str | None = None, context: Any = None) -> None:
+                 ns: str | None = None, context: Any = None,
+                 wait_for: Sequence[str] = ()) -> None:
         super().__init__('recorder_node', context=context)
         # The namespace of the workcell recorded: ``ns``, else this node's own. Opened once
         # it is known: the configuration the writer stores names it.
@@ -145,7 +155,11 @@ class RecorderNode(Node):
         # resolved in this node's namespace (``/cell1/tip_state``); ``topics`` may name
         # contract topics by contract name (``/tip_state``) and others by full name.
         self.contract = {resolve(t.name, ns): t for t in TOPICS}
-        self.pending = list(dict.fromkeys(to_bag(t, ns) for t in topics))
+        self.pending = list(dict.fromkeys(to_bag(t, ns) for t in [*topics, *wait_for]))
+        #: Topics recorded from the run's first message (``--wait-for``): the contract's
+        #: topics are subscribed only once each of these has a matched publisher, and the
+        #: workcell's nodes wait for the recorder's contract subscriptions before tick 0.
+        self.awaited = list(dict.fromkeys(to_bag(t, ns) for t in wait_for))
         self.received = 0
         #: Messages written per contract topic subscribed (by contract name), reported on
         #: ``recorder/progress`` in the namespace recorded (the plant's backpressure).
@@ -185,23 +199,35 @@ class RecorderNode(Node):
         self._announced = False
         self._last_warning = time.monotonic()
         self.create_timer(FLUSH_PERIOD, self.writer.flush_if_due)
-        self._discovery = self.create_timer(DISCOVERY_PERIOD, self._subscribe_known)
+        self._discovery = self.create_timer(
+            HELD_PERIOD if self.awaited else DISCOVERY_PERIOD, self._subscribe_known)
         self._subscribe_known()
+
+    def held(self) -> list[str]:
+        """Return the awaited topics (``--wait-for``) without a matched publisher yet."""
+        return [t for t in self.awaited
+                if t in self.pending or self._subs[t].get_publisher_count() == 0]
 
     def _subscribe_known(self) -> None:
         discovered = dict(self.get_topic_names_and_types())
-        for topic in list(self.pending):
-            if topic in self.contract:
-                entry = self.contract[topic]
-                # What the contract's publishers offer (the profiles stored, unless the
-                # graph shows the real ones when the first message comes).
-                self._subscribe(topic, entry.type, profile_for_topic(entry.name),
-                                [qos_dict(*QOS[entry.qos])])
-            elif topic in discovered:
-                self._subscribe_discovered(topic, discovered[topic])
+        for topic in [t for t in self.pending if t not in self.contract and t in discovered]:
+            self._subscribe_discovered(topic, discovered[topic])
+        held = self.held()
+        for topic in [t for t in self.pending if t in self.contract and not held]:
+            entry = self.contract[topic]
+            # What the contract's publishers offer (the profiles stored, unless the graph
+            # shows the real ones when the first message comes).
+            self._subscribe(topic, entry.type, profile_for_topic(entry.name),
+                            [qos_dict(*QOS[entry.qos])])
         if self.pending and time.monotonic() - self._last_warning > 5.0:
             self._last_warning = time.monotonic()
-            self.get_logger().warning(f'waiting for publishers of {", ".join(self.pending)}')
+            why = f" (--wait-for: the workcell's topics are subscribed after {', '.join(held)})" \
+                if held else ''
+            self.get_logger().warning(
+                f'waiting for publishers of {", ".join(held or self.pending)}{why}')
+        if self.awaited and not held and self._discovery.timer_period_ns != \
+                int(DISCOVERY_PERIOD * 1e9):
+            self._discovery.timer_period_ns = int(DISCOVERY_PERIOD * 1e9)
         if not self.pending and not self._announced:
             self._announce()
         for topic in self._subs:
@@ -454,6 +480,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: the node's own, -r __ns:=/NS). The launcher keeps its "
                         'recorder in the root namespace, where the plant looks for it, '
                         'as ros2 bag record records any namespace from /rosbag2_recorder')
+    parser.add_argument('--wait-for', nargs='+', default=[], metavar='TOPIC',
+                        help='record TOPIC (full name, any type) from the first message: '
+                        "subscribe the workcell's topics, which the workcell's nodes wait "
+                        'for before tick 0, only once each TOPIC has a matched publisher '
+                        '(workcell --viz: the markers and diagnostics of its view)')
     parser.add_argument('--chunk-size', type=int, default=None,
                         help='bytes per chunk (default: the writer default, 64 KiB)')
     return parser
@@ -516,7 +547,7 @@ def main(args: list[str] | None = None) -> int:
     node = None
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-        node = RecorderNode(open_writer, topics, opts.namespace)
+        node = RecorderNode(open_writer, topics, opts.namespace, wait_for=opts.wait_for)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop:

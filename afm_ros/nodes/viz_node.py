@@ -43,13 +43,14 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TransformStamped
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker, MarkerArray
 
 from afm_ros import scene
 from afm_ros.nodes.convert import header
+from afm_ros.nodes.qos import qos_profile
 from afm_ros.nodes.runtime import EXIT_OK, run_node
 from afm_ros.nodes.workcell_view import Status, WorkcellView
+from afm_ros.topics import VIEWS
 
 try:  # tf2_msgs is part of every ROS install, not of the PyPI wheels this venv uses
     from tf2_msgs.msg import TFMessage
@@ -64,14 +65,9 @@ _MARKER_TYPES = {'cube': Marker.CUBE, 'sphere': Marker.SPHERE, 'cylinder': Marke
                  'text': Marker.TEXT_VIEW_FACING}
 _LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
            'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
-#: The views' QoS: reliable, volatile (RViz's default for markers and /diagnostics).
-VIEW_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-#: tf2's QoS: /tf reliable volatile depth 100, /tf_static reliable transient-local depth 1.
-TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.VOLATILE)
-TF_STATIC_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: What it publishes, with the profiles (:data:`afm_ros.topics.VIEWS`): reliable, volatile
+#: (RViz's default for markers and /diagnostics); tf2's for /tf and /tf_static.
+MARKERS, DIAGNOSTICS, TF, TF_STATIC = VIEWS
 
 
 def marker(t_ns: int, shape: scene.Shape) -> Marker:
@@ -113,15 +109,18 @@ class VizNode:
         self.period = 1.0 / rate if rate > 0 else 0.0
         # Relative, as the workcell's topics (/diagnostics and /tf stay absolute, by ROS
         # convention: aggregators and tf2 read them there).
-        self.markers = node.create_publisher(MarkerArray, 'visualization/markers', VIEW_QOS)
-        self.diagnostics = node.create_publisher(DiagnosticArray, '/diagnostics', VIEW_QOS)
+        self.markers = node.create_publisher(MarkerArray, MARKERS.name,
+                                             qos_profile(MARKERS.qos))
+        self.diagnostics = node.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
+                                                 qos_profile(DIAGNOSTICS.qos))
         self.tf: Any = None
         if TFMessage is None:
             node.get_logger().info('tf2_msgs is not installed (the PyPI ROS wheels lack it): '
                                    'no /tf or /tf_static; the markers are published')
         else:
-            self.tf = node.create_publisher(TFMessage, '/tf', TF_QOS)
-            static = node.create_publisher(TFMessage, '/tf_static', TF_STATIC_QOS)
+            self.tf = node.create_publisher(TFMessage, TF.name, qos_profile(TF.qos))
+            static = node.create_publisher(TFMessage, TF_STATIC.name,
+                                           qos_profile(TF_STATIC.qos))
             static.publish(TFMessage(transforms=[
                 transform(0, f) for f in scene.static_frames(self.view.geometry)]))
         #: Views published so far (markers, diagnostics).
