@@ -142,6 +142,19 @@ def test_contact_geometry_and_forces_match_a_direct_computation():
     assert acc[dynamics.YP_DOT] == pytest.approx(f * dy / dist / d.m_p, rel=1e-6)
 
 
+def test_sincos_is_the_bits_of_libm():
+    # dynamics.sincos sums the Taylor series below SINCOS_SMALL: the same bits as math.sin
+    # and math.cos there (uniform and log-uniform angles, both signs, up to the switch).
+    rng = np.random.default_rng(11)
+    small = dynamics.SINCOS_SMALL
+    th = np.concatenate([rng.uniform(-small, small, 50000),
+                         rng.choice([-1.0, 1.0], 50000) * 10 ** rng.uniform(-14, -3, 50000),
+                         [0.0, -0.0, 5e-324, np.nextafter(small, 0.0), -small, 0.3, -2.0]])
+    for t in th:
+        s, c = dynamics.sincos(float(t))
+        assert (s, c) == (math.sin(t), math.cos(t)), t
+
+
 @pytest.mark.parametrize('friction_sign', ['lugre', 'paper'])
 def test_rhs_into_is_rhs_and_its_friction_is_lugre_force(friction_sign):
     # The integrator's in-place right-hand side: the same bits as rhs (which wraps it),

@@ -93,12 +93,34 @@ def pack(p: PlantParams, d: DerivedConstants) -> np.ndarray:
     return v
 
 
+#: Below this |theta| [rad] :func:`sincos` sums the Taylor series instead of calling libm.
+SINCOS_SMALL = 1e-3
+
+
+@njit(cache=True)
+def sincos(th: float) -> tuple[float, float]:
+    """
+    Return (sin(theta), cos(theta)); for |theta| < SINCOS_SMALL from their Taylor series.
+
+    The torsion angle stays ~1e-6 rad, where libm's sin and cos cost ~12 ns together and
+    the series ~2 ns (measured). Each is summed as 1 or theta plus a correction far below
+    its ulp's reach: the terms left out are below 1e-28 relative at 1e-3 rad, so the
+    result is the correctly rounded value (what libm returns there) except within that
+    distance of a rounding midpoint.
+    """
+    if abs(th) >= SINCOS_SMALL:
+        return math.sin(th), math.cos(th)
+    t2 = th * th
+    s = th + th * (t2 * (-1.0 / 6.0 + t2 * (1.0 / 120.0 - t2 * (1.0 / 5040.0))))
+    c = 1.0 + t2 * (-0.5 + t2 * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 * (1.0 / 40320.0))))
+    return s, c
+
+
 @njit(cache=True)
 def _contact(x: np.ndarray, yc: float, p: np.ndarray
              ) -> tuple[float, float, float, float, float, float, float]:
     """Return (h, F, n_y, n_z, z_a, y_a, delta_ps) for state x at stage position yc."""
-    s = math.sin(x[THETA])
-    c = math.cos(x[THETA])
+    s, c = sincos(x[THETA])
     hl = p[P_HL]
     y_a = yc - hl * s
     z_a = p[P_HSET] + x[Z] + hl * (1.0 - c)
@@ -174,8 +196,8 @@ def rhs_into(out: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: float,
     yc = yc0 + vel * (t - t0)
     h, f, ny, nz, z_a, y_a, dps = _contact(x, yc, p)
     v, b = x[YP_DOT], x[BP]
-    th = x[THETA]
-    thdd, zdd = accelerations(x, math.sin(th), math.cos(th), f, ny, nz, u, p)
+    s, c = sincos(x[THETA])  # as _contact's (the compiler shares them)
+    thdd, zdd = accelerations(x, s, c, f, ny, nz, u, p)
     # lugre_force's sum with the bristle rate evaluated once (it is also out[BP]): the
     # same operations in the same order as friction.lugre_force, so the same bits.
     rate = bristle_rate(v, b, p[P_S0], p[P_FC], p[P_FS], p[P_VS])

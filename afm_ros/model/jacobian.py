@@ -81,8 +81,7 @@ def jacobian_into(jac: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: fl
     dist = h + (p[dy.P_RT] + p[dy.P_RP])
     df = dmt_force_dh(h, p[dy.P_HTP], p[dy.P_RTP], p[dy.P_ETP], p[dy.P_A0])
     th, thd, v, b = x[dy.THETA], x[dy.THETA_DOT], x[dy.YP_DOT], x[dy.BP]
-    s = math.sin(th)
-    c = math.cos(th)
+    s, c = dy.sincos(th)
     hl = p[dy.P_HL]
     coup = p[dy.P_MT] * 0.5 * hl
     m12 = coup * s
