@@ -20,7 +20,7 @@ receive time and ``publish_time`` the source timestamp (both system time, ns), a
 does. With the ROS parameter ``use_sim_time:=true`` the receive time is read from the node
 clock instead (rosbag2's ``--use-sim-time``): sim time at receipt, 0 before the first
 ``/clock``. SIGINT and SIGTERM finalize the bag; see :mod:`afm_ros.bag.writer` for what a
-SIGKILL leaves. Prints ``recorder ready`` once every subscription exists.
+SIGKILL leaves. Logs ``recorder ready`` once every subscription exists.
 
 ``--wait-for T ...`` records topics outside the contract (any type, found in the graph)
 from their first message: the contract's topics are subscribed only once each T has a
@@ -66,6 +66,7 @@ from typing import Any, Callable, Sequence
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -372,10 +373,11 @@ class RecorderNode(Node):
 
     def _announce(self) -> None:
         self._announced = True
-        self.get_logger().info(f'recording {len(self._subs)} topics to {self.writer.path}')
-        print('recorder ready', flush=True)
+        log = self.get_logger()
+        log.info(f'recording {len(self._subs)} topics to {self.writer.path}')
+        log.info('recorder ready')
         reset_peak_memory()  # the exit figure is then the run's own peak
-        print(f'ready {memory_line()}', flush=True)
+        log.info(f'ready {memory_line()}')
 
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
         self._sim_time = self.get_clock().ros_time_is_active
@@ -503,7 +505,7 @@ def _drain(executor: SingleThreadedExecutor, node: RecorderNode,
     before the stop, so a publisher that goes on does not keep it open. A single idle spin
     is no sign of an empty queue: the executor may have run a timer instead (a stopped
     recorder lost the last 11 of 2000 acknowledged messages of a burst that way). A drain
-    longer than ``progress`` seconds prints its progress every ``progress`` seconds.
+    longer than ``progress`` seconds logs its progress every ``progress`` seconds.
     """
     start = time.monotonic()
     first, shown = node.received, start
@@ -516,11 +518,11 @@ def _drain(executor: SingleThreadedExecutor, node: RecorderNode,
         idle = idle + 1 if node.backlog_taken == before else 0
         if time.monotonic() - shown >= progress:
             shown = time.monotonic()
-            print(f'recorder draining: {node.received - first} messages taken in '
-                  f'{shown - start:.1f} s', flush=True)
+            node.get_logger().info(f'recorder draining: {node.received - first} messages '
+                                   f'taken in {shown - start:.1f} s')
     if shown != start:
-        print(f'recorder drained {node.received - first} messages in '
-              f'{time.monotonic() - start:.1f} s', flush=True)
+        node.get_logger().info(f'recorder drained {node.received - first} messages in '
+                               f'{time.monotonic() - start:.1f} s')
 
 
 def main(args: list[str] | None = None) -> int:
@@ -545,6 +547,8 @@ def main(args: list[str] | None = None) -> int:
         return opened[0]
 
     node = None
+    # The node's logger (its name; the console and, while the node lives, /rosout).
+    log = get_logger('recorder_node')
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
         node = RecorderNode(open_writer, topics, opts.namespace, wait_for=opts.wait_for)
@@ -570,8 +574,8 @@ def main(args: list[str] | None = None) -> int:
             lost = '' if node is None else (
                 f'; {node.skipped} skipped by the writers sequence numbers, '
                 f'{node.reported_lost} reported lost, at most {node.largest_take} queued')
-            print(f'recorder closed {opened[0].path} ({count} messages{lost})', flush=True)
-        print(f'exit {memory_line()}', flush=True)
+            log.info(f'recorder closed {opened[0].path} ({count} messages{lost})')
+        log.info(f'exit {memory_line()}')
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
