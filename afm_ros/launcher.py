@@ -114,8 +114,14 @@ def run_environment(domain_id: int | None, log_dir: Path | None = None,
     ``static_peers`` (unset when None) whatever the caller's environment holds
     (:func:`afm_ros.isolation.discovery_environment`); ``ROS_LOG_DIR`` is ``log_dir``, so
     that the nodes' rcl log files stay with the run instead of ``~/.ros/log``.
+    ``RCUTILS_CONSOLE_OUTPUT_FORMAT`` is rcutils' default whatever the caller's says: the
+    launcher reads the nodes' status lines from their console output
+    (:mod:`afm_ros.statuslines`), which another format (a ``{message}`` followed by
+    ``{file_name}``, or none) would hide.
     """
+    from afm_ros.statuslines import CONSOLE_FORMAT
     env = dict(os.environ)
+    env['RCUTILS_CONSOLE_OUTPUT_FORMAT'] = CONSOLE_FORMAT
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
     discovery_environment(env, discovery, static_peers)
