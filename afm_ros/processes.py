@@ -41,6 +41,8 @@ import subprocess
 import threading
 from typing import Any, Callable
 
+from afm_ros.statuslines import parse, status_lines
+
 STOP_TIMEOUT = 10.0
 #: Seconds between the SIGUSR1 (stack dump) and the SIGKILL of a node that did not stop.
 STACK_DUMP_WAIT = 1.5
@@ -238,8 +240,10 @@ def monitor(procs: dict[str, Process], lines: queue.Queue[tuple[str, str]], quie
     while True:
         try:
             name, line = lines.get(timeout=0.1)
-            if name == 'plant_node' and line.startswith('progress ') and not quiet:
-                _, now, end = line.split()
+            status = parse(line)  # the plant's progress, in a composed process's log too
+            if name == 'plant_node' and not quiet and status.is_from('plant_node') and \
+                    status.message.startswith('progress '):
+                _, now, end = status.message.split()
                 pct = int(100 * int(now) / max(int(end), 1))
                 if pct // 10 > shown:
                     shown = pct // 10
@@ -258,10 +262,12 @@ def monitor(procs: dict[str, Process], lines: queue.Queue[tuple[str, str]], quie
 def plant_progress(log: Path) -> str | None:
     """Return the plant's "K of N periods" from its log (None if it never said)."""
     try:
-        found = re.findall(r'^completed (\d+ of \d+) periods', log.read_text(), re.M)
+        found = status_lines(log.read_text(), 'completed ', 'plant_node')
     except OSError:
         return None
-    return found[-1] if found else None
+    matches = [m for m in (re.fullmatch(r'completed (\d+ of \d+) periods', f) for f in found)
+               if m]
+    return matches[-1].group(1) if matches else None
 
 
 def run_ending(procs: dict[str, Process], failed: list[str], finisher: str,

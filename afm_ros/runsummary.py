@@ -38,6 +38,7 @@ from afm_ros.bag.reader import bag_info, read_config
 from afm_ros.bag.record import load_run, record_from_bag, stored_config
 from afm_ros.messages import stamp_ns
 from afm_ros.metrics import METRICS, summary_metrics
+from afm_ros.statuslines import status_lines
 
 
 def _bag_errors_fail(check: Callable[..., int]) -> Callable[..., int]:
@@ -90,7 +91,7 @@ def check_recorded(bag: Path, plant_log: Path) -> int:
     reader that lags: a recorder starved of CPU for longer than that many ticks loses
     samples without any node failing.
     """
-    lines = [ln for ln in plant_log.read_text().splitlines() if ln.startswith('published ')]
+    lines = status_lines(plant_log.read_text(), 'published ', 'plant_node')
     if not lines:
         print(f'error: {plant_log} has no published counts to check the bag against',
               file=sys.stderr)

@@ -75,8 +75,8 @@ transport_floor = importlib.import_module('transport_floor')
 
 from afm_ros.config import from_parameters, load_config, read_parameters_file  # noqa: E402
 from afm_ros.embedded import run_embedded  # noqa: E402
+from afm_ros.statuslines import parse  # noqa: E402
 
-STAMP = re.compile(r'^\[\w+\] \[(\d+\.\d+)\] \[plant_node\]: (.*)$')
 #: The plant process's CPU seconds over its lockstep loop, in its "lockstep loop done" line.
 PLANT_CPU = re.compile(r'process CPU ([\d.]+) s')
 
@@ -95,9 +95,9 @@ def scenario(push_us: float, name: str | None = None) -> dict:
 def plant_times(log: Path) -> dict[str, float]:
     times = {}
     for line in log.read_text().splitlines():
-        match = STAMP.match(line)
-        if match:
-            times[match.group(2).split(':')[0]] = float(match.group(1))
+        entry = parse(line)
+        if entry.name == 'plant_node' and entry.time is not None:
+            times[entry.message.split(':')[0]] = entry.time
     return times
 
 

@@ -32,6 +32,7 @@ from rosutil import executable, REPO_ROOT, ros_test_env, running
 import yaml
 
 from afm_ros.config import from_parameters, read_parameters_file, WorkcellConfig
+from afm_ros.statuslines import status_lines
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(600)]
 
@@ -184,7 +185,7 @@ def test_plant_counts_match_the_policy(runs):
     bag, _, config = runs[N_LONG]
     log = (bag.parent / f'run{N_LONG}.logs' / 'plant_node.log').read_text()
     published = dict(item.split('=') for item in
-                     [ln for ln in log.splitlines() if ln.startswith('published ')][0].split()[1:])
+                     status_lines(log, 'published ', 'plant_node')[0].split()[1:])
     kept = sum(config.workcell.keeps_substeps(k, config.scenario) for k in range(N_LONG))
     assert int(published['/plant/substeps']) == kept
     assert int(published['/interaction']) == int(published['/tip_state']) == N_LONG + 1

@@ -37,6 +37,7 @@ import yaml
 from afm_ros.bag.reader import bag_info
 from afm_ros.config import from_parameters, MAX_RECORD_LEAD, read_parameters_file
 from afm_ros.params import ParameterError
+from afm_ros.statuslines import status_lines
 from afm_ros.topics import PROGRESS, progress_name, QOS, TOPICS
 
 #: Periods of the run: 20 us approach, then the push.
@@ -75,7 +76,7 @@ def _plant_tick(log: Path, n_ticks: int) -> int:
     """Return the tick the plant's newest ``progress`` line reached (0 before the first)."""
     if not log.exists():
         return 0
-    lines = [ln for ln in log.read_text().splitlines() if ln.startswith('progress ')]
+    lines = status_lines(log.read_text(), 'progress ', 'plant_node')
     if not lines:
         return 0
     now, end = (int(v) for v in lines[-1].split()[1:3])
@@ -119,8 +120,7 @@ def _stopped_run(out: Path, domain: int, name: str, lead: int | None,
 
 
 def _published(logs: Path) -> dict[str, int]:
-    line = [ln for ln in (logs / 'plant_node.log').read_text().splitlines()
-            if ln.startswith('published ')][-1]
+    line = status_lines((logs / 'plant_node.log').read_text(), 'published ', 'plant_node')[-1]
     return {k: int(v) for k, v in (item.split('=') for item in line.split()[1:])}
 
 

@@ -18,8 +18,10 @@ The status-line reader: rcutils' console prefix off, bare lines as they are.
 Against hand-written lines in rcutils' default format (with and without the time, with
 colour codes, ``{time_as_nanoseconds}``) and bare lines as the nodes printed them before;
 and against what rcutils itself prints for a real node's logger (in a namespace), in the
-environment the launcher gives its children, whatever format the caller's environment asks.
+environment the launcher gives its children, whatever format the caller's environment asks;
+the launcher's progress display and run ending read the plant's lines only.
 """
+import queue
 import subprocess
 import sys
 
@@ -27,6 +29,7 @@ import pytest
 from rosutil import ros_test_env
 
 from afm_ros.launcher import run_environment
+from afm_ros.processes import monitor, plant_progress
 from afm_ros.statuslines import CONSOLE_FORMAT, LogLine, message, parse, status_lines
 
 DEFAULT = '[INFO] [1766620000.123456789] [plant_node]: published /clock=5 /tip_state=7'
@@ -116,3 +119,33 @@ def test_what_rcutils_prints_for_the_launchers_children_parses(tmp_path, monkeyp
     assert all(e.is_from('plant_node') and e.time > 1.6e9 for e in lines)
     assert status_lines(result.stderr, 'published ', 'plant_node') == [
         'published /clock=5 /tip_state=7']
+
+
+class _Done:
+    """A finished process for :func:`monitor` (exit 0 once the queue is read)."""
+
+    def __init__(self, lines):
+        self.lines = lines
+
+    def poll(self):
+        return 0 if self.lines.empty() else None
+
+
+def test_the_launcher_shows_the_plants_progress_and_reads_its_periods(tmp_path, capsys):
+    lines = queue.Queue()
+    for name, line in [
+            ('plant_node', '[INFO] [1.0] [controller_node]: progress 60000 60000'),
+            ('recorder_node', 'progress 60000 60000'),
+            ('plant_node', '[INFO] [1.1] [plant_node]: progress 1000 60000'),
+            ('plant_node', 'progress 30000 60000'),
+            ('plant_node', '[INFO] [1.2] [cell1.plant_node]: progress 60000 60000')]:
+        lines.put((name, line))
+    assert monitor({'plant_node': _Done(lines)}, lines, quiet=False) == []
+    shown = capsys.readouterr().out.splitlines()
+    assert [ln.split('(')[1] for ln in shown] == ['  1 %)', ' 50 %)', '100 %)'], shown
+    log = tmp_path / 'plant_node.log'
+    log.write_text('[INFO] [1.0] [plant_node]: completed 7 of 9 periods\n'
+                   '[INFO] [1.1] [controller_node]: completed 9 of 9 periods\n')
+    assert plant_progress(log) == '7 of 9'
+    log.write_text('completed 8 of 9 periods\n')  # an old log
+    assert plant_progress(log) == '8 of 9'

@@ -44,6 +44,7 @@ from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
 from afm_ros.nodes.plant_node import merge_extremes, streams_tick
 from afm_ros.runrecord import EXTREME_INDEX, EXTREME_KEYS
+from afm_ros.statuslines import status_lines
 
 STRIDE = 10
 #: 20 us approach + 285 us push: 305 periods, so the last tick (305) is not a multiple.
@@ -133,8 +134,8 @@ def test_strided_bag_holds_the_embedded_runs_values_at_the_expected_ticks(runs, 
     assert sorted(_by_stamp(bag, '/plant/substeps')) == every[1:]
     assert sorted(_by_stamp(bag, '/piezo_force'))[:n] == every[:n]
     # The plant's counts, which the launcher checked the bag against, are the bag's.
-    published = [ln for ln in (out / f'{mode}.logs' / 'plant_node.log').read_text()
-                 .splitlines() if ln.startswith('published ')][-1]
+    published = status_lines((out / f'{mode}.logs' / 'plant_node.log').read_text(),
+                             'published ', 'plant_node')[-1]
     counts = dict(item.split('=') for item in published.split()[1:])
     recorded = {name: t.message_count for name, t in bag_info(bag).topics.items()}
     for topic, value in counts.items():
