@@ -26,6 +26,7 @@ import yaml
 
 from afm_ros.config import from_parameters, load_config, read_parameters_file
 from afm_ros.embedded import run_embedded
+from afm_ros.statuslines import parse, status_lines
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(600)]
 
@@ -67,8 +68,8 @@ def test_default_scenario_end_to_end(default_runs):
     for topic in ('/piezo_force', '/stage_velocity', '/height_setpoint'):
         assert counts[topic] in (n, n + 1), (topic, counts)
     # The plant's own count of what it published equals what the bag holds.
-    published = [ln for ln in (out / 'run0.logs' / 'plant_node.log').read_text().splitlines()
-                 if ln.startswith('published ')][0]
+    published = status_lines((out / 'run0.logs' / 'plant_node.log').read_text(),
+                             'published ', 'plant_node')[0]
     for item in published.split()[1:]:
         topic, value = item.split('=')
         assert counts[topic] == int(value), (topic, counts[topic], value)
@@ -190,6 +191,10 @@ def test_run_stopped_midway_gives_clear_end_and_intact_bag(tmp_path, how, domain
     ticks = list(read_messages(bag, ['/tip_state']))
     done = int(re.search(r'completed (\d+) of 60 periods', text).group(1))
     assert 0 < done < 60, text
+    # Logged by the stopping node (its context is still up then), as rcutils prints it.
+    ending = [parse(ln) for ln in text.splitlines() if 'completed ' in ln]
+    assert [(e.severity, e.name) for e in ending] == [('INFO', 'plant_node')], text
+    assert status_lines(text, 'exit memory VmHWM=', 'plant_node'), text
     assert len(ticks) == done + 1  # t_0 and every completed period: nothing lost
     # The stream topics of every published tick too (the plant's worker sent them) ...
     for topic in ('/interaction', '/particle_pose', '/clock'):
@@ -380,6 +385,11 @@ def test_launcher_fails_a_run_whose_bag_lacks_published_messages(tmp_path, capsy
     assert '/tip_state 5 of 7' in capsys.readouterr().err
     log.write_text('completed 0 of 7 periods\n')
     assert check_recorded(bag, log) == 1
+    # As the nodes log it (a composed process's log holds the controller's lines too).
+    log.write_text('[INFO] [1766620000.000000001] [controller_node]: published /clock=9\n'
+                   '[INFO] [1766620000.500000000] [plant_node]: published /clock=5 '
+                   '/tip_state=5\n')
+    assert check_recorded(bag, log) == 0
 
 
 _PEAK_PROBE = """

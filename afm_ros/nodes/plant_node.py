@@ -48,6 +48,13 @@ Memory does not grow with the run's length: per tick, the node holds the answers
 for (the tick awaited, and the next one of /stage_velocity), the one held stream job, the
 worker's bounded backlog, the publishers' KEEP_LAST histories (``afm_ros.topics.QOS``
 depths) and fixed-size counters.
+
+Status lines (logged at INFO, so they reach /rosout and the console in rcutils' format; the
+launcher and the tests read their messages with :mod:`afm_ros.statuslines`): ``ready
+memory ...`` when the run starts, ``progress T_NOW_NS T_END_NS`` every
+:data:`PROGRESS_INTERVAL` s and at the last tick, ``completed K of N periods`` and ``exit
+memory ...`` however the run ends, and ``published /clock=N ...`` (the messages per topic)
+after a complete run.
 """
 from __future__ import annotations
 
@@ -109,7 +116,7 @@ GIL_SWITCH_INTERVAL = 1e-4
 #: Seconds of waiting for the answers after which the newest tick's stream topics are
 #: released anyway (a round trip takes about a millisecond).
 STREAM_HOLD = 0.01
-#: Wall seconds between ``progress`` lines on stdout (the launcher shows them; a line per
+#: Wall seconds between ``progress`` log lines (the launcher shows them; a line per
 #: tick cost 0.1 ms of the lockstep thread's time, and as many log lines as ticks).
 PROGRESS_INTERVAL = 0.1
 #: Wall seconds between the start-up status lines (what the plant still waits for).
@@ -453,7 +460,7 @@ class PlantNode:
         self._wait_for_peers()
         log.info(f'plant ready: {sc.n_ticks} periods of {self.period:g} s')
         reset_peak_memory()  # the exit figure is then the run's own peak
-        print(f'ready {memory_line()}', flush=True)
+        log.info(f'ready {memory_line()}')
         cpu = time.process_time()
         try:
             self._lockstep()
@@ -466,8 +473,8 @@ class PlantNode:
                 log.error(str(exc))
             raise
         finally:
-            print(f'completed {self.completed} of {sc.n_ticks} periods', flush=True)
-            print(f'exit {memory_line()}', flush=True)
+            log.info(f'completed {self.completed} of {sc.n_ticks} periods')
+            log.info(f'exit {memory_line()}')
         self._close_streams()
         # CPU of the whole process (every thread; composed: the three nodes), which the
         # machine's load moves less than the wall times.
@@ -483,13 +490,14 @@ class PlantNode:
         self._flush()
         published = self.published | self.streams.published
         counts = ' '.join(f'{name}={n}' for name, n in sorted(published.items()))
-        print(f'published {counts}', flush=True)
+        log.info(f'published {counts}')
         log.info('scenario complete')
         return EXIT_OK
 
     def _lockstep(self) -> None:
         """Run every period, charging the wall time to :attr:`times`."""
         sc = self.config.scenario
+        log = self.node.get_logger()
         last_velocity = 0.0
         self._since = None
         self._publish_tick(0, last_velocity)
@@ -515,8 +523,7 @@ class PlantNode:
             self._publish_tick(k + 1, last_velocity, result, keep)
             self.completed = k + 1
             if k + 1 == sc.n_ticks or clock - shown >= PROGRESS_INTERVAL:
-                print(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}',
-                      flush=True)
+                log.info(f'progress {sc.tick_time_ns(k + 1)} {sc.tick_time_ns(sc.n_ticks)}')
                 shown = clock
             times.charge('publishing')
         self.awaiting = sc.n_ticks  # the answers to the last state are expected, not used

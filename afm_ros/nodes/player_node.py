@@ -235,8 +235,9 @@ class PlayerNode(Node):
             if not short:
                 return True
             if time.monotonic() > deadline:
-                print(f'warning: fewer than {count} subscribers on {", ".join(short)} after '
-                      f'{timeout} s; playing anyway', file=sys.stderr, flush=True)
+                self.get_logger().warning(f'fewer than {count} subscribers on '
+                                          f'{", ".join(short)} after {timeout} s; playing '
+                                          f'anyway')
                 return False
             time.sleep(0.02)
         return False
@@ -361,7 +362,7 @@ def main(args: list[str] | None = None) -> int:
         deadline = time.monotonic() + opts.delay
         while not stop and time.monotonic() < deadline:
             time.sleep(0.01)
-        print('player ready', flush=True)
+        node.get_logger().info('player ready')
         offset_ns = int(round(opts.start_offset * 1e9))
         while not stop:
             node.play(opts.bag, selected, opts.rate, offset_ns, stop)
@@ -370,7 +371,7 @@ def main(args: list[str] | None = None) -> int:
         node.wait_delivered()
         answered = '' if node.lockstep is None else \
             f', {node.lockstep.sent} ticks answered on {node.lockstep.answers}'
-        print(f'player done ({node.published} messages{answered})', flush=True)
+        node.get_logger().info(f'player done ({node.published} messages{answered})')
         return 0
     except BagError as exc:
         print(f'error: {exc}', file=sys.stderr)
