@@ -162,14 +162,44 @@ def _solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def _lu_factor_reduced(m: np.ndarray, piv: np.ndarray) -> None:
+    """
+    :func:`_lu_factor` of m[:4, :4] in place, the reciprocal pivots into m[:4, 4].
+
+    The same operations as :func:`_lu_factor` on that block (the same bits), with the
+    size fixed at compile time, and the reciprocal of each pivot stored as it is computed
+    for the elimination (the solves multiply by it): a separate pass computed it again,
+    four more divisions (complex ones in the complex system).
+    """
+    for k in range(N_RED):
+        p = k
+        big = abs(m[k, k].real) + abs(m[k, k].imag)
+        for i in range(k + 1, N_RED):
+            a = abs(m[i, k].real) + abs(m[i, k].imag)
+            if a > big:
+                big = a
+                p = i
+        piv[k] = p
+        if p != k:
+            for j in range(N_RED):
+                tmp = m[k, j]
+                m[k, j] = m[p, j]
+                m[p, j] = tmp
+        inv = 1.0 / m[k, k]  # a zero pivot raises, as the separate pass did
+        m[k, N_RED] = inv
+        for i in range(k + 1, N_RED):
+            f = m[i, k] * inv
+            m[i, k] = f
+            for j in range(k + 1, N_RED):
+                m[i, j] -= f * m[k, j]
+
+
+@njit(cache=True)
 def _factor(jac: np.ndarray, h: float, mats: np.ndarray, lu_c: np.ndarray,
             piv: np.ndarray) -> None:
     """Factor gamma/h I - J (into mats[1], piv[0]) and (alpha + i beta)/h I - J (lu_c)."""
     _reduce(jac, GAMMA / h, mats[1])
     _reduce(jac, complex(ALPHA / h, BETA / h), lu_c)
-    _lu_factor(mats[1, :N_RED, :N_RED], piv[0])
-    _lu_factor(lu_c[:N_RED, :N_RED], piv[1])
-    # The reciprocal pivots in the free column 4 of rows 0-3: the solves multiply.
-    for i in range(N_RED):
-        mats[1, i, 4] = 1.0 / mats[1, i, i]
-        lu_c[i, 4] = 1.0 / lu_c[i, i]
+    # The reciprocal pivots go in the free column 4 of rows 0-3: the solves multiply.
+    _lu_factor_reduced(mats[1], piv[0])
+    _lu_factor_reduced(lu_c, piv[1])
