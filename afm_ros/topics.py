@@ -134,7 +134,7 @@ TOPICS: tuple[Topic, ...] = (
 #: (``/tip_state``, in any namespace), ``position[i]`` the messages of it the recorder has
 #: written so far (reliable readers deliver each writer's samples in order: a count means
 #: every earlier sample arrived). Published in the namespace recorded, after the wake-ups
-#: that recorded something (at most every ``recorder_node.PROGRESS_PERIOD``). Reliable,
+#: that recorded something (at most every ``record_progress.PROGRESS_PERIOD``). Reliable,
 #: volatile, depth :data:`PROGRESS_DEPTH`: only the newest report matters.
 PROGRESS = Topic('/recorder/progress', 'sensor_msgs/msg/JointState', 'messages',
                  'recorder_node', ('plant_node',), 'progress',

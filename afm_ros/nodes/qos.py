@@ -124,3 +124,12 @@ def profile_to_dict(profile: QoSProfile) -> dict[str, Any]:
         'liveliness_lease_duration': _duration(profile.liveliness_lease_duration.nanoseconds),
         'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
     }
+
+
+def serves(offered: QoSProfile, requested: QoSProfile) -> bool:
+    """Whether a writer offering ``offered`` matches a reader requesting ``requested``."""
+    reliable_ok = requested.reliability != ReliabilityPolicy.RELIABLE or \
+        offered.reliability == ReliabilityPolicy.RELIABLE
+    durable_ok = requested.durability != DurabilityPolicy.TRANSIENT_LOCAL or \
+        offered.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    return reliable_ok and durable_ok

@@ -47,8 +47,9 @@ or a sample the writer no longer held when the recorder asked for its repair, wh
 DDS also reports as lost) and the most messages one take found queued.
 
 Progress: the counts written per contract topic go out on ``recorder/progress`` of the
-namespace recorded (:data:`afm_ros.topics.PROGRESS`), at most every
-:data:`PROGRESS_PERIOD` s, for the plant's backpressure (``workcell.record_lead``).
+namespace recorded (:data:`afm_ros.topics.PROGRESS`), when
+:mod:`afm_ros.nodes.record_progress` says, for the plant's backpressure
+(``workcell.record_lead``).
 
 Usage: ``recorder_node [--output PATH] [--topics T ...] [--wait-for T ...]
 [--compression none|zstd] [--config FILE] [--ros-args ...]``.
@@ -80,7 +81,8 @@ from afm_ros.bag.order import StampOrder
 from afm_ros.bag.writer import BagWriter, parse_config, qos_dict
 from afm_ros.nodes.background import memory_line, reset_peak_memory
 from afm_ros.nodes.convert import message_class
-from afm_ros.nodes.qos import profile_for_topic, profile_to_dict
+from afm_ros.nodes.qos import profile_for_topic, profile_to_dict, serves
+from afm_ros.nodes.record_progress import IDLE_SPIN, ProgressReports
 from afm_ros.nodes.runtime import stop_on_signals
 from afm_ros.topics import namespace, PROGRESS_DEPTH, progress_name, QOS, resolve, TOPICS
 
@@ -109,29 +111,6 @@ HELD_PERIOD = 0.05
 BATCH_PERIOD = 0.005
 #: Seconds between the progress lines of a long drain at stop.
 DRAIN_PROGRESS = 1.0
-#: Least seconds between two reports on ``recorder/progress`` (:data:`afm_ros.topics.PROGRESS`).
-PROGRESS_PERIOD = 0.005
-#: Messages of a topic written since the last report that make a wake-up report: the plant
-#: waits at ``workcell.record_lead`` (200) messages, so a report per 50 keeps a recorder
-#: that keeps up far from it, at a report every ~20-130 ms of the workcell's ticks. A
-#: report per 5 ms batch cost ~0.2 ms per period in multi-process runs (~1300 reports in
-#: a 10 s run; interleaved, 3 rounds). Once no message came for :data:`IDLE_SPIN` s the
-#: counts not yet reported go out: a plant that waits for them sends nothing new.
-PROGRESS_STEP = 50
-#: Seconds the recorder's executor waits for a message while counts are unreported.
-IDLE_SPIN = 0.01
-#: Seconds after which unchanged counts are reported again: a report is volatile, and one
-#: sent before the plant's reader matched is lost to it (discovery is two-sided).
-PROGRESS_REPEAT = 0.1
-
-
-def serves(offered: QoSProfile, requested: QoSProfile) -> bool:
-    """Whether a writer offering ``offered`` matches a reader requesting ``requested``."""
-    reliable_ok = requested.reliability != ReliabilityPolicy.RELIABLE or \
-        offered.reliability == ReliabilityPolicy.RELIABLE
-    durable_ok = requested.durability != DurabilityPolicy.TRANSIENT_LOCAL or \
-        offered.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    return reliable_ok and durable_ok
 
 
 def _gid(value: Any) -> bytes:
@@ -165,9 +144,10 @@ class RecorderNode(Node):
         #: Messages written per contract topic subscribed (by contract name), reported on
         #: ``recorder/progress`` in the namespace recorded (the plant's backpressure).
         self.recorded: dict[str, int] = {}
-        self._reported: list[int] | None = None
-        self._reported_received = 0
-        self._reported_at = -float('inf')
+        #: When the counts go out (:mod:`afm_ros.nodes.record_progress`), and the contract
+        #: names they are reported under, in the order subscribed.
+        self.reports = ProgressReports()
+        self._progress_names: list[str] = []
         self._progress = self.create_publisher(
             JointState, progress_name(ns),
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PROGRESS_DEPTH,
@@ -271,6 +251,8 @@ class RecorderNode(Node):
             message_class(msgtype), topic, functools.partial(self._on_message, topic), qos,
             raw=True, event_callbacks=events)
         self.pending.remove(topic)
+        if topic in self.contract:
+            self._progress_names.append(self.contract[topic].name)
         self._adapt(topic)
 
     def _adapt(self, topic: str) -> None:
@@ -341,34 +323,23 @@ class RecorderNode(Node):
 
     def unreported(self) -> bool:
         """Whether messages were written since the last report on ``recorder/progress``."""
-        return self.received != self._reported_received
+        return self.reports.unreported(self.received)
 
     def report_progress(self, idle: bool = True) -> bool:
         """
         Publish the counts written per contract topic, when due; return whether it did.
 
-        Due: a topic advanced :data:`PROGRESS_STEP` messages since the last report, or
-        ``idle`` (the last spin brought no message) and some did, or :data:`PROGRESS_REPEAT`
-        s passed; never twice within :data:`PROGRESS_PERIOD`. Every subscribed contract
-        topic is named (0 before its first message).
+        When: :meth:`ProgressReports.due`. Every subscribed contract topic is named (0
+        before its first message).
         """
         now = time.monotonic()
-        if now - self._reported_at < PROGRESS_PERIOD:
+        counts = [self.recorded.get(name, 0) for name in self._progress_names]
+        if not self.reports.due(now, counts, idle):
             return False
-        names = [t.name for full, t in self.contract.items() if full in self._subs]
-        counts = [self.recorded.get(name, 0) for name in names]
-        if now - self._reported_at < PROGRESS_REPEAT:
-            last = self._reported
-            if counts == last:
-                return False
-            if not idle and last is not None and len(last) == len(counts) and all(
-                    n - m < PROGRESS_STEP for n, m in zip(counts, last)):
-                return False
-        msg = JointState(name=names, position=[float(n) for n in counts])
+        msg = JointState(name=self._progress_names, position=[float(n) for n in counts])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._progress.publish(msg)
-        self._reported, self._reported_at = counts, now
-        self._reported_received = self.received
+        self.reports.sent(now, counts, self.received)
         return True
 
     def _announce(self) -> None:
