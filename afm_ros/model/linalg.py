@@ -51,6 +51,9 @@ VEL = (3, 4, 6)
 REST = (3, 4, 5, 6)
 VEL_IN_REST = (0, 1, 3)
 N_RED = 4
+#: The first unknown of the reduced system: REST is R0, R0 + 1, ... (the kernels use offsets).
+R0 = REST[0]
+assert REST == tuple(range(R0, R0 + N_RED)) and POS == (0, 1, 2), 'linalg offsets'
 
 
 @njit(cache=True)
@@ -116,14 +119,19 @@ def _reduce(jac: np.ndarray, s: complex, m: np.ndarray) -> None:
     """
     sinv = 1.0 / s
     for a in range(N_RED):
-        ra = REST[a]
+        ra = R0 + a  # offsets for REST and POS, as in _solve
         for b in range(N_RED):
-            m[a, b] = -jac[ra, REST[b]]
+            m[a, b] = -jac[ra, R0 + b]
         m[a, a] += s
-        for i in range(3):
-            c = jac[ra, POS[i]] * sinv
-            m[4 + i, a] = c
-            m[a, VEL_IN_REST[i]] -= c
+        c = jac[ra, 0] * sinv
+        m[4, a] = c
+        m[a, VEL_IN_REST[0]] -= c
+        c = jac[ra, 1] * sinv
+        m[5, a] = c
+        m[a, VEL_IN_REST[1]] -= c
+        c = jac[ra, 2] * sinv
+        m[6, a] = c
+        m[a, VEL_IN_REST[2]] -= c
     m[4, 4] = sinv
 
 
@@ -134,31 +142,35 @@ def _solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
 
     ``m`` is mats[1] with piv[0] (real) or lu_c with piv[1] (complex).
     """
+    # REST is the contiguous block R0..R0+3 and POS is 0, 1, 2 (asserted at import): plain
+    # offsets instead of tuple look-ups, which numba indexes through a stack copy when the
+    # index is a loop variable. The same operations in the same order.
     for a in range(N_RED):
-        acc = b[REST[a]]
+        acc = b[R0 + a]
         for i in range(3):
-            acc += m[4 + i, a] * b[POS[i]]
-        b[REST[a]] = acc
+            acc += m[4 + i, a] * b[i]
+        b[R0 + a] = acc
     # _lu_solve on the REST entries of b, in place.
     for k in range(N_RED):
         p = piv[k]
         if p != k:
-            tmp = b[REST[k]]
-            b[REST[k]] = b[REST[p]]
-            b[REST[p]] = tmp
+            tmp = b[R0 + k]
+            b[R0 + k] = b[R0 + p]
+            b[R0 + p] = tmp
     for i in range(N_RED):
-        acc = b[REST[i]]
+        acc = b[R0 + i]
         for j in range(i):
-            acc -= m[i, j] * b[REST[j]]
-        b[REST[i]] = acc
+            acc -= m[i, j] * b[R0 + j]
+        b[R0 + i] = acc
     for i in range(N_RED - 1, -1, -1):
-        acc = b[REST[i]]
+        acc = b[R0 + i]
         for j in range(i + 1, N_RED):
-            acc -= m[i, j] * b[REST[j]]
-        b[REST[i]] = acc * m[i, 4]  # 1 / the pivot (_factor)
+            acc -= m[i, j] * b[R0 + j]
+        b[R0 + i] = acc * m[i, 4]  # 1 / the pivot (_factor)
     sinv = m[4, 4]
-    for i in range(3):
-        b[POS[i]] = (b[POS[i]] + b[VEL[i]]) * sinv
+    b[0] = (b[0] + b[VEL[0]]) * sinv
+    b[1] = (b[1] + b[VEL[1]]) * sinv
+    b[2] = (b[2] + b[VEL[2]]) * sinv
 
 
 @njit(cache=True)
