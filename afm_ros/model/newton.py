@@ -71,8 +71,11 @@ def _newton(t: float, x: np.ndarray, h: float, p: np.ndarray, u: float, vel: flo
     """
     Simplified Newton on the transformed stages W = T^-1 Z (RADAU5's iteration).
 
-    Updates z (3, n) in place; scr (10, n) and dc (n,) complex are scratch. Returns
-    (outcome, iterations, theta, faccon, n_rhs, step factor after a failure).
+    Updates z (3, n) in place; scr (10, n) and dc (n,) complex are scratch. ``faccon``
+    is the last step's theta / (1 - theta) (> 0); the first iteration's stopping test
+    uses faccon ** 0.8, as RADAU5 does, computed only when the test needs its value (the
+    pow is ~20 ns, and the bounds of the test settle most first iterations without it).
+    Returns (outcome, iterations, theta, faccon, n_rhs, step factor after a failure).
     """
     n = x.shape[0]
     w = scr[0:3]
@@ -134,6 +137,13 @@ def _newton(t: float, x: np.ndarray, h: float, p: np.ndarray, u: float, vel: flo
         for k in range(3):
             for i in range(n):
                 z[k, i] = T[k, 0] * w[0, i] + T[k, 1] * w[1, i] + T[k, 2] * w[2, i]
+        if it == 0:
+            # faccon ** 0.8 * dyno <= tol? faccon ** 0.8 >= min(faccon, 1) (faccon <= 1:
+            # faccon ** 0.8 >= faccon; above 1: >= 1), so the test fails without the pow
+            # when min(faccon, 1) * dyno > tol, the same decision bit for bit.
+            if min(faccon, 1.0) * dyno > tol:
+                continue
+            faccon = faccon ** 0.8
         if faccon * dyno <= tol:
             return CONVERGED, it + 1, theta, faccon, 3 * (it + 1), 1.0
     return DIVERGED, NEWTON_MAXITER, theta, faccon, 3 * NEWTON_MAXITER, 0.5

@@ -284,7 +284,7 @@ def integrate_period(t0: float, duration: float, x0: np.ndarray, p: np.ndarray, 
             sc[i] = atol[i] + rtol * abs(x[i])
         outcome, newt, theta, faccon, nr, shrink = _newton(
             t, x, h, p, u, vel, yc0, 0.0, z, mats, lu_c, piv, sc, tol,
-            max(work[W_FACCON], EPS) ** 0.8, scr, dc)
+            max(work[W_FACCON], EPS), scr, dc)
         n_rhs += nr
         landed = False
         if outcome == CONVERGED and locate and not end_kink:
