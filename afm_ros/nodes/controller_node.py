@@ -38,6 +38,7 @@ restarted): the controller is reset first.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 from geometry_msgs.msg import PointStamped, WrenchStamped
@@ -48,7 +49,7 @@ from sensor_msgs.msg import JointState
 
 from afm_ros.control.base import ControllerError, Observation
 from afm_ros.control.registry import available
-from afm_ros.model.plant import warm_up
+from afm_ros.control.warmup import warm_up
 from afm_ros.nodes.convert import diagnostics_msg, stamp_ns, state_from_msgs, wrench_msg
 from afm_ros.nodes.parameters import node_config
 from afm_ros.nodes.peers import (
@@ -90,6 +91,7 @@ class ControllerNode:
         cfg = self.config
         try:
             self.controller = cfg.create_controller(name)
+            self.controller_name = name
         except ParameterError as exc:
             raise NodeExit(EXIT_CONFIG, str(exc)) from None
         self.pubs = {
@@ -190,7 +192,12 @@ class ControllerNode:
 
     def start(self, how: str = '') -> None:
         """Get ready to answer: warm up, wait for a recorder, then subscribe the inputs."""
-        warm_up(self.controller.model)
+        # Its kernels and the controller's (compiled or loaded at their first call), so
+        # that tick 0's answer is not late by that (discrete_smc: 28 s with an empty cache).
+        cfg = self.config
+        spare = dataclasses.replace(cfg, on_controller=None)  # its parameters: declared
+        warm_up(lambda: spare.create_controller(self.controller_name), self.controller.model,
+                cfg.scenario.segment_set_heights[0])
         # No wait for the plant: it publishes a tick only once it matched this node's
         # readers, and the first command waits for the plant's reader (_try_answer).
         # Only a recorder must be there first.
