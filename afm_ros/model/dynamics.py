@@ -128,18 +128,24 @@ def _contact(x: np.ndarray, yc: float, p: np.ndarray
         z_a = p[P_HSET]  # the paper's Eqs. 11-12 (item 2): height does not enter contact
     dy = p[P_DSET] + x[YP] - y_a
     delta_ps = 0.0
-    f = 0.0
-    dist = 1.0
-    h = 0.0
-    # Without feedback one pass; with it (item 10), a fixed-point solve for the particle
-    # sinking delta_ps into the substrate, which lowers the particle centre.
-    for _ in range(40 if p[P_JKR_FEEDBACK] != 0.0 else 1):
+    if p[P_JKR_FEEDBACK] == 0.0:
+        # The integrator's path: one pass, straight-line code (the operations of the loop
+        # below at delta_ps = 0, the same bits).
         dz = p[P_RP] - delta_ps - z_a
         dist = math.sqrt(dy * dy + dz * dz)
         h = dist - (p[P_RT] + p[P_RP])
         f = dmt_force(h, p[P_HTP], p[P_RTP], p[P_ETP], p[P_A0])
-        if p[P_JKR_FEEDBACK] == 0.0:
-            break
+        return h, f, dy / dist, dz / dist, z_a, y_a, delta_ps
+    f = 0.0
+    dist = 1.0
+    h = 0.0
+    # With feedback (item 10), a fixed-point solve for the particle sinking delta_ps into
+    # the substrate, which lowers the particle centre.
+    for _ in range(40):
+        dz = p[P_RP] - delta_ps - z_a
+        dist = math.sqrt(dy * dy + dz * dz)
+        h = dist - (p[P_RT] + p[P_RP])
+        f = dmt_force(h, p[P_HTP], p[P_RTP], p[P_ETP], p[P_A0])
         new = jkr_depth(p[P_ADH] - f * dz / dist, p[P_RPS], p[P_EPS], p[P_WPS])
         if abs(new - delta_ps) < 1e-18:
             delta_ps = new
