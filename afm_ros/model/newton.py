@@ -52,15 +52,28 @@ def _extrapolate(z_prev: np.ndarray, h_old: float, h: float, z: np.ndarray) -> N
     r = h / h_old
     for i in range(3):
         s = 1.0 + C[i] * r
+        # The three basis values first, then one pass over the state: the same operations
+        # as summing into z per basis function, but the divisions no longer wait on
+        # stores to z (which the compiler cannot prove apart from z_prev).
+        l0 = _basis(s, 0)
+        l1 = _basis(s, 1)
+        l2 = _basis(s, 2)
         for k in range(z.shape[1]):
-            z[i, k] = -z_prev[2, k]
-        for j in range(3):
-            lj = s / C[j]
-            for m in range(3):
-                if m != j:
-                    lj *= (s - C[m]) / (C[j] - C[m])
-            for k in range(z.shape[1]):
-                z[i, k] += lj * z_prev[j, k]
+            acc = -z_prev[2, k]
+            acc += l0 * z_prev[0, k]
+            acc += l1 * z_prev[1, k]
+            acc += l2 * z_prev[2, k]
+            z[i, k] = acc
+
+
+@njit(cache=True)
+def _basis(s: float, j: int) -> float:
+    """Lagrange basis l_j(s) on the nodes 0, c_1, c_2, c_3 with l_j(0) = 0 (j: c_j+1)."""
+    lj = s / C[j]
+    for m in range(3):
+        if m != j:
+            lj *= (s - C[m]) / (C[j] - C[m])
+    return lj
 
 
 @njit(cache=True)
