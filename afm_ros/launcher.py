@@ -297,7 +297,8 @@ def main(argv: list[str] | None = None) -> int:
         # them publishes before the recorder's subscriptions matched (``workcell.record``;
         # nodes/runtime.wait_for_subscribers), and a recorder that exits early fails the run.
         started = time.monotonic()
-        for node, cmd in _graph(opts, ros_args):
+        for node, cmd in _graph(opts, ros_args,
+                                from_parameters(raw).workcell.startup_timeout):
             if _local(opts, node):
                 procs[node] = Process(node, cmd, env, log_dir, lines)
         if finisher not in procs:
@@ -391,8 +392,15 @@ def _views(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, lis
     return views
 
 
-def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, list[str]]]:
-    """Return the nodes to start after the recorder, in order, with their commands."""
+def _graph(opts: argparse.Namespace, ros_args: list[str], startup_timeout: float
+           ) -> list[tuple[str, list[str]]]:
+    """
+    Return the nodes to start after the recorder, in order, with their commands.
+
+    A replay's player waits for the controller (and the recorder) as long as the plant
+    would, ``workcell.startup_timeout``: the controller subscribes only once its kernels
+    are warm, which with an empty numba cache takes tens of seconds.
+    """
     if opts.replay is None and opts.compose:
         # One process, kept under the plant's name: its log holds the plant's progress,
         # loop summary and published counts, which the launcher reads (check_recorded).
@@ -405,7 +413,8 @@ def _graph(opts: argparse.Namespace, ros_args: list[str]) -> list[tuple[str, lis
             ('player_node', executable('player_node') + [
                 str(opts.replay), '--rate', '0', '--topics', *REPLAYED,
                 '--answers', '/piezo_force',
-                '--wait-subscribers', subscribers, '--delay', '0.5']
+                '--wait-subscribers', subscribers, '--wait-timeout', f'{startup_timeout:g}',
+                '--delay', '0.5']
              + (['--ros-args'] + namespace_args(opts.namespace) if opts.namespace != '/'
                 else []))]
 
