@@ -117,8 +117,11 @@ GIL_SWITCH_INTERVAL = 1e-4
 #: released anyway (a round trip takes about a millisecond).
 STREAM_HOLD = 0.01
 #: Wall seconds between ``progress`` log lines (the launcher shows them; a line per
-#: tick cost 0.1 ms of the lockstep thread's time, and as many log lines as ticks).
-PROGRESS_INTERVAL = 0.1
+#: tick cost 0.1 ms of the lockstep thread's time, and as many log lines as ticks). Through
+#: the rclpy logger a line costs ~1.5 ms (measured: 200 calls, load ~5; rclpy finds the
+#: caller with ``inspect.getframeinfo``, and publishes on /rosout): at 0.1 s that was 1.5 %
+#: of the lockstep's wall time, at 0.5 s it is 0.3 %.
+PROGRESS_INTERVAL = 0.5
 #: Wall seconds between the start-up status lines (what the plant still waits for).
 STATUS_INTERVAL = 3.0
 #: Ticks a peer's answers may run ahead of the tick awaited (the trajectory node publishes
