@@ -26,11 +26,14 @@ Three measurements, each against a baseline run in the same invocation:
      ``NUMBA_DISABLE_JIT=1``, so ``dynamics.rhs`` and everything under it is plain
      Python/numpy), at the plant's tolerances and at a tight reference tolerance;
    - baseline (b): the same LSODA calling the compiled right-hand side.
-   The final particle displacements must agree within 1 pm (printed).
+   The final particle displacements must agree within 1 pm (printed). The plant and
+   baseline (a) at the plant's tolerances run in alternation (plant, (a), plant, ...), and
+   the ratio of each back-to-back pair is printed (median [range] over the rounds): on a
+   shared machine the best times of separate batches can come from different loads.
 2. **Slow-push slice** (1 um/s): the PID pushes at 1 um/s until ``--slice-start`` (past
    the snap-in), then ``--slice-periods`` periods of commands are recorded and replayed
-   from that state into the plant and baseline (a): quiet periods and slips at the ratio
-   a realistic push has.
+   from that state into the plant and baseline (a), in alternation as above: quiet
+   periods and slips at the ratio a realistic push has.
 3. **Cost model**: the plant's wall time of every period of both replays, split by the
    number of slips in the period (counted at integrator resolution with
    :func:`afm_ros.report.stickslip.detect_slips`); a least-squares fit
@@ -355,10 +358,24 @@ def _table(title, rows, ref_state, plant_wall, sim_us, check=True):
         print(f'{name:<40} {wall:8.3f} {wall / sim_us * 1e3:9.3f} {n_rhs:9d} '
               f'{(state[dynamics.YP] - y0) * 1e12:16.6f} {wall / plant_wall:9.1f}x')
     if check:
-        worst = max(abs(r[3][dynamics.YP] - y0) for r in rows[1:])
-        print(f'largest final-displacement difference {worst * 1e12:.3g} pm (target within '
-              f'1 pm: {"ok" if worst <= 1e-12 else "NOT MET"})')
-        print()
+        _check(rows)
+
+
+def _check(rows):
+    """Print the largest final-displacement difference from the plant (target 1 pm)."""
+    y0 = rows[0][3][dynamics.YP]
+    worst = max(abs(r[3][dynamics.YP] - y0) for r in rows[1:])
+    print(f'largest final-displacement difference {worst * 1e12:.3g} pm (target within '
+          f'1 pm: {"ok" if worst <= 1e-12 else "NOT MET"})')
+    print()
+
+
+def _rounds(a_runs, runs):
+    """Print baseline (a) / plant per round of the alternation: median [range] (target 25x)."""
+    ratios = np.array([a['wall'] / r[0] for a, r in zip(a_runs, runs)])
+    print(f"(a) at the plant's tolerances / plant, per round ({len(ratios)} rounds, each "
+          f'pair run back to back): median {np.median(ratios):.1f}x '
+          f'[{ratios.min():.1f}-{ratios.max():.1f}] (target >= 25x)')
 
 
 def main(argv=None):
@@ -409,7 +426,14 @@ def main(argv=None):
     # 1. The default scenario.
     forces, velocities, _ = closed_loop_commands(config)
     sim_us = len(forces) * period * 1e6
-    runs = [replay_plant(config, forces, velocities, period) for _ in range(args.repeats)]
+    # The plant and baseline (a) at the plant's tolerances in alternation, so that each
+    # round's ratio is taken at one machine load (their best times may come from different
+    # loads on a shared machine): the rounds' ratios are printed below the table.
+    runs, a_runs = [], []
+    for _ in range(args.repeats):
+        runs.append(replay_plant(config, forces, velocities, period))
+        a_runs.append(python_lsoda(args.config, None, forces, velocities, period, plant_rtol,
+                                   plant_atol, None))
     best = min(runs, key=lambda r: r[0])
     threshold = SLIP_THRESHOLD_FACTOR * float(np.max(np.abs(velocities)))
     counts = slips_per_period(best[4], threshold)
@@ -418,8 +442,11 @@ def main(argv=None):
     rows = [('plant', best[0], best[2], best[1])]
     for label, rtol, atol in (("plant's tolerances", plant_rtol, plant_atol),
                               (f'rtol {args.rtol:g}', args.rtol, plant_atol * args.atol_factor)):
-        a = min((python_lsoda(args.config, None, forces, velocities, period, rtol, atol,
-                              None) for _ in range(args.repeats)), key=lambda r: r['wall'])
+        if label == "plant's tolerances":  # the alternated runs
+            a = min(a_runs, key=lambda r: r['wall'])
+        else:
+            a = min((python_lsoda(args.config, None, forces, velocities, period, rtol, atol,
+                                  None) for _ in range(args.repeats)), key=lambda r: r['wall'])
         rows.append((f'(a) LSODA, numpy rhs, {label}', a['wall'], a['n_rhs'],
                      np.asarray(a['state'])))
         b = min((replay_lsoda(config, forces, velocities, period, rtol, atol)
@@ -427,7 +454,9 @@ def main(argv=None):
         rows.append((f'(b) LSODA, njit rhs, {label}', b[0], b[2], b[1]))
     _table(f'Default scenario: {len(forces)} periods, {int(counts.sum())} slips, PID '
            f'commands replayed; best of {args.repeats} runs each',
-           rows, best[1], best[0], sim_us)
+           rows, best[1], best[0], sim_us, check=False)
+    _rounds(a_runs, runs)
+    _check(rows)
 
     # 2. The slow-push slice.
     if not args.skip_slice:
@@ -436,14 +465,16 @@ def main(argv=None):
                         durations=[20e-6, n_total * period - 20e-6])
         f2, v2, start = closed_loop_commands(sconf, n_ticks=args.slice_periods,
                                              start_after=args.slice_start)
-        runs = [replay_plant(sconf, f2, v2, period, start) for _ in range(args.repeats)]
+        runs, a_runs = [], []
+        for _ in range(args.repeats):  # in alternation, as on the default scenario
+            runs.append(replay_plant(sconf, f2, v2, period, start))
+            a_runs.append(python_lsoda(args.config, args.slice_velocity, f2, v2, period,
+                                       plant_rtol, plant_atol, start))
         best2 = min(runs, key=lambda r: r[0])
         counts2 = slips_per_period(best2[4], SLIP_THRESHOLD_FACTOR * args.slice_velocity)
         all_walls.append(best2[3])
         all_slips.append(counts2)
-        a = min((python_lsoda(args.config, args.slice_velocity, f2, v2, period, plant_rtol,
-                              plant_atol, start) for _ in range(args.repeats)),
-                key=lambda r: r['wall'])
+        a = min(a_runs, key=lambda r: r['wall'])
         # Over thousands of periods a slip's timing is sensitive to the integration error
         # (a shifted slip moves the final y_p by ~33 pm), so accuracy is judged against a
         # tight reference: LSODA (compiled rhs) at --slice-rtol. Measured on a recorded
@@ -460,6 +491,7 @@ def main(argv=None):
                f'{args.slice_velocity * 1e6:g} um/s from t = {start[0] * 1e6:.0f} us, '
                f'{int(counts2.sum())} slips', rows, best2[1], best2[0],
                args.slice_periods * period * 1e6, check=False)
+        _rounds(a_runs, runs)
         y_ref = ref[1][dynamics.YP]
         print(f'against the reference: plant {(best2[1][dynamics.YP] - y_ref) * 1e12:.3g} pm, '
               f"(a) at the plant's tolerances {(a['state'][dynamics.YP] - y_ref) * 1e12:.3g} pm")
