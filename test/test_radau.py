@@ -20,7 +20,7 @@ The RADAU5-form integrator (``afm_ros.model.radau``) against independent referen
 - The real and complex LU kernels equal ``numpy.linalg.solve``; the Newton start
   reproduces a cubic collocation polynomial exactly.
 - Fixed steps on the free cantilever converge at order 5 (DOP853 at rtol 1e-13 reference).
-- Through the snap-in and the first slips it agrees with scipy's Radau at rtol 1e-12, and
+- Through the snap-in and the first slips it agrees with scipy's Radau at rtol 1e-13, and
   its error falls with its tolerance.
 - Steps of 1e-13 s resolve at t ~ 1 s and 1e3 s (the same periods as at t ~ 20 us).
 - Reusing J, factors and the Newton start across period boundaries gives the trajectory
@@ -215,16 +215,21 @@ def _scaled(plant, x, ref):
     return np.max(np.abs(x - ref) / (plant.atol + plant.rtol * np.abs(ref)))
 
 
-def test_snap_in_and_slips_agree_with_scipy_radau_at_rtol_1e_12(approach):
+def test_snap_in_and_slips_agree_with_scipy_radau_at_rtol_1e_13(approach):
     config, rec = approach
     k0, k1 = 19, 24  # the break-away, the snap (0.5 m/s, six slips) and the first slips
     ref_plant = _start(config, rec, k0)
     x, t, yc = ref_plant.state.copy(), ref_plant.t, ref_plant.stage_position
     reference = []
+    # The reference must be well below the tighter run's error (~0.1 in default units at
+    # the last period). Measured (default units, last period): scipy Radau at rtol 1e-13,
+    # atol / 1e3 is within 0.005 of DOP853 at rtol 1e-14, atol / 1e4 and within 0.008 of
+    # Radau at atol / 1e4; at rtol 1e-12, atol / 1e2 it was 0.12 off, as large as the
+    # error it was to measure (the check below then failed on some machines).
     for k in range(k0, k1):
         u, vel = rec.force[k], rec.stage_velocity[k]
-        sol = solve_ivp(dynamics.rhs, (t, t + PERIOD), x, method='Radau', rtol=1e-12,
-                        atol=ref_plant.atol * 1e-2, args=(ref_plant.packed, u, vel, yc, t))
+        sol = solve_ivp(dynamics.rhs, (t, t + PERIOD), x, method='Radau', rtol=1e-13,
+                        atol=ref_plant.atol * 1e-3, args=(ref_plant.packed, u, vel, yc, t))
         assert sol.success, sol.message
         x, t, yc = sol.y[:, -1], t + PERIOD, yc + vel * PERIOD
         reference.append(x)
@@ -238,8 +243,8 @@ def test_snap_in_and_slips_agree_with_scipy_radau_at_rtol_1e_12(approach):
                         max(_scaled(ref_plant, s, r) for s, r in zip(states, reference)))
     assert errors[1e-7][0] < 5.0, errors
     assert errors[1e-9][0] < 5.0, errors
-    # The error falls with the tolerance (measured: by 4x for 10x on lengths, 100x on
-    # rtol; the reference is itself only 10x tighter than the second run).
+    # The error falls with the tolerance (measured: by 3.5-4.4x for 10x on lengths, 100x
+    # on rtol; the largest error of the first run is at the snap, of the second at the end).
     assert errors[1e-9][1] < errors[1e-7][1] / 3.0, errors
 
 
