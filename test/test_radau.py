@@ -17,7 +17,7 @@ The RADAU5-form integrator (``afm_ros.model.radau``) against independent referen
 
 - Its tableau is Radau IIA's (simplifying assumptions B(5), C(3)); T turns A^-1 into the
   real/complex block form with Hairer & Wanner's eigenvalues (IV.8, eq. 8.15).
-- The real and complex LU kernels equal ``numpy.linalg.solve``; the Newton start
+- The reduced real and complex Newton solves equal ``numpy.linalg.solve``; the Newton start
   reproduces a cubic collocation polynomial exactly.
 - Fixed steps on the free cantilever converge at order 5 (DOP853 at rtol 1e-13 reference).
 - Through the snap-in and the first slips it agrees with scipy's Radau at rtol 1e-13, and
@@ -65,20 +65,6 @@ def test_tableau_is_radau_iia_and_t_gives_the_block_form():
 
 
 @pytest.mark.parametrize('dtype', [np.float64, np.complex128])
-def test_lu_kernels_solve_like_numpy(dtype):
-    rng = np.random.default_rng(3)
-    m = rng.standard_normal((7, 7)).astype(dtype)
-    if dtype is np.complex128:
-        m += 1j * rng.standard_normal((7, 7))
-    m[0, 0] = 0.0  # needs a pivot
-    b = rng.standard_normal(7).astype(dtype)
-    lu, piv, x = m.copy(), np.zeros(7, dtype=np.int64), b.copy()
-    linalg._lu_factor(lu, piv)
-    linalg._lu_solve(lu, piv, x)
-    np.testing.assert_allclose(x, np.linalg.solve(m, b), rtol=1e-12, atol=1e-12)
-
-
-@pytest.mark.parametrize('dtype', [np.float64, np.complex128])
 def test_reduced_newton_solve_is_the_dense_solve_of_s_i_minus_j(dtype):
     # The plant's position rows are their velocities (linalg's POS/VEL/REST say which).
     assert [dynamics.STATE_NAMES[i] for i in linalg.POS] == ['theta', 'y_p', 'z']
@@ -87,10 +73,13 @@ def test_reduced_newton_solve_is_the_dense_solve_of_s_i_minus_j(dtype):
     assert [linalg.REST[i] for i in linalg.VEL_IN_REST] == list(linalg.VEL)
     rng = np.random.default_rng(11)
     n = dynamics.N_STATES
-    for h, spread in ((3e-12, 11), (1e-7, 9), (1e-6, 2)):
+    pivoted = 0
+    # The last case has an entry below the first diagonal 1e3 times s: a row exchange.
+    for h, spread, exchange in ((3e-12, 11, 0), (1e-7, 9, 0), (1e-6, 2, 0), (1e-6, 2, 1e3)):
         jac = rng.standard_normal((n, n)) * np.logspace(0, spread, n)[rng.permutation(n)]
         jac[list(linalg.POS)] = 0.0
         jac[list(linalg.POS), list(linalg.VEL)] = 1.0
+        jac[linalg.REST[1], linalg.REST[0]] += exchange / h
         mats = np.zeros((2, n, n))
         lu_c = np.zeros((n, n), dtype=np.complex128)
         piv = np.zeros((2, n), dtype=np.int64)
@@ -101,6 +90,7 @@ def test_reduced_newton_solve_is_the_dense_solve_of_s_i_minus_j(dtype):
         else:
             s, m, pv = complex(tableau.ALPHA, tableau.BETA) / h, lu_c, piv[1]
             b = rng.standard_normal(n) + 1j * rng.standard_normal(n)
+        pivoted += np.any(pv[:linalg.N_RED] != np.arange(linalg.N_RED))
         x = b.copy()
         linalg._solve(m, pv, x)
         dense = s * np.eye(n) - jac
@@ -109,6 +99,7 @@ def test_reduced_newton_solve_is_the_dense_solve_of_s_i_minus_j(dtype):
         resid = np.abs(dense @ x - b).max() / (np.abs(dense).max() * np.abs(x).max())
         assert resid < 1e-14
         np.testing.assert_allclose(x, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())
+    assert pivoted >= 1  # the row exchanges are exercised
 
 
 def test_newton_start_reproduces_a_cubic_collocation_polynomial():

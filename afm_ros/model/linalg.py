@@ -57,57 +57,6 @@ assert REST == tuple(range(R0, R0 + N_RED)) and POS == (0, 1, 2), 'linalg offset
 
 
 @njit(cache=True)
-def _lu_factor(m: np.ndarray, piv: np.ndarray) -> None:
-    """In-place LU with partial pivoting; compiled for the real and the complex system."""
-    n = m.shape[0]
-    for k in range(n):
-        # Pivot on |re| + |im|: as good a choice, and no square root (2x on the complex LU).
-        p = k
-        big = abs(m[k, k].real) + abs(m[k, k].imag)
-        for i in range(k + 1, n):
-            a = abs(m[i, k].real) + abs(m[i, k].imag)
-            if a > big:
-                big = a
-                p = i
-        piv[k] = p
-        if p != k:
-            for j in range(n):
-                tmp = m[k, j]
-                m[k, j] = m[p, j]
-                m[p, j] = tmp
-        if m[k, k] == 0.0:
-            continue  # singular: the solve gives non-finite values, Newton then fails
-        inv = 1.0 / m[k, k]
-        for i in range(k + 1, n):
-            f = m[i, k] * inv
-            m[i, k] = f
-            for j in range(k + 1, n):
-                m[i, j] -= f * m[k, j]
-
-
-@njit(cache=True)
-def _lu_solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
-    """Solve in place with the factors of :func:`_lu_factor` (real or complex)."""
-    n = m.shape[0]
-    for k in range(n):
-        p = piv[k]
-        if p != k:
-            tmp = b[k]
-            b[k] = b[p]
-            b[p] = tmp
-    for i in range(n):
-        s = b[i]
-        for j in range(i):
-            s -= m[i, j] * b[j]
-        b[i] = s
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, n):
-            s -= m[i, j] * b[j]
-        b[i] = s / m[i, i]
-
-
-@njit(cache=True)
 def _reduce(jac: np.ndarray, s: complex, m: np.ndarray) -> None:
     """
     Write the reduced system of s I - J into ``m`` (7, 7) and factor it in place.
@@ -150,7 +99,7 @@ def _solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
         for i in range(3):
             acc += m[4 + i, a] * b[i]
         b[R0 + a] = acc
-    # _lu_solve on the REST entries of b, in place.
+    # The LU solve on the REST entries of b, in place.
     for k in range(N_RED):
         p = piv[k]
         if p != k:
@@ -176,12 +125,12 @@ def _solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
 @njit(cache=True)
 def _lu_factor_reduced(m: np.ndarray, piv: np.ndarray) -> None:
     """
-    :func:`_lu_factor` of m[:4, :4] in place, the reciprocal pivots into m[:4, 4].
+    LU with partial pivoting of m[:4, :4] in place, the reciprocal pivots into m[:4, 4].
 
-    The same operations as :func:`_lu_factor` on that block (the same bits), with the
-    size fixed at compile time, and the reciprocal of each pivot stored as it is computed
-    for the elimination (the solves multiply by it): a separate pass computed it again,
-    four more divisions (complex ones in the complex system).
+    Real or complex. Pivots on |re| + |im| (as good a choice as the modulus, and no square
+    root: 2x on the complex LU). The reciprocal of each pivot is stored as it is computed
+    for the elimination (the solves multiply by it), not in a separate pass (four more
+    divisions, complex ones in the complex system).
     """
     for k in range(N_RED):
         p = k
