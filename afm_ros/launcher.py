@@ -323,6 +323,11 @@ def main(argv: list[str] | None = None) -> int:
         if hung:
             print(f'warning: {node} did not stop by itself: {hung[-1].removeprefix("error: ")} '
                   f'(stacks in {proc.log_path})', file=sys.stderr)
+        if proc.killed_in_teardown:
+            print(f'warning: {node} hung in destroying its DDS entities after its work was done '
+                  f'and every reader had acknowledged it (exit {proc.exit_code} reported); '
+                  f'killed after {STOP_TIMEOUT:g} s, nothing lost (stacks in {proc.log_path})',
+                  file=sys.stderr)
     removed = remove_stale_shm(shm_before)
     if removed:
         print(f"removed {len(removed)} stale Fast DDS shared-memory files of the run's "
@@ -330,8 +335,8 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.monotonic() - start
     for node in failed:
         proc = procs[node]
-        print(f'error: {node} failed (exit code {proc.proc.returncode}: '
-              f'{describe_exit(proc.proc.returncode)}); last lines of '
+        print(f'error: {node} failed (exit code {proc.exit_code}: '
+              f'{describe_exit(proc.exit_code)}); last lines of '
               f'{proc.log_path}:\n{proc.tail()}', file=sys.stderr)
     code, ending = run_ending(procs, failed, finisher, stopped_by)
     print(f'run: {ending}', flush=True)

@@ -39,9 +39,10 @@ import re
 import signal
 import subprocess
 import threading
+import time
 from typing import Any, Callable
 
-from afm_ros.statuslines import parse, status_lines
+from afm_ros.statuslines import parse, status_lines, teardown_code
 
 STOP_TIMEOUT = 10.0
 #: Seconds between the SIGUSR1 (stack dump) and the SIGKILL of a node that did not stop.
@@ -152,6 +153,12 @@ class Process:
                                      start_new_session=True, text=True, bufsize=1,
                                      preexec_fn=die_with_parent(os.getpid(), niceness))
         self._interrupted = False
+        #: The code of the node's ``teardown: exit N`` line (work done, every reader
+        #: acknowledged), and when it came (time.monotonic()); None before.
+        self.reported_exit: int | None = None
+        self.reported_at: float | None = None
+        #: Whether :meth:`stop` had to kill the node after it reported its exit.
+        self.killed_in_teardown = False
         self._thread = threading.Thread(target=self._pump, args=(lines,), daemon=True)
         self._thread.start()
 
@@ -160,6 +167,9 @@ class Process:
         for line in self.proc.stdout:
             self._log.write(line)
             self._log.flush()
+            code = teardown_code(line)
+            if code is not None:
+                self.reported_exit, self.reported_at = code, time.monotonic()
             if lines is not None:
                 lines.put((self.name, line.rstrip('\n')))
 
@@ -180,13 +190,17 @@ class Process:
         """Whether the launcher sent this process its stop signal."""
         return self._interrupted
 
-    def stop(self, timeout: float = STOP_TIMEOUT) -> int:
+    def stop(self, timeout: float = STOP_TIMEOUT) -> int | None:
         """
         SIGINT the group, then SIGKILL after ``timeout``; return the exit code.
 
         Before the SIGKILL the node gets SIGUSR1 (:data:`STACK_DUMP_WAIT` ahead): a node
         run by nodes/runtime.run_node then writes every thread's stack to its log, from C
         (faulthandler), even when it hangs with the GIL held, so that its log says where.
+
+        A node killed after its ``teardown: exit N`` line (its work done and every reader's
+        acknowledgement in: the hang was in destroying its DDS entities) returns N, and
+        :attr:`killed_in_teardown` says so; any other killed node returns -SIGKILL.
         """
         if self.proc.poll() is None:
             try:
@@ -203,7 +217,16 @@ class Process:
                 pass
         self._thread.join(timeout=2.0)
         self._log.close()
-        return self.proc.returncode
+        return self.exit_code
+
+    @property
+    def exit_code(self) -> int | None:
+        """Return the exit code, or the reported one of a node killed in its teardown."""
+        rc = self.proc.returncode
+        if rc == -signal.SIGKILL and self.reported_exit is not None:
+            self.killed_in_teardown = True
+            return self.reported_exit
+        return rc
 
     def tail(self, n: int = 5) -> str:
         try:
@@ -254,6 +277,11 @@ def monitor(procs: dict[str, Process], lines: queue.Queue[tuple[str, str]], quie
         done_rc = procs[finisher].poll()
         if done_rc is not None:
             return [] if done_rc == 0 else [finisher]
+        done = procs[finisher]
+        if done.reported_at is not None and time.monotonic() - done.reported_at > STOP_TIMEOUT:
+            # Its work is done and acknowledged, but it hangs in its DDS teardown: stop_all
+            # kills it and counts the reported code (Process.stop).
+            return [] if done.reported_exit == 0 else [finisher]
         for node, proc in procs.items():
             if node != finisher and proc.poll() is not None:
                 return [node]
@@ -284,7 +312,7 @@ def run_ending(procs: dict[str, Process], failed: list[str], finisher: str,
             return RUN_FAILED, f'{finisher} never started'
         return RUN_COMPLETE, f'complete{f" ({progress} periods)" if progress else ""}'
     node = failed[0]
-    rc = procs[node].proc.returncode
+    rc = procs[node].exit_code
     what = describe_exit(rc)
     if rc is not None and rc > EXIT_SIGNAL:
         return RUN_STOPPED, f'stopped early: {node} got {what[len("stopped by "):]}{done} ' \

@@ -17,7 +17,8 @@ statuslines: the one reader of the machine-read status lines in the nodes' logs.
 
 The nodes log their status lines (the plant's ``ready memory ...``, ``progress T_NOW_NS
 T_END_NS``, ``completed K of N periods``, ``exit memory ...``, ``published /clock=5 ...``;
-the player's ``player ready`` and ``player done (...)``) through their rclpy loggers, so
+the player's ``player ready`` and ``player done (...)``; every node's ``teardown: exit N``,
+:func:`teardown_code`) through their rclpy loggers, so
 they reach /rosout and the console in rcutils' format, by default :data:`CONSOLE_FORMAT`
 (``[INFO] [1735000000.123456789] [plant_node]: published /clock=5 ...``). The launcher
 pins that format for its children (:func:`afm_ros.launcher.run_environment`), so their
@@ -34,13 +35,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 import re
 
-__all__ = ['CONSOLE_FORMAT', 'LogLine', 'message', 'parse', 'status_lines']
+__all__ = ['CONSOLE_FORMAT', 'LogLine', 'TEARDOWN', 'message', 'parse', 'status_lines',
+           'teardown_code']
 
 #: rcutils' default console format, which the launcher sets for its children.
 CONSOLE_FORMAT = '[{severity}] [{time}] [{name}]: {message}'
 
 #: The severities rcutils prints in ``{severity}``.
 SEVERITIES = ('DEBUG', 'INFO', 'WARN', 'ERROR', 'FATAL')
+
+#: The status line a node logs when its work is done and every reader acknowledged what it
+#: published, just before it destroys its DDS entities: ``teardown: exit N``, N the exit
+#: code it is about to return (:func:`afm_ros.nodes.runtime.run_node`).
+TEARDOWN = 'teardown: exit '
 
 _ANSI = re.compile(r'\x1b\[[0-9;]*m')
 _PREFIX = re.compile(r'\[(?P<severity>' + '|'.join(SEVERITIES) + r')\] '
@@ -103,3 +110,14 @@ def status_lines(text: str, prefix: str, logger: str | None = None) -> list[str]
         if parsed.message.startswith(prefix) and (logger is None or parsed.is_from(logger)):
             found.append(parsed.message)
     return found
+
+
+def teardown_code(line: str) -> int | None:
+    """Return N of a ``teardown: exit N`` line (:data:`TEARDOWN`), None for any other line."""
+    text = parse(line).message
+    if not text.startswith(TEARDOWN):
+        return None
+    try:
+        return int(text[len(TEARDOWN):].split()[0])
+    except (IndexError, ValueError):
+        return None

@@ -370,6 +370,64 @@ def test_a_node_hung_with_the_gil_held_leaves_its_stacks_before_the_sigkill(tmp_
     assert 'Current thread' in text and 'line 13 in run' in text, text
 
 
+TEARDOWN_HUNG = """
+import ctypes, sys
+from rclpy.node import Node
+from afm_ros.nodes.runtime import run_node
+
+def hung_destroy(self):
+    libc, mutex = ctypes.PyDLL(None), ctypes.create_string_buffer(64)
+    libc.pthread_mutex_lock(mutex)
+    libc.pthread_mutex_lock(mutex)  # as a Fast DDS writer's deletion hung, the GIL held
+
+Node.destroy_node = hung_destroy
+
+class Done:
+    def __init__(self, node):
+        pass
+
+    def run(self):
+        return 0
+
+sys.exit(run_node('done_node', Done, sys.argv))
+"""
+
+
+def test_a_node_hung_in_its_dds_teardown_after_its_work_counts_its_reported_exit(tmp_path):
+    """
+    A workcell run failed once: trajectory_node, done and flushed, hung in destroy_publisher.
+
+    Its work was done and acknowledged (``teardown: exit N``), so the launcher's monitor
+    stops waiting for it STOP_TIMEOUT after that line, and the kill returns N, flagged; a
+    node killed before the line still returns -SIGKILL (the test above).
+    """
+    import queue
+
+    from afm_ros.processes import monitor, Process, STACK_DUMP_WAIT, STOP_TIMEOUT
+    lines = queue.Queue()
+    proc = Process('done_node', [sys.executable, '-c', TEARDOWN_HUNG], ros_test_env(13),
+                   tmp_path, lines)
+    try:
+        start = time.monotonic()
+        failed = monitor({'done_node': proc}, lines, True, finisher='done_node')
+        waited = time.monotonic() - proc.reported_at
+        alive = proc.poll() is None
+        rc = proc.stop(timeout=STACK_DUMP_WAIT + 2.0)
+        took = time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.proc.pid, signal.SIGKILL)
+            proc.proc.wait()
+    text = proc.log_path.read_text()
+    assert 'teardown: exit 0' in text, text
+    assert failed == [] and alive, text
+    assert STOP_TIMEOUT <= waited < STOP_TIMEOUT + 2.0, waited
+    assert proc.proc.returncode == -signal.SIGKILL, text
+    assert rc == 0 and proc.exit_code == 0 and proc.killed_in_teardown, text
+    assert 'in hung_destroy' in text, text  # the stacks of the SIGUSR1
+    assert took < 60.0, took
+
+
 def _executables() -> list[str]:
     source = (REPO_ROOT / 'setup.py').read_text()
     block = source[source.index('EXECUTABLES = {'):source.index('}', source.index(
@@ -506,7 +564,7 @@ def test_the_run_ending_names_how_it_ended(tmp_path, failed, codes, stopped_by, 
 
     from afm_ros.processes import run_ending
     (tmp_path / 'plant_node.log').write_text('progress 1 9\ncompleted 7 of 9 periods\n')
-    procs = {name: SimpleNamespace(proc=SimpleNamespace(returncode=rc),
+    procs = {name: SimpleNamespace(proc=SimpleNamespace(returncode=rc), exit_code=rc,
                                    log_path=tmp_path / f'{name}.log')
              for name, rc in codes.items()}
     assert run_ending(procs, failed, 'plant_node', stopped_by) == expected

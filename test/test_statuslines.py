@@ -30,7 +30,8 @@ from rosutil import ros_test_env
 
 from afm_ros.launcher import run_environment
 from afm_ros.processes import monitor, plant_progress
-from afm_ros.statuslines import CONSOLE_FORMAT, LogLine, message, parse, status_lines
+from afm_ros.statuslines import (
+    CONSOLE_FORMAT, LogLine, message, parse, status_lines, teardown_code)
 
 DEFAULT = '[INFO] [1766620000.123456789] [plant_node]: published /clock=5 /tip_state=7'
 
@@ -126,6 +127,7 @@ class _Done:
 
     def __init__(self, lines):
         self.lines = lines
+        self.reported_at = None  # no ``teardown: exit N`` line (Process)
 
     def poll(self):
         return 0 if self.lines.empty() else None
@@ -149,3 +151,12 @@ def test_the_launcher_shows_the_plants_progress_and_reads_its_periods(tmp_path, 
     assert plant_progress(log) == '7 of 9'
     log.write_text('completed 8 of 9 periods\n')  # an old log
     assert plant_progress(log) == '8 of 9'
+
+
+def test_the_teardown_line_gives_the_code_the_node_reports():
+    assert teardown_code('[INFO] [1735000000.1] [cell1.trajectory_node]: teardown: exit 130'
+                         '\n') == 130
+    assert teardown_code('teardown: exit 0') == 0  # a bare line
+    for other in ('[INFO] [1.0] [plant_node]: teardown: exit', 'teardown: exit soon',
+                  '[INFO] [1.0] [plant_node]: exit memory 12 MiB', 'my teardown: exit 3'):
+        assert teardown_code(other) is None, other

@@ -58,6 +58,7 @@ from afm_ros.processes import (
     signal_exit_code,
     signal_name,
 )
+from afm_ros.statuslines import TEARDOWN
 
 __all__ = ['describe_exit', 'EXIT_BAD_INPUT', 'EXIT_CONFIG', 'EXIT_FAILURE', 'EXIT_MEANINGS',
            'EXIT_OK', 'EXIT_SIGNAL', 'EXIT_WATCHDOG', 'flush_publishers', 'make_node',
@@ -457,12 +458,20 @@ def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None =
         if rclpy.ok():
             # One deadline for all: a stop of a composed process waits no longer.
             deadline = time.monotonic() + STOP_FLUSH_TIMEOUT
+            acknowledged = True
             for each in nodes:
                 late = flush_publishers(each, max(0.0, deadline - time.monotonic()))
                 if late:
+                    acknowledged = False
                     each.get_logger().warning(f'stopping before every reader acknowledged '
                                               f'(waited {STOP_FLUSH_TIMEOUT:g} s): '
                                               f'{", ".join(late)}')
+            if acknowledged and nodes:
+                # Nothing is lost from here on. Destroying a DDS writer can hang in this
+                # Fast DDS (seen once: two workcells stopping together in one domain; the
+                # stop watcher had not ended it when the launcher killed it): the launcher
+                # then counts this code, with a warning (processes.Process.stop).
+                nodes[0].get_logger().info(f'{TEARDOWN}{code}')
         # Executor, nodes, then the context: a participant left to the interpreter's exit
         # was not destroyed in the nodes that load numba, and its Fast DDS segment stayed
         # in /dev/shm (0.5 MB per node and run; test_node_cleanup.py).
