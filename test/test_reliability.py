@@ -22,6 +22,7 @@ stack dump; the launcher runs on a domain of its own with localhost discovery wh
 caller's environment says, keeps rcl logs in the run's folder, and removes the shared
 memory of a node that was SIGKILLed.
 """
+import contextlib
 import os
 from pathlib import Path
 import re
@@ -331,6 +332,17 @@ def test_a_node_that_cannot_notice_a_stop_is_ended_with_its_stacks(tmp_path):
     assert 'in run' in text and 'Current thread' in text, text  # the main thread's stack
 
 
+@contextlib.contextmanager
+def _killed_at_exit(proc):
+    """Yield; then SIGKILL ``proc``'s group if it still runs (also when the test fails)."""
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.proc.pid, signal.SIGKILL)
+            proc.proc.wait()
+
+
 GIL_HELD = """
 import ctypes, sys
 from afm_ros.nodes.runtime import run_node
@@ -354,15 +366,11 @@ def test_a_node_hung_with_the_gil_held_leaves_its_stacks_before_the_sigkill(tmp_
     """Issue 16 item 3: the trajectory node's log was empty when it was SIGKILLed."""
     from afm_ros.processes import Process, STACK_DUMP_WAIT
     proc = Process('hung_node', [sys.executable, '-c', GIL_HELD], ros_test_env(11), tmp_path)
-    try:
+    with _killed_at_exit(proc):
         wait_until(lambda: 'hung' in proc.log_path.read_text(), 60, what='the node to start')
         start = time.monotonic()
         rc = proc.stop(timeout=STACK_DUMP_WAIT + 2.0)
         took = time.monotonic() - start
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.proc.pid, signal.SIGKILL)
-            proc.proc.wait()
     text = proc.log_path.read_text()
     assert rc == -signal.SIGKILL, text  # neither SIGINT nor the watcher could act
     assert took < STACK_DUMP_WAIT + 2.0 + 2.0, took
@@ -407,17 +415,13 @@ def test_a_node_hung_in_its_dds_teardown_after_its_work_counts_its_reported_exit
     lines = queue.Queue()
     proc = Process('done_node', [sys.executable, '-c', TEARDOWN_HUNG], ros_test_env(13),
                    tmp_path, lines)
-    try:
+    with _killed_at_exit(proc):
         start = time.monotonic()
         failed = monitor({'done_node': proc}, lines, True, finisher='done_node')
         waited = time.monotonic() - proc.reported_at
         alive = proc.poll() is None
         rc = proc.stop(timeout=STACK_DUMP_WAIT + 2.0)
         took = time.monotonic() - start
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.proc.pid, signal.SIGKILL)
-            proc.proc.wait()
     text = proc.log_path.read_text()
     assert 'teardown: exit 0' in text, text
     assert failed == [] and alive, text
