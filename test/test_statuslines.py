@@ -31,7 +31,13 @@ from rosutil import ros_test_env
 from afm_ros.launcher import run_environment
 from afm_ros.processes import monitor, plant_progress
 from afm_ros.statuslines import (
-    CONSOLE_FORMAT, LogLine, message, parse, status_lines, teardown_code)
+    CONSOLE_FORMAT,
+    LogLine,
+    message,
+    parse,
+    status_lines,
+    teardown_code,
+)
 
 DEFAULT = '[INFO] [1766620000.123456789] [plant_node]: published /clock=5 /tip_state=7'
 

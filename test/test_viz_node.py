@@ -22,6 +22,7 @@ tick must be that tick's separation, force, command and saturation. The view mus
 take part in the lockstep: started first, it is not taken for a peer (the plant does not
 start on its subscription), and it shows the run from its first tick.
 """
+import re
 import subprocess
 import sys
 import threading
@@ -197,7 +198,14 @@ def test_workcell_viz_records_the_views_topics_in_the_bag(tmp_path, shipped_refe
     shown = [_check_scene(array, ref, geometry, period_ns, config.scenario.n_ticks)
              for _, array, _ in decode(bag, ('/visualization/markers',))]
     # From the run's beginning: the recorder subscribed the contract's topics, which the
-    # plant waits for, only once the view's were matched (recorder_node --wait-for).
-    assert min(shown) <= 5, shown
+    # plant waits for, only once the view's were matched (recorder_node --wait-for), so it
+    # has every marker array the view sent, from its first. (Which tick that is depends on
+    # the phase of the view's 30 Hz reads against the tick rate: 0-7 were seen here.)
+    viz_log = (tmp_path / 'run.logs' / 'viz_node.log').read_text()
+    sent = re.search(r'viz published \d+ views, (\d+) marker arrays, the first stamped '
+                     r'(\d+) ns', viz_log)
+    assert sent is not None, viz_log
+    assert len(shown) == int(sent[1]), (shown, sent[0])
+    assert min(shown) * period_ns == int(sent[2]), (shown, sent[0])
     names = {s.name for _, d, _ in decode(bag, ('/diagnostics',)) for s in d.status}
     assert 'afm_ros: lockstep' in names

@@ -123,8 +123,11 @@ class VizNode:
                                            qos_profile(TF_STATIC.qos))
             static.publish(TFMessage(transforms=[
                 transform(0, f) for f in scene.static_frames(self.view.geometry)]))
-        #: Views published so far (markers, diagnostics).
+        #: Views published so far (markers, diagnostics); marker arrays, and the stamp of
+        #: the first (ns; None before): the node's closing line ``viz published ...``.
         self.published = 0
+        self.marker_arrays = 0
+        self.first_marker_ns: int | None = None
 
     def publish(self) -> None:
         """Publish the newest tick's markers and TF (if new), and the diagnostics."""
@@ -135,6 +138,9 @@ class VizNode:
             g = self.view.geometry
             self.markers.publish(MarkerArray(markers=[
                 marker(state.t_ns, s) for s in scene.shapes(g, state, label)]))
+            self.marker_arrays += 1
+            if self.first_marker_ns is None:
+                self.first_marker_ns = state.t_ns
             if self.tf is not None:
                 self.tf.publish(TFMessage(transforms=[
                     transform(state.t_ns, f) for f in scene.frames(g, state)]))
@@ -146,11 +152,18 @@ class VizNode:
             'viz ready: /visualization/markers, /diagnostics'
             + (', /tf, /tf_static' if self.tf is not None else '')
             + (f' at most {1.0 / self.period:g} per second' if self.period else ' per tick'))
-        while rclpy.ok():
-            self.view.pump(self.period)
-            self.view.log_idle()
-            if self.view.due(self.period):
-                self.publish()
+        try:
+            while rclpy.ok():
+                self.view.pump(self.period)
+                self.view.log_idle()
+                if self.view.due(self.period):
+                    self.publish()
+        finally:
+            # Its end is a stop signal: what it sent, to compare with a bag of the run.
+            first = 'none' if self.first_marker_ns is None else self.first_marker_ns
+            self.node.get_logger().info(
+                f'viz published {self.published} views, {self.marker_arrays} marker arrays, '
+                f'the first stamped {first} ns')
         return EXIT_OK
 
 
