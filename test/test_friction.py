@@ -138,12 +138,12 @@ def test_plant_friction_decelerates_and_the_papers_sign_does_not_for_v_below_zer
 
 
 def test_gauss_is_the_bits_of_exp_and_zero_where_exp_underflows():
-    # friction._gauss skips exp where it rounds to 0.0: the same bits as math.exp(-r r) on
+    # friction.gauss skips exp where it rounds to 0.0: the same bits as math.exp(-r r) on
     # both sides of the threshold (r^2 = 746), at the underflow edge and far past it.
     rng = np.random.default_rng(3)
     edge = math.sqrt(friction.GAUSS_ZERO)
     rs = np.concatenate([rng.uniform(-40.0, 40.0, 20000), edge + rng.uniform(-0.1, 0.1, 2000),
                          [0.0, -0.0, edge, -edge, math.sqrt(745.13), 1e4, -1e8, math.inf]])
     for r in rs:
-        assert friction._gauss(float(r)) == math.exp(-float(r) * float(r))
-    assert math.isnan(friction._gauss(math.nan))
+        assert friction.gauss(float(r)) == math.exp(-float(r) * float(r))
+    assert math.isnan(friction.gauss(math.nan))

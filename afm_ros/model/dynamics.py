@@ -50,7 +50,7 @@ import numpy as np
 
 from afm_ros.model.contact import dmt_force, jkr_depth
 from afm_ros.model.derived import DerivedConstants
-from afm_ros.model.friction import _gauss, bristle_rate, lugre_force
+from afm_ros.model.friction import bristle_rate, gauss, lugre_force
 from afm_ros.model.params import PlantParams
 
 N_STATES = 7
@@ -117,6 +117,16 @@ def sincos(th: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
+def _separation(dy: float, z_a: float, delta_ps: float, p: np.ndarray
+                ) -> tuple[float, float, float, float]:
+    """Return (dz, dist, h, F): the centre-line offset and distance, the gap, DMT (Eq. 13)."""
+    dz = p[P_RP] - delta_ps - z_a
+    dist = math.sqrt(dy * dy + dz * dz)
+    h = dist - (p[P_RT] + p[P_RP])
+    return dz, dist, h, dmt_force(h, p[P_HTP], p[P_RTP], p[P_ETP], p[P_A0])
+
+
+@njit(cache=True)
 def _contact(x: np.ndarray, yc: float, p: np.ndarray
              ) -> tuple[float, float, float, float, float, float, float]:
     """Return (h, F, n_y, n_z, z_a, y_a, delta_ps) for state x at stage position yc."""
@@ -129,12 +139,8 @@ def _contact(x: np.ndarray, yc: float, p: np.ndarray
     dy = p[P_DSET] + x[YP] - y_a
     delta_ps = 0.0
     if p[P_JKR_FEEDBACK] == 0.0:
-        # The integrator's path: one pass, straight-line code (the operations of the loop
-        # below at delta_ps = 0, the same bits).
-        dz = p[P_RP] - delta_ps - z_a
-        dist = math.sqrt(dy * dy + dz * dz)
-        h = dist - (p[P_RT] + p[P_RP])
-        f = dmt_force(h, p[P_HTP], p[P_RTP], p[P_ETP], p[P_A0])
+        # The integrator's path: one pass, straight-line code (no loop around it).
+        dz, dist, h, f = _separation(dy, z_a, delta_ps, p)
         return h, f, dy / dist, dz / dist, z_a, y_a, delta_ps
     f = 0.0
     dist = 1.0
@@ -142,10 +148,7 @@ def _contact(x: np.ndarray, yc: float, p: np.ndarray
     # With feedback (item 10), a fixed-point solve for the particle sinking delta_ps into
     # the substrate, which lowers the particle centre.
     for _ in range(40):
-        dz = p[P_RP] - delta_ps - z_a
-        dist = math.sqrt(dy * dy + dz * dz)
-        h = dist - (p[P_RT] + p[P_RP])
-        f = dmt_force(h, p[P_HTP], p[P_RTP], p[P_ETP], p[P_A0])
+        dz, dist, h, f = _separation(dy, z_a, delta_ps, p)
         new = jkr_depth(p[P_ADH] - f * dz / dist, p[P_RPS], p[P_EPS], p[P_WPS])
         if abs(new - delta_ps) < 1e-18:
             delta_ps = new
@@ -208,7 +211,7 @@ def rhs_into(out: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: float,
     # same operations in the same order as friction.lugre_force, so the same bits.
     rate = bristle_rate(v, b, p[P_S0], p[P_FC], p[P_FS], p[P_VS])
     r = v / p[P_VD]
-    fr = p[P_S0] * b + p[P_S1] * _gauss(r) * rate + p[P_FV] * v
+    fr = p[P_S0] * b + p[P_S1] * gauss(r) * rate + p[P_FV] * v
     if p[P_FRICTION_SIGN] != 0.0:
         fr = fr * np.sign(v)  # the paper's literal Eq. 15 (item 6)
     out[THETA] = x[THETA_DOT]

@@ -26,14 +26,14 @@ import math
 from numba import njit
 
 #: Above this r^2, exp(-r^2) is below half the least subnormal and rounds to 0.0 (exp(-x)
-#: is 0 for x > 745.14): :func:`_gauss` returns that 0.0 without calling exp, whose
+#: is 0 for x > 745.14): :func:`gauss` returns that 0.0 without calling exp, whose
 #: underflow path costs ~17 ns against ~7 ns for an ordinary argument (measured, numba on
 #: this machine class). In a slip |v| / v_s ~ 1e4, so every Stribeck term of a slip took it.
 GAUSS_ZERO = 746.0
 
 
 @njit(cache=True)
-def _gauss(r: float) -> float:
+def gauss(r: float) -> float:
     """Return exp(-r^2), the same bits as ``math.exp(-r * r)`` (0.0 past GAUSS_ZERO)."""
     rr = r * r
     if rr > GAUSS_ZERO:
@@ -45,7 +45,7 @@ def _gauss(r: float) -> float:
 def stribeck_force(v: float, f_c: float, f_s: float, v_s: float) -> float:
     """Stribeck curve magnitude F_c + (F_s - F_c) exp(-(v/v_s)^2) [N] (sigma_0 g(v))."""
     r = v / v_s
-    return f_c + (f_s - f_c) * _gauss(r)
+    return f_c + (f_s - f_c) * gauss(r)
 
 
 @njit(cache=True)
@@ -64,7 +64,7 @@ def lugre_force(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
     F = sigma_0 b + sigma_1 exp(-(v/v_d)^2) db/dt + F_v v.
     """
     r = v / v_d
-    return (sigma0 * b + sigma1 * _gauss(r)
+    return (sigma0 * b + sigma1 * gauss(r)
             * bristle_rate(v, b, sigma0, f_c, f_s, v_s) + f_v * v)
 
 
@@ -72,7 +72,7 @@ def lugre_force(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
 def stribeck_force_dv(v: float, f_c: float, f_s: float, v_s: float) -> float:
     """Slope d/dv of :func:`stribeck_force`: -2 v/v_s^2 (F_s - F_c) exp(-(v/v_s)^2) [N s/m]."""
     r = v / v_s
-    return -2.0 * r / v_s * (f_s - f_c) * _gauss(r)
+    return -2.0 * r / v_s * (f_s - f_c) * gauss(r)
 
 
 @njit(cache=True)
@@ -99,7 +99,7 @@ def _bristle_terms(v: float, b: float, sigma0: float, f_c: float, f_s: float,
     partials as :func:`bristle_rate_partials` documents them.
     """
     r = v / v_s
-    e = _gauss(r)  # one exp for S and S' (the Jacobian is on the integrator's path)
+    e = gauss(r)  # one exp for S and S' (the Jacobian is on the integrator's path)
     s = f_c + (f_s - f_c) * e
     ds = -2.0 * r / v_s * (f_s - f_c) * e
     a = abs(v)
@@ -120,7 +120,7 @@ def lugre_partials(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
     dF/dv = sigma_1 (E' z' + E dz'/dv) + F_v, dF/db = sigma_0 + sigma_1 E dz'/db.
     """
     r = v / v_d
-    e = _gauss(r)
+    e = gauss(r)
     # The rate and its partials share the Stribeck exp (it was computed twice).
     rate, rate_v, rate_b = _bristle_terms(v, b, sigma0, f_c, f_s, v_s)
     d_v = sigma1 * (-2.0 * r / v_d * e * rate + e * rate_v) + f_v
