@@ -74,6 +74,7 @@ from afm_ros.processes import (
     stop_all,
     STOP_TIMEOUT,
 )
+from afm_ros.statuslines import CONSOLE_FORMAT
 from afm_ros.topics import namespace_args, view_names
 
 NODES = ('trajectory_node', 'controller_node', 'plant_node')
@@ -119,7 +120,6 @@ def run_environment(domain_id: int | None, log_dir: Path | None = None,
     (:mod:`afm_ros.statuslines`), which another format (a ``{message}`` followed by
     ``{file_name}``, or none) would hide.
     """
-    from afm_ros.statuslines import CONSOLE_FORMAT
     env = dict(os.environ)
     env['RCUTILS_CONSOLE_OUTPUT_FORMAT'] = CONSOLE_FORMAT
     if domain_id is not None:

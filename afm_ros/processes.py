@@ -157,8 +157,6 @@ class Process:
         #: acknowledged), and when it came (time.monotonic()); None before.
         self.reported_exit: int | None = None
         self.reported_at: float | None = None
-        #: Whether :meth:`stop` had to kill the node after it reported its exit.
-        self.killed_in_teardown = False
         self._thread = threading.Thread(target=self._pump, args=(lines,), daemon=True)
         self._thread.start()
 
@@ -199,8 +197,8 @@ class Process:
         (faulthandler), even when it hangs with the GIL held, so that its log says where.
 
         A node killed after its ``teardown: exit N`` line (its work done and every reader's
-        acknowledgement in: the hang was in destroying its DDS entities) returns N, and
-        :attr:`killed_in_teardown` says so; any other killed node returns -SIGKILL.
+        acknowledgement in: the hang was in destroying its DDS entities) returns N
+        (:attr:`exit_code`, :attr:`killed_in_teardown`); any other killed node -SIGKILL.
         """
         if self.proc.poll() is None:
             try:
@@ -220,13 +218,14 @@ class Process:
         return self.exit_code
 
     @property
+    def killed_in_teardown(self) -> bool:
+        """Whether the node was killed after it reported its exit (``teardown: exit N``)."""
+        return self.proc.returncode == -signal.SIGKILL and self.reported_exit is not None
+
+    @property
     def exit_code(self) -> int | None:
         """Return the exit code, or the reported one of a node killed in its teardown."""
-        rc = self.proc.returncode
-        if rc == -signal.SIGKILL and self.reported_exit is not None:
-            self.killed_in_teardown = True
-            return self.reported_exit
-        return rc
+        return self.reported_exit if self.killed_in_teardown else self.proc.returncode
 
     def tail(self, n: int = 5) -> str:
         try:

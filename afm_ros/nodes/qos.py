@@ -42,15 +42,16 @@ _DURABILITY = {'volatile': DurabilityPolicy.VOLATILE,
                'transient_local': DurabilityPolicy.TRANSIENT_LOCAL}
 #: Depth used for topics outside the contract.
 DEFAULT_DEPTH = 100
+#: The contract's profiles and the views' (:data:`afm_ros.topics.VIEW_QOS`), by name.
+_PROFILES = {**QOS, **VIEW_QOS}
 
 
 def qos_profile(name: str) -> QoSProfile:
     """Return the rclpy profile of QoS ``name`` (contract or view); ValueError lists the names."""
-    profiles = {**QOS, **VIEW_QOS}
-    if name not in profiles:
+    if name not in _PROFILES:
         raise ValueError(f'unknown QoS profile {name!r}; the contract has: '
-                         f'{", ".join(profiles)}')
-    reliability, durability, depth = profiles[name]
+                         f'{", ".join(_PROFILES)}')
+    reliability, durability, depth = _PROFILES[name]
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=_RELIABILITY[reliability],
                       durability=_DURABILITY[durability])
