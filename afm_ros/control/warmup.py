@@ -18,8 +18,9 @@ Warm a controller's compiled kernels up before the first tick, as the plant does
 Some controllers call numba kernels (the successive linearization's Jacobian, the
 redesign's solves) that compile, or load from the cache, at their first call. In a
 workcell that first call is the answer to tick 0, which the plant waits for: measured with
-``discrete_smc`` on the default configuration (2 cores, load ~4), 28 s with an empty cache
-and 48 ms with a filled one, against ~75 us for a later tick.
+``discrete_smc`` on the default configuration (2 cores), 28 s with an empty cache and 48 ms
+with a filled one at load ~4, 19.7 s and 74 ms at load ~1.3, against 50-100 us for a later
+tick.
 """
 from __future__ import annotations
 
