@@ -70,7 +70,7 @@ VENV_PREFIX = Path(sys.prefix)
 # DDS domain ids that map to valid ports on Linux (REP 2003 / ROS 2 domain id docs).
 MAX_DOMAIN_ID = 232
 #: Tests name their domain ids in [0, DOMAIN_BLOCK); each test run leases one block of
-#: the real ids (block i: i * DOMAIN_BLOCK + id), so two runs of the suite on one machine
+#: the real ids (block i: DOMAIN_BLOCKS[i][id]), so two runs of the suite on one machine
 #: (localhost discovery still lets processes of one machine see each other) never share
 #: a domain.
 DOMAIN_BLOCK = 116
@@ -105,13 +105,26 @@ def _domain_offset() -> int:
         time.sleep(0.5)
 
 
+#: The real domain ids of each block, in the order of the tests' ids. Block 0 (the one a
+#: lone run leases) has only the ids whose UDP ports lie outside Linux's ephemeral range
+#: (``afm_ros.isolation.SAFE_DOMAINS``: 0-101, then 215-228): a domain inside it, e.g. 110,
+#: shares its ports with the ephemeral ports every process's sockets take, and the
+#: two-workcell test (ten participants) failed there twice in one session, once with a
+#: recorder reader that never matched its writer. Block 1, for a second concurrent run,
+#: has the rest but 232 (102-214, 229-231), which the launcher warns about but which work.
+DOMAIN_BLOCKS = (tuple(range(0, 102)) + tuple(range(215, 229)),
+                 tuple(range(102, 215)) + tuple(range(229, 232)))
+assert all(len(b) == DOMAIN_BLOCK for b in DOMAIN_BLOCKS)
+assert sorted(DOMAIN_BLOCKS[0] + DOMAIN_BLOCKS[1]) == list(range(2 * DOMAIN_BLOCK))
+
+
 def run_domain(domain_id: int) -> int:
     """Return the real ROS_DOMAIN_ID of a test's domain ``domain_id`` in this run."""
     if isinstance(domain_id, bool) or not isinstance(domain_id, int):
         raise TypeError(f'domain_id must be an int, got {domain_id!r}')
     if not 0 <= domain_id < DOMAIN_BLOCK:
         raise ValueError(f'domain_id must be in [0, {DOMAIN_BLOCK}), got {domain_id}')
-    return _domain_offset() + domain_id
+    return DOMAIN_BLOCKS[_domain_offset() // DOMAIN_BLOCK][domain_id]
 
 
 def _prepend(value: str | None, *entries: Path) -> str:
