@@ -28,9 +28,18 @@ def test_a_second_run_leases_another_block_of_domains():
                            capture_output=True, text=True, timeout=60, check=True)
     theirs = int(other.stdout)
     assert theirs != mine
-    assert abs(theirs - mine) % rosutil.DOMAIN_BLOCK == 0
+    # The same test id in the other block (DOMAIN_BLOCKS).
+    assert {mine, theirs} == {rosutil.DOMAIN_BLOCKS[0][5], rosutil.DOMAIN_BLOCKS[1][5]}
     assert 0 <= theirs <= rosutil.MAX_DOMAIN_ID
     assert rosutil.ros_test_env(5)['ROS_DOMAIN_ID'] == str(mine)
+
+
+def test_a_lone_runs_domains_stay_outside_the_ephemeral_port_range():
+    from afm_ros.isolation import check_domain_id
+    first = rosutil.DOMAIN_BLOCKS[0]
+    assert len(set(first)) == rosutil.DOMAIN_BLOCK
+    assert [d for d in first if check_domain_id(d) is not None] == []
+    assert set(first).isdisjoint(rosutil.DOMAIN_BLOCKS[1])
 
 
 @pytest.mark.parametrize('bad', [-1, rosutil.DOMAIN_BLOCK, 1.5, True])
