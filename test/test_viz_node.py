@@ -28,6 +28,7 @@ import sys
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -35,8 +36,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosutil import executable, REPO_ROOT, ros_test_env, run_domain, running, wait_until
 from visualization_msgs.msg import Marker, MarkerArray
+import yaml
 
 from afm_ros import scene
+from afm_ros.config import load_config, read_parameters_file
+from afm_ros.embedded import run_embedded
 from afm_ros.model import dynamics
 from afm_ros.nodes.convert import stamp_ns
 
@@ -81,8 +85,29 @@ def _read(path):
         return handle.read()
 
 
-def test_markers_and_diagnostics_follow_the_run(tmp_path, shipped_reference):
-    config, ref = shipped_reference
+#: Ticks of the run the markers and diagnostics are checked on. The default scenario's 60
+#: take ~0.2 s through the workcell: too short for a view that must discover the
+#: controller's writers, which start last (once, on a loaded machine, the view saw no
+#: /piezo_force of the run at all). 400 ticks give it ~1-2 s.
+VIEW_TICKS = 400
+
+
+@pytest.fixture(scope='module')
+def long_run(tmp_path_factory):
+    """Return (config, reference arrays, ROS args) of a VIEW_TICKS-tick default scenario."""
+    raw = read_parameters_file(SHIPPED)
+    raw['scenario']['segment_durations'] = [20.0e-6, (VIEW_TICKS - 20) * 1.0e-6]
+    path = tmp_path_factory.mktemp('viz') / 'params.yaml'
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': raw}}))
+    config = load_config(path)
+    rec = run_embedded(config)
+    ref = {'state': np.asarray(rec.state), 'stage': np.asarray(rec.stage_position),
+           'outputs': np.asarray(rec.outputs), 'force': np.asarray(rec.force)}
+    return config, ref, ['--ros-args', '--params-file', str(path)]
+
+
+def test_markers_and_diagnostics_follow_the_run(tmp_path, long_run):
+    config, ref, params = long_run
     geometry = scene.Geometry.from_params(config.plant)
     period_ns = config.scenario.tick_time_ns(1)
     n = config.scenario.n_ticks
@@ -109,11 +134,11 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, shipped_reference):
     logs = {name: tmp_path / f'{name}.log' for name in ('viz', 'plant', 'controller')}
     try:
         with running([sys.executable, '-m', 'afm_ros.nodes.viz_node', '--rate', '0']
-                     + PARAMS, env, stdout=open(logs['viz'], 'w'),
+                     + params, env, stdout=open(logs['viz'], 'w'),
                      stderr=subprocess.STDOUT), \
-                running([str(executable('trajectory_node'))] + PARAMS, env,
+                running([str(executable('trajectory_node'))] + params, env,
                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), \
-                running([str(executable('plant_node'))] + PARAMS, env,
+                running([str(executable('plant_node'))] + params, env,
                         stdout=open(logs['plant'], 'w'), stderr=subprocess.STDOUT) as plant:
             # Without a controller the view says that no tick came; the plant, which
             # finds its peers by role, does not take the view's /tip_state reader for one.
@@ -121,7 +146,7 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, shipped_reference):
                        _read(logs['viz']), 30.0, what='viz_node to say it has no tick')
             assert plant.poll() is None
             assert 'plant ready' not in _read(logs['plant'])
-            with running([str(executable('controller_node'))] + PARAMS, env,
+            with running([str(executable('controller_node'))] + params, env,
                          stdout=open(logs['controller'], 'w'), stderr=subprocess.STDOUT):
                 rc = plant.wait(timeout=180)
             assert rc == 0, _read(logs['plant'])
@@ -134,7 +159,7 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, shipped_reference):
         node.destroy_node()
         rclpy.shutdown(context=context)
     viz_log = _read(logs['viz'])
-    assert 'completed 60 of 60 periods' in _read(logs['plant'])
+    assert f'completed {n} of {n} periods' in _read(logs['plant'])
     assert 'tf2_msgs is not installed' in viz_log
     assert 'viz ready' in viz_log
 
