@@ -48,6 +48,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
+from numba import njit
 import numpy as np
 
 from afm_ros.control import linearize as lz
@@ -71,6 +72,19 @@ class DiscreteSmcParams(SurfaceParams):
                                   'the one-step-delayed estimate, 0 switches it off')
 
 
+@njit(cache=True)
+def _matmul_into(out: np.ndarray, a: np.ndarray, b: np.ndarray, scale: float) -> None:
+    """Write scale * (a @ b) of small square matrices into ``out`` (loops, no BLAS call)."""
+    n = a.shape[0]
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += a[i, k] * b[k, j]
+            out[i, j] = acc * scale
+
+
+@njit(cache=True)
 def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
     """
     Return Gamma = int_0^T exp(A tau) dtau (n, n) [s] of x_dot = A x, for a ZOH of ``period``.
@@ -79,27 +93,46 @@ def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
     decades in SI, not once scaled): Taylor series of Phi = exp(A t) and Gamma(t) at
     t = T / 2^j with ||A t||_1 <= 1/2 (terms to order :data:`TAYLOR_ORDER`, truncation
     below 1e-15 relative), then j doublings Gamma(2t) = (I + Phi(t)) Gamma(t),
-    Phi(2t) = Phi(t)^2. (scipy's expm of the Van Loan block gives the same to rounding
-    but costs ~8 ms per 8 x 8 call here, against ~0.1 ms.)
+    Phi(2t) = Phi(t)^2. A numba kernel: ~3 us for the 4 x 4 of the reduced design, where
+    the same steps in numpy took ~140 us (one Python call per small product); scipy's
+    expm of the Van Loan block gives the same to rounding at ~8 ms per 8 x 8 call here.
     """
     n = a.shape[0]
-    scaled = a * sigma[None, :] / sigma[:, None]
-    norm = float(np.abs(scaled).sum(axis=0).max()) * period
-    j = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
-    t = period / 2 ** j
+    scaled = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            scaled[i, j] = a[i, j] * sigma[j] / sigma[i]
+    norm = 0.0
+    for j in range(n):
+        column = 0.0
+        for i in range(n):
+            column += abs(scaled[i, j])
+        norm = max(norm, column)
+    norm *= period
+    doublings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    t = period / 2.0 ** doublings
     at = scaled * t
     term = np.eye(n)
+    work = np.empty((n, n))
     phi = np.eye(n)
     gamma = np.eye(n)           # sum of (A t)^k / (k + 1)!, times t below
     for k in range(1, TAYLOR_ORDER + 1):
-        term = term @ at / k
-        phi += term
-        gamma += term / (k + 1)
+        _matmul_into(work, term, at, 1.0 / k)
+        term, work = work, term
+        for r in range(n):
+            for c in range(n):
+                phi[r, c] += term[r, c]
+                gamma[r, c] += term[r, c] / (k + 1)
     gamma *= t
-    for _ in range(j):
-        gamma = gamma + phi @ gamma
-        phi = phi @ phi
-    return gamma * sigma[:, None] / sigma[None, :]
+    for _ in range(doublings):
+        _matmul_into(work, phi, gamma, 1.0)
+        gamma += work
+        _matmul_into(work, phi, phi, 1.0)
+        phi, work = work, phi
+    for r in range(n):
+        for c in range(n):
+            gamma[r, c] *= sigma[r] / sigma[c]
+    return gamma
 
 
 class DiscreteSmcController(SurfaceController):
@@ -113,6 +146,9 @@ class DiscreteSmcController(SurfaceController):
                  saturation: float) -> None:
         super().__init__(gains, model, period, saturation)
         self._sigma_all = lz.scales(self.model, self.derived)[0]
+        #: Per design kind: the index of the kept block of A and the kept states' scales.
+        self._kept = {kind: (np.ix_(index, index), self._sigma_all[index])
+                      for kind, index in lz.INDEX.items()}
 
     def reset(self) -> None:
         """Start a new run: the surface's state, and no disturbance estimate or prediction."""
@@ -125,9 +161,8 @@ class DiscreteSmcController(SurfaceController):
     def _cache_surface(self, sf: Surface) -> None:
         """Precompute what each tick needs of a new surface: reference terms, ZOH step."""
         self._cache_reference(sf)
-        index = sf._index
-        a = sf.lin.a[np.ix_(index, index)]
-        self.gamma = zoh_gamma(a, self._sigma_all[index], self.period)
+        block, sigma = self._kept[sf.design.kind]
+        self.gamma = zoh_gamma(sf.lin.a[block], sigma, self.period)
         self._h = sf._g_kept @ self.gamma
 
     def _compute(self, obs: Observation) -> float:
