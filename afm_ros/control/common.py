@@ -16,12 +16,15 @@
 What several controllers compute alike: saturation, the boundary-layer switch, redesigns.
 
 Plain functions on Python floats (one call per tick: no arrays built), so a controller
-that uses them gives the same bits as the expression written out.
+that uses them gives the same bits as the expression written out; the ``_jit`` ones are
+the same source compiled, for controllers whose tick is a numba kernel.
 """
 
 from __future__ import annotations
 
 import math
+
+from numba import njit
 
 #: Relative slack of :func:`redesign_due`: tick times come from integer nanosecond stamps
 #: (t_k = k T), so k periods after a redesign can fall 1 ulp short of the period; without
@@ -47,6 +50,10 @@ def boundary_layer_switch(s: float, boundary_layer: float, gain: float, b_s: flo
     """
     sat = max(-1.0, min(1.0, s / boundary_layer))
     return -gain * sat * math.copysign(1.0, b_s)
+
+
+saturate_jit = njit(cache=True)(saturate)
+boundary_layer_switch_jit = njit(cache=True)(boundary_layer_switch)
 
 
 def redesign_due(t: float, last: float | None, period: float) -> bool:

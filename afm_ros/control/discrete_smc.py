@@ -53,8 +53,9 @@ import numpy as np
 
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
-from afm_ros.control.common import boundary_layer_switch, saturate
+from afm_ros.control.common import boundary_layer_switch_jit, saturate_jit
 from afm_ros.control.surface import Surface, SurfaceController, SurfaceParams
+from afm_ros.model import dynamics
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param
 
@@ -135,6 +136,62 @@ def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
     return gamma
 
 
+#: The prediction of a controller that has not ticked yet (:func:`sampled_law`).
+_NO_PREDICTION = np.zeros(0)
+_NO_PREDICTION.flags.writeable = False
+
+
+@njit(cache=True)
+def sampled_law(packed: np.ndarray, x: np.ndarray, stage_position: float, index: np.ndarray,
+                g_kept: np.ndarray, gradient: np.ndarray, gamma: np.ndarray, h: np.ndarray,
+                predicted: np.ndarray, disturbance: float, estimator_gain: float,
+                reaching_ratio: float, g_ref: float, boundary_layer: float,
+                switching_gain: float, saturation: float
+                ) -> tuple[float, float, float, float, float, float, float, np.ndarray]:
+    """
+    Return one tick of the sampled reaching law and estimate (module docstring).
+
+    On the surface g (``g_kept`` over the kept states ``index``, ``gradient`` over all
+    seven) with ZOH ``gamma`` and h = g Gamma: the innovation of the last tick's
+    ``predicted`` kept state (empty before the first tick) updates ``disturbance`` d^; then
+    s = g . x - ``g_ref``, f and B of the model at x (:func:`afm_ros.model.dynamics.rhs` at
+    u = 0 and 1, as :func:`afm_ros.control.linearize.drift_and_input`), u_eq, the
+    switching term (:func:`afm_ros.control.common.boundary_layer_switch`) and the next
+    prediction under the saturated command. Returns (u unsaturated [N], s [m/s], g . x,
+    u_eq [N], switching [N], h . B, d^ [m/s], x^_k+1 on the kept states). One compiled
+    call: the same steps in numpy cost ~25 us a tick, in small-array calls.
+    """
+    n = index.shape[0]
+    if predicted.shape[0] == n:
+        innovation = 0.0
+        for i in range(n):
+            innovation += g_kept[i] * (x[index[i]] - predicted[i])
+        disturbance += estimator_gain * (innovation - disturbance)
+    gx = 0.0
+    for i in range(x.shape[0]):
+        gx += gradient[i] * x[i]
+    s = gx - g_ref
+    f_zero = dynamics.rhs(0.0, x, packed, 0.0, 0.0, stage_position, 0.0)
+    f_one = dynamics.rhs(0.0, x, packed, 1.0, 0.0, stage_position, 0.0)
+    h_b = 0.0
+    h_f = 0.0
+    for i in range(n):
+        h_b += h[i] * (f_one[index[i]] - f_zero[index[i]])
+        h_f += h[i] * f_zero[index[i]]
+    u_eq = ((reaching_ratio - 1.0) * s - h_f - disturbance) / h_b
+    switching = boundary_layer_switch_jit(s, boundary_layer, switching_gain, h_b)
+    u = u_eq + switching
+    applied = saturate_jit(u, saturation)
+    nxt = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            k = index[j]
+            acc += gamma[i, j] * (f_zero[k] + (f_one[k] - f_zero[k]) * applied)
+        nxt[i] = x[index[i]] + acc
+    return u, s, gx, u_eq, switching, h_b, disturbance, nxt
+
+
 class DiscreteSmcController(SurfaceController):
     """Sampled reaching law and disturbance estimate on the paper's surface; see the module."""
 
@@ -169,25 +226,13 @@ class DiscreteSmcController(SurfaceController):
         g = self.gains
         x = obs.state
         sf = self._surface_at(obs)
-        index = sf._index
-        x_kept = x[index]
-        g_kept = sf._g_kept
-        if self._predicted is not None:
-            # The innovation on the current surface (a redesign changes g, not the state).
-            innovation = float(g_kept @ (x_kept - self._predicted)) - self.disturbance
-            self.disturbance += g.estimator_gain * innovation
+        predicted = self._predicted
         g_ref = self._ref_base + self._g_z * obs.set_height
-        gx = float(sf.gradient @ x)
-        s = gx - g_ref
-        f_zero, b_vec = lz.drift_and_input(self.packed, x, obs.stage_position)
-        f_kept, b_kept = f_zero[index], b_vec[index]
-        h_b = float(self._h @ b_kept)
-        h_f = float(self._h @ f_kept)
-        u_eq = ((g.reaching_ratio - 1.0) * s - h_f - self.disturbance) / h_b
-        switching = boundary_layer_switch(s, g.boundary_layer, g.switching_gain, h_b)
-        u = u_eq + switching
-        applied = saturate(u, self.saturation)   # what the base class holds
-        self._predicted = x_kept + self.gamma @ (f_kept + b_kept * applied)
+        u, s, gx, u_eq, switching, h_b, self.disturbance, self._predicted = sampled_law(
+            self.packed, x, obs.stage_position, sf._index, sf._g_kept, sf.gradient,
+            self.gamma, self._h, _NO_PREDICTION if predicted is None else predicted,
+            self.disturbance, g.estimator_gain, g.reaching_ratio, g_ref,
+            g.boundary_layer, g.switching_gain, self.saturation)
         d = self._diagnostics
         d['s'] = s
         d['u_eq'] = u_eq
