@@ -190,16 +190,22 @@ def main() -> None:
     config = load_config()
     obs, forces = record_observations(config)
     steps = {'smc': [], 'lqr': []}
-    solve = care.solve
+    solve, fused = care.solve, lz._reduced_design
 
-    def counting(*a, **kw):
+    def counting(*a, **kw):   # the general path's CARE
         result = solve(*a, **kw)
         steps['smc' if a[0].shape[0] == 3 else 'lqr'].append(result.steps)
         return result
-    care.solve = counting
+
+    def counting_fused(*a):   # the reduced design's one-kernel path
+        result = fused(*a)
+        if result[-2] == care.OK:   # else the general path solves it again, counted there
+            steps['smc'].append(result[-1])
+        return result
+    care.solve, lz._reduced_design = counting, counting_fused
     for name in steps:
         replay(config, name, obs)
-    care.solve = solve
+    care.solve, lz._reduced_design = solve, fused
     names = available()
     for name in names:                    # warm-up: compile / load every kernel
         replay(config, name, obs)

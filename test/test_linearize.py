@@ -19,6 +19,8 @@ The redesign's numerics (linearization, regular form, fast CARE) against indepen
   tight central difference of the model at states along the default run (free, snap-in,
   contact, push).
 - The regular-form kernel equals T1 T0 and T A T^-1 built here with numpy (matrix inverse).
+- The reduced design's one-kernel path gives the general path's linearization, design
+  model, K and P bit for bit on every redesign of a default SMC run.
 - The certified Newton-Kleinman CARE equals scipy's ``solve_continuous_are`` on every
   design model a default run meets (SMC and LQR), cold and warm; warm equals cold.
 - Where no stabilizing solution exists the fast path fails and the checked path names the
@@ -51,17 +53,23 @@ def runs():
         ctrl = create(config.controller, config.raw['plant'],
                       config.scenario.control_period, name)
         seen = []
-        linearize = lz.linearize
+        linearize, fused = lz.linearize, lz.reduced_design
 
         def spy(*args, _seen=seen, _linearize=linearize):
             lin = _linearize(*args)
             _seen.append(lin)
             return lin
-        lz.linearize = spy
+
+        def spy_fused(*args, _seen=seen, _fused=fused):
+            found = _fused(*args)
+            if found is not None:   # else the general path linearizes (spy)
+                _seen.append(found[0])
+            return found
+        lz.linearize, lz.reduced_design = spy, spy_fused
         try:
             rec = run_embedded(config, ctrl)
         finally:
-            lz.linearize = linearize
+            lz.linearize, lz.reduced_design = linearize, fused
         out[name] = ctrl, rec, seen
     return config, out
 
@@ -172,6 +180,48 @@ def test_fast_care_equals_scipy_on_the_design_models_of_a_run(runs):
                 assert warm.steps > cold.steps
         previous[n] = cold.p
     assert warm_starts >= 8   # of the 10 redesigns after the first of each run
+
+
+def test_the_one_kernel_reduced_design_equals_the_general_path_bit_for_bit(runs):
+    config, out = runs
+    ctrl = out['smc'][0]
+    sigma_all, omega = lz.scales(ctrl.model, ctrl.derived)
+    q, r = np.diag(ctrl.gains.q1), np.array([[ctrl.gains.r1]])
+    p0 = None
+    found = 0
+    for lin in out['smc'][2]:
+        dm = lz.design_model(lin, ctrl.model, ctrl.derived, 'reduced')
+        a11, a12 = dm.partition()
+        general = care.solve(a11, a12, q, r, p0, lz.RESIDUAL_TOLERANCE)
+        fused = lz.reduced_design(ctrl.packed, lin.t, lin.x0, lin.u0, lin.stage_position,
+                                  ctrl.derived, sigma_all, omega, ctrl.period, q, r, p0)
+        if fused is None:   # only where A11 is near Nyquist or the kernel did not certify
+            status = care.care_newton(a11, a12, q, r, np.zeros((3, 3)) if p0 is None else p0,
+                                      p0 is not None,
+                                      care.kernel_tolerance(lz.RESIDUAL_TOLERANCE, 3))[2]
+            assert (omega * np.linalg.norm(a11) > math.pi / ctrl.period
+                    or status != care.OK)
+            p0 = general.p
+            continue
+        lin_f, dm_f, k, p = fused
+        for name in ('x0', 'f0', 'a', 'b'):
+            assert np.array_equal(getattr(lin_f, name), getattr(lin, name)), name
+        for name in ('transform', 'a', 'b', 'sigma'):
+            assert np.array_equal(getattr(dm_f, name), getattr(dm, name)), name
+        assert (dm_f.kind, dm_f.names, dm_f.kept, dm_f.omega, dm_f.b1_residue) == (
+            dm.kind, dm.names, dm.kept, dm.omega, dm.b1_residue)
+        assert general.ok
+        assert np.array_equal(p, general.p) and np.array_equal(k, general.k)
+        p0 = p
+        found += 1
+    assert found == 6, found   # every redesign of the run
+    # Where the bound omega ||A11~||_F exceeds the Nyquist rate, the eigenvalues decide:
+    # the one-kernel path declines (the general path then reports the fast modes).
+    lin = out['smc'][2][-1]
+    a11 = lz.design_model(lin, ctrl.model, ctrl.derived, 'reduced').partition()[0]
+    slow = 2.0 * math.pi / (omega * np.linalg.norm(a11))   # a period with pi/T below it
+    assert lz.reduced_design(ctrl.packed, lin.t, lin.x0, lin.u0, lin.stage_position,
+                             ctrl.derived, sigma_all, omega, slow, q, r, None) is None
 
 
 def test_lq_gain_fast_and_checked_paths_agree(runs):

@@ -282,6 +282,11 @@ class CareSolution(NamedTuple):
         return self.status == OK
 
 
+def kernel_tolerance(tolerance: float, n: int) -> float:
+    """Return the Frobenius residual bound of :func:`care_newton` that implies ``tolerance``."""
+    return tolerance / math.sqrt(n)
+
+
 def solve(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
           p0: np.ndarray | None = None, tolerance: float = 1e-8) -> CareSolution:
     """
@@ -299,8 +304,8 @@ def solve(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
     n = a.shape[0]
     warm = p0 is not None and p0.shape == (n, n)   # a non-finite one fails, then Bass
     start = np.ascontiguousarray(p0, dtype=float) if warm else np.zeros((n, n))
-    tol = tolerance / math.sqrt(n)
-    result = CareSolution(*care_newton(a, b, q, r, start, warm, tol))
+    result = CareSolution(*care_newton(a, b, q, r, start, warm,
+                                       kernel_tolerance(tolerance, n)))
     if result.status == LYAPUNOV:
         if np.linalg.eigvals(a - b @ result.k).real.max() < 0.0:
             return result._replace(status=OK)

@@ -45,6 +45,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
+from numba import njit
 import numpy as np
 import scipy.linalg
 
@@ -66,6 +67,7 @@ KEPT = {
     'reduced': (dynamics.THETA, dynamics.Z, dynamics.THETA_DOT, dynamics.Z_DOT),
     'full': tuple(range(dynamics.N_STATES)),
 }
+KEPT_REDUCED = KEPT['reduced']
 #: A mode whose PBH margin sigma_min([A11 - lambda I, A12]) / ||[A11, A12]|| is below this
 #: counts as uncontrollable (relative to double precision on the scaled model).
 PBH_TOLERANCE = 1e-8
@@ -94,12 +96,22 @@ class Linearization:
     b: np.ndarray           #: df/du (7,)
 
 
+@njit(cache=True)
 def drift_and_input(packed: np.ndarray, x: np.ndarray, stage_position: float
                     ) -> tuple[np.ndarray, np.ndarray]:
     """Return (f(x, 0), B(x)) of the model: drift and input vector (exact, u is affine)."""
     f_zero = dynamics.rhs(0.0, x, packed, 0.0, 0.0, stage_position, 0.0)
     f_one = dynamics.rhs(0.0, x, packed, 1.0, 0.0, stage_position, 0.0)
     return f_zero, f_one - f_zero
+
+
+@njit(cache=True)
+def _operating_point(packed: np.ndarray, x0: np.ndarray, u0: float, stage_position: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (f(x0, u0), A, B) of :func:`linearize` (one compiled call)."""
+    f_zero, b = drift_and_input(packed, x0, stage_position)
+    a = jacobian(0.0, x0, packed, u0, 0.0, stage_position, 0.0, STATE_SCALE)
+    return f_zero + b * u0, a, b
 
 
 def linearize(packed: np.ndarray, t: float, x0: np.ndarray, u0: float,
@@ -112,10 +124,8 @@ def linearize(packed: np.ndarray, t: float, x0: np.ndarray, u0: float,
     f(x0, 1) - f(x0, 0): 3 kernel calls in all (central differences took 14).
     """
     x0 = np.array(x0, dtype=float)
-    f_zero, b = drift_and_input(packed, x0, stage_position)
-    a = jacobian(0.0, x0, packed, u0, 0.0, stage_position, 0.0, STATE_SCALE)
-    return Linearization(t=t, x0=x0, u0=u0, stage_position=stage_position,
-                         f0=f_zero + b * u0, a=a, b=b)
+    f0, a, b = _operating_point(packed, x0, float(u0), float(stage_position))
+    return Linearization(t=t, x0=x0, u0=u0, stage_position=stage_position, f0=f0, a=a, b=b)
 
 
 def scales(model: PlantParams, derived: DerivedConstants) -> tuple[np.ndarray, float]:
@@ -133,6 +143,13 @@ def scales(model: PlantParams, derived: DerivedConstants) -> tuple[np.ndarray, f
     bristle = model.friction.static_force / model.friction.bristle_stiffness
     sigma = np.array([angle, a0, a0, omega * angle, omega * a0, bristle, omega * a0])
     return sigma, omega
+
+
+@njit(cache=True)
+def _scaled(a: np.ndarray, b: np.ndarray, sigma: np.ndarray, omega: float
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Return (A~, B~) of A, B on x~ = x / sigma, tau = omega t (:meth:`DesignModel.scaled`)."""
+    return a * sigma.reshape(1, -1) / sigma.reshape(-1, 1) / omega, b / sigma / omega
 
 
 @dataclass(frozen=True)
@@ -156,8 +173,7 @@ class DesignModel:
 
     def scaled(self) -> tuple[np.ndarray, np.ndarray]:
         """Return (A~, B~) of the scaled model; the input stays in N (B~ per N)."""
-        return (self.a * self.sigma[None, :] / self.sigma[:, None] / self.omega,
-                self.b / self.sigma / self.omega)
+        return _scaled(self.a, self.b, self.sigma, self.omega)
 
     def partition(self) -> tuple[np.ndarray, np.ndarray]:
         """Return (A11~, A12~) of the scaled model: the internal dynamics of Eq. 24."""
@@ -185,6 +201,70 @@ def design_model(lin: Linearization, model: PlantParams, derived: DerivedConstan
     return DesignModel(kind=kind, names=COORDINATES[kind], kept=KEPT[kind],
                        transform=transform, a=a, b=b, sigma=sigma, omega=omega,
                        b1_residue=residue)
+
+
+@njit(cache=True)
+def _reduced_design(packed: np.ndarray, x0: np.ndarray, u0: float, stage_position: float,
+                    index: np.ndarray, ez: int, th: int, tip_lever: float,
+                    sigma: np.ndarray, omega: float, nyquist: float, q: np.ndarray,
+                    r: np.ndarray, p0: np.ndarray, warm: bool, tolerance: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                               np.ndarray, float, np.ndarray, np.ndarray, int, int]:
+    """
+    Linearize, take the reduced regular form and solve its CARE: one compiled call.
+
+    The steps of :func:`linearize`, :func:`design_model` (``reduced``), the Nyquist bound
+    of the surface's ``_solve`` and :func:`afm_ros.control.care.solve`'s kernel, on the
+    same kernels in the same order. Returns (f0, A, B, T, A_rf, B_rf, B1 residue, P, K,
+    status, Newton-Kleinman steps); status -1 when ``omega ||A11~||_F`` exceeds
+    ``nyquist`` (the eigenvalues must decide), else
+    :func:`afm_ros.control.care.care_newton`'s.
+    """
+    f0, a_full, b_full = _operating_point(packed, x0, u0, stage_position)
+    c = tip_lever * math.sin(x0[dynamics.THETA])
+    transform, a, b, residue = regular_form(a_full, b_full, index, ez, th, c, sigma)
+    a_s, _ = _scaled(a, b, sigma, omega)
+    m = index.shape[0] - 1
+    a11 = np.ascontiguousarray(a_s[:m, :m])
+    a12 = np.ascontiguousarray(a_s[:m, m:])
+    if omega * math.sqrt(np.sum(a11 * a11)) > nyquist:
+        return f0, a_full, b_full, transform, a, b, residue, p0, np.zeros((1, m)), -1, 0
+    p, k, status, steps, _ = care.care_newton(a11, a12, q, r, p0, warm, tolerance)
+    return f0, a_full, b_full, transform, a, b, residue, p, k, status, steps
+
+
+def reduced_design(packed: np.ndarray, t: float, x0: np.ndarray, u0: float,
+                   stage_position: float, derived: DerivedConstants, sigma_all: np.ndarray,
+                   omega: float, period: float, q: np.ndarray, r: np.ndarray,
+                   p0: np.ndarray | None
+                   ) -> tuple[Linearization, DesignModel, np.ndarray, np.ndarray] | None:
+    """
+    Return (linearization, reduced design model, K~, P) of the common case, or None.
+
+    The same answer as :func:`linearize`, :func:`design_model` and :func:`lq_gain`'s fast
+    path (``sigma_all``, ``omega``: :func:`scales`; ``p0`` the warm start), in one kernel
+    call instead of ~20 small numpy ones. None when that path would not certify at once
+    (A11 near the Nyquist rate pi / ``period``, or a CARE status other than ok): the
+    caller then takes the general path, which reports why.
+    """
+    x0 = np.array(x0, dtype=float)
+    sigma = sigma_all[INDEX['reduced']]
+    n1 = len(KEPT_REDUCED) - 1
+    warm = p0 is not None and p0.shape == (n1, n1)
+    start = np.ascontiguousarray(p0, dtype=float) if warm else np.zeros((n1, n1))
+    ez, th = _EZ_THETA['reduced']
+    f0, a_full, b_full, transform, a, b, residue, p, k, status, _ = _reduced_design(
+        packed, x0, float(u0), float(stage_position), INDEX['reduced'], ez, th,
+        derived.tip_lever, sigma, omega, math.pi / period, q, r, start, warm,
+        care.kernel_tolerance(RESIDUAL_TOLERANCE, n1))
+    if status != care.OK:
+        return None
+    lin = Linearization(t=t, x0=x0, u0=u0, stage_position=stage_position, f0=f0, a=a_full,
+                        b=b_full)
+    dm = DesignModel(kind='reduced', names=COORDINATES['reduced'], kept=KEPT_REDUCED,
+                     transform=transform, a=a, b=b, sigma=sigma, omega=omega,
+                     b1_residue=residue)
+    return lin, dm, k, p
 
 
 def reference(lin: Linearization, kind: str, derived: DerivedConstants, model_set_height: float,

@@ -137,6 +137,7 @@ class SurfaceController(Controller):
         self._k_new = False
         self._p_last: dict[str, np.ndarray] = {}     #: last P per design kind (warm start)
         self._weights: dict[str, tuple[np.ndarray, np.ndarray]] = {}   #: (Q1, R1) per kind
+        self._scales: tuple[np.ndarray, float] | None = None   #: lz.scales of the model
         # Per surface, fixed between redesigns: g . ref = _ref_base + g_z h_ref (ref is
         # affine in the set height, docs/CONTROL.md 1.2), and for equivalent_control
         # 'linearized' g . f_lin(x) = _lin_base + (g A) . x, g . B.
@@ -148,6 +149,13 @@ class SurfaceController(Controller):
         self._prev_gx = 0.0     #: g . x of the previous tick on the current surface
 
     # -- design ---------------------------------------------------------------------
+    def _weights_of(self, kind: str, q1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return (Q1, R1) of design ``kind``, built once (q1 per kind is fixed by the gains)."""
+        weights = self._weights.get(kind)
+        if weights is None:
+            weights = self._weights[kind] = (np.diag(q1), np.array([[self.gains.r1]]))
+        return weights
+
     def _solve(self, lin: lz.Linearization, kind: str, q1: np.ndarray
                ) -> tuple[lz.DesignModel, tuple[np.ndarray, np.ndarray] | None, list[str]]:
         """
@@ -171,9 +179,7 @@ class SurfaceController(Controller):
                     f'rate pi/T = {nyquist:.2g} rad/s of the control period')
         # The paper's full design keeps the checked path: its PBH test is what names the
         # numerically uncontrollable particle/bristle modes (margin 1e-10, docs/CONTROL.md).
-        weights = self._weights.get(kind)
-        if weights is None:   # q1 of a design kind is fixed by the gains (see redesign)
-            weights = self._weights[kind] = (np.diag(q1), np.array([[self.gains.r1]]))
+        weights = self._weights_of(kind, q1)
         k, p, more = lz.lq_gain(a11, a12, weights[0], weights[1], dm.names[:-1],
                                 p0=self._p_last.get(kind), fast=kind == 'reduced')
         problems += more
@@ -182,15 +188,45 @@ class SurfaceController(Controller):
         self._p_last[kind] = p
         return dm, (k, p), problems
 
+    def _reduced_fast(self, obs: Observation, q1: np.ndarray
+                      ) -> tuple[lz.Linearization, lz.DesignModel,
+                                 tuple[np.ndarray, np.ndarray]] | None:
+        """
+        Return (lin, reduced design model, (K~, P)) from one kernel call, or None.
+
+        :func:`afm_ros.control.linearize.reduced_design`: the answer :meth:`_solve` gives
+        when its fast path certifies at once (the same kernels, the same bits), without
+        its ~20 small numpy calls; None sends the redesign down the general path.
+        """
+        if self._scales is None:
+            self._scales = lz.scales(self.model, self.derived)
+        weights = self._weights_of('reduced', q1)
+        found = lz.reduced_design(self.packed, obs.t, obs.state, self._last_u,
+                                  obs.stage_position, self.derived, *self._scales,
+                                  self.period, weights[0], weights[1],
+                                  self._p_last.get('reduced'))
+        if found is None:
+            return None
+        lin, dm, k, p = found
+        self._p_last['reduced'] = p
+        return lin, dm, (k, p)
+
     def redesign(self, obs: Observation) -> Surface:
         """Linearize at ``obs`` and design the surface; keep the last one if that fails."""
         g = self.gains
-        lin = lz.linearize(self.packed, obs.t, obs.state, self._last_u, obs.stage_position)
-        self.relinearizations += 1
         q1 = np.asarray(g.q1, dtype=float)
         gain: tuple[np.ndarray, np.ndarray] | None = None
+        fast = self._reduced_fast(obs, q1) if g.design == 'reduced' else None
+        if fast is None:
+            lin = lz.linearize(self.packed, obs.t, obs.state, self._last_u,
+                               obs.stage_position)
+        else:
+            lin, dm, gain = fast
+        self.relinearizations += 1
+        full_ok = False
         if g.design == 'full':
             dm, gain, problems = self._solve(lin, 'full', q1)
+            full_ok = gain is not None
             if gain is None:
                 self.design_fallbacks += 1
                 self._report(obs.t, 'full-state design (paper) is ill-posed: '
@@ -199,7 +235,6 @@ class SurfaceController(Controller):
                              'coordinates, K = 0 for y_p, y_p_dot, b_p')
                 kept = ('theta', 'e_z', 'theta_dot')
                 q1 = q1[[lz.COORDINATES['full'].index(c) for c in kept]]
-        full_ok = gain is not None
         if gain is None:
             dm, gain, problems = self._solve(lin, 'reduced', q1)
             if gain is None:
