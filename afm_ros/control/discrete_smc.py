@@ -55,7 +55,6 @@ from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.common import boundary_layer_switch_jit, saturate_jit
 from afm_ros.control.surface import Surface, SurfaceController, SurfaceParams
-from afm_ros.model import dynamics
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param
 
@@ -154,8 +153,8 @@ def sampled_law(packed: np.ndarray, x: np.ndarray, stage_position: float, index:
     On the surface g (``g_kept`` over the kept states ``index``, ``gradient`` over all
     seven) with ZOH ``gamma`` and h = g Gamma: the innovation of the last tick's
     ``predicted`` kept state (empty before the first tick) updates ``disturbance`` d^; then
-    s = g . x - ``g_ref``, f and B of the model at x (:func:`afm_ros.model.dynamics.rhs` at
-    u = 0 and 1, as :func:`afm_ros.control.linearize.drift_and_input`), u_eq, the
+    s = g . x - ``g_ref``, f and B of the model at x
+    (:func:`afm_ros.control.linearize.drift_and_input`), u_eq, the
     switching term (:func:`afm_ros.control.common.boundary_layer_switch`) and the next
     prediction under the saturated command. Returns (u unsaturated [N], s [m/s], g . x,
     u_eq [N], switching [N], h . B, d^ [m/s], x^_k+1 on the kept states). One compiled
@@ -171,12 +170,11 @@ def sampled_law(packed: np.ndarray, x: np.ndarray, stage_position: float, index:
     for i in range(x.shape[0]):
         gx += gradient[i] * x[i]
     s = gx - g_ref
-    f_zero = dynamics.rhs(0.0, x, packed, 0.0, 0.0, stage_position, 0.0)
-    f_one = dynamics.rhs(0.0, x, packed, 1.0, 0.0, stage_position, 0.0)
+    f_zero, b_vec = lz.drift_and_input(packed, x, stage_position)
     h_b = 0.0
     h_f = 0.0
     for i in range(n):
-        h_b += h[i] * (f_one[index[i]] - f_zero[index[i]])
+        h_b += h[i] * b_vec[index[i]]
         h_f += h[i] * f_zero[index[i]]
     u_eq = ((reaching_ratio - 1.0) * s - h_f - disturbance) / h_b
     switching = boundary_layer_switch_jit(s, boundary_layer, switching_gain, h_b)
@@ -187,7 +185,7 @@ def sampled_law(packed: np.ndarray, x: np.ndarray, stage_position: float, index:
         acc = 0.0
         for j in range(n):
             k = index[j]
-            acc += gamma[i, j] * (f_zero[k] + (f_one[k] - f_zero[k]) * applied)
+            acc += gamma[i, j] * (f_zero[k] + b_vec[k] * applied)
         nxt[i] = x[index[i]] + acc
     return u, s, gx, u_eq, switching, h_b, disturbance, nxt
 
