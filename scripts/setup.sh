@@ -186,5 +186,11 @@ fi
 missing="$(missing_exes)"
 [ -z "$missing" ] || die "colcon did not install these executables into $LIBDIR: ${missing//$'\n'/ }"
 say "executables in ${LIBDIR#"$REPO"/}/: ${EXES[*]}"
+
+# --- 5. compiled kernels ------------------------------------------------------------------
+# Compile (or, in ~1 s, load) the numba kernels once here: otherwise the first workcell's
+# plant and controller compile the same ones at once (~40-60 s with an empty cache on 2
+# cores) while the plant's startup timeout runs. The cache is afm_ros/model/__pycache__.
+(cd "$REPO" && "$VPY" -m afm_ros.control.warmup) || die "compiling the numba kernels failed"
 say "done in $((SECONDS - T0)) s. Use: source scripts/env.sh; bash scripts/run.sh; \
 bash scripts/test.sh"

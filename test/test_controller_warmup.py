@@ -16,6 +16,8 @@
 import numpy as np
 
 from afm_ros.config import load_config
+from afm_ros.control import warmup
+from afm_ros.control.registry import available
 from afm_ros.control.warmup import warm_up
 from afm_ros.model.plant import Plant
 
@@ -46,3 +48,24 @@ def test_warm_up_runs_one_tick_of_a_throwaway_controller():
     assert obs.t == 0.0 and obs.set_height == 7.5e-8 and obs.stage_velocity == 0.0
     np.testing.assert_array_equal(obs.state, plant.state)
     assert obs.stage_position == plant.stage_position
+
+
+def test_the_setup_step_warms_every_registered_controller(capsys, monkeypatch):
+    warmed = []
+    real = warmup.warm_up
+
+    def spy(make, params, set_height):
+        controller = make()
+        warmed.append(controller.name)
+        if controller.name == 'pid':
+            raise RuntimeError('a plug-in that fails')
+        real(make, params, set_height)
+    monkeypatch.setattr(warmup, 'warm_up', spy)
+    warmup.main()
+    out = capsys.readouterr().out
+    assert warmed == available()
+    assert "warning: controller 'pid' failed its warm-up tick: a plug-in that fails" in out
+    ready = out.splitlines()[-1]
+    assert ready.startswith('warmup: compiled kernels of the plant and of ')
+    assert ready.split(' and of ')[1].split(' ready in ')[0].split(', ') == [
+        n for n in available() if n != 'pid']

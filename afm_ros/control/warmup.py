@@ -20,7 +20,10 @@ redesign's solves) that compile, or load from the cache, at their first call. In
 workcell that first call is the answer to tick 0, which the plant waits for: measured with
 ``discrete_smc`` on the default configuration (2 cores), 28 s with an empty cache and 48 ms
 with a filled one at load ~4, 19.7 s and 74 ms at load ~1.3, against 50-100 us for a later
-tick.
+tick. Since its tick and redesign are kernels of their own, :func:`warm_up` (plant
+included) took 62.9 s empty and 0.7 s filled, against 43.3 s and 0.55 s for the tree
+before them (8c3c4b6) in the same minutes: :func:`main` (``scripts/setup.sh``) fills the
+cache before any node starts.
 """
 from __future__ import annotations
 
@@ -44,3 +47,37 @@ def warm_up(make: Callable[[], Controller], params: PlantParams, set_height: flo
     spare = make()
     plant = Plant(params)
     spare.update(observe(0.0, plant.state.copy(), plant.stage_position, 0.0, set_height))
+
+
+def main() -> None:
+    """
+    Compile (or load) the plant's kernels and every registered controller's, and say so.
+
+    ``python -m afm_ros.control.warmup``: ``scripts/setup.sh`` runs it, so that the
+    first workcell, whose plant and controller would otherwise compile the same kernels at
+    once while the plant's startup timeout runs, starts from a filled cache.
+    """
+    import functools
+    import time
+
+    from afm_ros.config import load_config
+    from afm_ros.control.registry import available
+
+    begin = time.perf_counter()
+    config = load_config()
+    model = config.controller_model or config.plant
+    ready = []
+    for name in available():
+        try:
+            warm_up(functools.partial(config.create_controller, name), model,
+                    config.scenario.segment_set_heights[0])
+        except Exception as exc:   # a plug-in's own failure: its node will report it
+            print(f'warmup: warning: controller {name!r} failed its warm-up tick: {exc}')
+        else:
+            ready.append(name)
+    print(f'warmup: compiled kernels of the plant and of {", ".join(ready)} ready in '
+          f'{time.perf_counter() - begin:.1f} s')
+
+
+if __name__ == '__main__':
+    main()

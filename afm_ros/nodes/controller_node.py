@@ -193,7 +193,8 @@ class ControllerNode:
     def start(self, how: str = '') -> None:
         """Get ready to answer: warm up, wait for a recorder, then subscribe the inputs."""
         # Its kernels and the controller's (compiled or loaded at their first call), so
-        # that tick 0's answer is not late by that (discrete_smc: 28 s with an empty cache).
+        # that tick 0's answer is not late by that (discrete_smc: up to ~60 s with an empty
+        # cache, :mod:`afm_ros.control.warmup`).
         cfg = self.config
         spare = dataclasses.replace(cfg, on_controller=None)  # its parameters: declared
         warm_up(lambda: spare.create_controller(self.controller_name), self.controller.model,
