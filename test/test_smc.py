@@ -36,8 +36,9 @@ import pytest
 
 from afm_ros.config import default_config_path, from_parameters, read_parameters_file
 from afm_ros.control import linearize as lz
-from afm_ros.control.base import Observation
+from afm_ros.control.base import Observation, observe
 from afm_ros.control.registry import create
+from afm_ros.control.surface import HISTORY_DESIGNS
 from afm_ros.embedded import run_embedded
 from afm_ros.metrics import summary_metrics
 from afm_ros.model import dynamics
@@ -189,6 +190,14 @@ def test_default_run_holds_the_height_within_a_few_picometres():
     assert diag['reaching_violations'] == 0 and diag['design_fallbacks'] == 0
     assert diag['relinearizations'] == 6      # every 10 us over 60 us
     assert len(ctrl.history) == 6
+    # The history is bounded: a long run keeps the last HISTORY_DESIGNS designs.
+    obs = observe(float(np.asarray(rec.t)[-1]) + 1e-6, np.asarray(rec.state)[-1].copy(),
+                  float(np.asarray(rec.stage_position)[-1]), 0.0,
+                  float(np.asarray(rec.set_height)[-1]))
+    for _ in range(HISTORY_DESIGNS):
+        ctrl.redesign(obs)
+    assert len(ctrl.history) == HISTORY_DESIGNS and ctrl.history[-1][0] == obs.t
+    assert ctrl.relinearizations == 6 + HISTORY_DESIGNS
     # s stays inside the boundary layer through snap-in and stick-slip.
     s = np.array([d['s'] for d in rec.diagnostics])
     assert np.abs(s).max() < ctrl.gains.boundary_layer

@@ -33,6 +33,7 @@ surface; after s first enters the boundary layer |s| <= phi, a tick outside the 
 from __future__ import annotations
 
 from abc import abstractmethod
+from collections import deque
 from dataclasses import dataclass
 import logging
 import math
@@ -47,6 +48,9 @@ from afm_ros.model.params import PlantParams
 from afm_ros.params import param, ParameterError
 
 LOG = logging.getLogger(__name__)
+#: Designs kept in ``SurfaceController.history``: a 1e6-period run redesigns 1e5 times, and
+#: every tick's K_LQ is in the diagnostics (recorded) anyway.
+HISTORY_DESIGNS = 1000
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -124,7 +128,8 @@ class SurfaceController(Controller):
         """Start a new run: no surface, no warm start, no reaching history, logs re-armed."""
         super().reset()
         self.surface: Surface | None = None
-        self.history: list[tuple[float, np.ndarray]] = []   #: (t, K_LQ) of every redesign
+        #: (t, K_LQ) of the last HISTORY_DESIGNS redesigns (memory flat in run length)
+        self.history: deque[tuple[float, np.ndarray]] = deque(maxlen=HISTORY_DESIGNS)
         self.design_report = ''
         self.relinearizations = 0
         self.design_fallbacks = 0
