@@ -47,6 +47,7 @@ from typing import NamedTuple
 from numba import njit
 import numpy as np
 
+from afm_ros.control.smallmat import matmul  # (imports afm_ros.model: the cache folder)
 import afm_ros.model  # noqa: F401  (sets the folder of the compiled-kernel cache first)
 
 #: Newton stops when ||P_k+1 - P_k||_F <= STEP_TOLERANCE ||P_k+1||_F, or when a step below
@@ -177,8 +178,8 @@ def _newton(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, r_inv: n
     """Return (P, status, steps): Newton-Kleinman from P_0 = ``p`` until P stops moving."""
     previous = math.inf
     for steps in range(1, MAX_ITERATIONS + 1):
-        k = r_inv @ (b.T @ p)
-        pn, ok = _lyapunov(a - b @ k, q + k.T @ r @ k)
+        k = matmul(r_inv, matmul(b.T, p))
+        pn, ok = _lyapunov(a - matmul(b, k), q + matmul(matmul(k.T, r), k))
         if not ok:
             return pn, SINGULAR, steps
         step = np.sqrt(np.sum((pn - p) ** 2)) / np.sqrt(np.sum(pn * pn))
@@ -195,16 +196,16 @@ def _newton(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, r_inv: n
 def _certify(a: np.ndarray, b: np.ndarray, q: np.ndarray, brb: np.ndarray, p: np.ndarray,
              k: np.ndarray, tolerance: float) -> tuple[int, float]:
     """Return (status, relative residual) of a converged Newton iterate P, K = R^-1 B'P."""
-    pa = p @ a
-    res = pa + pa.T - p @ brb @ p + q
+    pa = matmul(p, a)
+    res = pa + pa.T - matmul(matmul(p, brb), p) + q
     scale = max(np.sqrt(np.sum(pa * pa)), np.sqrt(np.sum(q * q)), 1e-300)
     residual = np.sqrt(np.sum(res * res)) / scale
     if not residual <= tolerance:
         return RESIDUAL, residual
     if not _positive_definite(p):
         return NOT_POSITIVE, residual
-    ac = a - b @ k
-    if not _positive_definite(-(ac.T @ p + p @ ac)):
+    ac = a - matmul(b, k)
+    if not _positive_definite(-(matmul(ac.T, p) + matmul(p, ac))):
         return LYAPUNOV, residual
     return OK, residual
 
@@ -244,7 +245,7 @@ def care_newton(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
     r_inv, ok = _solve(r, np.eye(r.shape[0]))
     if not ok:
         return p0, np.zeros((b.shape[1], n)), SINGULAR, 0, math.inf
-    brb = b @ r_inv @ b.T
+    brb = matmul(matmul(b, r_inv), b.T)
     total = 0
     p, k = p0, np.zeros((b.shape[1], n))
     status, residual = SINGULAR, math.inf
@@ -259,7 +260,7 @@ def care_newton(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
                 return start, k, SINGULAR, total, math.inf
         p, status, steps = _newton(a, b, q, r, r_inv, start)
         total += steps
-        k = r_inv @ (b.T @ p)
+        k = matmul(r_inv, matmul(b.T, p))
         if status == OK:
             status, residual = _certify(a, b, q, brb, p, k, tolerance)
             if status == OK or status == LYAPUNOV:

@@ -54,6 +54,7 @@ import numpy as np
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.common import boundary_layer_switch_jit, saturate_jit
+from afm_ros.control.smallmat import matmul_into
 from afm_ros.control.surface import Surface, SurfaceController, SurfaceParams
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param
@@ -70,18 +71,6 @@ class DiscreteSmcParams(SurfaceParams):
                                   'nominal sampled model outside the switching term')
     estimator_gain: float = param('1', 'unit_interval', 'L: d^ += L (innovation); 1 is '
                                   'the one-step-delayed estimate, 0 switches it off')
-
-
-@njit(cache=True)
-def _matmul_into(out: np.ndarray, a: np.ndarray, b: np.ndarray, scale: float) -> None:
-    """Write scale * (a @ b) of small square matrices into ``out`` (loops, no BLAS call)."""
-    n = a.shape[0]
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += a[i, k] * b[k, j]
-            out[i, j] = acc * scale
 
 
 @njit(cache=True)
@@ -117,7 +106,7 @@ def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
     phi = np.eye(n)
     gamma = np.eye(n)           # sum of (A t)^k / (k + 1)!, times t below
     for k in range(1, TAYLOR_ORDER + 1):
-        _matmul_into(work, term, at, 1.0 / k)
+        matmul_into(work, term, at, 1.0 / k)
         term, work = work, term
         for r in range(n):
             for c in range(n):
@@ -125,9 +114,9 @@ def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
                 gamma[r, c] += term[r, c] / (k + 1)
     gamma *= t
     for _ in range(doublings):
-        _matmul_into(work, phi, gamma, 1.0)
+        matmul_into(work, phi, gamma, 1.0)
         gamma += work
-        _matmul_into(work, phi, phi, 1.0)
+        matmul_into(work, phi, phi, 1.0)
         phi, work = work, phi
     for r in range(n):
         for c in range(n):

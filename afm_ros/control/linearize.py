@@ -281,7 +281,7 @@ def reference(lin: Linearization, kind: str, derived: DerivedConstants, model_se
         ref[i] = 0.0
     ref[dynamics.Z] = (set_height - model_set_height
                        - derived.tip_lever * (1.0 - math.cos(x0[dynamics.THETA])))
-    return ref[list(KEPT[kind])]
+    return ref[INDEX[kind]]
 
 
 def _combination(weights: np.ndarray, names: tuple[str, ...]) -> str:
