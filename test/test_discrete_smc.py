@@ -36,7 +36,7 @@ import scipy.signal
 
 from afm_ros.config import default_config_path, from_parameters, read_parameters_file
 from afm_ros.control import linearize as lz
-from afm_ros.control.discrete_smc import DiscreteSmcController, zoh_gamma
+from afm_ros.control.discrete_smc import DiscreteSmcController, kept_zoh, zoh_gamma
 from afm_ros.control.poles import main as poles_main
 from afm_ros.control.poles import regime_poles
 from afm_ros.embedded import run_embedded
@@ -69,6 +69,19 @@ def test_zoh_gamma_equals_scipy_zero_order_hold():
                        atol=1e-12)
     scalar = zoh_gamma(np.array([[-3e5]]), np.ones(1), period)
     assert scalar[0, 0] == pytest.approx((np.exp(-3e5 * period) - 1) / -3e5, rel=1e-12)
+
+
+def test_kept_zoh_is_the_zoh_of_the_kept_block_and_its_surface_row():
+    rng = np.random.default_rng(5)
+    sigma_all = np.array([1e-5, 1e-10, 1e-10, 1e1, 1e-4, 1e-14, 1e-3])
+    a_full = rng.normal(size=(7, 7)) * 1e6 * sigma_all[:, None] / sigma_all[None, :]
+    index = np.array([0, 2, 3, 6])
+    g_kept = rng.normal(size=4) / sigma_all[index]
+    gamma, h = kept_zoh(a_full, index, sigma_all[index], 1e-6, g_kept)
+    assert np.array_equal(gamma, zoh_gamma(np.ascontiguousarray(a_full[np.ix_(index, index)]),
+                                           sigma_all[index], 1e-6))
+    np.testing.assert_allclose(h, g_kept @ gamma, rtol=1e-12,
+                               atol=1e-15 * np.abs(g_kept @ gamma).max())
 
 
 @pytest.fixture(scope='module')

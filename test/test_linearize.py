@@ -271,3 +271,22 @@ def test_singular_q_is_certified_by_the_closed_loop_eigenvalues(runs):
     assert sol.ok
     np.testing.assert_allclose(sol.p, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
     assert np.linalg.eigvals(a - b @ sol.k).real.max() < 0.0
+
+
+def test_surface_gradient_is_k_one_times_the_transform(runs):
+    config, out = runs
+    ctrl = out['smc'][0]
+    for lin in out['smc'][2]:
+        dm = lz.design_model(lin, ctrl.model, ctrl.derived, 'reduced')
+        a11, a12 = dm.partition()
+        k_scaled = care.solve(a11, a12, np.diag(ctrl.gains.q1),
+                              np.array([[ctrl.gains.r1]])).k.ravel()
+        k_si, gradient = lz.surface_gradient(k_scaled, dm.sigma, dm.transform,
+                                             lz.INDEX['reduced'], dynamics.N_STATES)
+        # K = sigma_x2 K~ / sigma_x1 (s~ = s / sigma_x2), and g = [K, 1] T in numpy.
+        np.testing.assert_allclose(k_si, dm.sigma[-1] * k_scaled / dm.sigma[:-1], rtol=1e-15)
+        expected = np.zeros(dynamics.N_STATES)
+        expected[list(lz.KEPT['reduced'])] = np.append(k_si, 1.0) @ dm.transform
+        np.testing.assert_allclose(gradient, expected, rtol=1e-13,
+                                   atol=1e-15 * np.abs(expected).max())
+        assert gradient[dynamics.YP] == gradient[dynamics.YP_DOT] == gradient[dynamics.BP] == 0

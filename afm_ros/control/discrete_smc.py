@@ -124,6 +124,25 @@ def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
     return gamma
 
 
+@njit(cache=True)
+def kept_zoh(a_full: np.ndarray, index: np.ndarray, sigma: np.ndarray, period: float,
+             g_kept: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return (Gamma, h = g Gamma) of the kept block A[index, index] (:func:`zoh_gamma`)."""
+    n = index.shape[0]
+    a = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            a[i, j] = a_full[index[i], index[j]]
+    gamma = zoh_gamma(a, sigma, period)
+    h = np.zeros(n)
+    for j in range(n):
+        acc = 0.0
+        for i in range(n):
+            acc += g_kept[i] * gamma[i, j]
+        h[j] = acc
+    return gamma, h
+
+
 #: The prediction of a controller that has not ticked yet (:func:`sampled_law`).
 _NO_PREDICTION = np.zeros(0)
 _NO_PREDICTION.flags.writeable = False
@@ -190,9 +209,8 @@ class DiscreteSmcController(SurfaceController):
                  saturation: float) -> None:
         super().__init__(gains, model, period, saturation)
         self._sigma_all = lz.scales(self.model, self.derived)[0]
-        #: Per design kind: the index of the kept block of A and the kept states' scales.
-        self._kept = {kind: (np.ix_(index, index), self._sigma_all[index])
-                      for kind, index in lz.INDEX.items()}
+        #: Per design kind: the kept states' scales.
+        self._kept_sigma = {kind: self._sigma_all[index] for kind, index in lz.INDEX.items()}
 
     def reset(self) -> None:
         """Start a new run: the surface's state, and no disturbance estimate or prediction."""
@@ -205,9 +223,8 @@ class DiscreteSmcController(SurfaceController):
     def _cache_surface(self, sf: Surface) -> None:
         """Precompute what each tick needs of a new surface: reference terms, ZOH step."""
         self._cache_reference(sf)
-        block, sigma = self._kept[sf.design.kind]
-        self.gamma = zoh_gamma(sf.lin.a[block], sigma, self.period)
-        self._h = sf._g_kept @ self.gamma
+        self.gamma, self._h = kept_zoh(sf.lin.a, sf._index, self._kept_sigma[sf.design.kind],
+                                       self.period, sf._g_kept)
 
     def _compute(self, obs: Observation) -> float:
         g = self.gains

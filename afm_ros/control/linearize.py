@@ -152,6 +152,36 @@ def _scaled(a: np.ndarray, b: np.ndarray, sigma: np.ndarray, omega: float
     return a * sigma.reshape(1, -1) / sigma.reshape(-1, 1) / omega, b / sigma / omega
 
 
+@njit(cache=True)
+def _to_physical(k_scaled: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """Return K = sigma_x2 K~ / sigma_x1 (:meth:`DesignModel.to_physical`)."""
+    n1 = k_scaled.shape[0]
+    out = np.empty(n1)
+    for i in range(n1):
+        out[i] = sigma[n1] * k_scaled[i] / sigma[i]
+    return out
+
+
+@njit(cache=True)
+def surface_gradient(k_scaled: np.ndarray, sigma: np.ndarray, transform: np.ndarray,
+                     index: np.ndarray, n_states: int) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return (K in SI, g over the plant state) of scaled slopes K~ on a design model.
+
+    K = :meth:`DesignModel.to_physical` (K~), and g = [K, 1] T (``transform``) on the kept
+    states ``index``, zero on the others (n_states entries): s = g . (x - ref).
+    """
+    k_si = _to_physical(k_scaled, sigma)
+    n1 = k_si.shape[0]
+    gradient = np.zeros(n_states)
+    for j in range(n1 + 1):
+        acc = 0.0
+        for i in range(n1):
+            acc += k_si[i] * transform[i, j]
+        gradient[index[j]] = acc + transform[n1, j]
+    return k_si, gradient
+
+
 @dataclass(frozen=True)
 class DesignModel:
     """
@@ -182,7 +212,7 @@ class DesignModel:
 
     def to_physical(self, k_scaled: np.ndarray) -> np.ndarray:
         """Map scaled surface slopes (s~ = x2~ + K~ x1~) to s = x2 + K x1 in SI."""
-        return self.sigma[-1] * np.asarray(k_scaled) / self.sigma[:-1]
+        return _to_physical(np.ascontiguousarray(k_scaled, dtype=float).ravel(), self.sigma)
 
 
 def design_model(lin: Linearization, model: PlantParams, derived: DerivedConstants,

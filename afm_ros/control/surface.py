@@ -255,10 +255,9 @@ class SurfaceController(Controller):
                 k[0, 1] = math.sqrt(q1[1] / g.r1)
                 gain = k, np.diag([0.0, math.sqrt(q1[1] * g.r1), 0.0])
         k, p = gain
-        k_scaled = np.asarray(k).ravel()
-        k_si = dm.to_physical(k_scaled)
-        gradient = np.zeros(len(obs.state))
-        gradient[lz.INDEX[dm.kind]] = k_si @ dm.transform[:-1] + dm.transform[-1]  # [K, 1] T
+        k_scaled = np.ascontiguousarray(k, dtype=float).ravel()
+        k_si, gradient = lz.surface_gradient(k_scaled, dm.sigma, dm.transform,
+                                             lz.INDEX[dm.kind], len(obs.state))  # [K, 1] T
         surface = Surface(lin=lin, design=dm, k=k_si, k_scaled=k_scaled, p=p,
                           gradient=gradient, full_ok=full_ok)
         self.surface = surface
