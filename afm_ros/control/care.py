@@ -283,6 +283,17 @@ class CareSolution(NamedTuple):
         return self.status == OK
 
 
+def warm_start(p0: np.ndarray | None, n: int) -> tuple[np.ndarray, bool]:
+    """
+    Return (P_0, warm) of :func:`care_newton` for an n x n CARE: ``p0`` when it fits.
+
+    A non-finite ``p0`` is passed on: it fails to certify, and Bass's start takes over.
+    """
+    if p0 is not None and p0.shape == (n, n):
+        return np.ascontiguousarray(p0, dtype=float), True
+    return np.zeros((n, n)), False
+
+
 def kernel_tolerance(tolerance: float, n: int) -> float:
     """Return the Frobenius residual bound of :func:`care_newton` that implies ``tolerance``."""
     return tolerance / math.sqrt(n)
@@ -303,8 +314,7 @@ def solve(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
     q = np.ascontiguousarray(q, dtype=float)
     r = np.ascontiguousarray(r, dtype=float)
     n = a.shape[0]
-    warm = p0 is not None and p0.shape == (n, n)   # a non-finite one fails, then Bass
-    start = np.ascontiguousarray(p0, dtype=float) if warm else np.zeros((n, n))
+    start, warm = warm_start(p0, n)
     result = CareSolution(*care_newton(a, b, q, r, start, warm,
                                        kernel_tolerance(tolerance, n)))
     if result.status == LYAPUNOV:

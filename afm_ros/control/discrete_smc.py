@@ -166,7 +166,8 @@ def sampled_law(packed: np.ndarray, x: np.ndarray, stage_position: float, index:
     switching term (:func:`afm_ros.control.common.boundary_layer_switch`) and the next
     prediction under the saturated command. Returns (u unsaturated [N], s [m/s], g . x,
     u_eq [N], switching [N], h . B, d^ [m/s], x^_k+1 on the kept states). One compiled
-    call: the same steps in numpy cost ~25 us a tick, in small-array calls.
+    call: with the same steps in numpy a tick took 20.9 us, with it 7.2 us
+    (``benchmarks/controller_speed.py``, medians).
     """
     n = index.shape[0]
     if predicted.shape[0] == n:
@@ -208,9 +209,8 @@ class DiscreteSmcController(SurfaceController):
     def __init__(self, gains: DiscreteSmcParams, model: PlantParams, period: float,
                  saturation: float) -> None:
         super().__init__(gains, model, period, saturation)
-        self._sigma_all = lz.scales(self.model, self.derived)[0]
         #: Per design kind: the kept states' scales.
-        self._kept_sigma = {kind: self._sigma_all[index] for kind, index in lz.INDEX.items()}
+        self._kept_sigma = {kind: self.scales[0][index] for kind, index in lz.INDEX.items()}
 
     def reset(self) -> None:
         """Start a new run: the surface's state, and no disturbance estimate or prediction."""

@@ -67,7 +67,6 @@ KEPT = {
     'reduced': (dynamics.THETA, dynamics.Z, dynamics.THETA_DOT, dynamics.Z_DOT),
     'full': tuple(range(dynamics.N_STATES)),
 }
-KEPT_REDUCED = KEPT['reduced']
 #: A mode whose PBH margin sigma_min([A11 - lambda I, A12]) / ||[A11, A12]|| is below this
 #: counts as uncontrollable (relative to double precision on the scaled model).
 PBH_TOLERANCE = 1e-8
@@ -153,6 +152,17 @@ def _scaled(a: np.ndarray, b: np.ndarray, sigma: np.ndarray, omega: float
 
 
 @njit(cache=True)
+def above_nyquist_bound(a11: np.ndarray, omega: float, nyquist: float) -> bool:
+    """
+    Return whether omega ||A11~||_F > ``nyquist`` [rad/s], A11~ scaled by omega.
+
+    rho(A11~) <= ||A11~||_F: only above this bound can a mode be faster than the Nyquist
+    rate, and the eigenvalues must decide.
+    """
+    return omega * math.sqrt(np.sum(a11 * a11)) > nyquist
+
+
+@njit(cache=True)
 def _to_physical(k_scaled: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """Return K = sigma_x2 K~ / sigma_x1 (:meth:`DesignModel.to_physical`)."""
     n1 = k_scaled.shape[0]
@@ -228,6 +238,12 @@ def design_model(lin: Linearization, model: PlantParams, derived: DerivedConstan
     # x1 -= beta x2 that makes B1 = 0 (one kernel: :mod:`.regular_form`).
     c = derived.tip_lever * math.sin(lin.x0[dynamics.THETA])
     transform, a, b, residue = regular_form(lin.a, lin.b, index, ez, th, c, sigma)
+    return _design(kind, transform, a, b, residue, sigma, omega)
+
+
+def _design(kind: str, transform: np.ndarray, a: np.ndarray, b: np.ndarray, residue: float,
+            sigma: np.ndarray, omega: float) -> DesignModel:
+    """Return the DesignModel of design ``kind`` from its regular form (T, A, B, residue)."""
     return DesignModel(kind=kind, names=COORDINATES[kind], kept=KEPT[kind],
                        transform=transform, a=a, b=b, sigma=sigma, omega=omega,
                        b1_residue=residue)
@@ -257,7 +273,7 @@ def _reduced_design(packed: np.ndarray, x0: np.ndarray, u0: float, stage_positio
     m = index.shape[0] - 1
     a11 = np.ascontiguousarray(a_s[:m, :m])
     a12 = np.ascontiguousarray(a_s[:m, m:])
-    if omega * math.sqrt(np.sum(a11 * a11)) > nyquist:
+    if above_nyquist_bound(a11, omega, nyquist):
         return f0, a_full, b_full, transform, a, b, residue, p0, np.zeros((1, m)), -1, 0
     p, k, status, steps, _ = care.care_newton(a11, a12, q, r, p0, warm, tolerance)
     return f0, a_full, b_full, transform, a, b, residue, p, k, status, steps
@@ -279,9 +295,8 @@ def reduced_design(packed: np.ndarray, t: float, x0: np.ndarray, u0: float,
     """
     x0 = np.array(x0, dtype=float)
     sigma = sigma_all[INDEX['reduced']]
-    n1 = len(KEPT_REDUCED) - 1
-    warm = p0 is not None and p0.shape == (n1, n1)
-    start = np.ascontiguousarray(p0, dtype=float) if warm else np.zeros((n1, n1))
+    n1 = len(KEPT['reduced']) - 1
+    start, warm = care.warm_start(p0, n1)
     ez, th = _EZ_THETA['reduced']
     f0, a_full, b_full, transform, a, b, residue, p, k, status, _ = _reduced_design(
         packed, x0, float(u0), float(stage_position), INDEX['reduced'], ez, th,
@@ -291,10 +306,7 @@ def reduced_design(packed: np.ndarray, t: float, x0: np.ndarray, u0: float,
         return None
     lin = Linearization(t=t, x0=x0, u0=u0, stage_position=stage_position, f0=f0, a=a_full,
                         b=b_full)
-    dm = DesignModel(kind='reduced', names=COORDINATES['reduced'], kept=KEPT_REDUCED,
-                     transform=transform, a=a, b=b, sigma=sigma, omega=omega,
-                     b1_residue=residue)
-    return lin, dm, k, p
+    return lin, _design('reduced', transform, a, b, residue, sigma, omega), k, p
 
 
 def reference(lin: Linearization, kind: str, derived: DerivedConstants, model_set_height: float,

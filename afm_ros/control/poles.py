@@ -94,7 +94,7 @@ def sampled_poles(ctrl: DiscreteSmcController) -> np.ndarray:
     loop[:n, :n] = phi + np.outer(gamma @ b, kx)
     loop[:n, n] = gamma @ b * kd
     loop[n, n] = 1.0 - g.estimator_gain
-    sigma = np.append(ctrl._sigma_all[index], ctrl._sigma_all[index][-1])
+    sigma = np.append(ctrl.scales[0][index], ctrl.scales[0][index][-1])
     return np.linalg.eigvals(loop * sigma[None, :] / sigma[:, None])
 
 

@@ -15,14 +15,16 @@
 """
 Products of the small dense matrices of a redesign (3 x 3 to 7 x 7), as loops.
 
-Inside a numba kernel ``a @ b`` calls BLAS: ~1-2 us per product of two 3 x 3 matrices
-here, most of it the call, where the loops take ~50 ns. The Newton-Kleinman CARE makes
-~30 such products a redesign (4 Newton steps: 27 us with BLAS, 9 us with these), the
-ZOH Gamma ~20. Each entry is the plain sum over k in ascending order, so a result does not
-depend on the BLAS build. (:mod:`.regular_form` keeps BLAS: with these loops, inlined into
-the one-kernel redesign of :func:`afm_ros.control.linearize.reduced_design`, its
-T A T^-1 rounded a cancelling entry to 1e-22 where the separately called kernel gave 0,
-and the two paths are tested to give the same bits.)
+Inside a numba kernel ``a @ b`` calls BLAS, whose call dominates at these sizes: the
+Newton-Kleinman CARE makes ~30 such products a redesign, and 4 warm Newton steps took
+27 us with ``@`` against 9 us with these loops (measured on a 2-vCPU AMD EPYC: ~0.6 us
+saved a product); the ZOH Gamma makes ~20. Each entry is the plain sum over k in
+ascending order, so a result does not depend on the BLAS build.
+
+:mod:`.regular_form` keeps BLAS: with these loops, inlined into the one-kernel redesign
+of :func:`afm_ros.control.linearize.reduced_design`, its T A T^-1 rounded a cancelling
+entry to 1e-22 where the separately called kernel gave 0, and the two paths are tested
+to give the same bits.
 """
 
 from __future__ import annotations

@@ -116,6 +116,8 @@ class SurfaceController(Controller):
     def __init__(self, gains: SurfaceParams, model: PlantParams, period: float,
                  saturation: float) -> None:
         super().__init__(gains, model, period, saturation)
+        #: (sigma, omega) of the controller's model (:func:`afm_ros.control.linearize.scales`)
+        self.scales = lz.scales(self.model, self.derived)
         coords = lz.COORDINATES[self.gains.design][:-1]
         #: Slots of each design kind's x1 coordinates among the configured design's.
         self._slots = {kind: np.array([coords.index(c) for c in names[:-1]])
@@ -142,7 +144,6 @@ class SurfaceController(Controller):
         self._k_new = False
         self._p_last: dict[str, np.ndarray] = {}     #: last P per design kind (warm start)
         self._weights: dict[str, tuple[np.ndarray, np.ndarray]] = {}   #: (Q1, R1) per kind
-        self._scales: tuple[np.ndarray, float] | None = None   #: lz.scales of the model
         # Per surface, fixed between redesigns: g . ref = _ref_base + g_z h_ref (ref is
         # affine in the set height, docs/CONTROL.md 1.2), and for equivalent_control
         # 'linearized' g . f_lin(x) = _lin_base + (g A) . x, g . B.
@@ -174,7 +175,7 @@ class SurfaceController(Controller):
         problems = []
         nyquist = math.pi / self.period
         # rho(A11) <= ||A11||_F: the eigenvalues are needed only when the bound is above.
-        if dm.omega * np.linalg.norm(a11) > nyquist:
+        if lz.above_nyquist_bound(a11, dm.omega, nyquist):
             smallest, largest = (dm.omega * m for m in lz.eigen_range(a11))
             if largest > nyquist:
                 # A surface that weights modes the sampled controller cannot act on.
@@ -203,11 +204,9 @@ class SurfaceController(Controller):
         when its fast path certifies at once (the same kernels, the same bits), without
         its ~20 small numpy calls; None sends the redesign down the general path.
         """
-        if self._scales is None:
-            self._scales = lz.scales(self.model, self.derived)
         weights = self._weights_of('reduced', q1)
         found = lz.reduced_design(self.packed, obs.t, obs.state, self._last_u,
-                                  obs.stage_position, self.derived, *self._scales,
+                                  obs.stage_position, self.derived, *self.scales,
                                   self.period, weights[0], weights[1],
                                   self._p_last.get('reduced'))
         if found is None:
