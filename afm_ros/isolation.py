@@ -37,8 +37,9 @@ from typing import IO
 MAX_DOMAIN_ID = 232
 #: Domain IDs whose ports stay outside Linux's ephemeral port range.
 SAFE_DOMAINS = tuple(range(0, 102)) + tuple(range(215, MAX_DOMAIN_ID + 1))
-#: The order the launcher tries: 215-232 first (the test suite's leased blocks,
-#: test/rosutil.py, rarely reach them), then 101 down to 1 (0 is everybody's default).
+#: The order the launcher tries: 215-232 first (a lone test suite run, test/rosutil.py,
+#: takes them from 228 down, and only for its test ids 102-115), then 101 down to 1 (0 is
+#: everybody's default).
 PICK_ORDER = tuple(range(215, MAX_DOMAIN_ID + 1)) + tuple(range(101, 0, -1))
 #: RTPS port mapping (DDS-RTPS 9.6.1.1, Fast DDS defaults): PB + DG * domain.
 PORT_BASE, DOMAIN_GAIN = 7400, 250

@@ -110,9 +110,12 @@ def _domain_offset() -> int:
 #: (``afm_ros.isolation.SAFE_DOMAINS``: 0-101, then 215-228): a domain inside it, e.g. 110,
 #: shares its ports with the ephemeral ports every process's sockets take, and the
 #: two-workcell test (ten participants) failed there twice in one session, once with a
-#: recorder reader that never matched its writer. Block 1, for a second concurrent run,
-#: has the rest but 232 (102-214, 229-231), which the launcher warns about but which work.
-DOMAIN_BLOCKS = (tuple(range(0, 102)) + tuple(range(215, 229)),
+#: recorder reader that never matched its writer. Its ids 102-115 take 228 down to 215:
+#: the launcher picks a free domain from 215 up (``afm_ros.isolation.PICK_ORDER``), so a
+#: test and a workcell started beside the suite meet only past a dozen launchers. Block 1,
+#: for a second concurrent run, has the rest but 232 (102-214, 229-231), which the
+#: launcher warns about but which work.
+DOMAIN_BLOCKS = (tuple(range(0, 102)) + tuple(range(228, 214, -1)),
                  tuple(range(102, 215)) + tuple(range(229, 232)))
 assert all(len(b) == DOMAIN_BLOCK for b in DOMAIN_BLOCKS)
 assert sorted(DOMAIN_BLOCKS[0] + DOMAIN_BLOCKS[1]) == list(range(2 * DOMAIN_BLOCK))
