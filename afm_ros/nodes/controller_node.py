@@ -50,7 +50,7 @@ from sensor_msgs.msg import JointState
 from afm_ros.control.base import ControllerError, Observation
 from afm_ros.control.registry import available
 from afm_ros.control.warmup import warm_up
-from afm_ros.nodes.convert import diagnostics_msg, stamp_ns, state_from_msgs, wrench_msg
+from afm_ros.nodes.convert import codec, diagnostics_cdr, stamp_ns, state_from_msgs, wrench_cdr
 from afm_ros.nodes.parameters import node_config
 from afm_ros.nodes.peers import (
     CONTROLLER_PEERS,
@@ -185,9 +185,9 @@ class ControllerNode:
             except ControllerError as exc:
                 raise NodeExit(EXIT_BAD_INPUT, str(exc)) from None
             # The command first: the plant waits for it; the diagnostics are for records.
-            self.pubs['/piezo_force'].publish(wrench_msg(t_ns, u))
+            self.pubs['/piezo_force'].publish(wrench_cdr(t_ns, u))
             self.pubs['/controller/diagnostics'].publish(
-                diagnostics_msg(t_ns, self.controller.diagnostics()))
+                diagnostics_cdr(t_ns, self.controller.diagnostics()))
             self.next_tick += 1
 
     def start(self, how: str = '') -> None:
@@ -207,7 +207,7 @@ class ControllerNode:
         # the plant and the trajectory node see this node's subscriptions.
         for topic, tp in INPUTS:
             subscribe_with_info(self.node, tp, ros_name(topic), self._inbox_cb(topic),
-                                subscription_profile(topic),
+                                subscription_profile(topic), codec(topic),
                                 event_callbacks=self._qos_events(topic))
         self.node.get_logger().info(f'controller {self.controller.name} ready{how}')
 

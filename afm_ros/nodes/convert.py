@@ -19,6 +19,11 @@ Builders for what the nodes publish (:func:`header` writes the stamp + frame pai
 all) and the readers of :mod:`afm_ros.messages` with their errors turned into a
 :class:`~afm_ros.nodes.runtime.NodeExit`. Channel names and orders come from
 :mod:`afm_ros.topics`.
+
+The per-tick messages also have ``*_cdr`` builders: the same message as CDR bytes, packed by
+a :class:`~afm_ros.nodes.wire.Layout` compiled from the typed builder's own message (so the
+two cannot differ in shape), ~1 us instead of ~15 us to build and ~10 us to serialize;
+:func:`codec` reads them back on a raw subscription (:mod:`afm_ros.nodes.wire`).
 """
 from __future__ import annotations
 
@@ -28,6 +33,7 @@ from typing import Any, Mapping, Sequence
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
@@ -35,6 +41,7 @@ from afm_ros import messages
 from afm_ros.bag import BagError
 from afm_ros.model import dynamics
 from afm_ros.model.friction import bristle_rate
+from afm_ros.nodes import wire
 from afm_ros.nodes.runtime import EXIT_BAD_INPUT, NodeExit
 from afm_ros.topics import channel_names, FRAME_ID, SUBSTEP_COLUMNS
 
@@ -69,20 +76,55 @@ def joint_state(topic: str, t_ns: int, position: Sequence[float],
                       velocity=[float(v) for v in velocity])
 
 
+def _joint_layout(key: tuple[str, int, int]) -> JointState:
+    topic, n_position, n_velocity = key
+    return joint_state(topic, 0, [0.0] * n_position, [0.0] * n_velocity)
+
+
+_JOINT_LAYOUTS = wire.LayoutCache(_joint_layout)
+
+
+def joint_state_cdr(topic: str, t_ns: int, position: Sequence[float],
+                    velocity: Sequence[float] = ()) -> bytes:
+    """Return :func:`joint_state`'s message as CDR bytes (:mod:`afm_ros.nodes.wire`)."""
+    layout = _JOINT_LAYOUTS((topic, len(position), len(velocity)))
+    return layout.pack(t_ns, (*position, *velocity))
+
+
+def _tip_values(x: np.ndarray, stage_position: float,
+                stage_velocity: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    return ((x[dynamics.THETA], x[dynamics.Z], stage_position),
+            (x[dynamics.THETA_DOT], x[dynamics.Z_DOT], stage_velocity))
+
+
 def tip_state_msg(t_ns: int, x: np.ndarray, stage_position: float,
                   stage_velocity: float) -> JointState:
     """Return /tip_state: torsion, deflection, stage; positions and velocities."""
-    return joint_state('/tip_state', t_ns,
-                       (x[dynamics.THETA], x[dynamics.Z], stage_position),
-                       (x[dynamics.THETA_DOT], x[dynamics.Z_DOT], stage_velocity))
+    return joint_state('/tip_state', t_ns, *_tip_values(x, stage_position, stage_velocity))
+
+
+def tip_state_cdr(t_ns: int, x: np.ndarray, stage_position: float,
+                  stage_velocity: float) -> bytes:
+    """Return :func:`tip_state_msg` as CDR bytes."""
+    return joint_state_cdr('/tip_state', t_ns,
+                           *_tip_values(x, stage_position, stage_velocity))
+
+
+def _particle_values(x: np.ndarray,
+                     packed: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    rate = bristle_rate(x[dynamics.YP_DOT], x[dynamics.BP], packed[dynamics.P_S0],
+                        packed[dynamics.P_FC], packed[dynamics.P_FS], packed[dynamics.P_VS])
+    return (x[dynamics.YP], x[dynamics.BP]), (x[dynamics.YP_DOT], rate)
 
 
 def particle_state_msg(t_ns: int, x: np.ndarray, packed: np.ndarray) -> JointState:
     """Return /particle_state: particle displacement and bristle deflection, and rates."""
-    rate = bristle_rate(x[dynamics.YP_DOT], x[dynamics.BP], packed[dynamics.P_S0],
-                        packed[dynamics.P_FC], packed[dynamics.P_FS], packed[dynamics.P_VS])
-    return joint_state('/particle_state', t_ns, (x[dynamics.YP], x[dynamics.BP]),
-                       (x[dynamics.YP_DOT], rate))
+    return joint_state('/particle_state', t_ns, *_particle_values(x, packed))
+
+
+def particle_state_cdr(t_ns: int, x: np.ndarray, packed: np.ndarray) -> bytes:
+    """Return :func:`particle_state_msg` as CDR bytes."""
+    return joint_state_cdr('/particle_state', t_ns, *_particle_values(x, packed))
 
 
 def substeps_msg(t_ns: int, rows: np.ndarray) -> PointCloud2:
@@ -137,6 +179,63 @@ def diagnostics_msg(t_ns: int, values: Mapping[str, float]) -> JointState:
     """Return /controller/diagnostics: the controller's named internals at ``t_ns``."""
     return JointState(header=header(t_ns), name=list(values),
                       position=[float(v) for v in values.values()])
+
+
+_DIAGNOSTICS = wire.LayoutCache(lambda names: diagnostics_msg(0, dict.fromkeys(names, 0.0)))
+
+
+def diagnostics_cdr(t_ns: int, values: Mapping[str, float]) -> bytes:
+    """Return :func:`diagnostics_msg` as CDR bytes (a layout per set of names, cached)."""
+    return _DIAGNOSTICS(tuple(values)).pack(t_ns, tuple(values.values()))
+
+
+#: The fixed shapes of the single-value messages (their one non-zero float64 is the value).
+_WRENCH = wire.Layout(wrench_msg(0, 0.0))
+_TWIST = wire.Layout(twist_msg(0, 0.0))
+_POINT = wire.Layout(point_msg(0, 0.0))
+_POSE = wire.Layout(pose_msg(0, 0.0, 0.0))
+_CLOCK = wire.Layout(Clock(clock=stamp(0)))
+
+
+def wrench_cdr(t_ns: int, force_z: float) -> bytes:
+    """Return :func:`wrench_msg` as CDR bytes (force x, y, z, torque x, y, z)."""
+    return _WRENCH.pack(t_ns, (0.0, 0.0, force_z, 0.0, 0.0, 0.0))
+
+
+def twist_cdr(t_ns: int, velocity_y: float) -> bytes:
+    """Return :func:`twist_msg` as CDR bytes (linear x, y, z, angular x, y, z)."""
+    return _TWIST.pack(t_ns, (0.0, velocity_y, 0.0, 0.0, 0.0, 0.0))
+
+
+def point_cdr(t_ns: int, z: float) -> bytes:
+    """Return :func:`point_msg` as CDR bytes (x, y, z)."""
+    return _POINT.pack(t_ns, (0.0, 0.0, z))
+
+
+def pose_cdr(t_ns: int, y: float, z: float) -> bytes:
+    """Return :func:`pose_msg` as CDR bytes (position x, y, z, orientation x, y, z, w)."""
+    return _POSE.pack(t_ns, (0.0, y, z, 0.0, 0.0, 0.0, 1.0))
+
+
+def clock_cdr(t_ns: int) -> bytes:
+    """Return the ``rosgraph_msgs/Clock`` of ``t_ns`` as CDR bytes."""
+    return _CLOCK.pack(t_ns, ())
+
+
+#: The layouts the workcell's own publishers write on the topics the nodes read.
+_READ_LAYOUTS = {
+    '/piezo_force': lambda: _WRENCH,
+    '/stage_velocity': lambda: _TWIST,
+    '/height_setpoint': lambda: _POINT,
+    **{topic: (lambda topic=topic: _JOINT_LAYOUTS(
+        (topic, len(channel_names(topic)), len(channel_names(topic)))))
+       for topic in ('/tip_state', '/particle_state')},
+}
+
+
+def codec(topic: str) -> wire.Codec:
+    """Return the reader of ``topic``'s raw bytes (one of the lockstep's inputs)."""
+    return wire.Codec(topic, _READ_LAYOUTS[topic]())
 
 
 def state_from_msgs(tip: JointState, particle: JointState) -> tuple[np.ndarray, float, float]:

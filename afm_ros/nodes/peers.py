@@ -110,7 +110,7 @@ def publisher_gid(info: dict | None) -> bytes | None:
 
 def subscribe_with_info(node: Node, msg_type: Any, topic: str,
                         callback: Callable[[Any, dict | None], None], qos: QoSProfile,
-                        **kwargs: Any) -> Subscription:
+                        codec: Any = None, **kwargs: Any) -> Subscription:
     """
     Create a subscription whose ``callback(msg, info)`` gets each message's info.
 
@@ -121,13 +121,24 @@ def subscribe_with_info(node: Node, msg_type: Any, topic: str,
     form, and the subscription is marked as wanting the info by hand, since the
     signature check of ``Subscription.callback`` would take a one-argument wrapper for
     a message-only callback.
+
+    ``codec`` (an :class:`afm_ros.nodes.wire.Codec`): the subscription is raw and the
+    callback gets ``codec.decode(bytes)`` (~40 us less per message than rclpy's typed
+    take); bytes that do not decode are logged (at most every 5 s) and dropped.
     """
     def receive(msg_or_pair: Any, info: dict | None = None) -> None:
         if info is None and isinstance(msg_or_pair, tuple):
             msg_or_pair, info = msg_or_pair
+        if codec is not None:
+            try:
+                msg_or_pair = codec.decode(msg_or_pair)
+            except ValueError as exc:  # wire.WireError
+                node.get_logger().warning(f'dropped: {exc}', throttle_duration_sec=5.0)
+                return
         callback(msg_or_pair, info)
 
-    sub = node.create_subscription(msg_type, topic, receive, qos, **kwargs)
+    sub = node.create_subscription(msg_type, topic, receive, qos, raw=codec is not None,
+                                   **kwargs)
     sub._callback_type = Subscription.CallbackType.WithMessageInfo
     return sub
 

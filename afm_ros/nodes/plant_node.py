@@ -75,13 +75,14 @@ from afm_ros.model import dynamics
 from afm_ros.model.plant import IntegrationError, PeriodResult, Plant, warm_up
 from afm_ros.nodes.background import BackgroundPublisher, memory_line, reset_peak_memory
 from afm_ros.nodes.convert import (
-    joint_state,
-    particle_state_msg,
-    pose_msg,
-    stamp,
+    clock_cdr,
+    codec,
+    joint_state_cdr,
+    particle_state_cdr,
+    pose_cdr,
     stamp_ns,
     substeps_msg,
-    tip_state_msg,
+    tip_state_cdr,
 )
 from afm_ros.nodes.parameters import node_config
 from afm_ros.nodes.peers import (
@@ -179,10 +180,10 @@ class PlantNode:
         self.forces = self.answers['/piezo_force'].values
         self.velocities = self.answers['/stage_velocity'].values
         subscribe_with_info(node, WrenchStamped, ros_name('/piezo_force'), self._on_force,
-                            subscription_profile('/piezo_force'),
+                            subscription_profile('/piezo_force'), codec('/piezo_force'),
                             event_callbacks=self._qos_events('/piezo_force'))
         subscribe_with_info(node, TwistStamped, ros_name('/stage_velocity'), self._on_velocity,
-                            subscription_profile('/stage_velocity'),
+                            subscription_profile('/stage_velocity'), codec('/stage_velocity'),
                             event_callbacks=self._qos_events('/stage_velocity'))
         #: The error an answer callback found, raised by the loop (callbacks cannot stop it).
         self.error: NodeExit | None = None
@@ -342,8 +343,8 @@ class PlantNode:
         p = self.plant
         x = p.state
         # The peers answer the tick: /particle_state, then /tip_state, which completes it.
-        self._send('/particle_state', particle_state_msg(t_ns, x, p.packed))
-        self._send('/tip_state', tip_state_msg(t_ns, x, p.stage_position, last_velocity))
+        self._send('/particle_state', particle_state_cdr(t_ns, x, p.packed))
+        self._send('/tip_state', tip_state_cdr(t_ns, x, p.stage_position, last_velocity))
         # The outputs at t_ns: Plant.advance computed them with the period's result.
         out = period.outputs if period is not None else p.outputs()
         stride = wc.substep_stride
@@ -374,10 +375,10 @@ class PlantNode:
         ``streams`` False: only ``/clock`` and ``/plant/substeps`` (a tick between two of
         ``workcell.stream_stride``); ``extremes``: those of ``/interaction``.
         """
-        msgs = [('/clock', Clock(clock=stamp(t_ns)))]
+        msgs: list[tuple[str, object]] = [('/clock', clock_cdr(t_ns))]
         if streams:
             # Pose y = D_set + y_p: the origin is below the initial apex (topics.py).
-            msgs.append(('/particle_pose', pose_msg(t_ns, self.plant.derived.d_set + float(
+            msgs.append(('/particle_pose', pose_cdr(t_ns, self.plant.derived.d_set + float(
                 x[dynamics.YP]), self.config.plant.particle.radius)))
         if keep and period is not None:
             # Sub-period detail: slips last nanoseconds, a period is a microsecond.
@@ -386,7 +387,7 @@ class PlantNode:
         if streams:
             # t_0 has no period yet (extremes None): its extremes are the state's own values.
             values = interaction_values(out, extremes, x)
-            msgs.append(('/interaction', joint_state('/interaction', t_ns, values)))
+            msgs.append(('/interaction', joint_state_cdr('/interaction', t_ns, values)))
         return msgs
 
     def _wait_for_answers(self, k: int) -> tuple[float, float]:

@@ -38,7 +38,7 @@ import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from afm_ros.nodes.convert import point_msg, stamp_ns, twist_msg
+from afm_ros.nodes.convert import codec, point_cdr, stamp_ns, twist_cdr
 from afm_ros.nodes.parameters import node_config
 from afm_ros.nodes.peers import (
     publisher_gid,
@@ -150,8 +150,8 @@ class TrajectoryNode:
             velocity, height, _ = sc.command(k)
             t_ns = sc.tick_time_ns(k)
             # Set height first: the controller needs it to answer; the plant needs both.
-            self.pubs['/height_setpoint'].publish(point_msg(t_ns, height))
-            self.pubs['/stage_velocity'].publish(twist_msg(t_ns, velocity))
+            self.pubs['/height_setpoint'].publish(point_cdr(t_ns, height))
+            self.pubs['/stage_velocity'].publish(twist_cdr(t_ns, velocity))
             self.next_tick = k + 1
 
     def start(self) -> None:
@@ -159,7 +159,7 @@ class TrajectoryNode:
         wait_for_subscribers(self.node, self.pubs, {'/stage_velocity': 1},
                              self.config.workcell)
         subscribe_with_info(self.node, JointState, ros_name('/tip_state'), self._on_state,
-                            subscription_profile('/tip_state'),
+                            subscription_profile('/tip_state'), codec('/tip_state'),
                             event_callbacks=incompatible_qos_events(
                                 '/tip_state', self.node.get_logger().warning))
 
