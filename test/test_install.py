@@ -128,3 +128,19 @@ def test_env_sh_gives_a_working_rclpy_without_a_ros_install():
     assert ament_prefix_path.split(':') == [str(INSTALL_PREFIX), str(REPO_ROOT / '.venv')]
     assert rmw == 'rmw_fastrtps_cpp'
     assert Path(package_dir) == REPO_ROOT / 'afm_ros'
+
+
+@pytest.mark.parametrize('name', ['plant_node', 'trajectory_node', 'controller_node',
+                                  'recorder_node', 'player_node', 'viz_node', 'live_node',
+                                  'workcell_composed'])
+def test_without_an_install_the_launcher_runs_the_entry_points_module(name, monkeypatch):
+    """``python -m afm_ros.launcher`` in a bare checkout: the node's module, setup.py's."""
+    from afm_ros import launcher
+    monkeypatch.setattr(sys, 'argv', [str(REPO_ROOT / 'afm_ros' / 'launcher.py')])
+    monkeypatch.setattr(sys, 'prefix', str(REPO_ROOT / 'no-such-prefix'))
+    command = launcher.executable(name)
+    assert command[:2] == [sys.executable, '-m']
+    module = declared_executables()[name].split(':')[0]
+    assert command[2] == module
+    source = (REPO_ROOT / (module.replace('.', '/') + '.py')).read_text(encoding='utf-8')
+    assert "if __name__ == '__main__':" in source, f'{module} does not run with -m'
