@@ -22,9 +22,12 @@ Two processes and nothing else: ``plant`` publishes a /particle_state and a /tip
 
     round trip: median 750 us, mean 820 us, p90 950 us over 300 ticks (7 over 5 ms)
 
-This is the floor under the workcell's waiting and publishing: the same messages and
-executor, without physics, controller arithmetic, recorder, trajectory node or stream
-topics. With ``--one-process`` the two are nodes of one process on one executor
+This is the floor under the workcell's waiting and publishing: the same messages, sent and
+read as the workcell's nodes do (CDR bytes packed by :mod:`afm_ros.nodes.wire`, raw
+subscriptions read by :func:`afm_ros.nodes.convert.codec`), and the same executor, without
+physics, controller arithmetic, recorder, trajectory node or stream topics. ``--typed``
+sends rclpy message objects through typed subscriptions instead (how the workcell sent them
+before the wire layouts; ~40-60 us more per message). With ``--one-process`` the two are nodes of one process on one executor
 (``afm_ros.nodes.runtime.compose_node``): the floor under ``workcell --compose``.
 ``workcell_speed.py`` runs both in every round. Run on its own::
 
@@ -47,14 +50,27 @@ LIFETIME = 60.0
 WARM = 10
 
 
-def _tick(k: int):
-    from sensor_msgs.msg import JointState
-    msg = JointState()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = 1, k
-    msg.name = ['a', 'b', 'c']
-    msg.position = [0.0, 1.0, 2.0]
-    msg.velocity = [0.0, 1.0, 2.0]
-    return msg
+def _tick(topic: str, k: int, typed: bool):
+    """Tick ``k``'s message on ``topic`` (stamped k ns), as bytes or a message object."""
+    import numpy as np
+
+    from afm_ros.model import dynamics
+    from afm_ros.nodes import convert
+    x = np.arange(dynamics.N_STATES, dtype=float)
+    if topic == '/tip_state':
+        build = convert.tip_state_msg if typed else convert.tip_state_cdr
+        return build(k, x, 1.0, 2.0)
+    build = convert.particle_state_msg if typed else convert.particle_state_cdr
+    return build(k, x, np.ones(dynamics.N_PARAMS))
+
+
+def _subscribe(node, msg_type, topic: str, callback, typed: bool) -> None:
+    """Subscribe as the workcell's nodes do (raw bytes read by the codec), or typed."""
+    from afm_ros.nodes.convert import codec
+    from afm_ros.nodes.peers import subscribe_with_info
+    from afm_ros.nodes.qos import profile_for_topic
+    subscribe_with_info(node, msg_type, topic, lambda msg, info: callback(msg),
+                        profile_for_topic(topic), None if typed else codec(topic))
 
 
 def _busy(seconds: float) -> None:
@@ -63,50 +79,52 @@ def _busy(seconds: float) -> None:
         pass
 
 
-def answerer(node) -> None:
+def answerer(node, typed: bool = False) -> None:
     """Make ``node`` answer each tick once both of its JointStates are in (callbacks)."""
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
 
+    from afm_ros.nodes import convert
     from afm_ros.nodes.qos import profile_for_topic
     pub = node.create_publisher(WrenchStamped, '/piezo_force', profile_for_topic('/piezo_force'))
     seen: dict[int, int] = {}
 
     def on_state(msg) -> None:
-        k = msg.header.stamp.nanosec
-        seen[k] = seen.get(k, 0) + 1
-        if seen[k] == 2:
-            answer = WrenchStamped()
-            answer.header.stamp = msg.header.stamp
-            pub.publish(answer)
+        k = convert.stamp_ns(msg.header.stamp)
+        n = seen.pop(k, 0) + 1
+        if n == 2:
+            pub.publish(convert.wrench_msg(k, 0.0) if typed else convert.wrench_cdr(k, 0.0))
+        else:
+            seen[k] = n
 
     for topic in ('/particle_state', '/tip_state'):
-        node.create_subscription(JointState, topic, on_state, profile_for_topic(topic))
+        _subscribe(node, JointState, topic, on_state, typed)
 
 
-def controller(node) -> int:
+def controller(node, typed: bool = False) -> int:
     """Answer each tick once both of its JointStates are in (until stopped)."""
     from afm_ros.nodes.runtime import spin_once
-    answerer(node)
+    answerer(node, typed)
     deadline = time.monotonic() + LIFETIME
     while time.monotonic() < deadline:  # measure() stops it (SIGINT) once the plant is done
         spin_once(node, timeout_sec=0.1)
     return 0
 
 
-def plant(node, ticks: int, gap: float, times: list[float]) -> int:
+def plant(node, ticks: int, gap: float, times: list[float], typed: bool = False) -> int:
     """Run ``ticks`` round trips; append each one's wall seconds to ``times``."""
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
 
+    from afm_ros.nodes.convert import stamp_ns
     from afm_ros.nodes.qos import profile_for_topic
     from afm_ros.nodes.runtime import EXIT_WATCHDOG, NodeExit, spin_once
+    topics = ('/particle_state', '/tip_state')
     pubs = [node.create_publisher(JointState, topic, profile_for_topic(topic))
-            for topic in ('/particle_state', '/tip_state')]
+            for topic in topics]
     answered: set[int] = set()
-    node.create_subscription(WrenchStamped, '/piezo_force',
-                             lambda msg: answered.add(msg.header.stamp.nanosec),
-                             profile_for_topic('/piezo_force'))
+    _subscribe(node, WrenchStamped, '/piezo_force',
+               lambda msg: answered.add(stamp_ns(msg.header.stamp)), typed)
     deadline = time.monotonic() + LIFETIME
     while (pubs[1].get_subscription_count() < 1 or
            node.count_publishers('/piezo_force') < 1):
@@ -116,8 +134,8 @@ def plant(node, ticks: int, gap: float, times: list[float]) -> int:
     for k in range(ticks):
         _busy(gap)
         start = time.perf_counter()
-        for pub in pubs:
-            pub.publish(_tick(k))
+        for topic, pub in zip(topics, pubs):
+            pub.publish(_tick(topic, k, typed))
         while k not in answered:
             if time.monotonic() > deadline:
                 raise NodeExit(EXIT_WATCHDOG, f'tick {k} not answered')
@@ -126,22 +144,24 @@ def plant(node, ticks: int, gap: float, times: list[float]) -> int:
     return 0
 
 
-def composed(node, ticks: int, gap: float, times: list[float]) -> int:
+def composed(node, ticks: int, gap: float, times: list[float], typed: bool = False) -> int:
     """Run :func:`plant` with the answering node beside it on the same executor."""
     from afm_ros.nodes.runtime import compose_node
-    answerer(compose_node(node, 'transport_floor_controller'))
-    return plant(node, ticks, gap, times)
+    answerer(compose_node(node, 'transport_floor_controller'), typed)
+    return plant(node, ticks, gap, times, typed)
 
 
 def measure(ticks: int, gap: float, env: dict[str, str] | None = None,
-            one_process: bool = False) -> dict[str, float]:
+            one_process: bool = False, typed: bool = False) -> dict[str, float]:
     """
     Run both sides; return median, mean and p90 [s] and the long ones.
 
     Two processes, or with ``one_process`` two nodes in one process on one executor (the
-    floor of ``workcell --compose``: afm_ros.nodes.runtime.compose_node).
+    floor of ``workcell --compose``: afm_ros.nodes.runtime.compose_node). ``typed``: message
+    objects instead of the workcell's CDR bytes.
     """
     cmd = [sys.executable, __file__, '--ticks', str(ticks + WARM), '--gap', str(gap)]
+    cmd += ['--typed'] if typed else []
     peer = None if one_process else subprocess.Popen(
         cmd + ['--role', 'controller'], env=env, stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL)
@@ -178,6 +198,9 @@ def main() -> None:
                         "of the benchmark scenario's physics)")
     parser.add_argument('--one-process', action='store_true',
                         help='both nodes in one process on one executor (composed mode)')
+    parser.add_argument('--typed', action='store_true',
+                        help='rclpy message objects and typed subscriptions, not the '
+                        "workcell's CDR bytes and raw subscriptions")
     parser.add_argument('--role', choices=('plant', 'controller', 'composed'))
     opts = parser.parse_args()
     if opts.role is not None:
@@ -187,8 +210,8 @@ def main() -> None:
         from afm_ros.nodes.runtime import run_node
         times: list[float] = []
         role = plant if opts.role == 'plant' else composed
-        body = controller if opts.role == 'controller' else \
-            (lambda node: role(node, opts.ticks, opts.gap, times))
+        body = (lambda node: controller(node, opts.typed)) if opts.role == 'controller' \
+            else (lambda node: role(node, opts.ticks, opts.gap, times, opts.typed))
         name = 'plant' if opts.role == 'composed' else opts.role
         code = run_node(f'transport_floor_{name}',
                         lambda node: SimpleNamespace(run=lambda: body(node)), [sys.argv[0]])
@@ -197,7 +220,7 @@ def main() -> None:
     else:
         env = dict(os.environ)
         env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        print(describe(measure(opts.ticks, opts.gap, env, opts.one_process)))
+        print(describe(measure(opts.ticks, opts.gap, env, opts.one_process, opts.typed)))
 
 
 if __name__ == '__main__':

@@ -82,3 +82,13 @@ def test_one_process_floor_answers_every_tick_and_stops():
     assert result['mean'] > 0.0 and 0 <= result['long'] <= 25
     assert _probes() == []
     assert _left_behind(before) == set()
+
+
+def test_the_typed_floor_answers_every_tick_and_stops():
+    """``--typed``: message objects and typed subscriptions (the comparison in the README)."""
+    before = _segments()
+    result = transport_floor.measure(25, 0.0005, ros_test_env(76), typed=True)
+    assert result['ticks'] == 25
+    assert 0.0 < result['median'] <= result['p90']
+    assert _probes() == []
+    assert _left_behind(before) == set()
