@@ -27,8 +27,9 @@ read as the workcell's nodes do (CDR bytes packed by :mod:`afm_ros.nodes.wire`, 
 subscriptions read by :func:`afm_ros.nodes.convert.codec`), and the same executor, without
 physics, controller arithmetic, recorder, trajectory node or stream topics. ``--typed``
 sends rclpy message objects through typed subscriptions instead (how the workcell sent them
-before the wire layouts; ~40-60 us more per message). With ``--one-process`` the two are nodes of one process on one executor
-(``afm_ros.nodes.runtime.compose_node``): the floor under ``workcell --compose``.
+before the wire layouts; ~40-60 us more per message). With ``--one-process`` the two are
+nodes of one process on one executor (``afm_ros.nodes.runtime.compose_node``): the floor
+under ``workcell --compose``.
 ``workcell_speed.py`` runs both in every round. Run on its own::
 
     source scripts/env.sh && python benchmarks/transport_floor.py [--ticks 300] \
