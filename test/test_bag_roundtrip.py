@@ -349,3 +349,46 @@ def test_recover_at_every_cut_matches_the_chunk_index(tmp_path):
         assert report.messages == expected, cut
         assert reader.bag_info(tmp_path / f'out{n}').message_count == expected
         assert _digest(tmp_path / f'cut{n}.mcap') == before
+
+
+def test_decode_reads_a_topics_shape_through_its_layout_and_the_rest_generically(
+        tmp_path, monkeypatch):
+    """
+    The fast path (afm_ros.cdr layouts learnt per topic) gives the originals, field by field.
+
+    /tip_state changes shape twice (another frame, then back); /clock never; /alternating
+    changes every message, past :data:`MAX_SHAPES`; every message must equal the rclpy
+    original, through the layout or the generic decoder, and the layout must serve exactly
+    the messages after each shape's first.
+    """
+    from types import SimpleNamespace
+
+    from afm_ros.bag import decode as decode_module
+    plan = []
+    for i in range(20):
+        tip = make_message('/tip_state', i)
+        if 10 <= i < 15:
+            tip.header.frame_id = 'world'  # shape B
+        plan += [('/tip_state', tip), ('/clock', make_message('/clock', i))]
+        alt = make_message('/tip_state', i)
+        alt.name = ['a' * (i + 1), 'b', 'c']  # a new shape every message
+        plan.append(('/alternating', alt))
+    path = tmp_path / 'shapes'
+    with BagWriter(path) as writer:
+        writer.add_topic('/tip_state', TYPES['/tip_state'])
+        writer.add_topic('/clock', TYPES['/clock'])
+        writer.add_topic('/alternating', TYPES['/tip_state'])
+        for k, (topic, msg) in enumerate(plan):
+            writer.write(topic, serialize_message(msg), T0 + 1000 * k, T0 + 1000 * k)
+    for max_shapes in (decode_module.MAX_SHAPES, 0):  # 0: the generic decoder alone
+        monkeypatch.setattr(decode_module, 'MAX_SHAPES', max_shapes)
+        decoded = list(decode(path))
+        assert [t for t, _, _ in decoded] == [t for t, _ in plan]
+        for (topic, original), (_, got, _) in zip(plan, decoded):
+            assert_same(original, got, topic)
+        fast = {topic: sum(type(m) is SimpleNamespace for t, m, _ in decoded if t == topic)
+                for topic in ('/tip_state', '/clock', '/alternating')}
+        if max_shapes:
+            assert fast == {'/tip_state': 17, '/clock': 19, '/alternating': 0}
+        else:
+            assert fast == {'/tip_state': 0, '/clock': 0, '/alternating': 0}

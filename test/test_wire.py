@@ -201,7 +201,7 @@ def test_bytes_that_do_not_decode_raise_an_error_naming_the_topic():
 
 
 def test_a_layout_refuses_what_it_cannot_lay_out():
-    with pytest.raises(TypeError, match='no wire layout for a field of type'):
+    with pytest.raises(TypeError, match='no CDR layout for a field of type'):
         wire.Layout(PointCloud2())
     with pytest.raises(TypeError, match='has no builtin_interfaces/Time'):
         wire.Layout(PoseStamped().pose)
@@ -215,3 +215,12 @@ def test_diagnostics_with_changing_names_stay_correct_and_bounded():
         data = convert.diagnostics_cdr(i, values)
         assert deserialize_message(data, JointState) == convert.diagnostics_msg(i, values)
     assert len(convert._DIAGNOSTICS._layouts) <= 8
+
+
+def test_every_layout_reads_its_own_bytes_back():
+    """Each builder's layout (one literal or many: /clock has only the encapsulation)."""
+    for label, data, typed in _cases():
+        view = wire.Layout(typed).view(data)
+        assert view is not None, label
+        for want, got in _leaves(typed, view):
+            assert repr(got) == repr(want), label

@@ -19,6 +19,13 @@ mcap-ros2-support builds one decoder per message type from the ``ros2msg`` schem
 writer stores with the full nested definitions (:mod:`afm_ros.bag.schema`). Decoded
 messages have ROS's field names, so :mod:`afm_ros.messages` reads them as it reads rclpy
 messages; floats come back bit for bit (CDR stores IEEE doubles).
+
+A topic's messages mostly share one shape (the workcell's per-tick messages always do):
+after the first, each is read through the :class:`afm_ros.cdr.Layout` of that shape, one
+``struct`` call instead of the generic decoder's field-by-field walk (2-6 us against
+14-19 us a message); a message of another shape, or of a type no layout takes, goes
+through the generic decoder, which also gives the topic's new shape (:class:`_Shapes`).
+Both give the same fields and values (test/test_bag_roundtrip.py).
 """
 from __future__ import annotations
 
@@ -30,11 +37,58 @@ from typing import Any, Callable
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
+from afm_ros import cdr
 from afm_ros.bag import BagError
 from afm_ros.bag.names import bag_namespace, contract_name, to_bag
 from afm_ros.bag.reader import read_messages, schemas
 
 Decoder = Callable[[bytes], Any]
+#: Shapes a topic may take before its messages are left to the generic decoder alone (a
+#: topic whose shape changes every message would compile a layout per message).
+MAX_SHAPES = 8
+
+
+class _Shapes:
+    """The layout of a topic's current message shape, learnt from decoded messages."""
+
+    def __init__(self, schema: Schema | None) -> None:
+        self.schema = schema
+        self.layout: cdr.Layout | None = None
+        self.learnt = 0
+
+    def view(self, data: bytes) -> Any:
+        return None if self.layout is None else self.layout.view(data)
+
+    def learn(self, data: bytes, message: Any) -> None:
+        """Take the shape of ``message`` (``data`` decoded generically), if it reads back."""
+        if self.learnt >= MAX_SHAPES or self.schema is None:
+            return
+        self.learnt += 1
+        try:
+            layout = cdr.Layout(cdr.schema_template(
+                self.schema.name, self.schema.data.decode('utf-8'), message))
+        except (TypeError, AttributeError, KeyError, ValueError, UnicodeDecodeError):
+            self.layout, self.learnt = None, MAX_SHAPES  # a type no layout takes
+            return
+        # The layout must read this very message as the generic decoder did, or none is used.
+        view = layout.view(data)
+        if view is None or any(repr(mine) != repr(theirs)
+                               for mine, theirs in _leaves(view, message)):
+            self.layout, self.learnt = None, MAX_SHAPES
+            return
+        self.layout = layout
+
+
+def _leaves(view: Any, message: Any) -> Iterator[tuple[Any, Any]]:
+    """Yield (view's, message's) value of every leaf field of a layout's view."""
+    for name, mine in vars(view).items():
+        theirs = getattr(message, name)
+        if hasattr(mine, '__dict__'):
+            yield from _leaves(mine, theirs)
+        elif isinstance(mine, list):
+            yield mine, list(theirs)
+        else:
+            yield mine, theirs
 
 
 def _decoder(msgtype: str, schema: Schema | None, path: str | Path) -> Decoder:
@@ -65,15 +119,22 @@ def decode(path: str | Path,
     ns = bag_namespace(path)
     wanted = None if topics is None else [to_bag(t, ns) for t in topics]
     decoders: dict[str, Decoder] = {}
+    shapes: dict[str, _Shapes] = {}
     for msg in read_messages(path, wanted):
-        decoder = decoders.get(msg.type)
-        if decoder is None:
-            decoder = decoders[msg.type] = _decoder(msg.type, known.get(msg.type), path)
-        try:
-            value = decoder(msg.data)
-        except Exception as exc:  # truncated or foreign CDR fails in many ways
-            raise BagError(f'{path}: a {msg.type} message on {msg.topic} does not decode '
-                           f'({exc})') from None
+        shape = shapes.get(msg.topic)
+        if shape is None:
+            shape = shapes[msg.topic] = _Shapes(known.get(msg.type))
+        value = shape.view(msg.data)
+        if value is None:
+            decoder = decoders.get(msg.type)
+            if decoder is None:
+                decoder = decoders[msg.type] = _decoder(msg.type, known.get(msg.type), path)
+            try:
+                value = decoder(msg.data)
+            except Exception as exc:  # truncated or foreign CDR fails in many ways
+                raise BagError(f'{path}: a {msg.type} message on {msg.topic} does not '
+                               f'decode ({exc})') from None
+            shape.learn(msg.data, value)
         yield contract_name(msg.topic, ns), value, msg.log_time_ns
 
 
