@@ -117,7 +117,8 @@ class _Builder:
             return lambda values: next(values)
         if kind == 'string':
             self.string(value)
-            return lambda values, text=str(value): text
+            text = str(value)
+            return lambda values: text
         if kind == 'sequence<string>':
             self.pad(4)
             self.literal(struct.pack('<I', len(value)))
@@ -180,7 +181,7 @@ class Layout:
         if len(values) != self.size:
             raise ValueError(f'{self.type.__name__} layout takes {self.size} values, '
                              f'got {len(values)}')
-        args = list(self._args)
+        args: list[bytes | int | float | None] = list(self._args)
         s0, s1 = self._stamp_slots
         args[s0], args[s1] = divmod(int(t_ns), _NS)
         for i, v in zip(self._value_slots, values):
