@@ -24,7 +24,7 @@ rclpy's deserializer; undecodable bytes raise an error that names the topic.
 """
 import math
 
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, WrenchStamped
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
@@ -224,3 +224,45 @@ def test_every_layout_reads_its_own_bytes_back():
         assert view is not None, label
         for want, got in _leaves(typed, view):
             assert repr(got) == repr(want), label
+
+
+class _FakeNode:
+    """What subscribe_with_info uses of a node: create_subscription and get_logger."""
+
+    def __init__(self):
+        self.warnings = []
+        self.subscribed = {}
+
+    def create_subscription(self, msg_type, topic, callback, qos, raw=False, **kwargs):
+        from types import SimpleNamespace
+        self.subscribed = {'topic': topic, 'callback': callback, 'raw': raw}
+        return SimpleNamespace(_callback_type=None)
+
+    def get_logger(self):
+        node = self
+
+        class _Log:
+            def warning(self, text, **kwargs):
+                node.warnings.append((text, kwargs))
+        return _Log()
+
+
+def test_a_raw_subscription_hands_on_decoded_messages_and_drops_bad_bytes_with_a_warning():
+    from afm_ros.nodes.peers import subscribe_with_info
+    from afm_ros.nodes.qos import subscription_profile
+    node, got = _FakeNode(), []
+    subscribe_with_info(node, WrenchStamped, '/piezo_force', lambda msg, info: got.append(
+        (msg, info)), subscription_profile('/piezo_force'), convert.codec('/piezo_force'))
+    assert node.subscribed['raw'] is True
+    receive = node.subscribed['callback']
+    info = {'publisher_gid': {'data': [1] * 16}}
+    receive((convert.wrench_cdr(42, -1.5e-9), info))  # the EventsExecutor's (msg, info)
+    assert len(got) == 1 and got[0][1] is info
+    assert messages.stamp_ns(got[0][0].header.stamp) == 42
+    assert got[0][0].wrench.force.z == -1.5e-9
+    receive(b'\x00\x01\x00\x00\x07', info)  # a stranger's garbage: logged, not handed on
+    assert len(got) == 1
+    assert len(node.warnings) == 1
+    text, kwargs = node.warnings[0]
+    assert text.startswith('dropped: /piezo_force: a message of 5 bytes does not decode')
+    assert kwargs.get('throttle_duration_sec', 0) > 0
