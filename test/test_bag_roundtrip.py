@@ -392,3 +392,37 @@ def test_decode_reads_a_topics_shape_through_its_layout_and_the_rest_generically
             assert fast == {'/tip_state': 17, '/clock': 19, '/alternating': 0}
         else:
             assert fast == {'/tip_state': 0, '/clock': 0, '/alternating': 0}
+
+
+@pytest.mark.parametrize('wanted', [None, ['/tip_state', '/clock']])
+def test_reader_order_is_mcaps_log_time_order_across_overlapping_chunks(tmp_path, wanted):
+    """
+    reader.read_messages orders as mcap's own ``iter_messages(log_time_order=True)``.
+
+    The reference is the mcap library's heap; the bag has small chunks whose log-time
+    ranges overlap (one topic logged 30 us late), ties in log time across topics and
+    within a topic, and zstd chunks.
+    """
+    path = tmp_path / 'overlap'
+    with BagWriter(path, compression='zstd', chunk_size=700) as writer:
+        for topic, msgtype in TYPES.items():
+            writer.add_topic(topic, msgtype)
+        for i in range(60):
+            for k, topic in enumerate(TYPES):
+                late = 30_000 if topic == '/clock' else 0  # overlaps later chunks
+                tie = 1000 * (i // 2) if topic in ('/tip_state', '/piezo_force') else 0
+                log = T0 + 10_000 * i - late + (tie or 7 * k)
+                writer.write(topic, serialize_message(make_message(topic, i)), log, log)
+    ours = [(m.topic, m.log_time_ns, m.data) for m in reader.read_messages(path, wanted)]
+    with open(reader.mcap_files(path)[0], 'rb') as stream:
+        theirs = [(channel.topic, message.log_time, message.data)
+                  for _, channel, message in make_reader(stream).iter_messages(
+                      topics=wanted, log_time_order=True)]
+    assert len(ours) == len(theirs) == (60 * (2 if wanted else len(TYPES)))
+    assert ours == theirs
+    assert [t for _, t, _ in ours] == sorted(t for _, t, _ in ours)
+    with open(reader.mcap_files(path)[0], 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    starts = sorted((c.message_start_time, c.message_end_time) for c in summary.chunk_indexes)
+    assert len(starts) > 10
+    assert any(end > nxt for (_, end), (nxt, _) in zip(starts, starts[1:]))  # overlapping

@@ -22,16 +22,19 @@ file, an unknown topic. Files are only ever opened for reading.
 """
 from __future__ import annotations
 
+from bisect import bisect_left
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from operator import itemgetter
 from pathlib import Path
 import struct
 from typing import Any, BinaryIO
 import zlib
 
+from mcap.data_stream import ReadDataStream
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import breakup_chunk, StreamReader
 from mcap.summary import Summary
 import yaml
 
@@ -274,14 +277,58 @@ def read_messages(path: str | Path,
     return _iterate(opened, wanted, expected)
 
 
+#: The order key of a message: (log time, its chunk's file offset, its index in the chunk).
+_ORDER = itemgetter(0, 1, 2)
+
+
+def _in_log_time_order(mcap: _McapFile, wanted: list[str] | None,
+                       ) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """
+    Yield ``mcap``'s messages of ``wanted`` (all: None) in the order mcap's reader gives.
+
+    What ``SeekingReader.iter_messages(log_time_order=True)`` yields, message for message:
+    ascending log time, ties by chunk offset, then by position in the chunk. mcap gets it
+    from a heap that every message enters and leaves through a Python ``__lt__`` (~30 % of
+    reading a long run's bag); here each chunk's messages join a list that one C-level sort
+    orders (Timsort: the chunks are nearly in order already), and the messages before the
+    next chunk's first log time (and file offset) go out: no later chunk holds an earlier
+    one. Memory: about two chunks of messages.
+    """
+    summary = mcap.summary
+    topics = None if wanted is None else set(wanted)
+    chunks = sorted(summary.chunk_indexes,
+                    key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    pending: list[tuple[int, int, int, Schema | None, Channel, Message]] = []
+    for n, index in enumerate(chunks):
+        mcap.stream.seek(index.chunk_start_offset + 1 + 8)
+        chunk = Chunk.read(ReadDataStream(mcap.stream))
+        for position, record in enumerate(breakup_chunk(chunk, validate_crc=True)):
+            if not isinstance(record, Message):
+                continue
+            channel = summary.channels[record.channel_id]
+            if topics is not None and channel.topic not in topics:
+                continue
+            schema = summary.schemas[channel.schema_id] if channel.schema_id else None
+            pending.append((record.log_time, index.chunk_start_offset, position, schema,
+                            channel, record))
+        pending.sort(key=_ORDER)
+        if n + 1 < len(chunks):
+            bound = (chunks[n + 1].message_start_time, chunks[n + 1].chunk_start_offset)
+            cut = bisect_left(pending, bound, key=itemgetter(0, 1))
+        else:
+            cut = len(pending)
+        for item in pending[:cut]:
+            yield item[3], item[4], item[5]
+        del pending[:cut]
+
+
 def _iterate(opened: list[_McapFile], wanted: list[str] | None,
              expected: dict[str, int] | None) -> Iterator[BagMessage]:
     read: dict[str, int] = dict.fromkeys(wanted if wanted is not None else expected or {}, 0)
     try:
         for mcap in opened:
             try:
-                for schema, channel, message in mcap.reader.iter_messages(
-                        topics=wanted, log_time_order=True):
+                for schema, channel, message in _in_log_time_order(mcap, wanted):
                     read[channel.topic] = read.get(channel.topic, 0) + 1
                     yield BagMessage(channel.topic, _type_name(schema), message.data,
                                      message.log_time, message.publish_time)
