@@ -292,7 +292,8 @@ def _in_log_time_order(mcap: _McapFile, wanted: list[str] | None,
     reading a long run's bag); here each chunk's messages join a list that one C-level sort
     orders (Timsort: the chunks are nearly in order already), and the messages before the
     next chunk's first log time (and file offset) go out: no later chunk holds an earlier
-    one. Memory: about two chunks of messages.
+    one. Memory: the messages of the chunks whose log-time ranges overlap (as in mcap's
+    heap): about two chunks for a recorder's bag.
     """
     summary = mcap.summary
     topics = None if wanted is None else set(wanted)
