@@ -58,9 +58,10 @@ class _Builder:
     """
     Walks a template message and writes the struct format of its CDR layout.
 
-    ``fmt`` parts, ``literals`` (struct argument index -> bytes), ``slots`` (struct argument
-    index of every float64 and of the stamp's sec and nanosec, in field order) and the
-    ``shape``: how :meth:`Layout.view` rebuilds the message from the values.
+    ``fmt``: the format's parts; ``args``: per struct argument, the literal bytes of a fixed
+    part, or None for a slot (a float64, or the stamp's sec and nanosec), in field order;
+    ``padding``: the pad bytes' indices; ``stamp_at``: the stamp's place among the slots.
+    :meth:`message` returns how :meth:`Layout.view` rebuilds the message from the values.
     """
 
     def __init__(self) -> None:
@@ -144,10 +145,10 @@ class Layout:
     """
     The fixed CDR shape of one message: pack a stamp and float64 values, read them back.
 
-    ``template``: an rclpy message whose strings and sequence lengths are those of every
-    message packed with the layout; its float64 fields, in field order (depth first), are
-    the values (:attr:`size` of them), and its one ``builtin_interfaces/Time`` field the
-    stamp.
+    ``template``: a message (rclpy's, or :func:`schema_template`'s) whose strings and
+    sequence lengths are those of every message in the layout; its float64 fields, in field
+    order (depth first), are the values (:attr:`size` of them), and its one
+    ``builtin_interfaces/Time`` field, which must come before them, the stamp.
     """
 
     def __init__(self, template: Any) -> None:
