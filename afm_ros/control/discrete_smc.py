@@ -54,7 +54,7 @@ import numpy as np
 from afm_ros.control import linearize as lz
 from afm_ros.control.base import Observation
 from afm_ros.control.common import boundary_layer_switch_jit, saturate_jit
-from afm_ros.control.smallmat import matmul_into
+from afm_ros.control.smallmat import matmul_into, matvec
 from afm_ros.control.surface import Surface, SurfaceController, SurfaceParams
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param
@@ -134,13 +134,7 @@ def kept_zoh(a_full: np.ndarray, index: np.ndarray, sigma: np.ndarray, period: f
         for j in range(n):
             a[i, j] = a_full[index[i], index[j]]
     gamma = zoh_gamma(a, sigma, period)
-    h = np.zeros(n)
-    for j in range(n):
-        acc = 0.0
-        for i in range(n):
-            acc += g_kept[i] * gamma[i, j]
-        h[j] = acc
-    return gamma, h
+    return gamma, matvec(gamma.T, g_kept)
 
 
 #: The prediction of a controller that has not ticked yet (:func:`sampled_law`).

@@ -51,6 +51,7 @@ import scipy.linalg
 
 from afm_ros.control import care
 from afm_ros.control.regular_form import regular_form
+from afm_ros.control.smallmat import matvec
 from afm_ros.model import dynamics
 from afm_ros.model.derived import DerivedConstants
 from afm_ros.model.jacobian import jacobian
@@ -183,12 +184,10 @@ def surface_gradient(k_scaled: np.ndarray, sigma: np.ndarray, transform: np.ndar
     """
     k_si = _to_physical(k_scaled, sigma)
     n1 = k_si.shape[0]
+    combined = matvec(transform[:n1].T, k_si)
     gradient = np.zeros(n_states)
     for j in range(n1 + 1):
-        acc = 0.0
-        for i in range(n1):
-            acc += k_si[i] * transform[i, j]
-        gradient[index[j]] = acc + transform[n1, j]
+        gradient[index[j]] = combined[j] + transform[n1, j]
     return k_si, gradient
 
 
