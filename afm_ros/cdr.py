@@ -176,6 +176,7 @@ class Layout:
         self._literals = (operator.itemgetter(*lits) if len(lits) > 1
                           else lambda fields, i=lits[0]: (fields[i],))
         self._expected = tuple(b.args[i] for i in lits)
+        self._slots = self._stamp_slots + self._value_slots  # in the view's field order
 
     def pack(self, t_ns: int, values: Sequence[float]) -> bytes:
         """Return the CDR bytes of the template with stamp ``t_ns`` and ``values``."""
@@ -198,10 +199,8 @@ class Layout:
         sequence longer than what it wrote (the size estimate aligns an empty float64
         sequence, the writer does not), and a CDR reader stops at the message's end.
         """
-        if len(data) < self.nbytes:
-            return None
-        fields = self._struct.unpack_from(data)
-        if self._literals(fields) != self._expected:
+        fields = self._read(data)
+        if fields is None:
             return None
         s0, s1 = self._stamp_slots
         return (fields[s0] * _NS + fields[s1],
@@ -214,13 +213,17 @@ class Layout:
         A :class:`types.SimpleNamespace` tree with the message's field names (``header.stamp
         .sec``, ``name``, ``position``...), as :mod:`afm_ros.messages` reads messages.
         """
+        fields = self._read(data)
+        if fields is None:
+            return None
+        return self._view(iter([fields[i] for i in self._slots]))
+
+    def _read(self, data: bytes) -> tuple[Any, ...] | None:
+        """Return every struct field of ``data``, or None if its fixed parts are not ours."""
         if len(data) < self.nbytes:
             return None
         fields = self._struct.unpack_from(data)
-        if self._literals(fields) != self._expected:
-            return None
-        slots = self._stamp_slots + self._value_slots
-        return self._view(iter([fields[i] for i in slots]))
+        return fields if self._literals(fields) == self._expected else None
 
 
 class LayoutCache:
@@ -302,11 +305,8 @@ class _SchemaTemplate:
     def __getattr__(self, field: str) -> Any:
         kind = self.__dict__['_fields'][field]
         value = getattr(self.__dict__['_value'], field)
-        if '/' in kind and kind != TIME_TYPE:
+        if '/' in kind and kind != TIME_TYPE:  # the stamp is slots: its value is not read
             return _SchemaTemplate(self.__dict__['_definitions'], kind, value)
-        if kind == TIME_TYPE:
-            return _SchemaTemplate({TIME_TYPE: {'sec': 'int32', 'nanosec': 'uint32'}},
-                                   TIME_TYPE, value)
         return value
 
 

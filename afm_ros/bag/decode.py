@@ -22,9 +22,10 @@ messages; floats come back bit for bit (CDR stores IEEE doubles).
 
 A topic's messages mostly share one shape (the workcell's per-tick messages always do):
 after the first, each is read through the :class:`afm_ros.cdr.Layout` of that shape, one
-``struct`` call instead of the generic decoder's field-by-field walk (2-6 us against
-14-19 us a message); a message of another shape, or of a type no layout takes, goes
-through the generic decoder, which also gives the topic's new shape (:class:`_Shapes`).
+``struct`` call instead of the generic decoder's field-by-field walk (~6 us against ~14 us
+for a /tip_state JointState, measured); a message of another shape, or of a type no layout
+takes, goes through the generic decoder, which also gives the topic's new shape
+(:class:`_Shapes`).
 Both give the same fields and values (test/test_bag_roundtrip.py).
 """
 from __future__ import annotations

@@ -297,7 +297,12 @@ def _in_log_time_order(mcap: _McapFile, wanted: list[str] | None,
     """
     summary = mcap.summary
     topics = None if wanted is None else set(wanted)
-    chunks = sorted(summary.chunk_indexes,
+    ids = None if topics is None else {
+        i for i, channel in summary.channels.items() if channel.topic in topics}
+    # A chunk whose message index names none of the wanted channels is not read (an index
+    # left out: read, and its messages filtered), as mcap's reader does.
+    chunks = sorted((c for c in summary.chunk_indexes if ids is None
+                     or not c.message_index_offsets or ids & c.message_index_offsets.keys()),
                     key=lambda c: (c.message_start_time, c.chunk_start_offset))
     pending: list[tuple[int, int, int, Schema | None, Channel, Message]] = []
     for n, index in enumerate(chunks):

@@ -21,7 +21,7 @@ all) and the readers of :mod:`afm_ros.messages` with their errors turned into a
 :mod:`afm_ros.topics`.
 
 The per-tick messages also have ``*_cdr`` builders: the same message as CDR bytes, packed by
-a :class:`~afm_ros.nodes.wire.Layout` compiled from the typed builder's own message (so the
+a :class:`~afm_ros.cdr.Layout` compiled from the typed builder's own message (so the
 two cannot differ in shape), ~1 us instead of ~15 us to build and ~10 us to serialize;
 :func:`codec` reads them back on a raw subscription (:mod:`afm_ros.nodes.wire`).
 """
@@ -39,6 +39,7 @@ from std_msgs.msg import Header
 
 from afm_ros import messages
 from afm_ros.bag import BagError
+from afm_ros.cdr import Layout, LayoutCache
 from afm_ros.model import dynamics
 from afm_ros.model.friction import bristle_rate
 from afm_ros.nodes import wire
@@ -81,7 +82,7 @@ def _joint_layout(key: tuple[str, int, int]) -> JointState:
     return joint_state(topic, 0, [0.0] * n_position, [0.0] * n_velocity)
 
 
-_JOINT_LAYOUTS = wire.LayoutCache(_joint_layout)
+_JOINT_LAYOUTS = LayoutCache(_joint_layout)
 
 
 def joint_state_cdr(topic: str, t_ns: int, position: Sequence[float],
@@ -181,7 +182,7 @@ def diagnostics_msg(t_ns: int, values: Mapping[str, float]) -> JointState:
                       position=[float(v) for v in values.values()])
 
 
-_DIAGNOSTICS = wire.LayoutCache(lambda names: diagnostics_msg(0, dict.fromkeys(names, 0.0)))
+_DIAGNOSTICS = LayoutCache(lambda names: diagnostics_msg(0, dict.fromkeys(names, 0.0)))
 
 
 def diagnostics_cdr(t_ns: int, values: Mapping[str, float]) -> bytes:
@@ -190,11 +191,11 @@ def diagnostics_cdr(t_ns: int, values: Mapping[str, float]) -> bytes:
 
 
 #: The fixed shapes of the single-value messages (their one non-zero float64 is the value).
-_WRENCH = wire.Layout(wrench_msg(0, 0.0))
-_TWIST = wire.Layout(twist_msg(0, 0.0))
-_POINT = wire.Layout(point_msg(0, 0.0))
-_POSE = wire.Layout(pose_msg(0, 0.0, 0.0))
-_CLOCK = wire.Layout(Clock(clock=stamp(0)))
+_WRENCH = Layout(wrench_msg(0, 0.0))
+_TWIST = Layout(twist_msg(0, 0.0))
+_POINT = Layout(point_msg(0, 0.0))
+_POSE = Layout(pose_msg(0, 0.0, 0.0))
+_CLOCK = Layout(Clock(clock=stamp(0)))
 
 
 def wrench_cdr(t_ns: int, force_z: float) -> bytes:
@@ -224,18 +225,15 @@ def clock_cdr(t_ns: int) -> bytes:
 
 #: The layouts the workcell's own publishers write on the topics the nodes read.
 _READ_LAYOUTS = {
-    '/piezo_force': lambda: _WRENCH,
-    '/stage_velocity': lambda: _TWIST,
-    '/height_setpoint': lambda: _POINT,
-    **{topic: (lambda topic=topic: _JOINT_LAYOUTS(
-        (topic, len(channel_names(topic)), len(channel_names(topic)))))
+    '/piezo_force': _WRENCH, '/stage_velocity': _TWIST, '/height_setpoint': _POINT,
+    **{topic: _JOINT_LAYOUTS((topic, len(channel_names(topic)), len(channel_names(topic))))
        for topic in ('/tip_state', '/particle_state')},
 }
 
 
 def codec(topic: str) -> wire.Codec:
     """Return the reader of ``topic``'s raw bytes (one of the lockstep's inputs)."""
-    return wire.Codec(topic, _READ_LAYOUTS[topic]())
+    return wire.Codec(topic, _READ_LAYOUTS[topic])
 
 
 def state_from_msgs(tip: JointState, particle: JointState) -> tuple[np.ndarray, float, float]:

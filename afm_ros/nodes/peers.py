@@ -38,6 +38,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
+from afm_ros.nodes.wire import Codec, WireError
 from afm_ros.topics import ros_name
 
 #: Wall seconds between two log lines of one kind (:class:`RateLimitedLog`).
@@ -110,7 +111,7 @@ def publisher_gid(info: dict | None) -> bytes | None:
 
 def subscribe_with_info(node: Node, msg_type: Any, topic: str,
                         callback: Callable[[Any, dict | None], None], qos: QoSProfile,
-                        codec: Any = None, **kwargs: Any) -> Subscription:
+                        codec: Codec | None = None, **kwargs: Any) -> Subscription:
     """
     Create a subscription whose ``callback(msg, info)`` gets each message's info.
 
@@ -132,7 +133,7 @@ def subscribe_with_info(node: Node, msg_type: Any, topic: str,
         if codec is not None:
             try:
                 msg_or_pair = codec.decode(msg_or_pair)
-            except ValueError as exc:  # wire.WireError
+            except WireError as exc:
                 node.get_logger().warning(f'dropped: {exc}', throttle_duration_sec=5.0)
                 return
         callback(msg_or_pair, info)

@@ -21,8 +21,9 @@ per field setter, then the conversion to C and the serialization) and one typed 
 more than a raw one (measured on the 2-vCPU machine, ``JointState`` of /tip_state:
 build + publish 29.1 us, publishing ready CDR bytes 2.4 us; publish + take typed 89.5 us,
 bytes + raw take 21.1 us). The generic CDR libraries are no faster per message
-(``rclpy.serialization.deserialize_message`` 17 us, mcap-ros2-support 14-19 us, rosbags
-11 us to build and serialize), since they walk the message definition field by field.
+(``rclpy.serialization.deserialize_message`` 17 us, mcap-ros2-support 14 us to decode and
+19 us to encode, rosbags 11 us to build and serialize), since they walk the message
+definition field by field.
 
 But these messages have a fixed shape: their frame, joint names and sequence lengths never
 change within a run, only the stamp and the float64 values do. :class:`afm_ros.cdr.Layout`
@@ -44,9 +45,7 @@ from typing import Any
 
 from rclpy.serialization import deserialize_message
 
-from afm_ros.cdr import Layout, LayoutCache
-
-__all__ = ['Codec', 'Layout', 'LayoutCache', 'WireError']
+from afm_ros.cdr import Layout
 
 
 class WireError(ValueError):
