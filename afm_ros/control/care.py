@@ -49,6 +49,7 @@ import numpy as np
 
 from afm_ros.control.smallmat import matmul  # (imports afm_ros.model: the cache folder)
 import afm_ros.model  # noqa: F401  (sets the folder of the compiled-kernel cache first)
+from afm_ros.model import KERNEL_OPTIONS
 
 #: Newton stops when ||P_k+1 - P_k||_F <= STEP_TOLERANCE ||P_k+1||_F, or when a step below
 #: STAGNATION ||P_k+1||_F is no smaller than the one before (rounding reached).
@@ -69,7 +70,7 @@ STATUS = ('ok', 'singular Lyapunov system', 'Newton-Kleinman did not converge',
           'closed loop not certified by the Lyapunov inequality')
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _solve(m: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, bool]:
     """Return (X, ok) of m X = rhs by Gaussian elimination with partial pivoting."""
     n = m.shape[0]
@@ -113,7 +114,7 @@ def _solve(m: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, bool]:
     return x, True
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _lyapunov(ac: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, bool]:
     """Return (X, ok): the symmetric solution of ac' X + X ac + w = 0 (Kronecker form)."""
     n = ac.shape[0]
@@ -134,7 +135,7 @@ def _lyapunov(ac: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, bool]:
     return x, ok
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _positive_definite(s: np.ndarray) -> bool:
     """Return whether the symmetric s is positive definite (Cholesky pivots > 0)."""
     n = s.shape[0]
@@ -154,7 +155,7 @@ def _positive_definite(s: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _bass_start(a: np.ndarray, brb: np.ndarray) -> tuple[np.ndarray, bool]:
     """
     Return (P_0, ok) with R^-1 B'P_0 stabilizing (Bass's method; needs (A, B) controllable).
@@ -172,7 +173,7 @@ def _bass_start(a: np.ndarray, brb: np.ndarray) -> tuple[np.ndarray, bool]:
     return 0.5 * (p0 + p0.T), ok
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _newton(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, r_inv: np.ndarray,
             p: np.ndarray) -> tuple[np.ndarray, int, int]:
     """Return (P, status, steps): Newton-Kleinman from P_0 = ``p`` until P stops moving."""
@@ -192,7 +193,7 @@ def _newton(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, r_inv: n
     return p, NOT_CONVERGED, MAX_ITERATIONS
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _certify(a: np.ndarray, b: np.ndarray, q: np.ndarray, brb: np.ndarray, p: np.ndarray,
              k: np.ndarray, tolerance: float) -> tuple[int, float]:
     """Return (status, relative residual) of a converged Newton iterate P, K = R^-1 B'P."""
@@ -210,7 +211,7 @@ def _certify(a: np.ndarray, b: np.ndarray, q: np.ndarray, brb: np.ndarray, p: np
     return OK, residual
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def care_newton(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
                 p0: np.ndarray, warm: bool, tolerance: float
                 ) -> tuple[np.ndarray, np.ndarray, int, int, float]:

@@ -56,6 +56,7 @@ from afm_ros.control.base import Observation
 from afm_ros.control.common import boundary_layer_switch_jit, saturate_jit
 from afm_ros.control.smallmat import matmul_into, matvec
 from afm_ros.control.surface import Surface, SurfaceController, SurfaceParams
+from afm_ros.model import KERNEL_OPTIONS
 from afm_ros.model.params import PlantParams
 from afm_ros.params import param
 
@@ -73,7 +74,7 @@ class DiscreteSmcParams(SurfaceParams):
                                   'the one-step-delayed estimate, 0 switches it off')
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
     """
     Return Gamma = int_0^T exp(A tau) dtau (n, n) [s] of x_dot = A x, for a ZOH of ``period``.
@@ -124,7 +125,7 @@ def zoh_gamma(a: np.ndarray, sigma: np.ndarray, period: float) -> np.ndarray:
     return gamma
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def kept_zoh(a_full: np.ndarray, index: np.ndarray, sigma: np.ndarray, period: float,
              g_kept: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return (Gamma, h = g Gamma) of the kept block A[index, index] (:func:`zoh_gamma`)."""
@@ -142,7 +143,7 @@ _NO_PREDICTION = np.zeros(0)
 _NO_PREDICTION.flags.writeable = False
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def sampled_law(packed: np.ndarray, x: np.ndarray, stage_position: float, index: np.ndarray,
                 g_kept: np.ndarray, gradient: np.ndarray, gamma: np.ndarray, h: np.ndarray,
                 predicted: np.ndarray, disturbance: float, estimator_gain: float,

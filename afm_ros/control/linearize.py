@@ -52,7 +52,7 @@ import scipy.linalg
 from afm_ros.control import care
 from afm_ros.control.regular_form import regular_form
 from afm_ros.control.smallmat import matvec
-from afm_ros.model import dynamics
+from afm_ros.model import dynamics, KERNEL_OPTIONS
 from afm_ros.model.derived import DerivedConstants
 from afm_ros.model.jacobian import jacobian
 from afm_ros.model.params import PlantParams
@@ -96,7 +96,7 @@ class Linearization:
     b: np.ndarray           #: df/du (7,)
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def drift_and_input(packed: np.ndarray, x: np.ndarray, stage_position: float
                     ) -> tuple[np.ndarray, np.ndarray]:
     """Return (f(x, 0), B(x)) of the model: drift and input vector (exact, u is affine)."""
@@ -105,7 +105,7 @@ def drift_and_input(packed: np.ndarray, x: np.ndarray, stage_position: float
     return f_zero, f_one - f_zero
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _operating_point(packed: np.ndarray, x0: np.ndarray, u0: float, stage_position: float
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return (f(x0, u0), A, B) of :func:`linearize` (one compiled call)."""
@@ -145,14 +145,14 @@ def scales(model: PlantParams, derived: DerivedConstants) -> tuple[np.ndarray, f
     return sigma, omega
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _scaled(a: np.ndarray, b: np.ndarray, sigma: np.ndarray, omega: float
             ) -> tuple[np.ndarray, np.ndarray]:
     """Return (A~, B~) of A, B on x~ = x / sigma, tau = omega t (:meth:`DesignModel.scaled`)."""
     return a * sigma.reshape(1, -1) / sigma.reshape(-1, 1) / omega, b / sigma / omega
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def above_nyquist_bound(a11: np.ndarray, omega: float, nyquist: float) -> bool:
     """
     Return whether omega ||A11~||_F > ``nyquist`` [rad/s], A11~ scaled by omega.
@@ -163,7 +163,7 @@ def above_nyquist_bound(a11: np.ndarray, omega: float, nyquist: float) -> bool:
     return omega * math.sqrt(np.sum(a11 * a11)) > nyquist
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _to_physical(k_scaled: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """Return K = sigma_x2 K~ / sigma_x1 (:meth:`DesignModel.to_physical`)."""
     n1 = k_scaled.shape[0]
@@ -173,7 +173,7 @@ def _to_physical(k_scaled: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def surface_gradient(k_scaled: np.ndarray, sigma: np.ndarray, transform: np.ndarray,
                      index: np.ndarray, n_states: int) -> tuple[np.ndarray, np.ndarray]:
     """
@@ -248,7 +248,7 @@ def _design(kind: str, transform: np.ndarray, a: np.ndarray, b: np.ndarray, resi
                        b1_residue=residue)
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _reduced_design(packed: np.ndarray, x0: np.ndarray, u0: float, stage_position: float,
                     index: np.ndarray, ez: int, th: int, tip_lever: float,
                     sigma: np.ndarray, omega: float, nyquist: float, q: np.ndarray,

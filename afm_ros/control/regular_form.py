@@ -29,9 +29,10 @@ from numba import njit
 import numpy as np
 
 import afm_ros.model  # noqa: F401  (sets the folder of the compiled-kernel cache first)
+from afm_ros.model import KERNEL_OPTIONS
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def regular_form(a_full: np.ndarray, b_full: np.ndarray, index: np.ndarray, ez: int,
                  th: int, c: float, sigma: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:

@@ -33,9 +33,10 @@ from numba import njit
 import numpy as np
 
 import afm_ros.model  # noqa: F401  (sets the folder of the compiled-kernel cache first)
+from afm_ros.model import KERNEL_OPTIONS
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def matmul_into(out: np.ndarray, a: np.ndarray, b: np.ndarray, scale: float) -> None:
     """Write ``scale * (a @ b)`` into ``out`` (m, n); ``a`` (m, l), ``b`` (l, n)."""
     for i in range(a.shape[0]):
@@ -46,7 +47,7 @@ def matmul_into(out: np.ndarray, a: np.ndarray, b: np.ndarray, scale: float) -> 
             out[i, j] = acc * scale
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Return ``a @ b`` of 2-D ``a`` (m, l) and ``b`` (l, n)."""
     out = np.empty((a.shape[0], b.shape[1]))
@@ -54,7 +55,7 @@ def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def matvec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Return ``a @ x`` of 2-D ``a`` (m, n) and 1-D ``x`` (n,)."""
     out = np.empty(a.shape[0])

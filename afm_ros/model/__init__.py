@@ -26,13 +26,32 @@ import hashlib
 import os
 from pathlib import Path
 import tempfile
+from typing import Literal, TypedDict
 
 import numba
 
+
+class _KernelOptions(TypedDict):
+    cache: bool
+    error_model: Literal['python', 'numpy']
+
+
+#: Options of every numba kernel of the plant and the controllers (``@njit(**KERNEL_OPTIONS)``).
+#: ``error_model='numpy'``: a division by zero gives inf or nan, as in numpy, instead of
+#: numba's default Python semantics, which test every divisor and raise
+#: ZeroDivisionError. The results of every finite division are the same bits (the 100 nm
+#: push ends at the same travel to the last digit); a non-finite state is what the
+#: integrator already reports (status NOT_FINITE, then an error naming t and x) and what
+#: the nodes refuse on the wire. Measured: per slip 0-8 % less kernel time in 5 interleaved
+#: ``plant_speed.py --against`` runs (benchmarks/README.md).
+KERNEL_OPTIONS: _KernelOptions = {'cache': True, 'error_model': 'numpy'}
+
 _HERE = Path(__file__).resolve().parent
-#: Every file a kernel is compiled from, or whose globals a kernel freezes (``tableau.py``).
-KERNEL_SOURCES = ('contact.py', 'friction.py', 'dynamics.py', 'jacobian.py', 'tableau.py',
-                  'linalg.py', 'newton.py', 'stepcontrol.py', 'kinks.py', 'radau.py')
+#: Every file a kernel is compiled from, or whose globals a kernel freezes (``tableau.py``;
+#: this package's ``KERNEL_OPTIONS``).
+KERNEL_SOURCES = ('__init__.py', 'contact.py', 'friction.py', 'dynamics.py', 'jacobian.py',
+                  'tableau.py', 'linalg.py', 'newton.py', 'stepcontrol.py', 'kinks.py',
+                  'radau.py')
 
 
 def _writable(folder: Path) -> bool:

@@ -25,8 +25,10 @@ import math
 
 from numba import njit
 
+from afm_ros.model import KERNEL_OPTIONS
 
-@njit(cache=True)
+
+@njit(**KERNEL_OPTIONS)
 def dmt_force(h: float, hamaker: float, radius: float, modulus: float, a0: float) -> float:
     """
     Derjaguin/DMT force along the centre line at surface separation ``h`` (Eq. 13).
@@ -56,7 +58,7 @@ def dmt_force(h: float, hamaker: float, radius: float, modulus: float, a0: float
             + 4.0 / 3.0 * modulus * math.sqrt(radius) * (d * math.sqrt(d)))
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def dmt_force_dh(h: float, hamaker: float, radius: float, modulus: float, a0: float
                  ) -> float:
     """
@@ -70,7 +72,7 @@ def dmt_force_dh(h: float, hamaker: float, radius: float, modulus: float, a0: fl
     return -2.0 * modulus * math.sqrt(radius) * math.sqrt(a0 - h)
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def jkr_contact_radius(load: float, radius: float, modulus: float, work: float) -> float:
     """
     JKR contact radius a for normal ``load`` (Johnson, Kendall, Roberts 1971).
@@ -88,7 +90,7 @@ def jkr_contact_radius(load: float, radius: float, modulus: float, work: float) 
     return cube ** (1.0 / 3.0)
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def jkr_depth(load: float, radius: float, modulus: float, work: float) -> float:
     """
     JKR penetration depth delta = a^2/R - (2/3) sqrt(6 pi w a / K) (Eq. 18, item 9).

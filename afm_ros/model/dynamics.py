@@ -48,6 +48,7 @@ import math
 from numba import njit
 import numpy as np
 
+from afm_ros.model import KERNEL_OPTIONS
 from afm_ros.model.contact import dmt_force, jkr_depth
 from afm_ros.model.derived import DerivedConstants
 from afm_ros.model.friction import bristle_rate, gauss, lugre_force
@@ -97,7 +98,7 @@ def pack(p: PlantParams, d: DerivedConstants) -> np.ndarray:
 SINCOS_SMALL = 1e-3
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def sincos(th: float) -> tuple[float, float]:
     """
     Return (sin(theta), cos(theta)); for |theta| < SINCOS_SMALL from their Taylor series.
@@ -116,7 +117,7 @@ def sincos(th: float) -> tuple[float, float]:
     return s, c
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _separation(dy: float, z_a: float, delta_ps: float, p: np.ndarray
                 ) -> tuple[float, float, float, float]:
     """Return (dz, dist, h, F): the centre-line offset and distance, the gap, DMT (Eq. 13)."""
@@ -126,7 +127,7 @@ def _separation(dy: float, z_a: float, delta_ps: float, p: np.ndarray
     return dz, dist, h, dmt_force(h, p[P_HTP], p[P_RTP], p[P_ETP], p[P_A0])
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _contact(x: np.ndarray, yc: float, p: np.ndarray
              ) -> tuple[float, float, float, float, float, float, float]:
     """Return (h, F, n_y, n_z, z_a, y_a, delta_ps) for state x at stage position yc."""
@@ -158,7 +159,7 @@ def _contact(x: np.ndarray, yc: float, p: np.ndarray
     return h, f, dy / dist, dz / dist, z_a, y_a, delta_ps
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def accelerations(x: np.ndarray, s: float, c: float, f: float, n_y: float, n_z: float,
                   u: float, p: np.ndarray) -> tuple[float, float]:
     """
@@ -179,7 +180,7 @@ def accelerations(x: np.ndarray, s: float, c: float, f: float, n_y: float, n_z: 
     return (p[P_MZ] * q_th - m12 * q_z) / det, (p[P_ITH] * q_z - m12 * q_th) / det
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def rhs(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float,
         t0: float) -> np.ndarray:
     """
@@ -194,7 +195,7 @@ def rhs(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def rhs_into(out: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: float,
              vel: float, yc0: float, t0: float) -> None:
     """
@@ -258,7 +259,7 @@ def stage_velocity_step(x: np.ndarray, p: np.ndarray, dv: float) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def interaction(x: np.ndarray, yc: float, p: np.ndarray) -> np.ndarray:
     """
     Interaction outputs at state x, stage position yc; channels :data:`OUTPUT_NAMES`.
@@ -284,7 +285,7 @@ def interaction(x: np.ndarray, yc: float, p: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(nogil=True, **KERNEL_OPTIONS)
 def separation_and_force(log: np.ndarray, yc0: float, vel: float, p: np.ndarray
                          ) -> np.ndarray:
     """
@@ -302,7 +303,7 @@ def separation_and_force(log: np.ndarray, yc0: float, vel: float, p: np.ndarray
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def jacobian(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float,
              t0: float, scale: np.ndarray) -> np.ndarray:
     """Forward-difference Jacobian d rhs / d x, steps relative to the state ``scale``."""

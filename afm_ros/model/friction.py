@@ -25,6 +25,8 @@ import math
 
 from numba import njit
 
+from afm_ros.model import KERNEL_OPTIONS
+
 #: Above this r^2, exp(-r^2) is below half the least subnormal and rounds to 0.0 (exp(-x)
 #: is 0 for x > 745.14): :func:`gauss` returns that 0.0 without calling exp, whose
 #: underflow path costs ~17 ns against ~7 ns for an ordinary argument (measured, numba on
@@ -32,7 +34,7 @@ from numba import njit
 GAUSS_ZERO = 746.0
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def gauss(r: float) -> float:
     """Return exp(-r^2), the same bits as ``math.exp(-r * r)`` (0.0 past GAUSS_ZERO)."""
     rr = r * r
@@ -41,21 +43,21 @@ def gauss(r: float) -> float:
     return math.exp(-rr)
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def stribeck_force(v: float, f_c: float, f_s: float, v_s: float) -> float:
     """Stribeck curve magnitude F_c + (F_s - F_c) exp(-(v/v_s)^2) [N] (sigma_0 g(v))."""
     r = v / v_s
     return f_c + (f_s - f_c) * gauss(r)
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def bristle_rate(v: float, b: float, sigma0: float, f_c: float, f_s: float,
                  v_s: float) -> float:
     """Bristle deflection rate db/dt = v - |v| b / g(v), g = stribeck/sigma_0 [m/s]."""
     return v - abs(v) * b * sigma0 / stribeck_force(v, f_c, f_s, v_s)
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def lugre_force(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
                 f_v: float, f_c: float, f_s: float, v_s: float) -> float:
     """
@@ -68,14 +70,14 @@ def lugre_force(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
             * bristle_rate(v, b, sigma0, f_c, f_s, v_s) + f_v * v)
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def stribeck_force_dv(v: float, f_c: float, f_s: float, v_s: float) -> float:
     """Slope d/dv of :func:`stribeck_force`: -2 v/v_s^2 (F_s - F_c) exp(-(v/v_s)^2) [N s/m]."""
     r = v / v_s
     return -2.0 * r / v_s * (f_s - f_c) * gauss(r)
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def bristle_rate_partials(v: float, b: float, sigma0: float, f_c: float, f_s: float,
                           v_s: float) -> tuple[float, float]:
     """
@@ -89,7 +91,7 @@ def bristle_rate_partials(v: float, b: float, sigma0: float, f_c: float, f_s: fl
     return d_v, d_b
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _bristle_terms(v: float, b: float, sigma0: float, f_c: float, f_s: float,
                    v_s: float) -> tuple[float, float, float]:
     """
@@ -108,7 +110,7 @@ def _bristle_terms(v: float, b: float, sigma0: float, f_c: float, f_s: float,
     return rate, d_v, -sigma0 * a / s
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def lugre_partials(v: float, b: float, sigma0: float, sigma1: float, v_d: float,
                    f_v: float, f_c: float, f_s: float, v_s: float
                    ) -> tuple[float, float, float, float]:

@@ -60,11 +60,12 @@ from numba import njit
 import numpy as np
 
 from afm_ros.model import dynamics as dy
+from afm_ros.model import KERNEL_OPTIONS
 from afm_ros.model.contact import dmt_force_dh
 from afm_ros.model.friction import lugre_partials
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def jacobian_into(jac: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: float,
                   vel: float, yc0: float, t0: float, scale: np.ndarray) -> None:
     """
@@ -143,7 +144,7 @@ def jacobian_into(jac: np.ndarray, t: float, x: np.ndarray, p: np.ndarray, u: fl
     jac[dy.BP, dy.BP] = rate_b
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def jacobian(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: float,
              t0: float, scale: np.ndarray) -> np.ndarray:
     """
@@ -176,7 +177,7 @@ def jacobian(t: float, x: np.ndarray, p: np.ndarray, u: float, vel: float, yc0: 
     return jac
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def input_vector(x: np.ndarray, p: np.ndarray) -> np.ndarray:
     """
     Input column d rhs / d u at state x, shape (7,) [per N] (exact: rhs is affine in u).

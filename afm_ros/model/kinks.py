@@ -54,6 +54,7 @@ from __future__ import annotations
 from numba import njit
 import numpy as np
 
+from afm_ros.model import KERNEL_OPTIONS
 from afm_ros.model.tableau import C
 
 #: Event location at y_p_dot = 0: a crossing closer than KINK_MIN_STEP [s] to the step's
@@ -64,7 +65,7 @@ from afm_ros.model.tableau import C
 KINK_MIN_STEP, KINK_SLIVER, KINK_DELTA, KINK_REFINE, KINK_GAP = 1e-13, 1e-3, 1e-2, 3, 1e-10
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _poly(v0: float, zv: np.ndarray, s: float) -> float:
     """Evaluate the collocation cubic through (0, v0), (c_i, v0 + zv[i]) at s [h]."""
     out = v0
@@ -77,7 +78,7 @@ def _poly(v0: float, zv: np.ndarray, s: float) -> float:
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _crossing(v0: float, zv: np.ndarray, side: float) -> float:
     """
     First s in (0, 1] where the cubic of :func:`_poly` leaves ``side`` (side * v < 0).
@@ -99,7 +100,7 @@ def _crossing(v0: float, zv: np.ndarray, side: float) -> float:
     return -1.0
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _lands_on_crossing(v0: float, zv: np.ndarray, side: float) -> bool:
     """Whether the cubic's crossing is within KINK_DELTA of s = 1 (either side of it)."""
     s = _crossing(v0, zv, side)

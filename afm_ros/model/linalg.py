@@ -41,6 +41,7 @@ from __future__ import annotations
 from numba import njit
 import numpy as np
 
+from afm_ros.model import KERNEL_OPTIONS
 from afm_ros.model.tableau import ALPHA, BETA, GAMMA
 
 #: The positions (theta, y_p, z), their velocities, and the unknowns of the reduced system
@@ -56,7 +57,7 @@ R0 = REST[0]
 assert REST == tuple(range(R0, R0 + N_RED)) and POS == (0, 1, 2), 'linalg offsets'
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _reduce(jac: np.ndarray, s: complex, m: np.ndarray) -> None:
     """
     Write the reduced system of s I - J into ``m`` (7, 7) and factor it in place.
@@ -84,7 +85,7 @@ def _reduce(jac: np.ndarray, s: complex, m: np.ndarray) -> None:
     m[4, 4] = sinv
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
     """
     Solve (s I - J) d = b in place (b, shape (7,)) with the factors of :func:`_factor`.
@@ -122,7 +123,7 @@ def _solve(m: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
     b[2] = (b[2] + b[VEL[2]]) * sinv
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _lu_factor_reduced(m: np.ndarray, piv: np.ndarray) -> None:
     """
     LU with partial pivoting of m[:4, :4] in place, the reciprocal pivots into m[:4, 4].
@@ -155,7 +156,7 @@ def _lu_factor_reduced(m: np.ndarray, piv: np.ndarray) -> None:
                 m[i, j] -= f * m[k, j]
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _factor(jac: np.ndarray, h: float, mats: np.ndarray, lu_c: np.ndarray,
             piv: np.ndarray) -> None:
     """Factor gamma/h I - J (into mats[1], piv[0]) and (alpha + i beta)/h I - J (lu_c)."""

@@ -28,6 +28,7 @@ import math
 from numba import njit
 import numpy as np
 
+from afm_ros.model import KERNEL_OPTIONS
 from afm_ros.model.dynamics import rhs_into
 from afm_ros.model.linalg import _solve
 from afm_ros.model.tableau import ALPHA, BETA, C, GAMMA, T, TI
@@ -40,7 +41,7 @@ EPS = np.finfo(float).eps
 CONVERGED, SLOW, DIVERGED = 0, 1, 2
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _extrapolate(z_prev: np.ndarray, h_old: float, h: float, z: np.ndarray) -> None:
     """
     Newton's start: the last step's collocation polynomial at the new stages.
@@ -66,7 +67,7 @@ def _extrapolate(z_prev: np.ndarray, h_old: float, h: float, z: np.ndarray) -> N
             z[i, k] = acc
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _basis(s: float, j: int) -> float:
     """Lagrange basis l_j(s) on the nodes 0, c_1, c_2, c_3 with l_j(0) = 0 (j: c_j+1)."""
     lj = s / C[j]
@@ -76,7 +77,7 @@ def _basis(s: float, j: int) -> float:
     return lj
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _newton(t: float, x: np.ndarray, h: float, p: np.ndarray, u: float, vel: float,
             yc0: float, t0: float, z: np.ndarray, mats: np.ndarray, lu_c: np.ndarray,
             piv: np.ndarray, sc: np.ndarray, tol: float, faccon: float, scr: np.ndarray,

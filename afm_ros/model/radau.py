@@ -79,6 +79,7 @@ import math
 from numba import njit
 import numpy as np
 
+from afm_ros.model import KERNEL_OPTIONS
 from afm_ros.model.dynamics import N_STATES, rhs_into, separation_and_force, YP_DOT
 from afm_ros.model.jacobian import jacobian_into
 from afm_ros.model.kinks import (
@@ -145,7 +146,7 @@ def invalidate(ws: Workspace) -> None:
 
 # nogil: the plant node publishes the previous tick's stream topics from a second thread
 # while this runs (afm_ros/nodes/plant_node.py).
-@njit(cache=True, nogil=True)
+@njit(nogil=True, **KERNEL_OPTIONS)
 def integrate_period(t0: float, duration: float, x0: np.ndarray, p: np.ndarray, u: float,
                      vel: float, yc0: float, rtol: float, atol: np.ndarray,
                      scale: np.ndarray, max_steps: int, log: np.ndarray, work: np.ndarray,
@@ -401,7 +402,7 @@ def integrate_period(t0: float, duration: float, x0: np.ndarray, p: np.ndarray, 
         h = _split(h_want, span - t)
 
 
-@njit(cache=True, nogil=True)
+@njit(nogil=True, **KERNEL_OPTIONS)
 def log_extremes(log: np.ndarray, n_rows: int, yc0: float, vel: float,
                  p: np.ndarray) -> np.ndarray:
     """

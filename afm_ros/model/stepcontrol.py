@@ -27,6 +27,7 @@ import math
 from numba import njit
 import numpy as np
 
+from afm_ros.model import KERNEL_OPTIONS
 from afm_ros.model.dynamics import rhs_into
 from afm_ros.model.linalg import _solve
 from afm_ros.model.newton import NEWTON_MAXITER
@@ -37,7 +38,7 @@ SAFETY = 0.9
 FAC_SHRINK, FAC_GROW, KEEP_H = 5.0, 8.0, 1.2
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _error_norm(t: float, x: np.ndarray, h: float, f0: np.ndarray, z: np.ndarray,
                 mats: np.ndarray, piv: np.ndarray, p: np.ndarray, u: float, vel: float,
                 yc0: float, t0: float, sc: np.ndarray, extra: bool, scr: np.ndarray
@@ -63,7 +64,7 @@ def _error_norm(t: float, x: np.ndarray, h: float, f0: np.ndarray, z: np.ndarray
     return err, n_rhs
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _rms(v: np.ndarray, sc: np.ndarray) -> float:
     acc = 0.0
     for i in range(v.shape[0]):
@@ -71,7 +72,7 @@ def _rms(v: np.ndarray, sc: np.ndarray) -> float:
     return math.sqrt(acc / v.shape[0])
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _step_quotient(h: float, err: float, newt: int, h_acc: float, err_acc: float) -> float:
     """Return h / h_new from the error: standard, and Gustafsson's after an acceptance."""
     fac = min(SAFETY, SAFETY * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + newt))
@@ -82,7 +83,7 @@ def _step_quotient(h: float, err: float, newt: int, h_acc: float, err_acc: float
     return quot
 
 
-@njit(cache=True)
+@njit(**KERNEL_OPTIONS)
 def _split(h_want: float, rest: float) -> float:
     """Return the step: the rest of the period in equal parts no longer than ``h_want``."""
     if h_want >= rest:
