@@ -160,7 +160,7 @@ VIEWS: tuple[Topic, ...] = (
     Topic('/tf', 'tf2_msgs/msg/TFMessage', 'm', 'viz_node', ('RViz, Foxglove',
                                                              'recorder_node'), 'tf',
           'Moving frames (stage, tip apex, particle) in true metres. Only where tf2_msgs '
-          'is installed (not in the PyPI wheels).'),
+          'is installed (a ROS install; scripts/setup.sh builds it for the PyPI venv).'),
     Topic('/tf_static', 'tf2_msgs/msg/TFMessage', 'm', 'viz_node', ('RViz, Foxglove',
                                                                     'recorder_node'),
           'tf_static', 'Fixed frames, once. Only where tf2_msgs is installed.'),

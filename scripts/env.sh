@@ -6,7 +6,8 @@
 #   ros2-style:  install/afm_ros/lib/afm_ros/plant_node --ros-args --params-file ...
 #
 # Sets: AMENT_PREFIX_PATH (install/afm_ros for this package, .venv for the ROS packages of
-# the wheels, which install share/ament_index there), PYTHONPATH (repo root first), PATH
+# the wheels, which install share/ament_index there; .venv/opt/tf2_msgs, setup.sh's build of
+# tf2_msgs), PYTHONPATH (repo root first; .venv/opt/tf2_msgs), PATH
 # (.venv/bin), RMW_IMPLEMENTATION=rmw_fastrtps_cpp. Sources install/setup.bash (colcon's,
 # which needs no ROS install) when it exists. Safe to source twice: entries are not
 # duplicated.
@@ -35,6 +36,11 @@ if [ -f "$_afm_repo/install/setup.bash" ]; then
 fi
 
 _afm_prepend AMENT_PREFIX_PATH "$_afm_repo/.venv"
+# tf2_msgs, built by setup.sh where the environment lacks it (the PyPI wheels do).
+if [ -d "$_afm_repo/.venv/opt/tf2_msgs/tf2_msgs" ]; then
+  _afm_prepend AMENT_PREFIX_PATH "$_afm_repo/.venv/opt/tf2_msgs"
+  _afm_prepend PYTHONPATH "$_afm_repo/.venv/opt/tf2_msgs"
+fi
 _afm_prepend AMENT_PREFIX_PATH "$_afm_repo/install/afm_ros"
 _afm_prepend PYTHONPATH "$_afm_repo"
 _afm_prepend PATH "$_afm_repo/.venv/bin"

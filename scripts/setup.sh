@@ -14,6 +14,11 @@
 #   3. colcon build --symlink-install with build/, install/ and log/ in the repo, so the
 #      executables are in install/afm_ros/lib/afm_ros/<name>, where `ros2 run` looks.
 #   4. A check that every executable named in setup.py's EXECUTABLES is there.
+#   5. tf2_msgs (/tf, /tf_static of viz_node), which the PyPI wheels lack: generated from
+#      its upstream definition by the wheels' rosidl generators and compiled into
+#      .venv/opt/tf2_msgs (scripts/build_tf2_msgs.py; skipped when built, or when the
+#      environment already has tf2_msgs, as a ROS install does).
+#   6. The numba kernels compiled into their cache.
 set -euo pipefail
 
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -187,7 +192,18 @@ missing="$(missing_exes)"
 [ -z "$missing" ] || die "colcon did not install these executables into $LIBDIR: ${missing//$'\n'/ }"
 say "executables in ${LIBDIR#"$REPO"/}/: ${EXES[*]}"
 
-# --- 5. compiled kernels ------------------------------------------------------------------
+# --- 5. tf2_msgs ---------------------------------------------------------------------------
+TF2_PREFIX="$VENV/opt/tf2_msgs"
+if [ ! -d "$TF2_PREFIX" ] && "$VPY" -c 'import tf2_msgs.msg' 2>/dev/null; then
+  say "tf2_msgs: provided by the environment ($("$VPY" -c \
+'import tf2_msgs, os; print(os.path.dirname(tf2_msgs.__file__))')), not built"
+else
+  if [ "$FORCE" = 1 ]; then tf2_force=(--force); else tf2_force=(); fi
+  "$VPY" "$REPO/scripts/build_tf2_msgs.py" "$TF2_PREFIX" "${tf2_force[@]}" \
+    || die "building tf2_msgs into $TF2_PREFIX failed (the output above names the step)"
+fi
+
+# --- 6. compiled kernels ------------------------------------------------------------------
 # Compile (or, in ~1 s, load) the numba kernels once here: otherwise the first workcell's
 # plant and controller compile the same ones at once (~40-60 s with an empty cache on 2
 # cores) while the plant's startup timeout runs. The cache is afm_ros/model/__pycache__.

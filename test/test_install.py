@@ -114,20 +114,24 @@ def test_ament_index_resolves_the_install():
 @quick_start_only
 def test_env_sh_gives_a_working_rclpy_without_a_ros_install():
     # A shell with nothing ROS in it (no /opt/ros sourced): env.sh alone must be enough.
-    script = ('import os, rclpy, std_msgs.msg, afm_ros\n'
+    script = ('import os, rclpy, std_msgs.msg, afm_ros, tf2_msgs.msg\n'
               'print(os.environ["RMW_IMPLEMENTATION"])\n'
-              'print(os.path.dirname(afm_ros.__file__))\n')
+              'print(os.path.dirname(afm_ros.__file__))\n'
+              'print(os.path.dirname(tf2_msgs.__file__))\n')
     result = subprocess.run(
         ['bash', '-c', f'set -u; source scripts/env.sh; source scripts/env.sh; '
                        f'echo "$AMENT_PREFIX_PATH"; exec python -c \'{script}\''],
         cwd=REPO_ROOT, capture_output=True, text=True, timeout=60,
         env={'PATH': '/usr/bin:/bin', 'HOME': str(Path.home())})
     assert result.returncode == 0, result.stderr
-    ament_prefix_path, rmw, package_dir = result.stdout.split()
-    # Sourced twice, still each prefix once.
-    assert ament_prefix_path.split(':') == [str(INSTALL_PREFIX), str(REPO_ROOT / '.venv')]
+    ament_prefix_path, rmw, package_dir, tf2_dir = result.stdout.split()
+    # Sourced twice, still each prefix once; setup.sh's tf2_msgs (the wheels lack it).
+    tf2_prefix = REPO_ROOT / '.venv' / 'opt' / 'tf2_msgs'
+    assert ament_prefix_path.split(':') == [str(INSTALL_PREFIX), str(tf2_prefix),
+                                            str(REPO_ROOT / '.venv')]
     assert rmw == 'rmw_fastrtps_cpp'
     assert Path(package_dir) == REPO_ROOT / 'afm_ros'
+    assert Path(tf2_dir) == tf2_prefix / 'tf2_msgs'
 
 
 @pytest.mark.parametrize('name', ['plant_node', 'trajectory_node', 'controller_node',

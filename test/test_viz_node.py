@@ -21,6 +21,12 @@ run equals bit for bit (test_workcell): every MarkerArray stamped t_k must be
 tick must be that tick's separation, force, command and saturation. The view must not
 take part in the lockstep: started first, it is not taken for a peer (the plant does not
 start on its subscription), and it shows the run from its first tick.
+
+``/tf`` is checked against the model's own geometry rather than against the frames the
+node was given: the TF tree composed here (quaternions to rotation matrices) must put the
+tip apex where the plant's outputs say it is (y_a, z_a: Eqs. 10-12) and apex and particle
+frames the model's separation h apart (|d| - R_t - R_p). These tests need ``tf2_msgs``:
+every ROS install has it, and ``scripts/setup.sh`` builds it for the PyPI venv.
 """
 import re
 import subprocess
@@ -80,6 +86,69 @@ def _check_scene(array, ref, geometry, period_ns: int, n: int) -> int:
     return k
 
 
+def _tf_message():
+    """Return tf2_msgs' TFMessage, or fail naming where it comes from."""
+    try:
+        from tf2_msgs.msg import TFMessage
+    except ImportError as exc:
+        pytest.fail(f'tf2_msgs is not importable ({exc}): every ROS install has it; for the '
+                    'PyPI venv, bash scripts/setup.sh builds it into .venv/opt/tf2_msgs '
+                    '(source scripts/env.sh puts it on PYTHONPATH)')
+    return TFMessage
+
+
+def _rotation(q) -> np.ndarray:
+    """Return the rotation matrix of unit quaternion ``q`` (x, y, z, w)."""
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _in_substrate(transforms) -> dict[str, np.ndarray]:
+    """Compose a TF tree rooted at ``substrate``: each child's origin in substrate [m]."""
+    by_child = {t.child_frame_id: t for t in transforms}
+    poses = {'substrate': (np.eye(3), np.zeros(3))}
+
+    def pose(name):
+        if name not in poses:
+            t = by_child[name]
+            rot, origin = pose(t.header.frame_id)
+            tr = t.transform.translation
+            poses[name] = (rot @ _rotation(t.transform.rotation),
+                           origin + rot @ np.array([tr.x, tr.y, tr.z]))
+        return poses[name]
+    return {name: pose(name)[1] for name in by_child}
+
+
+#: The moving frames (REP-103: x, y, z right-handed, metres), child: parent.
+TF_TREE = {'stage': 'substrate', 'cantilever_base': 'stage', 'tip_apex': 'cantilever_base',
+           'particle': 'substrate'}
+
+
+def _check_tf(msg, ref, config, period_ns: int, n: int) -> int:
+    """Check that TFMessage ``msg`` puts its tick's apex and particle where the model does."""
+    stamps = {stamp_ns(t.header.stamp) for t in msg.transforms}
+    assert len(stamps) == 1, stamps
+    t_ns = stamps.pop()
+    k = t_ns // period_ns
+    assert k * period_ns == t_ns and 0 <= k <= n
+    assert {t.child_frame_id: t.header.frame_id for t in msg.transforms} == TF_TREE
+    at = _in_substrate(msg.transforms)
+    out = ref['outputs'][k]
+    # The apex: y_a, z_a of the model (substrate origin below the initial apex).
+    assert at['tip_apex'][0] == 0.0
+    assert at['tip_apex'][1:] == pytest.approx([out[dynamics.O_YA], out[dynamics.O_ZA]],
+                                               rel=0.0, abs=1e-17)
+    # The contact: apex and particle centre the model's separation h apart.
+    gap = float(np.linalg.norm(at['tip_apex'] - at['particle']))
+    assert gap - config.plant.tip.radius - config.plant.particle.radius == pytest.approx(
+        out[dynamics.O_H], rel=0.0, abs=1e-17)
+    # The stage: where the trajectory moved it.
+    assert at['stage'][1] == ref['stage'][k]
+    return k
+
+
 def _read(path):
     with open(path, encoding='utf-8', errors='replace') as handle:
         return handle.read()
@@ -114,8 +183,11 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, long_run):
     env = ros_test_env(DOMAIN)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=run_domain(DOMAIN))
+    tf_message = _tf_message()
     arrays: list[MarkerArray] = []
     diagnostics: list[DiagnosticArray] = []
+    tfs: list = []
+    statics: list = []
     lock = threading.Lock()
 
     def keep(store):
@@ -127,6 +199,11 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, long_run):
     node = Node('viz_probe', context=context)
     node.create_subscription(MarkerArray, '/visualization/markers', keep(arrays), QOS)
     node.create_subscription(DiagnosticArray, '/diagnostics', keep(diagnostics), QOS)
+    node.create_subscription(tf_message, '/tf', keep(tfs), QOS)
+    # tf2's static profile: the one message is kept for late joiners.
+    node.create_subscription(tf_message, '/tf_static', keep(statics), QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -160,8 +237,8 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, long_run):
         rclpy.shutdown(context=context)
     viz_log = _read(logs['viz'])
     assert f'completed {n} of {n} periods' in _read(logs['plant'])
-    assert 'tf2_msgs is not installed' in viz_log
-    assert 'viz ready' in viz_log
+    assert 'tf2_msgs is not installed' not in viz_log
+    assert 'viz ready: /visualization/markers, /diagnostics, /tf, /tf_static' in viz_log
 
     # Markers: each array is the scene of the tick it is stamped with.
     assert len(arrays) >= 5, viz_log
@@ -170,6 +247,19 @@ def test_markers_and_diagnostics_follow_the_run(tmp_path, long_run):
         seen.add(_check_scene(array, ref, geometry, period_ns, n))
     assert len(seen) == len(arrays)  # one array per tick shown, never twice
     assert min(seen) <= 5, sorted(seen)  # started first, it sees the run's beginning
+
+    # TF: each /tf is its tick's geometry, one message per tick shown, as the markers.
+    assert len(tfs) == len(arrays), (len(tfs), len(arrays))
+    assert {_check_tf(msg, ref, config, period_ns, n) for msg in tfs} == seen
+    # /tf_static: the particle's initial centre, which tick 0's particle frame is at.
+    assert len(statics) == 1
+    (fixed,) = statics[0].transforms
+    assert (fixed.header.frame_id, fixed.child_frame_id) == ('substrate', 'particle_initial')
+    assert stamp_ns(fixed.header.stamp) == 0
+    tr = fixed.transform.translation
+    start = ref['state'][0][dynamics.YP]
+    assert (tr.x, tr.y - start, tr.z) == pytest.approx(
+        (0.0, geometry.d_set, config.plant.particle.radius), rel=1e-15, abs=1e-30)
 
     # Diagnostics: every value that names its tick is that tick's.
     limit = config.controller.saturation
@@ -234,3 +324,12 @@ def test_workcell_viz_records_the_views_topics_in_the_bag(tmp_path, shipped_refe
     assert min(shown) * period_ns == int(sent[2]), (shown, sent[0])
     names = {s.name for _, d, _ in decode(bag, ('/diagnostics',)) for s in d.status}
     assert 'afm_ros: lockstep' in names
+    # /tf and /tf_static, decoded from the schemas the bag stores (tf2_msgs' definition
+    # with every nested one): the same geometry as the markers, from the same ticks.
+    _tf_message()
+    assert counts['/tf_static'] == 1 and counts['/tf'] == len(shown), counts
+    ticks = [_check_tf(msg, ref, config, period_ns, config.scenario.n_ticks)
+             for _, msg, _ in decode(bag, ('/tf',))]
+    assert ticks == shown
+    ((_, fixed, _),) = list(decode(bag, ('/tf_static',)))
+    assert [t.child_frame_id for t in fixed.transforms] == ['particle_initial']

@@ -28,8 +28,8 @@ At most ``--rate`` times a wall second (default 30) it publishes the newest tick
   the lockstep (tick rate, wall time since the last tick against the watchdog timeout),
   the controller (|u| against its saturation) and the contact (separation, forces);
 - ``/tf`` and ``/tf_static`` (the frames of :mod:`afm_ros.scene`, true metres) when
-  ``tf2_msgs`` is installed; where it is not (the PyPI wheels have no tf2_msgs), one log
-  line says so.
+  ``tf2_msgs`` is installed (every ROS install; ``scripts/setup.sh`` builds it for the PyPI
+  venv, whose wheels lack it); where it is not, one log line says so.
 
 Every message is stamped with the simulation time of the tick it shows.
 """
@@ -115,7 +115,8 @@ class VizNode:
                                                  qos_profile(DIAGNOSTICS.qos))
         self.tf: Any = None
         if TFMessage is None:
-            node.get_logger().info('tf2_msgs is not installed (the PyPI ROS wheels lack it): '
+            node.get_logger().info('tf2_msgs is not installed (the PyPI ROS wheels lack it; '
+                                   'scripts/setup.sh builds it): '
                                    'no /tf or /tf_static; the markers are published')
         else:
             self.tf = node.create_publisher(TFMessage, TF.name, qos_profile(TF.qos))
