@@ -18,13 +18,10 @@ ament_copyright, as ``colcon test`` runs it on a ROS 2 install (skipped without 
 It wants a copyright notice and a license header in every source file.
 """
 
-from pathlib import Path
 import re
 
+from lint_targets import REPO_ROOT, TARGETS
 import pytest
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-TARGETS = ('afm_ros', 'test', 'benchmarks', 'setup.py')
 
 
 @pytest.mark.copyright

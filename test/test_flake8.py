@@ -23,10 +23,8 @@ third-party ones (the layout ruff's isort settings in pyproject.toml enforce).
 import configparser
 from pathlib import Path
 
+from lint_targets import REPO_ROOT, TARGETS
 import pytest
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-TARGETS = ('afm_ros', 'test', 'benchmarks', 'setup.py')
 
 
 @pytest.mark.flake8

@@ -24,10 +24,8 @@ from pathlib import Path
 import subprocess
 import sys
 
+from lint_targets import REPO_ROOT, TARGETS
 import pytest
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-TARGETS = ('afm_ros', 'test', 'benchmarks', 'setup.py')
 
 
 def _ruff(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess:

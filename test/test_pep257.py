@@ -14,12 +14,9 @@
 
 """ament_pep257, as ``colcon test`` runs it on a ROS 2 install (skipped without ament_lint)."""
 
-from pathlib import Path
 
+from lint_targets import REPO_ROOT, TARGETS
 import pytest
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-TARGETS = ('afm_ros', 'test', 'benchmarks', 'setup.py')
 
 
 @pytest.mark.linter
