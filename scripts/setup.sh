@@ -17,7 +17,7 @@
 #   5. tf2_msgs (/tf, /tf_static of viz_node), which the PyPI wheels lack: generated from
 #      its upstream definition by the wheels' rosidl generators and compiled into
 #      .venv/opt/tf2_msgs (scripts/build_tf2_msgs.py; skipped when built, or when the
-#      environment already has tf2_msgs, as a ROS install does).
+#      environment already has tf2_msgs, as a ROS install does; a failure only warns).
 #   6. The numba kernels compiled into their cache.
 set -euo pipefail
 
@@ -199,8 +199,11 @@ if [ ! -d "$TF2_PREFIX" ] && "$VPY" -c 'import tf2_msgs.msg' 2>/dev/null; then
 'import tf2_msgs, os; print(os.path.dirname(tf2_msgs.__file__))')), not built"
 else
   if [ "$FORCE" = 1 ]; then tf2_force=(--force); else tf2_force=(); fi
+  # Not fatal: the workcell runs without it (viz_node then has no /tf and says so);
+  # test_viz_node fails, naming this step.
   "$VPY" "$REPO/scripts/build_tf2_msgs.py" "$TF2_PREFIX" "${tf2_force[@]}" \
-    || die "building tf2_msgs into $TF2_PREFIX failed (the output above names the step)"
+    || say "warning: building tf2_msgs into $TF2_PREFIX failed (the output above names \
+the step); viz_node will publish no /tf or /tf_static"
 fi
 
 # --- 6. compiled kernels ------------------------------------------------------------------
