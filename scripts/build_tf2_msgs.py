@@ -257,45 +257,38 @@ def generate(ros, build):
             target_dependencies=idl_files + dep_files
             + [str(template_dir / n) for n in names], **extra)
 
+    def visibility(generator, out):
+        # The generator's *__visibility_control.h, configured as its CMake code does.
+        name = f'{generator}__visibility_control.h'
+        configure_visibility_header(ros / 'share' / generator / 'resource' / f'{name}.in',
+                                    out / 'msg' / name)
+
+    def c_generator(generator, function, names, title, **extra):
+        # One C generator run: its arguments file, its code, its visibility header.
+        step(title)
+        out, args = arguments(generator, [*names, f'{generator}__visibility_control.h.in'],
+                              **extra)
+        getattr(import_generator(generator), function)(args)
+        visibility(generator, out)
+        return out
+
     # 3. rosidl_generator_c: structs, functions, type description (with the hash).
-    step('rosidl_generator_c: structs, functions, type description')
-    generator_c = import_generator('rosidl_generator_c')
-    c_out, c_args = arguments(
-        'rosidl_generator_c',
+    c_out = c_generator(
+        'rosidl_generator_c', 'generate_c',
         ['idl.h.em', 'idl__description.c.em', 'idl__functions.c.em', 'idl__functions.h.em',
-         'idl__struct.h.em', 'idl__type_support.c.em', 'idl__type_support.h.em',
-         'rosidl_generator_c__visibility_control.h.in'],
+         'idl__struct.h.em', 'idl__type_support.c.em', 'idl__type_support.h.em'],
+        'rosidl_generator_c: structs, functions, type description',
         type_description_tuples=description_tuples, ros_interface_files=ros_interface_files)
-    generator_c.generate_c(c_args)
-    configure_visibility_header(
-        ros / 'share/rosidl_generator_c/resource/rosidl_generator_c__visibility_control.h.in',
-        c_out / 'msg' / 'rosidl_generator_c__visibility_control.h')
-
     # 4. rosidl_typesupport_introspection_c.
-    step('rosidl_typesupport_introspection_c')
-    introspection_c = import_generator('rosidl_typesupport_introspection_c')
-    intro_out, intro_args = arguments(
-        'rosidl_typesupport_introspection_c',
-        ['idl__rosidl_typesupport_introspection_c.h.em', 'idl__type_support.c.em',
-         'rosidl_typesupport_introspection_c__visibility_control.h.in'])
-    introspection_c.generate_c(intro_args)
-    configure_visibility_header(
-        ros / 'share/rosidl_typesupport_introspection_c/resource/'
-        'rosidl_typesupport_introspection_c__visibility_control.h.in',
-        intro_out / 'msg' / 'rosidl_typesupport_introspection_c__visibility_control.h')
-
+    intro_out = c_generator(
+        'rosidl_typesupport_introspection_c', 'generate_c',
+        ['idl__rosidl_typesupport_introspection_c.h.em', 'idl__type_support.c.em'],
+        'rosidl_typesupport_introspection_c')
     # 5. rosidl_typesupport_fastrtps_c (the CDR serialization rmw_fastrtps_cpp uses).
-    step('rosidl_typesupport_fastrtps_c')
-    fastrtps_c = import_generator('rosidl_typesupport_fastrtps_c')
-    fast_out, fast_args = arguments(
-        'rosidl_typesupport_fastrtps_c',
-        ['idl__rosidl_typesupport_fastrtps_c.h.em', 'idl__type_support_c.cpp.em',
-         'rosidl_typesupport_fastrtps_c__visibility_control.h.in'])
-    fastrtps_c.generate_typesupport_fastrtps_c(fast_args)
-    configure_visibility_header(
-        ros / 'share/rosidl_typesupport_fastrtps_c/resource/'
-        'rosidl_typesupport_fastrtps_c__visibility_control.h.in',
-        fast_out / 'msg' / 'rosidl_typesupport_fastrtps_c__visibility_control.h')
+    fast_out = c_generator(
+        'rosidl_typesupport_fastrtps_c', 'generate_typesupport_fastrtps_c',
+        ['idl__rosidl_typesupport_fastrtps_c.h.em', 'idl__type_support_c.cpp.em'],
+        'rosidl_typesupport_fastrtps_c')
 
     # 6. rosidl_typesupport_c: the dispatch between the type supports.
     step('rosidl_typesupport_c: dispatch to ' + ', '.join(TYPESUPPORTS))
