@@ -51,6 +51,25 @@ def test_every_job_is_published_in_order_from_the_worker_thread():
     assert bg.busy > 0
 
 
+def test_inline_jobs_run_in_the_callers_thread_in_order_and_fail_alike():
+    pubs = {'/a': Recorder(), '/b': Recorder()}
+    bg = BackgroundPublisher(pubs, name='worker', threaded=False)
+    for i in range(50):
+        bg.submit(lambda i=i: [('/a', i), ('/b', -i)])
+        # Published before submit returns: nothing is queued.
+        assert pubs['/a'].got[-1] == i and pubs['/b'].got[-1] == -i
+    bg.close(timeout=1)
+    assert bg.published == {'/a': 50, '/b': 50}
+    assert pubs['/a'].threads == pubs['/b'].threads == {threading.current_thread().name}
+    assert bg.busy > 0
+    failing = BackgroundPublisher({'/a': Recorder(fail_at=3)}, threaded=False)
+    for i in range(3):
+        failing.submit(lambda i=i: [('/a', i)])
+    with pytest.raises(RuntimeError, match='cannot publish 3') as info:
+        failing.submit(lambda: [('/a', 3)])
+    assert isinstance(info.value.__cause__, ValueError)
+
+
 def test_full_backlog_blocks_the_caller():
     slow = Recorder(delay=0.05)
     bg = BackgroundPublisher({'/a': slow}, backlog=2)

@@ -22,6 +22,17 @@ publishing went from 0.45 to 0.23 s over 440 ticks). Handed to this worker, they
 while the plant integrates the next period (its kernel releases the GIL).
 The backlog is bounded, so a slow reader slows the plant instead of growing memory, and an
 error in the worker is raised again in the caller's thread.
+
+``threaded=False`` runs each job in the caller's thread at :meth:`BackgroundPublisher.submit`
+instead, in the same order and with the same counts. That is the composed workcell's choice
+(:mod:`afm_ros.nodes.composed`): there the plant, controller and trajectory share one
+process and one GIL, so the worker mostly waits for the GIL, and while it holds it the
+lockstep waits. Measured on 8000 recorded periods (3 ms approach, 5 ms pushed at 1 um/s,
+composed, 3 alternated rounds on 2 vCPUs), the lockstep loop took 8.77, 9.71 and 10.16 s
+with the worker and 7.01, 6.54 and 7.34 s inline. Process CPU went from 9.3-10.6 s to
+7.3-8.1 s. The worker's wall time was 5.1-6.2 s for 1.5-1.7 s of building and publishing.
+As separate processes the plant keeps the worker: the same runs gave 11.3, 14.3, 15.3 s
+with it and 12.3, 12.9, 16.9 s inline, no clear difference.
 """
 from __future__ import annotations
 
@@ -42,8 +53,10 @@ class BackgroundPublisher:
     """Run publish jobs on one worker thread, in submission order."""
 
     def __init__(self, publishers: dict[str, Any], backlog: int = 8,
-                 name: str = 'background_publisher') -> None:
+                 name: str = 'background_publisher', threaded: bool = True) -> None:
         self._publishers = publishers
+        #: Whether jobs run on the worker thread (False: in :meth:`submit`, inline).
+        self.threaded = threaded
         self._jobs: queue.Queue[Job | None] = queue.Queue(maxsize=backlog)
         self._error: BaseException | None = None
         #: Messages published per topic (read after :meth:`close`).
@@ -51,10 +64,19 @@ class BackgroundPublisher:
         #: Seconds the worker spent building and publishing.
         self.busy = 0.0
         self._thread = threading.Thread(target=self._work, name=name, daemon=True)
-        self._thread.start()
+        if threaded:
+            self._thread.start()
 
     def submit(self, job: Job) -> None:
         """Queue ``job``; block while the backlog is full; raise the worker's error."""
+        if not self.threaded:
+            start = time.perf_counter()
+            try:
+                self._publish(job)
+            except Exception as exc:  # as the worker's: a RuntimeError naming the cause
+                raise RuntimeError(f'inline publishing failed: {exc!r}') from exc
+            self.busy += time.perf_counter() - start
+            return
         while True:
             self._raise_if_failed()
             try:
@@ -65,6 +87,8 @@ class BackgroundPublisher:
 
     def close(self, timeout: float) -> None:
         """Publish every queued job, stop the worker; raise its error or TimeoutError."""
+        if not self.threaded:
+            return
         deadline = time.monotonic() + timeout
         while self._thread.is_alive():
             try:
@@ -90,13 +114,16 @@ class BackgroundPublisher:
                 return
             start = time.perf_counter()
             try:
-                for topic, msg in job():
-                    self._publishers[topic].publish(msg)
-                    self.published[topic] += 1
+                self._publish(job)
             except BaseException as exc:  # handed to the caller by submit/close
                 self._error = exc
                 return
             self.busy += time.perf_counter() - start
+
+    def _publish(self, job: Job) -> None:
+        for topic, msg in job():
+            self._publishers[topic].publish(msg)
+            self.published[topic] += 1
 
 
 def reset_peak_memory(clear_refs: str = '/proc/self/clear_refs') -> bool:

@@ -57,7 +57,9 @@ class ComposedWorkcell:
 
     def __init__(self, node: Node, controller: str | None = None) -> None:
         self.node = node
-        self.plant = PlantNode(node)
+        # One GIL for the three: the stream topics go out inline, not from a worker thread
+        # that would hold the GIL the lockstep waits for (measured: afm_ros.nodes.background).
+        self.plant = PlantNode(node, inline_streams=True)
         # Steps run only once their node started (the executor may spin before that).
         self._answering = False
         self._commanding = False

@@ -162,7 +162,7 @@ def streams_tick(k: int, stride: int, n_ticks: int) -> bool:
 class PlantNode:
     """The plant's ROS edge: publishers, answer buffers, the lockstep loop."""
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, inline_streams: bool = False) -> None:
         self.node = node
         self.config = node_config(node)
         self.plant = Plant(self.config.plant)
@@ -190,7 +190,7 @@ class PlantNode:
         self.published = dict.fromkeys(TICK_TOPICS, 0)
         self.streams = BackgroundPublisher(
             {name: pub for name, pub in self.pubs.items() if name not in TICK_TOPICS},
-            name='plant_streams')
+            name='plant_streams', threaded=not inline_streams)
         #: The stream-topic job of the newest tick, until released to the worker.
         self._held: Callable[[], list[tuple[str, object]]] | None = None
         #: The extremes of the periods since the last tick that published /interaction.
@@ -483,7 +483,8 @@ class PlantNode:
         # CPU of the whole process (every thread; composed: the three nodes), which the
         # machine's load moves less than the wall times.
         cpu = time.process_time() - cpu
-        log.info(f'lockstep loop done: {self.times.summary()} (stream topics, in parallel: '
+        where = 'in parallel' if self.streams.threaded else 'inline'
+        log.info(f'lockstep loop done: {self.times.summary()} (stream topics, {where}: '
                  f'{self.streams.busy:.3f} s; process CPU {cpu:.3f} s); '
                  f'{self.times.long_waits.summary()}')
         if self.lead:
