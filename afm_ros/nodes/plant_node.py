@@ -27,7 +27,8 @@ publishers (by GID) and only for the ticks awaited; anything else is logged and 
 
 Only the tick (``/particle_state``, ``/tip_state``) is published from the lockstep loop;
 the stream topics of t_k go out from a worker thread (:mod:`afm_ros.nodes.background`)
-while the next period is integrated. ``/plant/substeps`` (every integrator step of period
+while the next period is integrated (composed: inline, before it; ``inline_streams``).
+``/plant/substeps`` (every integrator step of period
 k, stamped t_k+1) goes out only for the periods ``workcell.keeps_substeps`` keeps (the
 ``workcell.substeps`` policy). ``/particle_pose`` and ``/interaction`` go out at the ticks
 k with ``k % workcell.stream_stride == 0`` and at the last tick (every tick at the default
@@ -370,7 +371,7 @@ class PlantNode:
                  period: PeriodResult | None, keep: bool, streams: bool = True,
                  extremes: dict[str, float] | None = None) -> list[tuple[str, object]]:
         """
-        Build the stream messages of tick ``t_ns`` (runs in the worker thread).
+        Build the stream messages of tick ``t_ns`` (runs in the worker thread, or inline).
 
         ``streams`` False: only ``/clock`` and ``/plant/substeps`` (a tick between two of
         ``workcell.stream_stride``); ``extremes``: those of ``/interaction``.
