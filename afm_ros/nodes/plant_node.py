@@ -512,7 +512,7 @@ class PlantNode:
         for k in range(sc.n_ticks):
             force, velocity = self._wait_for_answers(k)
             times.charge('waiting')
-            self._release_streams()  # published while the kernel runs (it releases the GIL)
+            self._release_streams()  # out while the kernel runs (it releases the GIL); or inline
             # Period k = [t_k, t_k+1]: its integrator log is kept only when it is published.
             keep = self.config.workcell.keeps_substeps(k, sc)
             try:
