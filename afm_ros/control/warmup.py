@@ -22,8 +22,8 @@ workcell that first call is the answer to tick 0, which the plant waits for: mea
 with a filled one at load ~4, 19.7 s and 74 ms at load ~1.3, against 50-100 us for a later
 tick. Since its tick and redesign are kernels of their own, :func:`warm_up` (plant
 included) took 62.9 s empty and 0.7 s filled, against 43.3 s and 0.55 s for the tree
-before them (8c3c4b6) in the same minutes (:func:`main` in a fresh clone's setup: 46-60 s
-over five clones on two machines):
+before them (8c3c4b6) in the same minutes (:func:`main` in a fresh clone's setup: 46-72 s
+over eight clones on two machines, the most under load):
 :func:`main` (``scripts/setup.sh``) fills the cache before any node starts.
 """
 from __future__ import annotations
