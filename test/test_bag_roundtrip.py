@@ -394,6 +394,42 @@ def test_decode_reads_a_topics_shape_through_its_layout_and_the_rest_generically
             assert fast == {'/tip_state': 0, '/clock': 0, '/alternating': 0}
 
 
+def test_an_unchunked_mcap_file_reads_as_the_chunked_one(tmp_path):
+    """MCAP without chunks (other writers make it) reads as rosbag2's chunked form does."""
+    import io
+
+    from mcap.writer import Writer
+    path = tmp_path / 'unchunked'
+    with BagWriter(path, compression='none', chunk_size=700) as writer:
+        for topic, msgtype in TYPES.items():
+            writer.add_topic(topic, msgtype)
+        for i in range(20):
+            for k, topic in enumerate(TYPES):
+                log = T0 + 1000 * i + k
+                writer.write(topic, serialize_message(make_message(topic, i)), log, log)
+    chunked = [(m.topic, m.log_time_ns, m.data) for m in reader.read_messages(path)]
+    file = reader.mcap_files(path)[0]
+    data = file.read_bytes()
+    summary = make_reader(io.BytesIO(data)).get_summary()
+    with open(file, 'wb') as out:
+        rewrite = Writer(out, use_chunking=False)
+        rewrite.start(profile='ros2', library='test')
+        for s in summary.schemas.values():
+            rewrite.register_schema(s.name, s.encoding, s.data)
+        for c in summary.channels.values():
+            rewrite.register_channel(c.topic, c.message_encoding, c.schema_id, c.metadata)
+        for _, channel, m in make_reader(io.BytesIO(data)).iter_messages():
+            rewrite.add_message(channel.id, m.log_time, m.data, m.publish_time, m.sequence)
+        rewrite.finish()
+    with open(file, 'rb') as stream:
+        assert not make_reader(stream).get_summary().chunk_indexes
+    assert [(m.topic, m.log_time_ns, m.data) for m in reader.read_messages(path)] == chunked
+    assert len(chunked) == 20 * len(TYPES)
+    wanted = ['/tip_state']
+    assert [(m.topic, m.log_time_ns, m.data) for m in reader.read_messages(path, wanted)] \
+        == [c for c in chunked if c[0] == '/tip_state']
+
+
 @pytest.mark.parametrize('wanted', [None, ['/tip_state', '/clock']])
 def test_reader_order_is_mcaps_log_time_order_across_overlapping_chunks(tmp_path, wanted):
     """

@@ -296,6 +296,11 @@ def _in_log_time_order(mcap: _McapFile, wanted: list[str] | None,
     heap): about two chunks for a recorder's bag.
     """
     summary = mcap.summary
+    if not summary.chunk_indexes:
+        # An unchunked file (valid MCAP, which other writers than rosbag2 make): no chunk
+        # to order by; mcap's reader scans its records.
+        yield from mcap.reader.iter_messages(topics=wanted, log_time_order=True)
+        return
     topics = None if wanted is None else set(wanted)
     ids = None if topics is None else {
         i for i, channel in summary.channels.items() if channel.topic in topics}
