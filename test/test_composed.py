@@ -25,6 +25,7 @@ from pathlib import Path
 import re
 import signal
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -73,6 +74,32 @@ def test_composed_run_passes_the_launchers_checks(runs):
     assert '[controller_node]: controller ' in text and 'ready (composed)' in text, text
 
 
+def test_composed_nodes_hand_their_messages_over_in_process(runs):
+    """
+    Fast DDS kept the process's writers from its readers; every message came in process.
+
+    The count is the bag's: each lockstep message once per composed node that subscribes
+    it (/tip_state: controller and trajectory; the others one each). No DDS copy of a
+    local message arrived (the property took effect), and the recorder got everything.
+    """
+    out, procs = runs
+    assert procs['composed'].returncode == 0, procs['composed'].stderr
+    text = (out / 'composed.logs' / 'plant_node.log').read_text()
+    assert ('in-process delivery: on (fastdds.ignore_local_endpoints added to '
+            f'{REPO_ROOT / "config" / "fastdds.xml"})') in text, text
+    handed = re.search(r'in-process delivery: (\d+) messages handed over'
+                       r'(?:, (\d+) queued when the run ended)?(.*)$', text, re.M)
+    assert handed is not None, text
+    assert handed.group(3) == '', handed.group(0)  # no DDS copies dropped
+    counts = _counts(out / 'composed')
+    want = 2 * counts['/tip_state'] + sum(counts[t] for t in (
+        '/particle_state', '/height_setpoint', '/stage_velocity', '/piezo_force'))
+    # The controller's answer to the final state is recorded but not taken: the plant's
+    # run is over (the composed process waits for the answer, not for its delivery).
+    assert (int(handed.group(1)), int(handed.group(2) or 0)) == (want - 1, 1), \
+        (handed.group(0), counts)
+
+
 def test_recorder_sees_every_topic_of_the_composed_nodes(runs):
     out, procs = runs
     assert all(p.returncode == 0 for p in procs.values()), [p.stderr for p in procs.values()]
@@ -116,6 +143,10 @@ def test_sigint_midway_stops_the_composed_process_cleanly(tmp_path):
             [str(executable('workcell_composed')), '--ros-args', '--params-file', str(params)],
             ros_test_env(91), stdout=out, stderr=subprocess.STDOUT) as proc:
         wait_until(lambda: 'progress ' in log.read_text(), 120, what='the first period')
+        # In-process delivery leaves the graph as it is: an outside node sees the composed
+        # nodes' subscriptions (and rclpy's count of matched readers is DDS's own).
+        graph = subprocess.run([sys.executable, '-c', _GRAPH], env=ros_test_env(91),
+                               capture_output=True, text=True, timeout=60)
         proc.send_signal(signal.SIGINT)
         rc = proc.wait(timeout=60)
     text = log.read_text()
@@ -124,6 +155,26 @@ def test_sigint_midway_stops_the_composed_process_cleanly(tmp_path):
     done = int(re.search(r'completed (\d+) of 4020 periods', text).group(1))
     assert 0 < done < 4020, text
     assert '[plant_node]: stopped by SIGINT (exit 130)' in text, text
+    assert 'in-process delivery: on' in text, text
+    assert graph.returncode == 0, graph.stderr
+    assert graph.stdout.split() == ['/controller_node', '/trajectory_node'], graph.stdout
+
+
+#: Print the nodes subscribing /tip_state, once the plant's publisher is discovered.
+_GRAPH = """
+import time
+import rclpy
+rclpy.init()
+node = rclpy.create_node('graph_probe')
+deadline = time.monotonic() + 30
+while time.monotonic() < deadline:
+    if node.get_publishers_info_by_topic('/tip_state'):
+        time.sleep(1.0)  # the subscriptions' announcements too
+        break
+    time.sleep(0.05)
+print(' '.join(sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                      for i in node.get_subscriptions_info_by_topic('/tip_state'))))
+"""
 
 
 def test_compose_with_replay_is_refused_before_anything_starts(tmp_path):

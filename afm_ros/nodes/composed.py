@@ -39,6 +39,7 @@ import time
 
 from rclpy.node import Node
 
+from afm_ros.nodes import local_delivery
 from afm_ros.nodes.controller_node import ControllerNode
 from afm_ros.nodes.plant_node import PlantNode
 from afm_ros.nodes.runtime import (
@@ -57,16 +58,32 @@ class ComposedWorkcell:
 
     def __init__(self, node: Node, controller: str | None = None) -> None:
         self.node = node
+        # In-process delivery where main() could set Fast DDS up for it (local_delivery).
+        enabled, why = _PROFILE[0] if _PROFILE else (None, 'not started by main()')
+        self.delivery = local_delivery.activate() if enabled is not None else None
+        node.get_logger().info(f'in-process delivery: {"on" if self.delivery else "off"} '
+                               f'({why})')
+        self._serve(node)
         # One GIL for the three: the stream topics go out inline, not from a worker thread
         # that would hold the GIL the lockstep waits for (measured: afm_ros.nodes.background).
         self.plant = PlantNode(node, inline_streams=True)
         # Steps run only once their node started (the executor may spin before that).
         self._answering = False
         self._commanding = False
-        self.trajectory = TrajectoryNode(
-            compose_node(node, 'trajectory_node', self._trajectory_step))
-        self.controller = ControllerNode(
-            compose_node(node, 'controller_node', self._controller_step), controller)
+        trajectory = self._serve(compose_node(node, 'trajectory_node', self._trajectory_step))
+        self.trajectory = TrajectoryNode(trajectory)
+        controller_node = self._serve(
+            compose_node(node, 'controller_node', self._controller_step))
+        self.controller = ControllerNode(controller_node, controller)
+        if self.delivery is not None:
+            for each, pubs in ((node, self.plant.pubs), (trajectory, self.trajectory.pubs),
+                               (controller_node, self.controller.pubs)):
+                self.delivery.wrap(each, pubs)
+
+    def _serve(self, node: Node) -> Node:
+        if self.delivery is not None:
+            self.delivery.serve(node)
+        return node
 
     def _controller_step(self) -> None:
         # controller_node's loop body after each spin: answer every complete tick.
@@ -104,14 +121,25 @@ class ComposedWorkcell:
     def run(self) -> int:
         self._start_controller()
         self._start_trajectory()
-        code = self.plant.run()
-        if code == EXIT_OK:
-            self._final_answer()
+        try:
+            code = self.plant.run()
+            if code == EXIT_OK:
+                self._final_answer()
+        finally:
+            if self.delivery is not None:
+                self.node.get_logger().info(self.delivery.summary())
+                local_delivery.deactivate()
         return code
+
+
+#: (the folder of the Fast DDS profile main() wrote, or None; why) for the process.
+_PROFILE: list[tuple[object | None, str]] = []
 
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run afm_ros workcell_composed``."""
+    # Before rclpy starts: Fast DDS reads its profile when it makes the participant.
+    _PROFILE[:] = [local_delivery.enable_in_environment()]
     sys.exit(run_node('plant_node', ComposedWorkcell, args))
 
 

@@ -38,6 +38,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
+from afm_ros.nodes import local_delivery
 from afm_ros.nodes.wire import Codec, WireError
 from afm_ros.topics import ros_name
 
@@ -126,21 +127,35 @@ def subscribe_with_info(node: Node, msg_type: Any, topic: str,
     ``codec`` (an :class:`afm_ros.nodes.wire.Codec`): the subscription is raw and the
     callback gets ``codec.decode(bytes)`` (~40 us less per message than rclpy's typed
     take); bytes that do not decode are logged (at most every 5 s) and dropped.
+
+    In composed mode (:mod:`afm_ros.nodes.local_delivery`) the callback also gets what the
+    process's own publishers send on the topic, handed over in process; a DDS copy of such
+    a message is dropped.
     """
-    def receive(msg_or_pair: Any, info: dict | None = None) -> None:
-        if info is None and isinstance(msg_or_pair, tuple):
-            msg_or_pair, info = msg_or_pair
+    delivery = local_delivery.active_for(node)
+
+    def deliver(msg: Any, info: dict | None) -> None:
         if codec is not None:
             try:
-                msg_or_pair = codec.decode(msg_or_pair)
+                msg = codec.decode(msg)
             except WireError as exc:
                 node.get_logger().warning(f'dropped: {exc}', throttle_duration_sec=5.0)
                 return
-        callback(msg_or_pair, info)
+        callback(msg, info)
+
+    def receive(msg_or_pair: Any, info: dict | None = None) -> None:
+        if info is None and isinstance(msg_or_pair, tuple):
+            msg_or_pair, info = msg_or_pair
+        if delivery is not None and delivery.is_local_copy(sub.topic_name,
+                                                           publisher_gid(info)):
+            return
+        deliver(msg_or_pair, info)
 
     sub = node.create_subscription(msg_type, topic, receive, qos, raw=codec is not None,
                                    **kwargs)
     sub._callback_type = Subscription.CallbackType.WithMessageInfo
+    if delivery is not None:
+        delivery.subscribe(sub.topic_name, deliver)
     return sub
 
 

@@ -42,6 +42,7 @@ from rclpy.utilities import remove_ros_args
 import yaml
 
 from afm_ros.config import WorkcellParams
+from afm_ros.nodes import local_delivery
 
 # The exit codes are defined with the launcher's process handling (pure), and are the
 # nodes' API here.
@@ -209,7 +210,10 @@ def spin_once(node: Node, timeout_sec: float) -> None:
         executor = _EXECUTORS[node] = EventsExecutor()
         executor.add_node(node)
     if not _STOP:
-        executor.spin_once(timeout_sec=timeout_sec)
+        # Composed mode: the messages the process's nodes sent one another first
+        # (afm_ros.nodes.local_delivery); DDS when none was waiting.
+        if not local_delivery.drain():
+            executor.spin_once(timeout_sec=timeout_sec)
         for step in _AFTER_SPIN:
             step()
     _check_stop()
