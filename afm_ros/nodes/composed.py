@@ -21,6 +21,9 @@ names, topics, QoS and parameters of ``plant_node``, ``trajectory_node`` and
 one thread. Outside tools (``ros2 topic echo``, the recorder, another recorder) see every
 topic as with three processes; the lockstep's messages between the three no longer wake
 another process, which is where the multi-process run spends its time above the physics.
+They do not go through DDS either: :mod:`afm_ros.nodes.local_delivery` hands them over in
+process (main() adds Fast DDS's ``fastdds.ignore_local_endpoints`` to the process's
+profile first), and DDS carries them to the recorder and outside readers only.
 
 The plant's lockstep loop drives the process: each of its waits spins the shared executor
 (:func:`afm_ros.nodes.runtime.spin_once`), which runs every node's callbacks, then the
