@@ -85,8 +85,10 @@ def test_composed_nodes_hand_their_messages_over_in_process(runs):
     out, procs = runs
     assert procs['composed'].returncode == 0, procs['composed'].stderr
     text = (out / 'composed.logs' / 'plant_node.log').read_text()
+    profile = out / 'composed.logs' / 'fastdds_composed.xml'
     assert ('in-process delivery: on (fastdds.ignore_local_endpoints added to '
-            f'{REPO_ROOT / "config" / "fastdds.xml"})') in text, text
+            f'{REPO_ROOT / "config" / "fastdds.xml"}: {profile})') in text, text
+    assert 'fastdds.ignore_local_endpoints' in profile.read_text()  # kept with the run
     handed = re.search(r'in-process delivery: (\d+) messages handed over'
                        r'(?:, (\d+) queued when the run ended)?(.*)$', text, re.M)
     assert handed is not None, text

@@ -135,7 +135,7 @@ class ComposedWorkcell:
         return code
 
 
-#: (the folder of the Fast DDS profile main() wrote, or None; why) for the process.
+#: (what holds the Fast DDS profile main() wrote, or None; why) for the process.
 _PROFILE: list[tuple[object | None, str]] = []
 
 

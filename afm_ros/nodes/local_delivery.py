@@ -154,21 +154,29 @@ def composed_profile(env: dict[str, str], folder: Path) -> tuple[str | None, str
     return str(path), f'{PROPERTY} added to {source or "Fast DDS defaults"}'
 
 
-def enable_in_environment() -> tuple[tempfile.TemporaryDirectory | None, str]:
+def enable_in_environment() -> tuple[Any, str]:
     """
     Point this process's ``FASTDDS_DEFAULT_PROFILES_FILE`` at :func:`composed_profile`'s file.
 
     Call before rclpy starts (Fast DDS reads the profile when it creates the participant).
-    Returns the folder holding the file (keep it until the process ends; None: not enabled)
-    and the reason to log.
+    The file goes to ``ROS_LOG_DIR`` when set (the launcher's run logs: kept with the run),
+    else to a temporary folder. Returns what holds the file (keep it until the process
+    ends; None: not enabled) and the reason to log.
     """
-    folder = tempfile.TemporaryDirectory(prefix='afm_ros_composed_')
-    path, why = composed_profile(dict(os.environ), Path(folder.name))
+    logs = os.environ.get('ROS_LOG_DIR', '')
+    if logs and Path(logs).is_dir() and os.access(logs, os.W_OK):
+        holder: Any = Path(logs)
+        folder = holder
+    else:
+        holder = tempfile.TemporaryDirectory(prefix='afm_ros_composed_')
+        folder = Path(holder.name)
+    path, why = composed_profile(dict(os.environ), folder)
     if path is None:
-        folder.cleanup()
+        if isinstance(holder, tempfile.TemporaryDirectory):
+            holder.cleanup()
         return None, why
     os.environ['FASTDDS_DEFAULT_PROFILES_FILE'] = path
-    return folder, why
+    return holder, f'{why}: {path}'
 
 
 class LocalPublisher:
