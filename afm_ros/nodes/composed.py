@@ -141,9 +141,11 @@ _PROFILE: list[tuple[object | None, str]] = []
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run afm_ros workcell_composed``."""
-    # Before rclpy starts: Fast DDS reads its profile when it makes the participant.
-    _PROFILE[:] = [local_delivery.enable_in_environment()]
-    sys.exit(run_node('plant_node', ComposedWorkcell, args))
+    def set_profile() -> None:
+        # Before rclpy starts: Fast DDS reads its profile when it makes the participant.
+        _PROFILE[:] = [local_delivery.enable_in_environment()]
+
+    sys.exit(run_node('plant_node', ComposedWorkcell, args, before_init=set_profile))
 
 
 if __name__ == '__main__':

@@ -395,7 +395,8 @@ def _rcl_reason(exc: Exception) -> str:
     return ' '.join(str(exc).split(', at /')[0].split())
 
 
-def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None = None) -> int:
+def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None = None,
+             before_init: Callable[[], None] | None = None) -> int:
     """
     Check the arguments, init rclpy, build node ``name`` and its app, run it; return the code.
 
@@ -413,6 +414,9 @@ def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None =
     (from the factory or the run) gives its code and is logged. However it stops, the node
     first waits up to :data:`STOP_FLUSH_TIMEOUT` for its readers (:func:`flush_publishers`),
     so that a stop loses nothing it published.
+
+    ``before_init`` runs once the arguments passed, before rclpy starts (``--help`` never
+    reaches it): e.g. to set the process's Fast DDS profile.
     """
     argv = list(sys.argv if args is None else args)
     try:
@@ -420,6 +424,8 @@ def run_node(name: str, factory: Callable[[Node], App], args: list[str] | None =
     except NodeExit as exc:
         print(f'error: {name}: {exc}', file=sys.stderr)
         return exc.code
+    if before_init is not None:
+        before_init()
     _STOP.clear()
     stop_on_signals(_STOP)
     # SIGUSR1 dumps every thread's Python stack to stderr from C, without the GIL: what a
