@@ -484,7 +484,7 @@ class PlantNode:
         # CPU of the whole process (every thread; composed: the three nodes), which the
         # machine's load moves less than the wall times.
         cpu = time.process_time() - cpu
-        where = 'in parallel' if self.streams.threaded else 'inline'
+        where = 'in parallel' if self.streams.threaded else 'inline, in publishing'
         log.info(f'lockstep loop done: {self.times.summary()} (stream topics, {where}: '
                  f'{self.streams.busy:.3f} s; process CPU {cpu:.3f} s); '
                  f'{self.times.long_waits.summary()}')
@@ -513,6 +513,8 @@ class PlantNode:
             force, velocity = self._wait_for_answers(k)
             times.charge('waiting')
             self._release_streams()  # out while the kernel runs (it releases the GIL); or inline
+            if not self.streams.threaded:
+                times.charge('publishing')  # inline: publishing, not physics
             # Period k = [t_k, t_k+1]: its integrator log is kept only when it is published.
             keep = self.config.workcell.keeps_substeps(k, sc)
             try:
