@@ -400,13 +400,7 @@ def test_an_unchunked_mcap_file_reads_as_the_chunked_one(tmp_path):
 
     from mcap.writer import Writer
     path = tmp_path / 'unchunked'
-    with BagWriter(path, compression='none', chunk_size=700) as writer:
-        for topic, msgtype in TYPES.items():
-            writer.add_topic(topic, msgtype)
-        for i in range(20):
-            for k, topic in enumerate(TYPES):
-                log = T0 + 1000 * i + k
-                writer.write(topic, serialize_message(make_message(topic, i)), log, log)
+    write_bag(path, n=20, chunk_size=700)
     chunked = [(m.topic, m.log_time_ns, m.data) for m in reader.read_messages(path)]
     file = reader.mcap_files(path)[0]
     data = file.read_bytes()
