@@ -47,9 +47,8 @@ from typing import NamedTuple
 from numba import njit
 import numpy as np
 
-from afm_ros.control.smallmat import matmul  # (imports afm_ros.model: the cache folder)
-import afm_ros.model  # noqa: F401  (sets the folder of the compiled-kernel cache first)
-from afm_ros.model import KERNEL_OPTIONS
+from afm_ros.control.smallmat import matmul
+from afm_ros.model import KERNEL_OPTIONS  # (also sets the compiled-kernel cache folder)
 
 #: Newton stops when ||P_k+1 - P_k||_F <= STEP_TOLERANCE ||P_k+1||_F, or when a step below
 #: STAGNATION ||P_k+1||_F is no smaller than the one before (rounding reached).

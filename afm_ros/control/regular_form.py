@@ -28,8 +28,7 @@ from __future__ import annotations
 from numba import njit
 import numpy as np
 
-import afm_ros.model  # noqa: F401  (sets the folder of the compiled-kernel cache first)
-from afm_ros.model import KERNEL_OPTIONS
+from afm_ros.model import KERNEL_OPTIONS  # (also sets the compiled-kernel cache folder)
 
 
 @njit(**KERNEL_OPTIONS)

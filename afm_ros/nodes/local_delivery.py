@@ -202,6 +202,7 @@ class LocalPublisher:
                 raise RuntimeError(f'{self.topic_name}: {len(found)} publishers of '
                                    f'{namespace.rstrip("/")}/{name} in the graph, not 1')
             self._gid = found[0]
+            self._delivery.local_gids.setdefault(self.topic_name, set()).add(self._gid)
         return self._gid
 
     def publish(self, msg: Any) -> None:
@@ -226,7 +227,8 @@ class LocalDelivery:
     def __init__(self) -> None:
         #: In-process receivers by resolved topic name.
         self.readers: dict[str, list[Receiver]] = {}
-        #: The wrapped publishers' GIDs by topic (a DDS copy from one of them is dropped).
+        #: The wrapped publishers' GIDs by topic, from their first queued message (a DDS
+        #: copy of a message from one of them is dropped).
         self.local_gids: dict[str, set[bytes]] = {}
         self.nodes: set[Node] = set()
         self._queue: deque = deque()
@@ -250,9 +252,8 @@ class LocalDelivery:
         self.readers.setdefault(topic, []).append(receive)
 
     def queue(self, publisher: LocalPublisher, msg: Any, sequence: int) -> None:
-        gid = publisher.gid
-        self.local_gids.setdefault(publisher.topic_name, set()).add(gid)
-        self._queue.append((publisher.topic_name, msg, gid, sequence))
+        # The GID is looked up (and registered in local_gids) at the publisher's first.
+        self._queue.append((publisher.topic_name, msg, publisher.gid, sequence))
 
     def is_local_copy(self, topic: str, gid: bytes | None) -> bool:
         """Tell whether a DDS message is a copy of one handed over in process (counted)."""
