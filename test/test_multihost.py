@@ -56,6 +56,8 @@ DOMAIN = 112
 DELAYS = ('0.1ms', '1ms')
 #: Periods of the timed runs (the default scenario's push, made longer).
 TIMING_PERIODS = 600
+#: Datagrams netem drops on each veth end (each direction) in the lossy-link test.
+LOSS = '2%'
 
 
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -89,13 +91,17 @@ class Hosts:
 
         Return tc's error when netem cannot be set (a kernel without sch_netem), else None.
         """
+        return self.netem(None if value is None else ['delay', value])
+
+    def netem(self, spec: list[str] | None) -> str | None:
+        """Set (``['loss', '2%']``) or clear (None) a netem qdisc on both ends; as delay."""
         for side in 'ab':
-            base = ['tc', 'qdisc', 'del' if value is None else 'replace', 'dev',
+            base = ['tc', 'qdisc', 'del' if spec is None else 'replace', 'dev',
                     self.dev[side], 'root']
             cmd = ['ip', 'netns', 'exec', self.ns[side]] + base + \
-                ([] if value is None else ['netem', 'delay', value])
+                ([] if spec is None else ['netem', *spec])
             done = subprocess.run(cmd, capture_output=True, text=True)
-            if value is not None and done.returncode != 0:
+            if spec is not None and done.returncode != 0:
                 return done.stderr.strip() or f'exit {done.returncode}'
         return None
 
@@ -226,3 +232,27 @@ def test_two_hosts_over_udp_equal_the_single_host_run(hosts, tmp_path, capsys):
                     f'{_per_period(tmp_path, "single", timing_config.scenario.n_ticks)}')
     with capsys.disabled():
         print('\n' + '\n'.join(lines))
+
+
+def test_a_lossy_link_loses_no_message_of_the_run(hosts, tmp_path):
+    """
+    Over a link that drops 2 % of the datagrams each way, the bag is still the whole run.
+
+    Reliable writers repair what the link drops (the readers ask again after a heartbeat,
+    config/fastdds.xml): the lockstep waits for a lost tick and goes on, so the bag holds
+    every message and its states equal the embedded run's. Checks that the profile's NACK
+    suppression (10 ms) leaves lost samples repaired.
+    """
+    problem = hosts.netem(['loss', LOSS])
+    if problem is not None:
+        pytest.skip(f'tc netem cannot drop packets here: {problem}')
+    config = load_config()
+    a, b_out = _run(hosts, tmp_path, 'lossy', [])
+    assert a.returncode == 0, a.stdout + a.stderr + '\nhost B:\n' + b_out
+    bag = tmp_path / 'lossy'
+    counts = {t: i.message_count for t, i in bag_info(bag).topics.items()}
+    n = config.scenario.n_ticks
+    assert counts['/piezo_force'] >= n and counts['/stage_velocity'] >= n, counts
+    record, _ = record_from_bag(bag)
+    _assert_equal(np.asarray(record.state), np.asarray(run_embedded(config).state),
+                  a.stdout + b_out)
