@@ -39,10 +39,12 @@ Periods of a window whose sample is missing (a run stopped early) have none (nan
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+import gc
 import heapq
 from pathlib import Path
 import tempfile
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -114,6 +116,10 @@ class _Assembler:
         #: Messages still to come per topic (None: the bag's summary does not count them).
         self.left = None if counts is None else {t: n for t, n in counts.items() if n > 0}
         self.newest: dict[str, int] = {}     # per topic the newest stamp read
+        #: A lower bound of the oldest newest stamp among the topics :meth:`_passed` asks
+        #: about: stamps only grow and topics with messages to come only leave, so it stays
+        #: one until a topic first appears while the summary counts none (then -1).
+        self.low = -1
         self.last: int | None = None          # stamp of the last tick assembled
         self.done: int | None = None          # the newest stamp assembled (tick or not)
         self.previous: dict[str, Any] = {}   # its messages (the commands of its period)
@@ -136,7 +142,10 @@ class _Assembler:
             entry = self.pending[t_ns] = {}
             heapq.heappush(self.stamps, t_ns)
         entry[topic] = msg  # the last message of a stamp and topic is the one kept
-        if t_ns > self.newest.get(topic, -1):
+        newest = self.newest.get(topic)
+        if newest is None or t_ns > newest:
+            if newest is None and self.left is None:
+                self.low = -1  # a topic joined the ones _passed waits for
             self.newest[topic] = t_ns
         if self.left is not None and topic in self.left:
             self.left[topic] -= 1
@@ -148,8 +157,11 @@ class _Assembler:
 
     def _passed(self, t_ns: int) -> bool:
         """Whether every topic with messages still to come has read past ``t_ns``."""
+        if self.low > t_ns:  # most calls: the bound, not a pass over the topics
+            return True
         live = self.newest if self.left is None else self.left
-        return all(self.newest.get(topic, -1) > t_ns for topic in live)
+        self.low = min((self.newest.get(topic, -1) for topic in live), default=-1)
+        return not live or self.low > t_ns
 
     def finish(self) -> None:
         while self.stamps:
@@ -260,14 +272,35 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
         counts = {t: counts.get(t, 0) for t in present}
     rec = RunRecord(spool_dir)
     assembler = _Assembler(Path(path), rec, counts, config)
-    for topic, msg, _ in decode(path, present):
-        try:
-            value = substeps_rows(msg) if topic == '/plant/substeps' else msg
-        except MessageError as exc:
-            raise BagError(f'{path}: {exc}') from None
-        assembler.add(topic, stamp_ns(msg.header.stamp), value)
-    assembler.finish()
+    with _collector_paused():
+        for topic, msg, _ in decode(path, present):
+            try:
+                value = substeps_rows(msg) if topic == '/plant/substeps' else msg
+            except MessageError as exc:
+                raise BagError(f'{path}: {exc}') from None
+            assembler.add(topic, stamp_ns(msg.header.stamp), value)
+        assembler.finish()
     return rec, stored
+
+
+@contextmanager
+def _collector_paused() -> Iterator[None]:
+    """
+    Run the block with Python's cyclic garbage collector off (as it was after).
+
+    Reading a bag allocates a few objects per message (records, decoded messages) that
+    reference counting frees, and no cycles, yet each allocation counts toward the
+    collector's next pass. A 100 nm run's 724 207 messages: 33.4 s to read into a record
+    with it, 24.3 s without, in one process (the collector's 2 210 passes found 1 542
+    cyclic objects in all).
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 #: Spool folders of the records :func:`load_run` returned, removed at the process's exit.
