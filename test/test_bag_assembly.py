@@ -202,3 +202,32 @@ def test_a_topic_logged_2000_ticks_late_assembles_as_in_order(long_bag, tmp_path
     monkeypatch.setattr(bagrecord, 'MAX_PENDING', 1000)
     with pytest.raises(BagError, match='more than 1000 ticks behind the other topics'):
         record_from_bag(tmp_path / 'late')
+
+
+
+def test_a_topic_that_first_appears_late_in_an_uncounted_bag_is_waited_for(tmp_path):
+    """
+    Without the summary's counts the assembler waits for every topic it has seen.
+
+    A topic whose first message comes after another has run ahead (stamp n - 200 while /a
+    is at n) joins the topics waited for: the stamps from its first on are not assembled
+    before it passes them, so its next message is taken, not refused as logged after its
+    stamp was done. For several n, since how far ahead the assembler had judged /a is
+    decided by the stamps seen before. Non-tick topics only: nothing reaches the record.
+    """
+    from afm_ros.runrecord import RunRecord
+    window = bagrecord.REORDER_WINDOW
+    for n in range(1000, 1400, 25):
+        assembler = bagrecord._Assembler(tmp_path / 'uncounted', RunRecord(None), None, None)
+        for t in range(n + 1):
+            assembler.add('/a', t, None)
+        assert assembler.done == n - window, n  # /a alone: all older than the window
+        first = n - 200
+        assembler.add('/b', first, None)
+        for t in range(n + 1, n + 400):
+            assembler.add('/a', t, None)
+        assert assembler.done == first - 1, n  # waits for /b to pass its first stamp
+        assembler.add('/b', first + 1, None)  # BagError if /b were not waited for
+        assert assembler.done == first, n
+        assembler.finish()
+        assert assembler.done == n + 399 and not assembler.pending, n

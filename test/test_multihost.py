@@ -22,6 +22,8 @@ hosts do not), discovery by static peers (``--static-peers``, the other side's a
 The default scenario's bag must equal the embedded run (which the single-host run equals,
 test_workcell). Then ``tc netem`` adds 0.1 ms and 1 ms one-way delay on each veth end and
 the test prints the wall time per period (no timing assertion: the README quotes it).
+A second test drops 2 % of the datagrams each way (``netem loss``) and checks that the bag
+still holds the whole run (skipped where netem is missing).
 Skipped where ``ip netns add`` fails (not root, no iproute2).
 """
 from __future__ import annotations

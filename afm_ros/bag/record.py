@@ -118,7 +118,7 @@ class _Assembler:
         self.newest: dict[str, int] = {}     # per topic the newest stamp read
         #: A lower bound of the oldest newest stamp among the topics :meth:`_passed` asks
         #: about: stamps only grow and topics with messages to come only leave, so it stays
-        #: one until a topic first appears while the summary counts none (then -1).
+        #: a bound until a topic first appears in a bag without counts (reset to -1).
         self.low = -1
         self.last: int | None = None          # stamp of the last tick assembled
         self.done: int | None = None          # the newest stamp assembled (tick or not)
@@ -289,7 +289,7 @@ def _collector_paused() -> Iterator[None]:
     Run the block with Python's cyclic garbage collector off (as it was after).
 
     Reading a bag allocates a few objects per message (records, decoded messages) that
-    reference counting frees, and no cycles, yet each allocation counts toward the
+    reference counting frees, and almost no cycles, yet each allocation counts toward the
     collector's next pass. A 100 nm run's 724 207 messages: 33.4 s to read into a record
     with it, 24.3 s without, in one process (the collector's 2 210 passes found 1 542
     cyclic objects in all).
