@@ -204,7 +204,6 @@ def test_a_topic_logged_2000_ticks_late_assembles_as_in_order(long_bag, tmp_path
         record_from_bag(tmp_path / 'late')
 
 
-
 def test_a_topic_that_first_appears_late_in_an_uncounted_bag_is_waited_for(tmp_path):
     """
     Without the summary's counts the assembler waits for every topic it has seen.

@@ -28,7 +28,7 @@ import pytest
 from rosutil import REPO_ROOT, ros_test_env
 
 sys.path.insert(0, str(REPO_ROOT / 'benchmarks'))
-import publish_cost  # noqa: E402
+import publish_cost  # noqa: E402, I100  (after the path it is found on)
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 DOMAIN = 115
