@@ -35,7 +35,6 @@ Run::
 import argparse
 import os
 from pathlib import Path
-import signal
 import statistics
 import subprocess
 import sys
@@ -46,7 +45,7 @@ import xml.etree.ElementTree as ET
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from transport_floor import _busy, _subscribe, _tick  # noqa: E402  (the floor's messages)
+from transport_floor import _busy, _subscribe, _tick, stop_peers  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILE = ROOT / 'config' / 'fastdds.xml'
@@ -133,14 +132,7 @@ def run_once(profile: Path, ticks: int, gap: float, readers: int,
         out = subprocess.run(cmd + ['--role', 'writer'], env=env, capture_output=True,
                              text=True, timeout=LIFETIME)
     finally:
-        for peer in peers:
-            peer.send_signal(signal.SIGINT)
-        for peer in peers:
-            try:
-                peer.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                peer.kill()
-                peer.wait()
+        stop_peers(peers)
     if out.returncode != 0:
         sys.exit(f'publish_cost writer failed:\n{out.stdout}\n{out.stderr}')
     us, wakes = out.stdout.split()[-2:]

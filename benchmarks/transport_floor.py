@@ -152,6 +152,18 @@ def composed(node, ticks: int, gap: float, times: list[float], typed: bool = Fal
     return plant(node, ticks, gap, times, typed)
 
 
+def stop_peers(peers: list[subprocess.Popen]) -> None:
+    """Interrupt (SIGINT) every peer process, then wait for each; kill one after 10 s."""
+    for peer in peers:
+        peer.send_signal(signal.SIGINT)
+    for peer in peers:
+        try:
+            peer.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            peer.kill()
+            peer.wait()
+
+
 def measure(ticks: int, gap: float, env: dict[str, str] | None = None,
             one_process: bool = False, typed: bool = False) -> dict[str, float]:
     """
@@ -170,13 +182,7 @@ def measure(ticks: int, gap: float, env: dict[str, str] | None = None,
         out = subprocess.run(cmd + ['--role', 'composed' if one_process else 'plant'],
                              env=env, capture_output=True, text=True, timeout=LIFETIME + 30)
     finally:
-        if peer is not None:
-            peer.send_signal(signal.SIGINT)
-            try:
-                peer.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                peer.kill()
-                peer.wait()
+        stop_peers([] if peer is None else [peer])
     if out.returncode != 0:
         sys.exit(f'transport_floor failed:\n{out.stdout}\n{out.stderr}')
     times = sorted(float(v) for v in out.stdout.split())
