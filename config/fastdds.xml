@@ -15,15 +15,16 @@
   - nack_supression_duration (default 0): after sending a sample to a reliable reader in
     another process, the writer restarts that reader's NACK-suppression timer. At 0 the
     timer expires at once, so every such write wakes the participant's event thread:
-    1.0-1.7 wakes per publish, 0.03-0.05 with 10 ms (benchmarks/publish_cost.py). With one
+    1.0-1.8 wakes per publish, 0.03-0.05 with 10 ms (benchmarks/publish_cost.py). With one
     reader in another process (composed mode: the recorder) a publish took 25.6 us
-    (median of 3 runs, 11.4-28.7), 11.9 us with 10 ms (11.8-18.9); with three readers
-    (separate processes) the readers' wake-ups dominate: 77 vs 79 us, no gain. The cost
-    of it: a NACK that arrives within 10 ms of a sample's sending is not answered; the
-    reader asks again after the next heartbeat (above), so lost samples are still
-    repaired. test_record_backpressure stops the recorder mid-run (its shared-memory
-    ports overflow) and checks that the bag holds every message; test_multihost does the
-    same over a link that drops 2 % of the packets, where tc netem is available.
+    (median of 3 runs, 11.4-28.7), 11.9 us with 10 ms (11.8-18.9). With three readers
+    (separate processes) the readers' wake-ups dominate: 78.8 us with 10 ms, 77.0 us
+    without, no gain. The cost of it: a NACK that arrives within 10 ms of a sample's
+    sending is not answered; the reader asks again after the next heartbeat (above), so
+    lost samples are still repaired. test_record_backpressure stops the recorder mid-run
+    (its shared-memory ports overflow) and checks that the bag holds every message;
+    test_multihost does the same over a link that drops 2 % of the packets, where tc
+    netem is available.
 
   - leaseAnnouncement: the period of a participant's announcements to the participants it
     knows (default 3 s). When the nodes start together, a participant sometimes misses

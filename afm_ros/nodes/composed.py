@@ -59,10 +59,17 @@ from afm_ros.nodes.trajectory_node import TrajectoryNode
 class ComposedWorkcell:
     """The three lockstep nodes on one executor; the plant's loop drives them."""
 
-    def __init__(self, node: Node, controller: str | None = None) -> None:
+    def __init__(self, node: Node, controller: str | None = None,
+                 profile: tuple[object | None, str] = (None, 'not started by main()')) -> None:
+        """
+        Build the three nodes on ``node``'s executor.
+
+        ``profile``: what :func:`afm_ros.nodes.local_delivery.enable_in_environment`
+        returned before rclpy started (``main`` passes it); in-process delivery is on
+        where it set Fast DDS up for it.
+        """
         self.node = node
-        # In-process delivery where main() could set Fast DDS up for it (local_delivery).
-        enabled, why = _PROFILE[0] if _PROFILE else (None, 'not started by main()')
+        enabled, why = profile
         self.delivery = local_delivery.activate() if enabled is not None else None
         node.get_logger().info(f'in-process delivery: {"on" if self.delivery else "off"} '
                                f'({why})')
@@ -135,17 +142,17 @@ class ComposedWorkcell:
         return code
 
 
-#: (what holds the Fast DDS profile main() wrote, or None; why) for the process.
-_PROFILE: list[tuple[object | None, str]] = []
-
-
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run afm_ros workcell_composed``."""
+    # (what holds the profile file, or None; why): kept until the process exits.
+    profile: list[tuple[object | None, str]] = []
+
     def set_profile() -> None:
         # Before rclpy starts: Fast DDS reads its profile when it makes the participant.
-        _PROFILE[:] = [local_delivery.enable_in_environment()]
+        profile.append(local_delivery.enable_in_environment())
 
-    sys.exit(run_node('plant_node', ComposedWorkcell, args, before_init=set_profile))
+    sys.exit(run_node('plant_node', lambda node: ComposedWorkcell(node, profile=profile[0]),
+                      args, before_init=set_profile))
 
 
 if __name__ == '__main__':

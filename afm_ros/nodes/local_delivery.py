@@ -20,7 +20,8 @@ trajectory node share one process, so one DDS participant. Through DDS, each mes
 send one another costs the sender and the receiver: on the 2-vCPU machine, a CDR message
 published to a reader in the same participant and one in the recorder's process cost
 44-71 us to publish plus 28-44 us to take, against 21-36 us to publish to the recorder's
-reader alone (``benchmarks/README.md``, "Composed: in-process delivery"). rclcpp avoids
+reader alone (``benchmarks/README.md``, "Composed mode: the nodes' messages to one
+another handed over in process"). rclcpp avoids
 that with intra-process communication: its subscriptions ignore local publications
 (``rmw_subscription_options_t.ignore_local_publications``) and the message is handed over
 in process. rclpy exposes no such option, but Fast DDS has the participant-wide
