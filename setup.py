@@ -26,7 +26,7 @@ PACKAGE = 'afm_ros'
 
 EXECUTABLES = {
     'plant_node': 'afm_ros.nodes.plant_node:main',
-    'workcell_composed': 'afm_ros.nodes.composed:main',
+    'workcell_composed': 'afm_ros.nodes.workcell_composed:main',
     'trajectory_node': 'afm_ros.nodes.trajectory_node:main',
     'controller_node': 'afm_ros.nodes.controller_node:main',
     'pid_controller': 'afm_ros.nodes.controller_node:main_pid',

@@ -95,23 +95,19 @@ FASTDDS_PROFILE = 'fastdds.xml'
 __all__ = ['main', 'run_environment', 'STOP_TIMEOUT', 'RUN_CODES']
 
 
-#: The executables whose module is not ``afm_ros.nodes.<name>`` (setup.py's entry points).
-MODULES = {'workcell_composed': 'afm_ros.nodes.composed'}
-
-
 def executable(name: str) -> list[str]:
     """
     Command of node ``name``: the installed ``lib/afm_ros/<name>``, else ``python -m``.
 
     The fallback runs the node's module from this checkout (``python -m afm_ros.launcher``
-    without an install): ``afm_ros.nodes.<name>``, or :data:`MODULES`' entry.
+    without an install): ``afm_ros.nodes.<name>`` (every node's module has its name).
     """
     here = Path(sys.argv[0]).resolve().parent
     for folder in (here, Path(sys.prefix) / 'lib' / 'afm_ros'):
         candidate = folder / name
         if candidate.is_file() and os.access(candidate, os.X_OK) and folder.name == 'afm_ros':
             return [str(candidate)]
-    return [sys.executable, '-m', MODULES.get(name, f'afm_ros.nodes.{name}')]
+    return [sys.executable, '-m', f'afm_ros.nodes.{name}']
 
 
 def run_environment(domain_id: int | None, log_dir: Path | None = None,

@@ -25,7 +25,7 @@ error in the worker is raised again in the caller's thread.
 
 ``threaded=False`` runs each job in the caller's thread at :meth:`BackgroundPublisher.submit`
 instead, in the same order and with the same counts. That is the composed workcell's choice
-(:mod:`afm_ros.nodes.composed`): there the plant, controller and trajectory share one
+(:mod:`afm_ros.nodes.workcell_composed`): there the plant, controller and trajectory share one
 process and one GIL, so the worker mostly waits for the GIL, and while it holds it the
 lockstep waits. Measured on 8000 recorded periods (3 ms approach, 5 ms pushed at 1 um/s,
 composed, 3 alternated rounds on 2 vCPUs), the lockstep loop took 8.77, 9.71 and 10.16 s

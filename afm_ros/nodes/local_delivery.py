@@ -15,7 +15,7 @@
 """
 In-process delivery between composed nodes: rclcpp's intra-process idea for rclpy.
 
-In composed mode (:mod:`afm_ros.nodes.composed`) the plant, the controller and the
+In composed mode (:mod:`afm_ros.nodes.workcell_composed`) the plant, the controller and the
 trajectory node share one process, so one DDS participant. Through DDS, each message they
 send one another costs the sender and the receiver: on the 2-vCPU machine, a CDR message
 published to a reader in the same participant and one in the recorder's process cost
