@@ -22,12 +22,13 @@ that shape, once, from a template message into one :class:`struct.Struct`: the f
 padding as pad bytes, and one slot per float64 and for the stamp. Packing is then one
 ``struct.pack`` (~1 us); reading is one ``unpack_from`` and a comparison of the literal
 parts with the template's (a message of another shape is not in the layout: the caller
-reads it with a generic decoder).
+reads it with a generic decoder); :meth:`Layout.read_rows` reads many messages of
+the layout at once with numpy (a bag's per-tick topics, :mod:`afm_ros.bag.columnar`).
 
 A template is anything with rosidl's ``get_fields_and_field_types()`` (an rclpy message:
 the nodes, :mod:`afm_ros.nodes.wire`) and its field values as attributes; a recorded
 message and its ``ros2msg`` schema make one without rclpy (:func:`schema_template`, for
-:mod:`afm_ros.bag.decode`). Pure Python: no ROS import.
+:mod:`afm_ros.bag.decode`). Pure Python and numpy: no ROS import.
 
 The encoding is classic little-endian CDR (XCDR1, encapsulation ``00 01 00 00``), as
 rmw_fastrtps writes ROS 2 messages: primitives aligned to their size counted from the end of
@@ -45,6 +46,8 @@ import re
 import struct
 from types import SimpleNamespace
 from typing import Any, Callable, Sequence
+
+import numpy as np
 
 #: Little-endian classic CDR (XCDR1) with no options: what rmw_fastrtps writes.
 ENCAPSULATION = b'\x00\x01\x00\x00'
@@ -177,6 +180,18 @@ class Layout:
                           else lambda fields, i=lits[0]: (fields[i],))
         self._expected = tuple(b.args[i] for i in lits)
         self._slots = self._stamp_slots + self._value_slots  # in the view's field order
+        # Byte offsets of the struct's arguments (pad bytes have none), for read_rows.
+        at, offset = [], 0
+        for part in b.fmt:
+            if not part.endswith('x'):
+                at.append(offset)
+            offset += struct.calcsize('<' + part)
+        literals = [bytes(b.args[i] or b'') for i in lits]
+        self._literal_at = np.array([at[i] + k for i, lit in zip(lits, literals)
+                                     for k in range(len(lit))], dtype=np.intp)
+        self._literal_bytes = np.frombuffer(b''.join(literals), dtype=np.uint8)
+        self._stamp_at = (at[self._stamp_slots[0]], at[self._stamp_slots[1]])
+        self._value_at = np.array([at[i] for i in self._value_slots], dtype=np.intp)
 
     def pack(self, t_ns: int, values: Sequence[float]) -> bytes:
         """Return the CDR bytes of the template with stamp ``t_ns`` and ``values``."""
@@ -217,6 +232,33 @@ class Layout:
         if fields is None:
             return None
         return self._view(iter([fields[i] for i in self._slots]))
+
+    def probe(self) -> SimpleNamespace:
+        """
+        Return the message as :meth:`view` builds it, each float64 holding its value index.
+
+        ``probe().wrench.force.z`` is the column of ``force.z`` in :meth:`read_rows`'s
+        values; a JointState's ``probe().position`` lists its positions' columns.
+        """
+        return self._view(iter([0, 0, *range(self.size)]))
+
+    def read_rows(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Read many messages at once: ``rows`` (n, m) uint8, one message per row, m >= nbytes.
+
+        Returns ``(t_ns, values, ok)``: int64 stamps (n,), float64 values (n, size) in the
+        order of :meth:`unpack`, and whether each row's fixed parts are this layout's (a
+        row that is not has meaningless values), the same decision as :meth:`unpack`'s.
+        """
+        if rows.ndim != 2 or rows.shape[1] < self.nbytes:
+            raise ValueError(f'rows of at least {self.nbytes} bytes needed, got {rows.shape}')
+        ok = (rows[:, self._literal_at] == self._literal_bytes).all(axis=1)
+        s, ns = self._stamp_at
+        sec = np.ascontiguousarray(rows[:, s:s + 4]).view('<i4')[:, 0].astype(np.int64)
+        nsec = np.ascontiguousarray(rows[:, ns:ns + 4]).view('<u4')[:, 0].astype(np.int64)
+        at = self._value_at[:, None] + np.arange(8)
+        values = np.ascontiguousarray(rows[:, at]).view('<f8').reshape(len(rows), self.size)
+        return sec * _NS + nsec, values, ok
 
     def _read(self, data: bytes) -> tuple[Any, ...] | None:
         """Return every struct field of ``data``, or None if its fixed parts are not ours."""

@@ -332,6 +332,18 @@ class Diagnostics:
         self.dropped.update(set(diag) - set(self.keys))
         self._col.append([float(diag.get(k, np.nan)) for k in self.keys])
 
+    def extend(self, keys: Sequence[str], rows: np.ndarray) -> None:
+        """Append periods at once: ``rows`` (n, len(keys)), as n dicts of ``keys``."""
+        keys = tuple(keys)
+        if self._col is None:
+            self.keys = keys
+            self._col = Column((len(keys),), block=self._block, path=self._path)
+        if keys == self.keys:
+            self._col.extend(rows)
+            return
+        for row in rows:
+            self.append(dict(zip(keys, row.tolist())))
+
     def append_with(self, diag: Mapping[str, float], key: str, value: float) -> None:
         """
         Append ``dict(diag, **{key: value})`` without building it.

@@ -26,7 +26,7 @@ by block when spooled.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Iterator, Mapping, overload
+from typing import Iterator, Mapping, overload, Sequence
 
 import numpy as np
 
@@ -272,6 +272,36 @@ class RunRecord:
             else:
                 self.diagnostics.append_with(diagnostics, *diagnostics_tail)
         self.substeps.add(log_t, log_x)
+
+    def extend_ticks(self, t: np.ndarray, state: np.ndarray, stage_position: np.ndarray,
+                     outputs: np.ndarray, set_height: np.ndarray) -> None:
+        """Append n ticks at once (each argument n rows): what n :meth:`add_tick` append."""
+        self._tick.settle()
+        for col, values in ((self.t, t), (self.state, state),
+                            (self.stage_position, stage_position), (self.outputs, outputs),
+                            (self.set_height, set_height)):
+            col.extend(np.asarray(values, dtype=np.float64))
+
+    def extend_periods(self, force: np.ndarray, stage_velocity: np.ndarray,
+                       extremes: np.ndarray,
+                       diagnostics: tuple[tuple[str, ...], np.ndarray] | None,
+                       steps: Sequence[tuple[np.ndarray | None, np.ndarray | None]]
+                       ) -> None:
+        """
+        Append n periods at once: what n :meth:`add_period` calls append.
+
+        ``extremes`` (n, 4) in :data:`EXTREME_KEYS` order (nan: none); ``diagnostics``
+        (keys, rows) of the periods that have them, in order; ``steps`` per period its
+        (log_t, log_x) or (None, None).
+        """
+        self._period.settle()
+        for col, values in ((self.force, force), (self.stage_velocity, stage_velocity),
+                            (self.extremes, extremes)):
+            col.extend(np.asarray(values, dtype=np.float64))
+        if diagnostics is not None:
+            self.diagnostics.extend(*diagnostics)
+        for log_t, log_x in steps:
+            self.substeps.add(log_t, log_x)
 
     def end(self) -> None:
         """Close the last tick: it holds no command (nan force and stage velocity)."""

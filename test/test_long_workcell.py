@@ -169,6 +169,16 @@ def test_substeps_only_for_the_kept_periods(runs, n):
         np.testing.assert_array_equal(rows[-1, 1:], x)
 
 
+def test_the_recorders_long_bag_reads_the_same_by_columns(runs):
+    """The column reader takes the recorder's 12 000-tick bag and equals the message reader."""
+    from bagcheck import same_both_ways
+    bag, _, config = runs[N_LONG]
+    rec = same_both_ways(bag)
+    assert len(rec.t) == N_LONG + 1
+    assert rec.substeps.n_kept == sum(config.workcell.keeps_substeps(k, config.scenario)
+                                      for k in range(N_LONG))
+
+
 def test_memory_does_not_grow_with_run_length(runs):
     grown = {}
     for node in ('plant_node', 'recorder_node'):

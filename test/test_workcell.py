@@ -102,6 +102,14 @@ def test_two_runs_identical_and_equal_to_embedded(default_runs):
     assert np.array_equal(first, embedded), np.abs(first - embedded).max(axis=0)
 
 
+def test_the_recorders_bag_reads_the_same_by_columns(default_runs):
+    from bagcheck import same_both_ways
+    out, runs = default_runs
+    assert runs[0].returncode == 0, runs[0].stderr
+    rec = same_both_ways(out / 'run0')
+    assert len(rec.t) == load_config().scenario.n_ticks + 1 and len(rec.diagnostics) > 0
+
+
 def test_bad_params_file_fails_before_any_node_starts(tmp_path):
     raw = read_parameters_file(REPO_ROOT / 'config' / 'default.yaml')
     raw['plant']['particle']['raduis'] = raw['plant']['particle'].pop('radius')

@@ -65,19 +65,28 @@ class _Shapes:
         if self.learnt >= MAX_SHAPES or self.schema is None:
             return
         self.learnt += 1
-        try:
-            layout = cdr.Layout(cdr.schema_template(
-                self.schema.name, self.schema.data.decode('utf-8'), message))
-        except (TypeError, AttributeError, KeyError, ValueError, UnicodeDecodeError):
-            self.layout, self.learnt = None, MAX_SHAPES  # a type no layout takes
-            return
-        # The layout must read this very message as the generic decoder did, or none is used.
-        view = layout.view(data)
-        if view is None or any(repr(mine) != repr(theirs)
-                               for mine, theirs in _leaves(view, message)):
-            self.layout, self.learnt = None, MAX_SHAPES
-            return
-        self.layout = layout
+        self.layout = layout_of(self.schema, data, message)
+        if self.layout is None:
+            self.learnt = MAX_SHAPES  # a type no layout takes, or one it misreads
+
+
+def layout_of(schema: Schema, data: bytes, message: Any) -> cdr.Layout | None:
+    """
+    Return the layout of ``message`` (``data`` decoded generically), None if there is none.
+
+    None for a type no layout takes, and for a layout that does not read this very message
+    back as the generic decoder did.
+    """
+    try:
+        layout = cdr.Layout(cdr.schema_template(schema.name, schema.data.decode('utf-8'),
+                                                message))
+    except (TypeError, AttributeError, KeyError, ValueError, UnicodeDecodeError):
+        return None
+    view = layout.view(data)
+    if view is None or any(repr(mine) != repr(theirs)
+                           for mine, theirs in _leaves(view, message)):
+        return None
+    return layout
 
 
 def _leaves(view: Any, message: Any) -> Iterator[tuple[Any, Any]]:
@@ -92,7 +101,8 @@ def _leaves(view: Any, message: Any) -> Iterator[tuple[Any, Any]]:
             yield mine, theirs
 
 
-def _decoder(msgtype: str, schema: Schema | None, path: str | Path) -> Decoder:
+def generic_decoder(msgtype: str, schema: Schema | None, path: str | Path) -> Decoder:
+    """Return mcap-ros2-support's decoder of ``msgtype``; BagError naming what is wrong."""
     if schema is None or schema.encoding != 'ros2msg':
         raise BagError(f'{path}: no ros2msg schema for {msgtype}; cannot decode it')
     try:
@@ -129,7 +139,7 @@ def decode(path: str | Path,
         if value is None:
             decoder = decoders.get(msg.type)
             if decoder is None:
-                decoder = decoders[msg.type] = _decoder(msg.type, known.get(msg.type), path)
+                decoder = decoders[msg.type] = generic_decoder(msg.type, known.get(msg.type), path)
             try:
                 value = decoder(msg.data)
             except Exception as exc:  # truncated or foreign CDR fails in many ways

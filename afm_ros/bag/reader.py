@@ -257,6 +257,19 @@ def read_messages(path: str | Path,
 
     Unknown topics raise before the first message; a corrupt chunk raises when reached.
     """
+    opened, wanted, expected = open_bag(path, topics)
+    return _iterate(opened, wanted, expected)
+
+
+def open_bag(path: str | Path, topics: Iterable[str] | None = None
+             ) -> tuple[list[_McapFile], list[str] | None, dict[str, int] | None]:
+    """
+    Open every file of a bag and check it before its messages are read.
+
+    Returns (the open files, ``topics`` as a list or None, the summary's messages per
+    topic or None); raises BagError for unknown ``topics`` or a ``metadata.yaml`` whose
+    counts differ from the summary's (every file closed then). The caller closes the files.
+    """
     files = mcap_files(path)
     wanted = None if topics is None else list(topics)
     opened = [_McapFile(f) for f in files]
@@ -274,7 +287,7 @@ def read_messages(path: str | Path,
         for mcap in opened:
             mcap.close()
         raise
-    return _iterate(opened, wanted, expected)
+    return opened, wanted, expected
 
 
 #: The order key of a message: (log time, its chunk's file offset, its index in the chunk).

@@ -15,9 +15,15 @@
 """
 A recorded workcell bag read back as a :class:`~afm_ros.runrecord.RunRecord` (pure).
 
-Messages are decoded in plain Python (:mod:`afm_ros.bag.decode`) and read by channel name
-(:mod:`afm_ros.messages`); used by the launcher's summary, the re-simulation and replay
-checks and the report.
+Used by the launcher's summary, the re-simulation and replay checks and the report. Two
+readers give the same record, value for value: the column reader
+(:mod:`afm_ros.bag.columnar`: batches of chunks read with numpy through each topic's CDR
+layout, the ticks assembled with array operations) takes the bags the recorder writes, and
+anything it does not take goes to the message reader here, from the start: messages decoded
+in plain Python (:mod:`afm_ros.bag.decode`), read by channel name (:mod:`afm_ros.messages`)
+and assembled one tick at a time, as below. On a 100 nm push's bag (103 001 ticks, 930 209
+messages) :func:`load_run` took 4.5-4.7 s by columns against 23.7-27.5 s by messages (fresh
+processes, alternated, two each; docs/BAGS.md).
 
 Ticks are assembled by header stamp, whatever the log-time order across topics: a tick is
 complete once every topic with messages still to come has moved past its stamp (the
@@ -49,6 +55,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from afm_ros.bag import BagError
+from afm_ros.bag.columnar import read_columns, Unsupported
 from afm_ros.bag.decode import decode
 from afm_ros.bag.integrity import summary_counts
 from afm_ros.bag.names import bag_namespace, contract_name, contract_topics
@@ -64,6 +71,10 @@ from afm_ros.runrecord import EXTREME_KEYS, RunRecord
 RECORD_TOPICS = ('/tip_state', '/particle_state', '/interaction', '/piezo_force',
                  '/stage_velocity', '/height_setpoint', '/plant/substeps',
                  '/controller/diagnostics')
+
+#: Read the bag column by column where it can be (:mod:`afm_ros.bag.columnar`); False: the
+#: message reader below always (the reference the column reader is tested against).
+COLUMNAR = True
 
 #: Stamps held at least before the oldest is assembled: room for a topic's messages out of
 #: stamp order by up to this many ticks (a bag recorded without the recorder's per-topic
@@ -251,7 +262,8 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
     """
     Rebuild the per-tick history (and return the stored configuration) of a bag.
 
-    Messages are read once, in log-time order, and ticks appended in stamp order as they
+    By columns where the column reader takes the bag (:data:`COLUMNAR`), else message by
+    message: read once, in log-time order, and ticks appended in stamp order as they
     complete (at least :data:`REORDER_WINDOW`, at most :data:`MAX_PENDING` stamps held);
     ticks without ``/interaction`` (``workcell.stream_stride`` > 1) get the outputs the
     plant computes from their state (module docstring). ``spool_dir``: the record spools
@@ -270,7 +282,15 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
     if counts is not None:
         counts = {contract_name(t, ns): n for t, n in counts.items()}
         counts = {t: counts.get(t, 0) for t in present}
-    rec = RunRecord(spool_dir)
+    if COLUMNAR:
+        rec = RunRecord(spool_dir)
+        try:
+            with _collector_paused():
+                read_columns(str(path), present, rec, config, ns)
+            return rec, stored
+        except Unsupported:
+            pass  # the message reader takes the bag, or names its problem
+    rec = RunRecord(spool_dir)  # anew: a spooled record truncates its files
     assembler = _Assembler(Path(path), rec, counts, config)
     with _collector_paused():
         for topic, msg, _ in decode(path, present):
