@@ -200,3 +200,26 @@ def test_read_rows_reads_as_unpack_and_refuses_other_shapes():
     assert layout.read_rows(rows)[2].tolist() == [False, True]
     with pytest.raises(ValueError):
         layout.read_rows(np.frombuffer(odd, np.uint8).reshape(1, -1)[:, :10])
+
+
+@pytest.mark.parametrize('n', [0, 1, 37, 1000])
+def test_the_substeps_table_reads_as_the_generic_decoder_does(n):
+    from afm_ros.bag.columnar import _point_cloud
+    from afm_ros.messages import substeps_rows
+    from afm_ros.nodes.convert import substeps_msg
+    rows = np.random.default_rng(n).standard_normal((n, 8))
+    for frame in ('substrate', '', 'a' * 7):
+        msg = substeps_msg(123_456_789_012, rows)
+        msg.header.frame_id = frame
+        t_ns, table = _point_cloud(serialize_message(msg))
+        assert t_ns == 123_456_789_012
+        assert np.array_equal(table, substeps_rows(msg)) and table.shape == (n, 8)
+    # Another table (a column renamed, or one fewer) is not the substeps table.
+    msg = substeps_msg(5, rows)
+    msg.fields[3].name = 'other'
+    with pytest.raises(ValueError):
+        _point_cloud(serialize_message(msg))
+    msg = substeps_msg(5, rows)
+    msg.fields = msg.fields[:-1]
+    with pytest.raises(ValueError):
+        _point_cloud(serialize_message(msg))
