@@ -26,6 +26,7 @@ from bisect import bisect_left
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from operator import itemgetter
+import os
 from pathlib import Path
 import struct
 from typing import Any, BinaryIO
@@ -161,6 +162,14 @@ def _check_complete(stream: BinaryIO, path: Path) -> int:
     return size
 
 
+#: Parsed summaries of the files opened last, by (path, inode, size, mtime): reading a bag
+#: opens each file several times (configuration, topics, time range, messages), and a long
+#: run's summary (thousands of chunk indexes) takes ~0.2 s to parse each time. A file
+#: changed since has another key; its summary section is checked (CRC) on every open.
+_SUMMARIES: dict[tuple[str, int, int, int], Summary] = {}
+_SUMMARIES_KEPT = 8
+
+
 class _McapFile:
     """One complete MCAP file opened for reading, with its summary."""
 
@@ -176,7 +185,15 @@ class _McapFile:
             self.reader = SeekingReader(self.stream, validate_crcs=True,
                                         record_size_limit=self.size)
             profile = self.reader.get_header().profile
-            summary = self.reader.get_summary()
+            stat = os.fstat(self.stream.fileno())
+            key = (str(path.resolve()), stat.st_ino, stat.st_size, stat.st_mtime_ns)
+            summary = _SUMMARIES.get(key)
+            if summary is None:
+                summary = self.reader.get_summary()
+                if summary is not None:
+                    _SUMMARIES[key] = summary
+                    while len(_SUMMARIES) > _SUMMARIES_KEPT:
+                        del _SUMMARIES[next(iter(_SUMMARIES))]
         except BagError:
             self.stream.close()
             raise
@@ -199,6 +216,17 @@ class _McapFile:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    def metadata(self) -> Iterator[Metadata]:
+        """Yield the file's metadata records, found through the summary's indexes."""
+        for index in self.summary.metadata_indexes:
+            self.stream.seek(index.offset)
+            record = next(StreamReader(self.stream, skip_magic=True,
+                                       record_size_limit=self.size).records)
+            if not isinstance(record, Metadata):
+                raise BagError(f'{self.path} is corrupt: its metadata index points at a '
+                               f'{type(record).__name__}')
+            yield record
 
     def topics(self) -> dict[str, str]:
         return {ch.topic: _type_name(self.summary.schemas.get(ch.schema_id))
@@ -382,7 +410,9 @@ def read_config_text(path: str | Path) -> str | None:
     for file in mcap_files(path):
         with _McapFile(file) as mcap:
             try:
-                text = _config_from_records(mcap.reader.iter_metadata())
+                text = _config_from_records(mcap.metadata())
+            except BagError:
+                raise
             except Exception as exc:  # see _McapFile
                 raise BagError(f'{file} is corrupt: {exc}') from None
         if text is not None:
