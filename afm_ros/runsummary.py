@@ -34,7 +34,7 @@ import numpy as np
 from afm_ros.bag import BagError
 from afm_ros.bag.decode import decode
 from afm_ros.bag.names import bag_namespace, contract_name
-from afm_ros.bag.reader import bag_info, read_config
+from afm_ros.bag.reader import message_counts, read_config
 from afm_ros.bag.record import load_run, record_from_bag, stored_config
 from afm_ros.messages import stamp_ns
 from afm_ros.metrics import METRICS, summary_metrics
@@ -99,8 +99,9 @@ def check_recorded(bag: Path, plant_log: Path) -> int:
     published = {k: int(v) for k, v in (item.split('=') for item in lines[-1].split()[1:])}
     # By contract name, as the plant counts them: a namespaced bag holds /cell1/tip_state.
     ns = bag_namespace(bag)
-    recorded = {contract_name(name, ns): t.message_count
-                for name, t in bag_info(bag).topics.items()}
+    # The summary's counts: the full checksum pass of bag_info took 5.2 s on a 100 nm push's
+    # bag (930 209 messages); the summary before this check reads, and checks, every chunk.
+    recorded = {contract_name(name, ns): n for name, n in message_counts(bag).items()}
     short = {name: (recorded.get(name, 0), n) for name, n in published.items()
              if recorded.get(name, 0) < n}
     if short:

@@ -237,6 +237,21 @@ def _type_name(schema: Schema | None) -> str:
     return '' if schema is None else schema.name
 
 
+def message_counts(path: str | Path) -> dict[str, int]:
+    """
+    Return the bag's messages per topic, as its summaries count them.
+
+    Checked against ``metadata.yaml`` where the bag has one (:func:`open_bag`); a file
+    without summary statistics is counted by a full pass (:func:`bag_info`).
+    """
+    opened, _, expected = open_bag(path)
+    for mcap in opened:
+        mcap.close()
+    if expected is None:
+        return {name: t.message_count for name, t in bag_info(path).topics.items()}
+    return expected
+
+
 def topics(path: str | Path) -> dict[str, str]:
     """Return ``{topic: type}`` of a bag."""
     result: dict[str, str] = {}
