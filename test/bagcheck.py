@@ -32,6 +32,13 @@ from afm_ros.bag.reader import topics
 from afm_ros.runrecord import RunRecord
 
 
+def present_topics(bag: Path) -> tuple[str, ...]:
+    """Return the record's topics ``bag`` has, by contract name (as record_from_bag)."""
+    known = topics(bag)
+    return tuple(t for t in bagrecord.RECORD_TOPICS
+                 if t in contract_topics(known, bag_namespace(bag, known)))
+
+
 def read_by_columns(bag: Path) -> RunRecord:
     """Return the column reader's record of ``bag``; Unsupported if it does not take it."""
     stored = bagrecord.read_config(bag)
@@ -39,11 +46,8 @@ def read_by_columns(bag: Path) -> RunRecord:
         config = bagrecord.stored_config(stored)
     except Exception:  # not the launcher's: no plant constants, as record_from_bag
         config = None
-    known = topics(bag)
-    ns = bag_namespace(bag, known)
-    present = tuple(t for t in bagrecord.RECORD_TOPICS if t in contract_topics(known, ns))
     rec = RunRecord()
-    read_columns(str(bag), present, rec, config, ns)
+    read_columns(str(bag), present_topics(bag), rec, config, bag_namespace(bag))
     return rec
 
 

@@ -25,7 +25,7 @@ tick without ``/particle_state``) falls back to the message reader and its error
 
 import json
 
-from bagcheck import read_by_columns, same_both_ways
+from bagcheck import present_topics, read_by_columns, same_both_ways
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
@@ -223,3 +223,54 @@ def test_the_substeps_table_reads_as_the_generic_decoder_does(n):
     msg.fields = msg.fields[:-1]
     with pytest.raises(ValueError):
         _point_cloud(serialize_message(msg))
+
+
+def _windowed(config, embedded, n_bag):
+    """Return the plant's messages for ``n_bag`` ticks, /plant/substeps in the first 100."""
+    return [m for m in _plant_messages(config, embedded, n_bag=n_bag)
+            if m[1] != '/plant/substeps' or m[0] <= 100]
+
+
+def test_windowed_substeps_read_the_same_and_in_flat_memory(embedded, tmp_path,
+                                                            monkeypatch):
+    """
+    A topic whose messages stop early (substeps in a window) holds the assembly back.
+
+    Both readers then assemble the oldest stamps beyond MAX_PENDING (made 1024 here), and
+    the column reader's memory stays flat in the bag's length: the peak traced while
+    reading 2000 and 20 000 ticks (spooled), less the bag's parsed MCAP summary (a chunk
+    index per chunk, ~1-2 % of the file), differs by far less than the data read.
+    """
+    import tracemalloc
+
+    from afm_ros.bag import reader
+    from afm_ros.bag import record as bagrecord
+    from afm_ros.runrecord import RunRecord
+    monkeypatch.setattr(bagrecord, 'MAX_PENDING', 1024)
+    monkeypatch.setattr(columnar, 'BATCH_CHUNKS', 4)
+    config = _config(STRIDE)
+    bags = {n: _write(tmp_path / f'w{n}', config, _windowed(config, embedded, n),
+                      chunk_size=131072) for n in (2000, 20000)}
+    same_both_ways(bags[2000])
+    peaks, sizes = {}, {}
+    for n, bag in bags.items():
+        # The bag's parsed summary (a chunk index per chunk, as any MCAP reader keeps) is
+        # the one thing that grows with the bag: its size is taken out of the peak.
+        reader._SUMMARIES.clear()
+        tracemalloc.start()
+        with reader._McapFile(reader.mcap_files(bag)[0]):
+            summary = tracemalloc.get_traced_memory()[0]
+        reader._SUMMARIES.clear()
+        tracemalloc.stop()
+        tracemalloc.start()
+        rec = RunRecord(tmp_path / f'spool{n}', block=1024)
+        stored = bagrecord.read_config(bag)
+        columnar.read_columns(str(bag), present_topics(bag), rec,
+                              bagrecord.stored_config(stored), '')
+        peaks[n] = tracemalloc.get_traced_memory()[1] - summary
+        tracemalloc.stop()
+        assert len(rec.t) == n + 1
+        sizes[n] = rec.nbytes_disk
+    data = sizes[20000] - sizes[2000]
+    assert data > 18000 * 180, data  # ~27 float64 per tick written
+    assert abs(peaks[20000] - peaks[2000]) < 0.05 * data, (peaks, data)
