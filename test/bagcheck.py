@@ -47,7 +47,8 @@ def read_by_columns(bag: Path) -> RunRecord:
     except Exception:  # not the launcher's: no plant constants, as record_from_bag
         config = None
     rec = RunRecord()
-    read_columns(str(bag), present_topics(bag), rec, config, bag_namespace(bag))
+    read_columns(str(bag), present_topics(bag), rec, config, bag_namespace(bag),
+                 (bagrecord.REORDER_WINDOW, bagrecord.MAX_PENDING))
     return rec
 
 

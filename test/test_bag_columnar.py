@@ -266,7 +266,8 @@ def test_windowed_substeps_read_the_same_and_in_flat_memory(embedded, tmp_path,
         rec = RunRecord(tmp_path / f'spool{n}', block=1024)
         stored = bagrecord.read_config(bag)
         columnar.read_columns(str(bag), present_topics(bag), rec,
-                              bagrecord.stored_config(stored), '')
+                              bagrecord.stored_config(stored), '',
+                              (bagrecord.REORDER_WINDOW, bagrecord.MAX_PENDING))
         peaks[n] = tracemalloc.get_traced_memory()[1] - summary
         tracemalloc.stop()
         assert len(rec.t) == n + 1

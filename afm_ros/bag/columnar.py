@@ -42,7 +42,7 @@ reader takes a bag, its record equals the message reader's, value for value (tes
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Sequence
 import struct
 from typing import Any
 
@@ -56,10 +56,11 @@ from afm_ros.bag.decode import generic_decoder, layout_of
 from afm_ros.bag.names import contract_name
 from afm_ros.bag.reader import _McapFile, open_bag
 from afm_ros.config import WorkcellConfig
+from afm_ros.messages import check_joint_state, MessageError, named
 from afm_ros.model import dynamics
 from afm_ros.model.derived import derive
 from afm_ros.runrecord import EXTREME_KEYS, RunRecord
-from afm_ros.topics import channel_names, SUBSTEP_COLUMNS
+from afm_ros.topics import SUBSTEP_COLUMNS
 
 #: Chunks read per batch (a recorder's chunk is ~80 kB: ~37 ticks of a long run).
 BATCH_CHUNKS = 64
@@ -86,18 +87,17 @@ def _particle(probe: Any) -> list[int]:
 
 
 def _joints(probe: Any, topic: str) -> None:
-    names = list(channel_names(topic))
-    if list(probe.name) != names or len(probe.position) != len(names) or \
-            len(probe.velocity) != len(names):
-        raise Unsupported(f'{topic}: joints {list(probe.name)}')
+    try:
+        check_joint_state(topic, probe)  # the names and lengths (the values are columns)
+    except MessageError as exc:
+        raise Unsupported(str(exc)) from None
 
 
-def _by_name(probe: Any, names: Iterable[str]) -> list[int]:
+def _by_name(probe: Any, names: Sequence[str]) -> list[int]:
     """Value columns of ``names`` among a JointState's positions (-1: absent)."""
     if len(set(probe.name)) != len(probe.name) or len(probe.position) != len(probe.name):
         raise Unsupported('a JointState with repeated names or unnamed positions')
-    index = dict(zip(probe.name, probe.position))
-    return [index.get(name, -1) for name in names]
+    return [int(c) if c == c else -1 for c in named(probe, names)]  # nan: absent
 
 
 def _interaction(probe: Any) -> list[int]:
@@ -309,8 +309,9 @@ class _Reader:
     """Batches of chunks into per-topic tables; assembled ticks into the record."""
 
     def __init__(self, path: str, rec: RunRecord, config: WorkcellConfig | None,
-                 schemas: dict[str, Schema], ns: str) -> None:
+                 schemas: dict[str, Schema], ns: str, window: tuple[int, int]) -> None:
         self.path, self.rec, self.ns = path, rec, ns
+        self.reorder_window, self.max_pending = window
         self.layouts = _Layouts(schemas, path)
         self.tables: dict[str, _Table] = {}
         self.read: dict[str, int] = {}      # messages read per topic
@@ -416,7 +417,6 @@ class _Reader:
     def assemble(self, wanted: dict[int, tuple[str, str]], counts: dict[str, int] | None,
                  final: bool) -> None:
         """Assemble the ticks every topic with messages still to come has moved past."""
-        from afm_ros.bag.record import MAX_PENDING, REORDER_WINDOW
         self._batch(wanted)
         pending = [s for s in (t.stamps() for t in self.tables.values()) if len(s)]
         if not pending:
@@ -434,7 +434,8 @@ class _Reader:
             # As the message reader: the newest REORDER_WINDOW stamps held, and beyond
             # MAX_PENDING the oldest assembled whether or not every topic moved past them
             # (a topic whose messages come in windows, e.g. /plant/substeps).
-            n = max(min(passed, len(stamps) - REORDER_WINDOW), len(stamps) - MAX_PENDING, 0)
+            n = max(min(passed, len(stamps) - self.reorder_window),
+                    len(stamps) - self.max_pending, 0)
         if n:
             self._ticks(int(stamps[n - 1]))
         self._flush(final)
@@ -570,9 +571,12 @@ class _Reader:
 
 
 def read_columns(path: str, present: tuple[str, ...], rec: RunRecord,
-                 config: WorkcellConfig | None, ns: str) -> None:
+                 config: WorkcellConfig | None, ns: str, window: tuple[int, int]) -> None:
     """
     Fill ``rec`` from the bag's ``present`` contract topics (namespace ``ns``).
+
+    ``window``: the message reader's (REORDER_WINDOW, MAX_PENDING) of
+    :mod:`afm_ros.bag.record`, the stamps held at least and at most.
 
     Raises :class:`Unsupported` where the message reader must read the bag instead (the
     record is then partly filled: start again with a new one); BagError as
@@ -585,7 +589,7 @@ def read_columns(path: str, present: tuple[str, ...], rec: RunRecord,
         for mcap in opened:
             for schema in mcap.summary.schemas.values():
                 schemas.setdefault(schema.name, schema)
-        reader = _Reader(path, rec, config, schemas, ns)
+        reader = _Reader(path, rec, config, schemas, ns, window)
         bag_topics = {to_bag(t, ns) for t in present}
         counts = None if expected is None else {
             contract_name(t, ns): n for t, n in expected.items()

@@ -286,7 +286,8 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
         rec = RunRecord(spool_dir)
         try:
             with _collector_paused():
-                read_columns(str(path), present, rec, config, ns)
+                read_columns(str(path), present, rec, config, ns,
+                             (REORDER_WINDOW, MAX_PENDING))
             return rec, stored
         except Unsupported:
             pass  # the message reader takes the bag, or names its problem
