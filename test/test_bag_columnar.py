@@ -238,7 +238,7 @@ def test_windowed_substeps_read_the_same_and_in_flat_memory(embedded, tmp_path,
 
     Both readers then assemble the oldest stamps beyond MAX_PENDING (made 1024 here), and
     the column reader's memory stays flat in the bag's length: the peak traced while
-    reading 2000 and 20 000 ticks (spooled), less the bag's parsed MCAP summary (a chunk
+    reading 5000 and 20 000 ticks (spooled), less the bag's parsed MCAP summary (a chunk
     index per chunk, ~1-2 % of the file), differs by far less than the data read.
     """
     import tracemalloc
@@ -250,8 +250,8 @@ def test_windowed_substeps_read_the_same_and_in_flat_memory(embedded, tmp_path,
     monkeypatch.setattr(columnar, 'BATCH_CHUNKS', 4)
     config = _config(STRIDE)
     bags = {n: _write(tmp_path / f'w{n}', config, _windowed(config, embedded, n),
-                      chunk_size=131072) for n in (2000, 20000)}
-    same_both_ways(bags[2000])
+                      chunk_size=131072) for n in (5000, 20000)}
+    same_both_ways(bags[5000])
     peaks, sizes = {}, {}
     for n, bag in bags.items():
         # The bag's parsed summary (a chunk index per chunk, as any MCAP reader keeps) is
@@ -263,7 +263,7 @@ def test_windowed_substeps_read_the_same_and_in_flat_memory(embedded, tmp_path,
         reader._SUMMARIES.clear()
         tracemalloc.stop()
         tracemalloc.start()
-        rec = RunRecord(tmp_path / f'spool{n}', block=1024)
+        rec = RunRecord(tmp_path / f'spool{n}', block=256)
         stored = bagrecord.read_config(bag)
         columnar.read_columns(str(bag), present_topics(bag), rec,
                               bagrecord.stored_config(stored), '',
@@ -272,6 +272,6 @@ def test_windowed_substeps_read_the_same_and_in_flat_memory(embedded, tmp_path,
         tracemalloc.stop()
         assert len(rec.t) == n + 1
         sizes[n] = rec.nbytes_disk
-    data = sizes[20000] - sizes[2000]
-    assert data > 18000 * 180, data  # ~27 float64 per tick written
-    assert abs(peaks[20000] - peaks[2000]) < 0.05 * data, (peaks, data)
+    data = sizes[20000] - sizes[5000]
+    assert data > 15000 * 180, data  # ~27 float64 per tick written
+    assert abs(peaks[20000] - peaks[5000]) < 0.05 * data, (peaks, data)

@@ -321,7 +321,8 @@ class _Reader:
                        else dynamics.pack(config.plant, derive(config.plant)))
         self.stride = 1 if config is None else config.workcell.stream_stride
         self.prev: tuple[float, float, np.ndarray | None] | None = None  # last tick's commands
-        self.held: list[dict[str, Any]] = []  # ticks waiting for their window's sample
+        #: Ticks waiting for their window's sample: blocks of per-tick arrays, and steps.
+        self.held: list[tuple[dict[str, np.ndarray], list[np.ndarray | None]]] = []
         self.n_ticks = 0
         # The batch's chunks (records) and, per channel, its message records: their
         # offsets in the batch's bytes, the end of their chunk there, and the log order
@@ -500,34 +501,46 @@ class _Reader:
         force, vel = column('/piezo_force'), column('/stage_velocity')
         set_height = column('/height_setpoint')
         i_d, has_d = at(_DIAGNOSTICS)
-        diag = taken[_DIAGNOSTICS][1] if has_d.any() else None
+        width = len(self.layouts.names.get(_DIAGNOSTICS, ()))
+        diag = np.full((m, width), np.nan)
+        if has_d.any():
+            got = taken[_DIAGNOSTICS][1]
+            assert got is not None
+            diag[has_d] = got[i_d[has_d]]
         i_s, has_s = at(_SUBSTEPS)
-        steps = taken[_SUBSTEPS][2] if has_s.any() else []
-        for k in range(m):
-            # Period k-1 of the run: the previous tick's commands, this tick's steps.
-            period = None
-            if self.prev is not None:
-                f, v, d = self.prev
-                table = steps[i_s[k]] if has_s[k] else None
-                period = (f, v, d, table)
-            self.prev = (force[k], vel[k],
-                         diag[i_d[k]] if diag is not None and has_d[k] else None)
-            self.held.append({
-                'period': period, 't': ticks[k], 'x': x[k], 'stage': stage[k],
-                'outputs': outputs[k], 'sp': set_height[k], 'inter': bool(has_i[k]),
-                'ext': extremes[k] if has_ext[k] else None})
+        tables = taken[_SUBSTEPS][2] if has_s.any() else []
+        steps = [tables[i] if h else None for i, h in zip(i_s.tolist(), has_s.tolist())]
+        # Period k-1 of the run ends at tick k: the previous tick's commands (the last
+        # batch's last tick for the first), this tick's steps; the first tick has none.
+        f0, v0, d0 = self.prev if self.prev is not None else (np.nan, np.nan, None)
+        has_d0 = d0 is not None
+        if d0 is None or len(d0) != width:
+            d0 = np.full(width, np.nan)
+        block = {
+            't': ticks, 'x': x, 'stage': stage, 'outputs': outputs, 'sp': set_height,
+            'inter': has_i, 'ext': extremes, 'has_ext': has_ext,
+            'period': np.r_[self.prev is not None, np.ones(m - 1, bool)],
+            'force': np.r_[f0, force[:-1]], 'vel': np.r_[v0, vel[:-1]],
+            'diag': np.vstack([d0[None, :], diag[:-1]]),
+            'has_diag': np.r_[has_d0, has_d[:-1]]}
+        self.prev = (float(force[-1]), float(vel[-1]), diag[-1] if has_d[-1] else None)
+        self.held.append((block, steps))
         self.n_ticks += m
 
     def _flush(self, final: bool) -> None:
         """Append the held ticks whose window's extremes are known (all when ``final``)."""
-        held, s = self.held, self.stride
-        m = len(held)
-        if not m:
+        if not self.held:
             if final and self.n_ticks:
                 self.rec.end()
             return
-        inter = np.array([h['inter'] for h in held])
-        idx = np.flatnonzero(inter)
+        width = max(b['diag'].shape[1] for b, _ in self.held)
+        for b, _ in self.held:  # diagnostics seen first in a later block: none before
+            if b['diag'].shape[1] != width:
+                b['diag'] = np.full((len(b['t']), width), np.nan)
+        held = {key: np.concatenate([b[key] for b, _ in self.held]) for key in self.held[0][0]}
+        steps = [t for _, block_steps in self.held for t in block_steps]
+        s, m = self.stride, len(held['t'])
+        idx = np.flatnonzero(held['inter'])
         j = np.arange(m)
         nxt = np.full(m, m)
         if len(idx):
@@ -538,36 +551,33 @@ class _Reader:
         # among ticks j..j+s, and none when those s + 1 ticks have none.
         sampled = (nxt < m) & (nxt - j <= s)
         known = sampled | (j + s < m) | final
-        n = m if final else int(np.argmin(known)) if not known.all() else m
+        n = m if known.all() else int(np.argmin(known))
+        self.held = [] if n == m else [({key: v[n:] for key, v in held.items()}, steps[n:])]
         if n:
-            self._append(held[:n], [held[int(nxt[k])]['ext'] if sampled[k] else None
-                                    for k in range(n)])
-            del held[:n]
+            src = np.minimum(nxt[:n], m - 1)
+            use = sampled[:n] & held['has_ext'][src]
+            extremes = np.full((n, len(EXTREME_KEYS)), np.nan)
+            extremes[use] = held['ext'][src[use]]
+            self._append({key: v[:n] for key, v in held.items()}, extremes, steps[:n])
         if final and self.n_ticks:
             self.rec.end()
 
-    def _append(self, ticks: list[dict[str, Any]], extremes: list[np.ndarray | None]
-                ) -> None:
+    def _append(self, ticks: dict[str, np.ndarray], extremes: np.ndarray,
+                steps: list[np.ndarray | None]) -> None:
         """Append ticks and their periods to the record, in bulk."""
         rec = self.rec
-        rec.extend_ticks(np.array([h['t'] for h in ticks], dtype=np.int64) * 1e-9,
-                         np.array([h['x'] for h in ticks]),
-                         np.array([h['stage'] for h in ticks]),
-                         np.array([h['outputs'] for h in ticks]),
-                         np.array([h['sp'] for h in ticks]))
-        periods = [(h['period'], e) for h, e in zip(ticks, extremes)
-                   if h['period'] is not None]
-        if not periods:
+        rec.extend_ticks(ticks['t'] * 1e-9, ticks['x'], ticks['stage'], ticks['outputs'],
+                         ticks['sp'])
+        period = ticks['period']
+        if not period.any():
             return
-        nan4 = np.full(len(EXTREME_KEYS), np.nan)
-        diag = [p[2] for p, _ in periods if p[2] is not None]
+        has_diag = ticks['has_diag'][period]
         keys = self.layouts.names.get(_DIAGNOSTICS, ())
         rec.extend_periods(
-            np.array([p[0] for p, _ in periods]), np.array([p[1] for p, _ in periods]),
-            np.array([nan4 if e is None else e for _, e in periods]),
-            (keys, np.array(diag)) if diag else None,
-            [(None, None) if p[3] is None else (p[3][:, 0], p[3][:, 1:])
-             for p, _ in periods])
+            ticks['force'][period], ticks['vel'][period], extremes[period],
+            (keys, ticks['diag'][period][has_diag]) if has_diag.any() else None,
+            [(None, None) if t is None else (t[:, 0], t[:, 1:])
+             for t, p in zip(steps, period.tolist()) if p])
 
 
 def read_columns(path: str, present: tuple[str, ...], rec: RunRecord,
