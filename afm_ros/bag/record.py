@@ -22,7 +22,7 @@ layout, the ticks assembled with array operations) takes the bags the recorder w
 anything it does not take goes to the message reader here, from the start: messages decoded
 in plain Python (:mod:`afm_ros.bag.decode`), read by channel name (:mod:`afm_ros.messages`)
 and assembled one tick at a time, as below. On a 100 nm push's bag (103 001 ticks, 930 209
-messages) :func:`load_run` took 4.5-4.7 s by columns against 23.7-27.5 s by messages (fresh
+messages) :func:`load_run` took 2.9 s by columns against 21.6-22.0 s by messages (fresh
 processes, alternated, two each; docs/BAGS.md).
 
 Ticks are assembled by header stamp, whatever the log-time order across topics: a tick is
