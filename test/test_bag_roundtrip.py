@@ -456,3 +456,23 @@ def test_reader_order_is_mcaps_log_time_order_across_overlapping_chunks(tmp_path
     starts = sorted((c.message_start_time, c.message_end_time) for c in summary.chunk_indexes)
     assert len(starts) > 10
     assert any(end > nxt for (_, end), (nxt, _) in zip(starts, starts[1:]))  # overlapping
+
+
+def test_a_bag_rewritten_in_place_is_read_anew(tmp_path):
+    """The parsed summaries kept per file: a rewrite of the same size is not read stale."""
+    for name, topic in (('a', '/aaaa'), ('b', '/bbbb')):
+        with BagWriter(tmp_path / name) as writer:
+            writer.add_topic(topic, 'rosgraph_msgs/msg/Clock')
+            for i in range(3):
+                writer.write(topic, serialize_message(Clock()), i, i)
+    bag = tmp_path / 'a'
+    assert reader.topics(bag) == {'/aaaa': 'rosgraph_msgs/msg/Clock'}
+    # b's bytes written over a's files (the same size, the same inode, as like as not the
+    # same mtime tick): read anew all the same.
+    for mine, theirs in zip(sorted(bag.iterdir()), sorted((tmp_path / 'b').iterdir())):
+        data = theirs.read_bytes().replace(b'b_0.mcap', b'a_0.mcap')
+        assert len(data) == mine.stat().st_size
+        with open(mine, 'r+b') as f:
+            f.write(data)
+    assert reader.topics(bag) == {'/bbbb': 'rosgraph_msgs/msg/Clock'}
+    assert reader.message_counts(bag) == {'/bbbb': 3}

@@ -135,8 +135,8 @@ def mcap_files(path: str | Path) -> list[Path]:
     return files
 
 
-def _check_complete(stream: BinaryIO, path: Path) -> int:
-    """Check magic, footer and summary CRC; return the file size."""
+def _check_complete(stream: BinaryIO, path: Path) -> tuple[int, int, int]:
+    """Check magic, footer and summary CRC; return the file size and the summary's start, CRC."""
     stream.seek(0, 2)
     size = stream.tell()
     stream.seek(0)
@@ -159,14 +159,16 @@ def _check_complete(stream: BinaryIO, path: Path) -> int:
         covered = stream.read(size - tail_len - summary_start) + tail[:25]
         if zlib.crc32(covered) != summary_crc:
             raise BagError(f'{path} is corrupt: summary checksum mismatch')
-    return size
+    return size, summary_start, summary_crc
 
 
-#: Parsed summaries of the files opened last, by (path, inode, size, mtime): reading a bag
-#: opens each file several times (configuration, topics, time range, messages), and a long
-#: run's summary (thousands of chunk indexes) takes ~0.2 s to parse each time. A file
-#: changed since has another key; its summary section is checked (CRC) on every open.
-_SUMMARIES: dict[tuple[str, int, int, int], Summary] = {}
+#: Parsed summaries of the files opened last, by path, inode, mtime, size and the footer's
+#: summary start and CRC: reading a bag opens each file several times (configuration,
+#: topics, time range, messages), and a long run's summary (thousands of chunk indexes)
+#: takes ~0.2 s to parse each time. Every open checks the summary's bytes against that CRC
+#: first, so a file rewritten since (even to the same size within a clock tick) has
+#: another key; a file without a summary CRC is not kept.
+_SUMMARIES: dict[tuple[str, int, int, int, int, int], Summary] = {}
 _SUMMARIES_KEPT = 8
 
 
@@ -180,17 +182,18 @@ class _McapFile:
         except OSError as exc:
             raise BagError(f'cannot open {path}: {exc.strerror}') from None
         try:
-            self.size = _check_complete(self.stream, path)
+            self.size, summary_start, summary_crc = _check_complete(self.stream, path)
             self.stream.seek(0)
             self.reader = SeekingReader(self.stream, validate_crcs=True,
                                         record_size_limit=self.size)
             profile = self.reader.get_header().profile
             stat = os.fstat(self.stream.fileno())
-            key = (str(path.resolve()), stat.st_ino, stat.st_size, stat.st_mtime_ns)
-            summary = _SUMMARIES.get(key)
+            key = (str(path.resolve()), stat.st_ino, stat.st_mtime_ns, self.size,
+                   summary_start, summary_crc)
+            summary = _SUMMARIES.get(key) if summary_crc else None
             if summary is None:
                 summary = self.reader.get_summary()
-                if summary is not None:
+                if summary is not None and summary_crc:
                     _SUMMARIES[key] = summary
                     while len(_SUMMARIES) > _SUMMARIES_KEPT:
                         del _SUMMARIES[next(iter(_SUMMARIES))]
