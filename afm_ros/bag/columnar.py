@@ -39,9 +39,10 @@ the ticks already assembled, a count that differs from the summary's, a damaged 
 message (any error). The caller then reads the bag with the message reader from the start,
 which takes the bag or names its problem (BagError) as it always did; where the column
 reader takes a bag, its record equals the message reader's, value for value (tested).
-The one difference: the column reader assembles at the end of a batch, so a message more
-than MAX_PENDING ticks behind the others that arrives within the same batch is taken,
-where the message reader would have refused it.
+The one difference: the column reader assembles at the end of a batch, so a message that
+the message reader refuses as logged after its stamp was assembled (out of stamp order on
+its topic by more than REORDER_WINDOW, or more than MAX_PENDING ticks behind the others)
+is taken when it comes within the same batch as the messages that passed it.
 """
 from __future__ import annotations
 
