@@ -34,19 +34,33 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 DOMAIN = 115
 #: Publishes per run: enough for a rate, few enough for a few seconds.
 TICKS = 400
+#: Event-thread wakes per publish the shipped profile stays below (measured 0.02-0.05).
+SHIPPED_BOUND = 0.3
 
 
 def test_the_shipped_profile_keeps_the_event_thread_asleep():
     us, wakes = publish_cost.run_once(publish_cost.PROFILE, TICKS, 1e-4, 1,
                                       ros_test_env(DOMAIN))
     assert us > 0.0
-    assert wakes < 0.3, f'{wakes:.2f} event-thread wakes per publish with the shipped profile'
+    assert wakes < SHIPPED_BOUND, \
+        f'{wakes:.2f} event-thread wakes per publish with the shipped profile'
 
 
 def test_without_the_suppression_every_write_wakes_it(tmp_path):
-    """The reference: the same run with the element removed wakes the thread per write."""
+    """
+    The reference: the same run with the element removed wakes the thread per write.
+
+    Both profiles in this test, back to back: without the element the thread wakes at
+    least 5 times as often, and more often than the shipped profile's bound. (An absolute
+    0.5 here failed once, at 0.45, in a full suite run on a fresh clone; three runs after
+    it gave 1.00-1.08 against 0.02-0.03.)
+    """
     profile = publish_cost.without_nack_suppression(str(tmp_path))
     tags = {element.tag.split('}')[-1] for element in ET.parse(profile).iter()}
     assert 'nack_supression_duration' not in tags and 'heartbeat_period' in tags
     _, wakes = publish_cost.run_once(profile, TICKS, 1e-4, 1, ros_test_env(DOMAIN))
-    assert wakes > 0.5, f'{wakes:.2f} event-thread wakes per publish without the suppression'
+    _, shipped = publish_cost.run_once(publish_cost.PROFILE, TICKS, 1e-4, 1,
+                                       ros_test_env(DOMAIN))
+    assert wakes > SHIPPED_BOUND and wakes >= 5 * max(shipped, 0.01), \
+        f'{wakes:.2f} event-thread wakes per publish without the suppression, ' \
+        f'{shipped:.2f} with it'
