@@ -23,6 +23,7 @@ CDR bytes come from ``rclpy.serialization``; messages are compared decoded, fiel
 import hashlib
 import json
 import math
+import os
 from pathlib import Path
 import shutil
 
@@ -467,12 +468,17 @@ def test_a_bag_rewritten_in_place_is_read_anew(tmp_path):
                 writer.write(topic, serialize_message(Clock()), i, i)
     bag = tmp_path / 'a'
     assert reader.topics(bag) == {'/aaaa': 'rosgraph_msgs/msg/Clock'}
-    # b's bytes written over a's files (the same size, the same inode, as like as not the
-    # same mtime tick): read anew all the same.
+    # b's bytes written over a's files, keeping their size, inode and mtime: read anew
+    # all the same (the summary's CRC tells the files apart).
     for mine, theirs in zip(sorted(bag.iterdir()), sorted((tmp_path / 'b').iterdir())):
         data = theirs.read_bytes().replace(b'b_0.mcap', b'a_0.mcap')
-        assert len(data) == mine.stat().st_size
+        before = mine.stat()
+        assert len(data) == before.st_size
         with open(mine, 'r+b') as f:
             f.write(data)
+        os.utime(mine, ns=(before.st_atime_ns, before.st_mtime_ns))
+        after = mine.stat()
+        assert (after.st_ino, after.st_size, after.st_mtime_ns) == \
+            (before.st_ino, before.st_size, before.st_mtime_ns)
     assert reader.topics(bag) == {'/bbbb': 'rosgraph_msgs/msg/Clock'}
     assert reader.message_counts(bag) == {'/bbbb': 3}
