@@ -147,6 +147,10 @@ class SubstepLog:
         return ranges
 
 
+#: A run is long from this many periods on: a record read from a bag spools to disk
+#: (:func:`afm_ros.bag.record.is_long_bag`), and the report draws it from envelopes (as it
+#: does when some period did not keep its integrator steps: ``report.decimate.is_long``).
+LONG_PERIODS = 20000
 #: Columns of :attr:`RunRecord.extremes`: ``PeriodResult.extremes`` over every step.
 EXTREME_KEYS = ('separation_min', 'separation_max', 'particle_velocity_max',
                 'normal_force_max')
@@ -276,7 +280,6 @@ class RunRecord:
     def extend_ticks(self, t: np.ndarray, state: np.ndarray, stage_position: np.ndarray,
                      outputs: np.ndarray, set_height: np.ndarray) -> None:
         """Append n ticks at once (each argument n rows): what n :meth:`add_tick` append."""
-        self._tick.settle()
         for col, values in ((self.t, t), (self.state, state),
                             (self.stage_position, stage_position), (self.outputs, outputs),
                             (self.set_height, set_height)):
@@ -294,7 +297,6 @@ class RunRecord:
         (keys, rows) of the periods that have them, in order; ``steps`` per period its
         (log_t, log_x) or (None, None).
         """
-        self._period.settle()
         for col, values in ((self.force, force), (self.stage_velocity, stage_velocity),
                             (self.extremes, extremes)):
             col.extend(np.asarray(values, dtype=np.float64))

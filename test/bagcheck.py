@@ -27,8 +27,8 @@ import numpy as np
 
 from afm_ros.bag import record as bagrecord
 from afm_ros.bag.columnar import read_columns
-from afm_ros.bag.names import bag_namespace, contract_topics
-from afm_ros.bag.reader import topics
+from afm_ros.bag.names import bag_namespace, contract_name, contract_topics
+from afm_ros.bag.reader import message_counts, topics
 from afm_ros.runrecord import RunRecord
 
 
@@ -39,6 +39,13 @@ def present_topics(bag: Path) -> tuple[str, ...]:
                  if t in contract_topics(known, bag_namespace(bag, known)))
 
 
+def present_counts(bag: Path) -> dict[str, int]:
+    """Return the summary's messages per record topic of ``bag``, by contract name."""
+    ns = bag_namespace(bag)
+    counts = {contract_name(t, ns): n for t, n in message_counts(bag).items()}
+    return {t: counts.get(t, 0) for t in present_topics(bag)}
+
+
 def read_by_columns(bag: Path) -> RunRecord:
     """Return the column reader's record of ``bag``; Unsupported if it does not take it."""
     stored = bagrecord.read_config(bag)
@@ -47,8 +54,8 @@ def read_by_columns(bag: Path) -> RunRecord:
     except Exception:  # not the launcher's: no plant constants, as record_from_bag
         config = None
     rec = RunRecord()
-    read_columns(str(bag), present_topics(bag), rec, config, bag_namespace(bag),
-                 (bagrecord.REORDER_WINDOW, bagrecord.MAX_PENDING))
+    read_columns(str(bag), present_topics(bag), present_counts(bag), rec, config,
+                 bag_namespace(bag), (bagrecord.REORDER_WINDOW, bagrecord.MAX_PENDING))
     return rec
 
 

@@ -25,7 +25,7 @@ tick without ``/particle_state``) falls back to the message reader and its error
 
 import json
 
-from bagcheck import present_topics, read_by_columns, same_both_ways
+from bagcheck import present_counts, present_topics, read_by_columns, same_both_ways
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
@@ -265,7 +265,7 @@ def test_windowed_substeps_read_the_same_and_in_flat_memory(embedded, tmp_path,
         tracemalloc.start()
         rec = RunRecord(tmp_path / f'spool{n}', block=256)
         stored = bagrecord.read_config(bag)
-        columnar.read_columns(str(bag), present_topics(bag), rec,
+        columnar.read_columns(str(bag), present_topics(bag), present_counts(bag), rec,
                               bagrecord.stored_config(stored), '',
                               (bagrecord.REORDER_WINDOW, bagrecord.MAX_PENDING))
         peaks[n] = tracemalloc.get_traced_memory()[1] - summary

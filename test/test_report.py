@@ -438,14 +438,14 @@ def test_envelopes_keep_every_extreme(config, tmp_path, monkeypatch):
 
 
 def test_long_bags_are_spooled_short_ones_are_not(config, tmp_path, monkeypatch):
+    from afm_ros import runrecord
     from afm_ros.bag import record as bagrecord
-    from afm_ros.report import decimate
 
     bag = tmp_path / 'synthetic'
     write_synthetic_bag(bag, config)
     assert not bagrecord.is_long_bag(bag, config)
     # N_TICKS periods: long once the threshold is at or below the bag's length.
-    monkeypatch.setattr(decimate, 'LONG_PERIODS', N_TICKS)
+    monkeypatch.setattr(runrecord, 'LONG_PERIODS', N_TICKS)
     assert bagrecord.is_long_bag(bag, config)
-    monkeypatch.setattr(decimate, 'LONG_PERIODS', N_TICKS + 1)
+    monkeypatch.setattr(runrecord, 'LONG_PERIODS', N_TICKS + 1)
     assert not bagrecord.is_long_bag(bag, config)

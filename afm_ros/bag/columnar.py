@@ -57,7 +57,7 @@ import numpy as np
 
 from afm_ros import cdr
 from afm_ros.bag.decode import generic_decoder, layout_of
-from afm_ros.bag.names import contract_name
+from afm_ros.bag.names import contract_name, to_bag
 from afm_ros.bag.reader import _McapFile, open_bag
 from afm_ros.config import WorkcellConfig
 from afm_ros.messages import check_joint_state, MessageError, named
@@ -584,20 +584,21 @@ class _Reader:
              for t, p in zip(steps, period.tolist()) if p])
 
 
-def read_columns(path: str, present: tuple[str, ...], rec: RunRecord,
-                 config: WorkcellConfig | None, ns: str, window: tuple[int, int]) -> None:
+def read_columns(path: str, present: tuple[str, ...], counts: dict[str, int] | None,
+                 rec: RunRecord, config: WorkcellConfig | None, ns: str,
+                 window: tuple[int, int]) -> None:
     """
     Fill ``rec`` from the bag's ``present`` contract topics (namespace ``ns``).
 
-    ``window``: the message reader's (REORDER_WINDOW, MAX_PENDING) of
-    :mod:`afm_ros.bag.record`, the stamps held at least and at most.
+    ``counts``: the summary's messages per contract topic of ``present`` (None: not
+    counted), as :func:`afm_ros.bag.record.record_from_bag` has them; ``window``: the
+    message reader's (REORDER_WINDOW, MAX_PENDING), the stamps held at least and at most.
 
     Raises :class:`Unsupported` where the message reader must read the bag instead (the
     record is then partly filled: start again with a new one); BagError as
     :func:`afm_ros.bag.reader.open_bag` checks the files, before any message is read.
     """
-    from afm_ros.bag.names import to_bag
-    opened, _, expected = open_bag(path)
+    opened, _, _ = open_bag(path)
     try:
         schemas: dict[str, Schema] = {}
         for mcap in opened:
@@ -605,9 +606,6 @@ def read_columns(path: str, present: tuple[str, ...], rec: RunRecord,
                 schemas.setdefault(schema.name, schema)
         reader = _Reader(path, rec, config, schemas, ns, window)
         bag_topics = {to_bag(t, ns) for t in present}
-        counts = None if expected is None else {
-            contract_name(t, ns): n for t, n in expected.items()
-            if t in bag_topics}
         for file_index, mcap in enumerate(opened):
             summary = mcap.summary
             if not summary.chunk_indexes:

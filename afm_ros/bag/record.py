@@ -54,6 +54,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from afm_ros import runrecord
 from afm_ros.bag import BagError
 from afm_ros.bag.columnar import read_columns, Unsupported
 from afm_ros.bag.decode import decode
@@ -107,13 +108,12 @@ def is_long_bag(path: str | Path, config: WorkcellConfig) -> bool:
     """
     Whether the bag's run is long enough that its record should be spooled to disk.
 
-    Long as :func:`afm_ros.report.decimate.is_long` means it (at least ``LONG_PERIODS``
-    ticks), judged from the bag's time range without reading its messages.
+    Long as :func:`afm_ros.report.decimate.is_long` means it (at least
+    :data:`afm_ros.runrecord.LONG_PERIODS` ticks), judged from the bag's time range without
+    reading its messages.
     """
-    # Here, not at the top: afm_ros.report loads matplotlib, which reading a bag needs not.
-    from afm_ros.report.decimate import LONG_PERIODS
     start, end = time_range(path)
-    return (end - start) * 1e-9 / config.scenario.control_period >= LONG_PERIODS
+    return (end - start) * 1e-9 / config.scenario.control_period >= runrecord.LONG_PERIODS
 
 
 class _Assembler:
@@ -286,7 +286,7 @@ def record_from_bag(path: str | Path, spool_dir: str | Path | None = None
         rec = RunRecord(spool_dir)
         try:
             with _collector_paused():
-                read_columns(str(path), present, rec, config, ns,
+                read_columns(str(path), present, counts, rec, config, ns,
                              (REORDER_WINDOW, MAX_PENDING))
             return rec, stored
         except Unsupported:

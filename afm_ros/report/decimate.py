@@ -31,6 +31,7 @@ from typing import Callable
 
 import numpy as np
 
+from afm_ros import runrecord
 from afm_ros.model import dynamics
 from afm_ros.runrecord import EXTREME_INDEX, EXTREME_KEYS, RunRecord
 
@@ -42,9 +43,6 @@ CHUNK = 16384
 DETAIL_PERIODS = 2000
 #: Periods re-integrated for the detail when no period kept its steps.
 RESIMULATED_PERIODS = 200
-#: A run is drawn from envelopes from this many periods on, or when some period did not
-#: keep its integrator steps.
-LONG_PERIODS = 20000
 
 
 @dataclass(frozen=True)
@@ -61,7 +59,7 @@ def is_long(record: RunRecord) -> bool:
     n = max(0, len(record.t) - 1)
     log = getattr(record, 'substeps', None)
     partial = log is not None and 0 < log.n_kept < n
-    return n >= LONG_PERIODS or partial or bool(getattr(record, 'spooled', False))
+    return n >= runrecord.LONG_PERIODS or partial or bool(getattr(record, 'spooled', False))
 
 
 #: A chunk of ticks: column name -> its rows (see :func:`envelopes`).
